@@ -1,0 +1,729 @@
+//! The rig plant the simulated-rig driver runs: actuator + amplifier, coupling, and a far
+//! side holding a real load, a load motor with its amplifier, or both.
+//!
+//! # Integration method
+//!
+//! [`Rig::step`] holds the inputs over the cycle (zero-order hold) and integrates the
+//! state `(θ1, ω1, θ2, ω2, i1, i2)` with classical fourth-order Runge–Kutta on `n` equal
+//! substeps. `n` is chosen automatically from the parameters (unless
+//! [`IntegratorParams::substeps`] fixes it) so that
+//!
+//! * `h·ω ≤ h_omega` (default 0.04) for the fastest oscillatory mode — the torsional mode
+//!   `ω_n = √(K_s (1/J1 + 1/J_far))` (≈ 18 600 rad/s, 3 kHz, for the paper's 8 mm × 75 mm
+//!   steel shaft) and the electromechanical mode `√(Kt Ke / (L J))`;
+//! * `h·λ ≤ h_decay` (default 0.5) for the fastest real rate — R/L, the current-loop
+//!   bandwidth 2π f_c, the slope of the regularised Coulomb friction `coulomb/(coulomb_speed·J)`,
+//!   the shaft damping `c (1/J1 + 1/J_far)`, and the local slope of the load torque.
+//!
+//! For the paper's rig at 1 kHz that is ≈ 470 substeps per cycle. RK4 is used rather than an
+//! exact matrix exponential because the amplifier compliance, current limits, Coulomb/fan
+//! terms and user loads are nonlinear and are then simply evaluated at every stage.
+//!
+//! **Error left**: RK4 on an oscillatory mode with `x = h·ω` has a per-step amplitude factor
+//! `1 − x⁶/144` and a relative frequency error ≈ `x⁴/120`: at x = 0.04 the energy of an
+//! undamped shaft decays by ≈ 6·10⁻¹¹ per substep (≈ 3·10⁻⁴ over 10 s at 3 kHz) and the
+//! resonance frequency is off by ≈ 2·10⁻⁸; decaying modes with `h·λ ≤ 0.5` are accurate to
+//! ≈ 3·10⁻⁴ per substep of the (already decayed) transient. The ZOH itself is exact: the
+//! sampled response equals the ZOH discretisation of the continuous model to these errors.
+//! The nonlinear regularisations (tanh of Coulomb friction) are model choices, not
+//! integration errors.
+//!
+//! # Rig files
+//!
+//! A rig file holds a `RigParams(...)` struct. Each of `actuator`, `actuator_amp`,
+//! `coupling`, `load_motor`, `load_motor_amp`, `load` and `encoder` is either written inline
+//! or given as a string path to a file holding that part (relative to the rig file), e.g.
+//! `actuator: "pittman_9232.ron"`. Errors in a referenced file name that file; errors in an
+//! inline part name the rig file with the line and column of the field. `load`,
+//! `load_motor` and `load_motor_amp` are optional (`implicit_some`: no `Some(..)` needed);
+//! `noise` and `integrator` have defaults. CSV paths inside a referenced load file are
+//! rewritten relative to the rig file's directory, which is the `base_dir` to pass to
+//! [`Rig::new`].
+
+use crate::amplifier::{AmplifierMode, AmplifierParams};
+use crate::coupling::CouplingParams;
+use crate::encoder::{Encoder, EncoderParams};
+use crate::load::{Load, LoadSpec};
+use crate::motor::MotorParams;
+use crate::params::{
+    FieldError, ParamError, Validate, from_ron_error, line_col, load_validated, non_negative,
+    positive, read_source, ron_options,
+};
+use crate::signal::Gaussian;
+use ron::value::RawValue;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Current-sensor noise.
+#[derive(Deserialize, Serialize, Clone, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseParams {
+    /// Standard deviation of the measured-current noise, A (0 = off).
+    #[serde(default)]
+    pub current_std: f64,
+    /// Seed of the noise generator.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_h_omega() -> f64 {
+    0.04
+}
+fn default_h_decay() -> f64 {
+    0.5
+}
+
+/// Integration settings.
+#[derive(Deserialize, Serialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct IntegratorParams {
+    /// Fixed number of RK4 substeps per `step` (none = automatic).
+    #[serde(default)]
+    pub substeps: Option<u32>,
+    /// Largest h·ω for the fastest oscillatory mode (default 0.04).
+    #[serde(default = "default_h_omega")]
+    pub h_omega: f64,
+    /// Largest h·λ for the fastest real rate (default 0.5).
+    #[serde(default = "default_h_decay")]
+    pub h_decay: f64,
+}
+
+impl Default for IntegratorParams {
+    fn default() -> Self {
+        IntegratorParams {
+            substeps: None,
+            h_omega: default_h_omega(),
+            h_decay: default_h_decay(),
+        }
+    }
+}
+
+/// Parameters of the whole rig.
+#[derive(Deserialize, Serialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RigParams {
+    /// The actuator motor (drive under test).
+    pub actuator: MotorParams,
+    /// The actuator's amplifier.
+    pub actuator_amp: AmplifierParams,
+    /// Shaft between actuator and far side.
+    pub coupling: CouplingParams,
+    /// The emulator (load) motor on the far side; none when only a real load is fitted.
+    #[serde(default)]
+    pub load_motor: Option<MotorParams>,
+    /// The load motor's amplifier (required with `load_motor`).
+    #[serde(default)]
+    pub load_motor_amp: Option<AmplifierParams>,
+    /// A real load on the far side; none when emulated.
+    #[serde(default)]
+    pub load: Option<LoadSpec>,
+    /// Encoder (same type on both motors).
+    pub encoder: EncoderParams,
+    /// Current-sensor noise (default off).
+    #[serde(default)]
+    pub noise: NoiseParams,
+    /// Integration settings (default automatic).
+    #[serde(default)]
+    pub integrator: IntegratorParams,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, rename = "RigParams")]
+struct RigFile<'a> {
+    #[serde(borrow)]
+    actuator: &'a RawValue,
+    #[serde(borrow)]
+    actuator_amp: &'a RawValue,
+    #[serde(borrow)]
+    coupling: &'a RawValue,
+    #[serde(borrow, default)]
+    load_motor: Option<&'a RawValue>,
+    #[serde(borrow, default)]
+    load_motor_amp: Option<&'a RawValue>,
+    #[serde(borrow, default)]
+    load: Option<&'a RawValue>,
+    #[serde(borrow)]
+    encoder: &'a RawValue,
+    #[serde(default)]
+    noise: NoiseParams,
+    #[serde(default)]
+    integrator: IntegratorParams,
+}
+
+/// Where a part of a rig file came from.
+enum Origin {
+    Inline,
+    File(PathBuf),
+}
+
+/// Parses one part of a rig file: a path string (load and validate that file) or inline.
+fn part<T: DeserializeOwned + Validate>(
+    raw: &RawValue,
+    field: &str,
+    src: &str,
+    file: &Path,
+) -> Result<(T, Origin), ParamError> {
+    let text = raw.get_ron();
+    let trimmed = text.trim_start();
+    let start = (trimmed.as_ptr() as usize)
+        .checked_sub(src.as_ptr() as usize)
+        .filter(|o| *o <= src.len())
+        .unwrap_or(0);
+    let (line0, col0) = line_col(src, start);
+    let shift = |mut e: ParamError| {
+        if e.line == 1 {
+            e.column += col0 - 1;
+        }
+        e.line += line0 - 1;
+        e.file = file.to_path_buf();
+        e
+    };
+    if trimmed.starts_with('"') {
+        let rel: String = ron_options()
+            .from_str(trimmed)
+            .map_err(|e| shift(from_ron_error(&e, file)))?;
+        let dir = file.parent().unwrap_or(Path::new(""));
+        let path = dir.join(&rel);
+        if !path.exists() {
+            return Err(ParamError::new(
+                file,
+                line0,
+                col0,
+                format!(
+                    "field `{field}` names the file `{}`, which does not exist; give a path relative to the rig file or the part inline",
+                    path.display()
+                ),
+            ));
+        }
+        let v: T = load_validated(&path)?;
+        Ok((v, Origin::File(PathBuf::from(rel))))
+    } else {
+        let v: T = ron_options()
+            .from_str(trimmed)
+            .map_err(|e| shift(from_ron_error(&e, file)))?;
+        v.validate()
+            .map_err(|e| ParamError::from_field(file, src, &e.within(field)))?;
+        Ok((v, Origin::Inline))
+    }
+}
+
+impl RigParams {
+    /// Loads a rig file (parts inline or by relative path, see the module doc) and validates it.
+    pub fn load(path: &Path) -> Result<RigParams, ParamError> {
+        let src = read_source(path)?;
+        Self::parse(&src, path)
+    }
+
+    /// Parses rig-file text as if it were the file `path` (referenced parts relative to it).
+    pub fn parse(src: &str, path: &Path) -> Result<RigParams, ParamError> {
+        let f: RigFile = ron_options()
+            .from_str(src)
+            .map_err(|e| from_ron_error(&e, path))?;
+        let (actuator, _) = part::<MotorParams>(f.actuator, "actuator", src, path)?;
+        let (actuator_amp, _) = part::<AmplifierParams>(f.actuator_amp, "actuator_amp", src, path)?;
+        let (coupling, _) = part::<CouplingParams>(f.coupling, "coupling", src, path)?;
+        let load_motor = f
+            .load_motor
+            .map(|r| part::<MotorParams>(r, "load_motor", src, path).map(|p| p.0))
+            .transpose()?;
+        let load_motor_amp = f
+            .load_motor_amp
+            .map(|r| part::<AmplifierParams>(r, "load_motor_amp", src, path).map(|p| p.0))
+            .transpose()?;
+        let load = match f.load {
+            None => None,
+            Some(r) => {
+                let (mut l, origin) = part::<LoadSpec>(r, "load", src, path)?;
+                if let Origin::File(rel) = origin {
+                    l.rebase(rel.parent().unwrap_or(Path::new("")));
+                }
+                Some(l)
+            }
+        };
+        let (encoder, _) = part::<EncoderParams>(f.encoder, "encoder", src, path)?;
+        let p = RigParams {
+            actuator,
+            actuator_amp,
+            coupling,
+            load_motor,
+            load_motor_amp,
+            load,
+            encoder,
+            noise: f.noise,
+            integrator: f.integrator,
+        };
+        p.validate()
+            .map_err(|e| ParamError::from_field(path, src, &e))?;
+        Ok(p)
+    }
+
+    /// Inertia on the far side of the shaft (load motor + load), kg·m².
+    pub fn far_inertia(&self) -> f64 {
+        self.load_motor.as_ref().map_or(0.0, |m| m.j)
+            + self.load.as_ref().map_or(0.0, |l| l.inertia())
+    }
+
+    /// Linear viscous friction on the far side (load motor B + load viscous part), N·m·s/rad.
+    pub fn far_viscous(&self) -> f64 {
+        self.load_motor.as_ref().map_or(0.0, |m| m.b)
+            + self.load.as_ref().map_or(0.0, |l| l.viscous())
+    }
+}
+
+impl Validate for RigParams {
+    fn validate(&self) -> Result<(), FieldError> {
+        self.actuator.validate().map_err(|e| e.within("actuator"))?;
+        self.actuator_amp
+            .validate()
+            .map_err(|e| e.within("actuator_amp"))?;
+        self.coupling.validate().map_err(|e| e.within("coupling"))?;
+        if let Some(m) = &self.load_motor {
+            m.validate().map_err(|e| e.within("load_motor"))?;
+            if self.load_motor_amp.is_none() {
+                return Err(FieldError::new(
+                    "load_motor",
+                    "needs a `load_motor_amp` amplifier as well; add one or remove the load motor",
+                ));
+            }
+        }
+        if let Some(a) = &self.load_motor_amp {
+            a.validate().map_err(|e| e.within("load_motor_amp"))?;
+        }
+        if let Some(l) = &self.load {
+            l.validate().map_err(|e| e.within("load"))?;
+        }
+        self.encoder.validate().map_err(|e| e.within("encoder"))?;
+        non_negative(
+            "noise.current_std",
+            self.noise.current_std,
+            "noise std in A",
+        )?;
+        positive(
+            "integrator.h_omega",
+            self.integrator.h_omega,
+            "h·ω bound (e.g. 0.04)",
+        )?;
+        positive(
+            "integrator.h_decay",
+            self.integrator.h_decay,
+            "h·λ bound (e.g. 0.5)",
+        )?;
+        if self.integrator.substeps == Some(0) {
+            return Err(FieldError::new(
+                "integrator.substeps",
+                "must be at least 1 (or omitted for automatic), got 0",
+            ));
+        }
+        let far = self.far_inertia();
+        if self.coupling.stiffness().is_some() && far <= 0.0 {
+            return Err(FieldError::new(
+                "coupling",
+                "is flexible but the far side has no inertia; add a load with inertia or a load motor, or use `Rigid`",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Inputs held over one cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RigInput {
+    /// Voltage at the actuator amplifier input, V.
+    pub u1: f64,
+    /// Voltage at the load-motor amplifier input, V (ignored without a load motor).
+    pub u2: f64,
+}
+
+/// Sensor readings at one instant.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RigSensors {
+    /// Model time, s.
+    pub t: f64,
+    /// Actuator encoder count, floor(θ1/q).
+    pub count1: i64,
+    /// Far-side (load motor) encoder count, floor(θ2/q).
+    pub count2: i64,
+    /// True actuator angle, rad.
+    pub theta1: f64,
+    /// True actuator speed, rad/s.
+    pub omega1: f64,
+    /// True far-side angle, rad.
+    pub theta2: f64,
+    /// True far-side speed, rad/s.
+    pub omega2: f64,
+    /// Measured actuator current (with noise), A.
+    pub i1: f64,
+    /// Measured load-motor current (with noise), A (0 without a load motor).
+    pub i2: f64,
+    /// True actuator torque Kt·i1, N·m.
+    pub torque1: f64,
+    /// True load-motor torque Kt2·i2, N·m.
+    pub torque2: f64,
+    /// Torque transmitted by the shaft to the far side, N·m.
+    pub shaft_torque: f64,
+    /// Time of the last actuator encoder edge, s (0 before the first).
+    pub edge_time1: f64,
+    /// Time of the last far-side encoder edge, s (0 before the first).
+    pub edge_time2: f64,
+}
+
+/// The integrated state.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RigState {
+    /// Actuator angle, rad.
+    pub theta1: f64,
+    /// Actuator speed, rad/s.
+    pub omega1: f64,
+    /// Far-side angle, rad (equals θ1 with a rigid coupling).
+    pub theta2: f64,
+    /// Far-side speed, rad/s.
+    pub omega2: f64,
+    /// Actuator current state, A.
+    pub i1: f64,
+    /// Load-motor current state, A.
+    pub i2: f64,
+}
+
+type X = [f64; 6];
+
+/// Torque-producing current and di/dt for one motor + amplifier.
+fn electrical(m: &MotorParams, a: &AmplifierParams, u: f64, i: f64, omega: f64) -> (f64, f64) {
+    let v = a.supply_v.min(m.u_max);
+    let lim = a.i_limit.min(m.i_max);
+    match a.mode {
+        AmplifierMode::Transconductance => {
+            let rate = a.omega_c() * (a.current_command(u, m.i_max) - i);
+            if m.l > 0.0 {
+                let emf = m.r * i + m.ke * omega;
+                let lo = (-v - emf) / m.l;
+                let hi = (v - emf) / m.l;
+                (i, rate.max(lo).min(hi))
+            } else {
+                let lo = (-v - m.ke * omega) / m.r;
+                let hi = (v - m.ke * omega) / m.r;
+                (i.max(lo).min(hi), rate)
+            }
+        }
+        AmplifierMode::Voltage => {
+            let uu = a.voltage_command(u, m.u_max);
+            if m.l > 0.0 {
+                let mut di = (uu - m.r * i - m.ke * omega) / m.l;
+                if (i >= lim && di > 0.0) || (i <= -lim && di < 0.0) {
+                    di = 0.0;
+                }
+                (i.clamp(-lim, lim), di)
+            } else {
+                (((uu - m.ke * omega) / m.r).clamp(-lim, lim), 0.0)
+            }
+        }
+    }
+}
+
+/// The simulated rig.
+pub struct Rig {
+    params: RigParams,
+    encoder: Encoder,
+    load: Option<Box<dyn Load + Send>>,
+    j1: f64,
+    j_far: f64,
+    ks: Option<f64>,
+    c: f64,
+    h_static: f64,
+    x: X,
+    t: f64,
+    input: RigInput,
+    edge_time1: f64,
+    edge_time2: f64,
+    noise: Gaussian,
+}
+
+impl std::fmt::Debug for Rig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Rig")
+            .field("t", &self.t)
+            .field("state", &self.state())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Rig {
+    /// Builds the rig at rest at t = 0; `base_dir` resolves relative CSV paths of loads.
+    pub fn new(params: &RigParams, base_dir: &Path) -> Result<Rig, ParamError> {
+        params
+            .validate()
+            .map_err(|e| ParamError::new(Path::new("<rig parameters>"), 1, 1, e.to_string()))?;
+        let load = params
+            .load
+            .as_ref()
+            .map(|l| l.build(base_dir))
+            .transpose()?;
+        let ks = params.coupling.stiffness();
+        let c = params.coupling.damping();
+        let j1 = params.actuator.j;
+        let j_far = params.far_inertia();
+        let mut rig = Rig {
+            params: params.clone(),
+            encoder: Encoder::new(&params.encoder),
+            load,
+            j1,
+            j_far,
+            ks,
+            c,
+            h_static: 0.0,
+            x: [0.0; 6],
+            t: 0.0,
+            input: RigInput::default(),
+            edge_time1: 0.0,
+            edge_time2: 0.0,
+            noise: Gaussian::new(params.noise.seed),
+        };
+        rig.h_static = rig.static_step();
+        Ok(rig)
+    }
+
+    /// Largest substep (s) allowed by the linear and friction rates of the parameters.
+    fn static_step(&self) -> f64 {
+        let p = &self.params;
+        let ig = &p.integrator;
+        let (mut osc, mut dec) = (0.0f64, 0.0f64);
+        let rigid = self.ks.is_none();
+        let j_side1 = if rigid { self.j1 + self.j_far } else { self.j1 };
+        let j_side2 = if rigid {
+            self.j1 + self.j_far
+        } else {
+            self.j_far
+        };
+        let mut motor = |m: &MotorParams, a: &AmplifierParams, j: f64| {
+            if m.l > 0.0 {
+                dec = dec.max(m.r / m.l);
+                osc = osc.max((m.kt * m.ke / (m.l * j)).sqrt());
+            } else {
+                dec = dec.max(m.kt * m.ke / (m.r * j));
+            }
+            if a.mode == AmplifierMode::Transconductance {
+                dec = dec.max(a.omega_c());
+            }
+            dec = dec.max(m.friction_slope() / j);
+        };
+        motor(&p.actuator, &p.actuator_amp, j_side1);
+        if let (Some(m), Some(a)) = (&p.load_motor, &p.load_motor_amp) {
+            motor(m, a, j_side2);
+        }
+        if let Some(ks) = self.ks {
+            let inv = 1.0 / self.j1 + 1.0 / self.j_far;
+            osc = osc.max((ks * inv).sqrt());
+            dec = dec.max(self.c * inv);
+        }
+        let mut h = f64::INFINITY;
+        if osc > 0.0 {
+            h = h.min(ig.h_omega / osc);
+        }
+        if dec > 0.0 {
+            h = h.min(ig.h_decay / dec);
+        }
+        h
+    }
+
+    /// Number of RK4 substeps that `step(.., dt)` uses from the current state.
+    pub fn substeps(&self, dt: f64) -> u32 {
+        if let Some(n) = self.params.integrator.substeps {
+            return n;
+        }
+        let mut h = self.h_static;
+        if let Some(l) = &self.load {
+            let jl = if self.ks.is_none() {
+                self.j1 + self.j_far
+            } else {
+                self.j_far
+            };
+            let rate = l.damping(self.x[3]) / jl;
+            if rate > 0.0 {
+                h = h.min(self.params.integrator.h_decay / rate);
+            }
+        }
+        if !h.is_finite() {
+            return 1;
+        }
+        ((dt / h).ceil() as u32).clamp(1, 1_000_000)
+    }
+
+    /// Derivative of the state and the shaft torque (N·m) at time `t`.
+    fn deriv(&mut self, t: f64, x: &X) -> (X, f64) {
+        let p = &self.params;
+        let (i1, di1) = electrical(&p.actuator, &p.actuator_amp, self.input.u1, x[4], x[1]);
+        let t1 = p.actuator.kt * i1 - p.actuator.friction(x[1]);
+        let (mut t2, mut di2) = (0.0, 0.0);
+        if let (Some(m), Some(a)) = (&p.load_motor, &p.load_motor_amp) {
+            let (i2, d) = electrical(m, a, self.input.u2, x[5], x[3]);
+            t2 = m.kt * i2 - m.friction(x[3]);
+            di2 = d;
+        }
+        let tl = match &mut self.load {
+            Some(l) => l.torque(t, x[2], x[3]),
+            None => 0.0,
+        };
+        match self.ks {
+            Some(ks) => {
+                let ts = ks * (x[0] - x[2]) + self.c * (x[1] - x[3]);
+                (
+                    [
+                        x[1],
+                        (t1 - ts) / self.j1,
+                        x[3],
+                        (ts + t2 - tl) / self.j_far,
+                        di1,
+                        di2,
+                    ],
+                    ts,
+                )
+            }
+            None => {
+                let a = (t1 + t2 - tl) / (self.j1 + self.j_far);
+                // Torque the shaft passes to the far side: J_far α − (motor torque − load).
+                let ts = self.j_far * a - t2 + tl;
+                ([x[1], a, x[1], a, di1, di2], ts)
+            }
+        }
+    }
+
+    /// Advances by `dt` (s) with `input` held (ZOH); deterministic.
+    pub fn step(&mut self, input: &RigInput, dt: f64) {
+        self.input = *input;
+        if dt <= 0.0 {
+            return;
+        }
+        let n = self.substeps(dt);
+        let h = dt / n as f64;
+        let t0 = self.t;
+        for k in 0..n {
+            let t = t0 + k as f64 * h;
+            let x = self.x;
+            let add = |a: &X, b: &X, s: f64| -> X {
+                let mut o = *a;
+                for q in 0..6 {
+                    o[q] += s * b[q];
+                }
+                o
+            };
+            let (k1, _) = self.deriv(t, &x);
+            let (k2, _) = self.deriv(t + 0.5 * h, &add(&x, &k1, 0.5 * h));
+            let (k3, _) = self.deriv(t + 0.5 * h, &add(&x, &k2, 0.5 * h));
+            let (k4, _) = self.deriv(t + h, &add(&x, &k3, h));
+            let mut nx = x;
+            for q in 0..6 {
+                nx[q] += h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q]);
+            }
+            let t_next = t0 + (k + 1) as f64 * h;
+            if let Some(te) = self.encoder.edge_time(x[0], t, nx[0], t_next) {
+                self.edge_time1 = te;
+            }
+            if let Some(te) = self.encoder.edge_time(x[2], t, nx[2], t_next) {
+                self.edge_time2 = te;
+            }
+            self.x = nx;
+        }
+        self.t = t0 + dt;
+        // L = 0 in voltage mode: keep the algebraic current in the state for sensing.
+        let p = &self.params;
+        self.x[4] = electrical(&p.actuator, &p.actuator_amp, input.u1, self.x[4], self.x[1]).0;
+        if let (Some(m), Some(a)) = (&p.load_motor, &p.load_motor_amp) {
+            self.x[5] = electrical(m, a, input.u2, self.x[5], self.x[3]).0;
+        }
+    }
+
+    /// Samples the sensors at the current time (noise drawn from the seeded generator).
+    pub fn sense(&mut self) -> RigSensors {
+        let x = self.x;
+        let (_, ts) = self.deriv(self.t, &x);
+        let p = &self.params;
+        let i1 = electrical(&p.actuator, &p.actuator_amp, self.input.u1, x[4], x[1]).0;
+        let (i2, kt2) = match (&p.load_motor, &p.load_motor_amp) {
+            (Some(m), Some(a)) => (electrical(m, a, self.input.u2, x[5], x[3]).0, m.kt),
+            _ => (0.0, 0.0),
+        };
+        let std = p.noise.current_std;
+        let (n1, n2) = if std > 0.0 {
+            (std * self.noise.sample(), std * self.noise.sample())
+        } else {
+            (0.0, 0.0)
+        };
+        let has_m2 = p.load_motor.is_some();
+        RigSensors {
+            t: self.t,
+            count1: self.encoder.count(x[0]),
+            count2: self.encoder.count(x[2]),
+            theta1: x[0],
+            omega1: x[1],
+            theta2: x[2],
+            omega2: x[3],
+            i1: i1 + n1,
+            i2: if has_m2 { i2 + n2 } else { 0.0 },
+            torque1: p.actuator.kt * i1,
+            torque2: kt2 * i2,
+            shaft_torque: ts,
+            edge_time1: self.edge_time1,
+            edge_time2: self.edge_time2,
+        }
+    }
+
+    /// Model time, s.
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &RigParams {
+        &self.params
+    }
+
+    /// The encoder model (both motors).
+    pub fn encoder(&self) -> &Encoder {
+        &self.encoder
+    }
+
+    /// The current state.
+    pub fn state(&self) -> RigState {
+        let x = self.x;
+        RigState {
+            theta1: x[0],
+            omega1: x[1],
+            theta2: x[2],
+            omega2: x[3],
+            i1: x[4],
+            i2: x[5],
+        }
+    }
+
+    /// Sets the state (with a rigid coupling θ2/ω2 are forced equal to θ1/ω1).
+    pub fn set_state(&mut self, s: RigState) {
+        self.x = [s.theta1, s.omega1, s.theta2, s.omega2, s.i1, s.i2];
+        if self.ks.is_none() {
+            self.x[2] = s.theta1;
+            self.x[3] = s.omega1;
+        }
+    }
+
+    /// Inertia of the actuator side, kg·m².
+    pub fn actuator_inertia(&self) -> f64 {
+        self.j1
+    }
+
+    /// Inertia of the far side (load motor + load), kg·m².
+    pub fn far_inertia(&self) -> f64 {
+        self.j_far
+    }
+
+    /// Mechanical energy ½J1ω1² + ½J_far ω2² + ½K_s(θ1−θ2)², J.
+    pub fn energy(&self) -> f64 {
+        let x = self.x;
+        match self.ks {
+            Some(ks) => {
+                0.5 * self.j1 * x[1] * x[1]
+                    + 0.5 * self.j_far * x[3] * x[3]
+                    + 0.5 * ks * (x[0] - x[2]).powi(2)
+            }
+            None => 0.5 * (self.j1 + self.j_far) * x[1] * x[1],
+        }
+    }
+}

@@ -1,0 +1,804 @@
+//! Stimulus signals: step, ramp, sine, square, chirp (linear and logarithmic), multisine,
+//! PRBS, band-limited noise, CSV table, sums. Values are functions of model time `t` (s);
+//! random ones are seeded and deterministic (splitmix64 / maximal-length LFSR written here),
+//! so the same spec gives the same bits whatever the call pattern.
+
+use crate::params::{
+    FieldError, ParamError, Validate, finite, non_negative, positive, read_csv, resolve,
+};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+
+/// splitmix64: one step of the generator; returns the new state's output.
+pub fn splitmix64(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Stateless hash of (seed, k) to a uniform f64 in (0, 1).
+pub fn hash_uniform(seed: u64, k: u64) -> f64 {
+    let mut s = seed ^ k.wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    let a = splitmix64(&mut s);
+    ((a >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+}
+
+/// A seeded Gaussian generator (splitmix64 + Box–Muller), deterministic.
+#[derive(Clone, Debug)]
+pub struct Gaussian {
+    state: u64,
+    spare: Option<f64>,
+}
+
+impl Gaussian {
+    /// Generator seeded with `seed`.
+    pub fn new(seed: u64) -> Self {
+        Gaussian {
+            state: seed,
+            spare: None,
+        }
+    }
+
+    /// Uniform sample in (0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        ((splitmix64(&mut self.state) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+
+    /// Standard normal sample.
+    pub fn sample(&mut self) -> f64 {
+        if let Some(s) = self.spare.take() {
+            return s;
+        }
+        let u1 = self.uniform();
+        let u2 = self.uniform();
+        let r = (-2.0 * u1.ln()).sqrt();
+        self.spare = Some(r * (2.0 * PI * u2).sin());
+        r * (2.0 * PI * u2).cos()
+    }
+}
+
+/// A piecewise-linear table `y(x)` read from CSV (first column x strictly increasing).
+#[derive(Clone, Debug)]
+pub struct Table {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    periodic: bool,
+    last: usize,
+}
+
+impl Table {
+    /// Table from points; `x` must be strictly increasing. `periodic` repeats it with period
+    /// `x_last − x_first`; otherwise the end values are held.
+    pub fn new(x: Vec<f64>, y: Vec<f64>, periodic: bool) -> Result<Self, String> {
+        if x.is_empty() || x.len() != y.len() {
+            return Err("the table needs at least one row of two numbers".into());
+        }
+        if x.windows(2).any(|w| w[1] <= w[0]) {
+            return Err("the first column must be strictly increasing".into());
+        }
+        Ok(Table {
+            x,
+            y,
+            periodic,
+            last: 0,
+        })
+    }
+
+    /// Reads a two-column CSV (x, y); `column` selects the y column (1 = second column).
+    pub fn from_csv(path: &Path, column: usize, periodic: bool) -> Result<Self, ParamError> {
+        let rows = read_csv(path, column + 1)?;
+        let x = rows.iter().map(|r| r[0]).collect();
+        let y = rows.iter().map(|r| r[column]).collect();
+        Table::new(x, y, periodic).map_err(|m| ParamError::new(path, 1, 1, m))
+    }
+
+    /// Interpolated value at `x`.
+    pub fn value(&mut self, x: f64) -> f64 {
+        let n = self.x.len();
+        if n == 1 {
+            return self.y[0];
+        }
+        let (x0, x1) = (self.x[0], self.x[n - 1]);
+        let x = if self.periodic {
+            x0 + (x - x0).rem_euclid(x1 - x0)
+        } else {
+            x
+        };
+        if x <= x0 {
+            return self.y[0];
+        }
+        if x >= x1 {
+            return self.y[n - 1];
+        }
+        if self.x[self.last] > x {
+            self.last = 0;
+        }
+        while self.x[self.last + 1] < x {
+            self.last += 1;
+        }
+        let k = self.last;
+        let f = (x - self.x[k]) / (self.x[k + 1] - self.x[k]);
+        self.y[k] + f * (self.y[k + 1] - self.y[k])
+    }
+}
+
+/// Phase choice of a multisine.
+#[derive(Deserialize, Serialize, Clone, Debug, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub enum MultisinePhases {
+    /// Schroeder phases φ_k = −π k (k−1) / N (low crest factor).
+    #[default]
+    Schroeder,
+    /// All components in sine phase.
+    Zero,
+    /// Uniform random phases from a seed.
+    Random(u64),
+}
+
+fn half() -> f64 {
+    0.5
+}
+fn ten() -> u32 {
+    10
+}
+
+/// A stimulus specification (RON). Times in s, frequencies in Hz, values in the unit of the
+/// port it drives (usually V at an amplifier input).
+#[derive(Deserialize, Serialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub enum SignalSpec {
+    /// A constant `value`.
+    Constant {
+        /// Value.
+        value: f64,
+    },
+    /// `offset` before `time`, `offset + amplitude` from `time` on.
+    Step {
+        /// Step time, s.
+        time: f64,
+        /// Step height.
+        amplitude: f64,
+        /// Value before the step.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// `offset + slope·(clamp(t, start, end) − start)`.
+    Ramp {
+        /// Slope, unit/s.
+        slope: f64,
+        /// Start time, s.
+        #[serde(default)]
+        start: f64,
+        /// End time, s (the value is held after it); none = never.
+        #[serde(default)]
+        end: Option<f64>,
+        /// Initial value.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// `offset + amplitude·sin(2π f t + phase)`.
+    Sine {
+        /// Amplitude.
+        amplitude: f64,
+        /// Frequency, Hz.
+        freq_hz: f64,
+        /// Phase, degrees.
+        #[serde(default)]
+        phase_deg: f64,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// `offset ± amplitude`: + during the first `duty` fraction of each period.
+    Square {
+        /// Amplitude.
+        amplitude: f64,
+        /// Frequency, Hz.
+        freq_hz: f64,
+        /// Duty cycle in (0, 1), default 0.5.
+        #[serde(default = "half")]
+        duty: f64,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// Swept sine from `f0` to `f1` over `duration`; linear or logarithmic (exponential) sweep.
+    Chirp {
+        /// Start frequency, Hz.
+        f0: f64,
+        /// End frequency, Hz.
+        f1: f64,
+        /// Sweep duration, s.
+        duration: f64,
+        /// Amplitude.
+        amplitude: f64,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+        /// Logarithmic sweep (requires f0, f1 > 0).
+        #[serde(default)]
+        log: bool,
+        /// Repeat the sweep after `duration` (otherwise the value is `offset` afterwards).
+        #[serde(default)]
+        repeat: bool,
+    },
+    /// Sum of sines `amplitude·sin(2π f_k t + φ_k)` for each frequency.
+    Multisine {
+        /// Component frequencies, Hz.
+        freqs_hz: Vec<f64>,
+        /// Amplitude of each component.
+        amplitude: f64,
+        /// Phase choice.
+        #[serde(default)]
+        phases: MultisinePhases,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// Maximal-length pseudo-random binary sequence: `offset ± amplitude`, one bit per `bit_time`.
+    Prbs {
+        /// Seed of the initial register state.
+        seed: u64,
+        /// Amplitude.
+        amplitude: f64,
+        /// Bit duration, s.
+        bit_time: f64,
+        /// Register length 2..=32 (period 2^order − 1 bits), default 10.
+        #[serde(default = "ten")]
+        order: u32,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// Gaussian noise of standard deviation `std`, a new sample every `hold` s (pure function of t).
+    Noise {
+        /// Seed.
+        seed: u64,
+        /// Standard deviation.
+        std: f64,
+        /// Sample-and-hold time, s.
+        hold: f64,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// Piecewise-linear table from a CSV file (columns: t in s, value).
+    Table {
+        /// CSV path, relative to the referencing file's directory.
+        path: PathBuf,
+        /// Repeat the table.
+        #[serde(default)]
+        periodic: bool,
+    },
+    /// Sum of signals.
+    Sum(Vec<SignalSpec>),
+}
+
+/// Feedback taps (1-based bit positions) of maximal-length LFSRs, orders 2..=32.
+const LFSR_TAPS: [&[u32]; 31] = [
+    &[2, 1],
+    &[3, 2],
+    &[4, 3],
+    &[5, 3],
+    &[6, 5],
+    &[7, 6],
+    &[8, 6, 5, 4],
+    &[9, 5],
+    &[10, 7],
+    &[11, 9],
+    &[12, 6, 4, 1],
+    &[13, 4, 3, 1],
+    &[14, 5, 3, 1],
+    &[15, 14],
+    &[16, 15, 13, 4],
+    &[17, 14],
+    &[18, 11],
+    &[19, 6, 2, 1],
+    &[20, 17],
+    &[21, 19],
+    &[22, 21],
+    &[23, 18],
+    &[24, 23, 22, 17],
+    &[25, 22],
+    &[26, 6, 2, 1],
+    &[27, 5, 2, 1],
+    &[28, 25],
+    &[29, 27],
+    &[30, 6, 4, 1],
+    &[31, 28],
+    &[32, 22, 2, 1],
+];
+
+/// A maximal-length Fibonacci LFSR.
+#[derive(Clone, Debug)]
+pub struct Lfsr {
+    order: u32,
+    init: u64,
+    state: u64,
+}
+
+impl Lfsr {
+    /// Register of `order` bits (2..=32) seeded from `seed` (never all-zero).
+    pub fn new(order: u32, seed: u64) -> Self {
+        let order = order.clamp(2, 32);
+        let mask = (1u64 << order) - 1;
+        let mut s = seed;
+        let mut init = splitmix64(&mut s) & mask;
+        if init == 0 {
+            init = 1;
+        }
+        Lfsr {
+            order,
+            init,
+            state: init,
+        }
+    }
+
+    /// Period in bits, 2^order − 1.
+    pub fn period(&self) -> u64 {
+        (1u64 << self.order) - 1
+    }
+
+    /// Next output bit.
+    pub fn next_bit(&mut self) -> bool {
+        let taps = LFSR_TAPS[(self.order - 2) as usize];
+        let fb = taps
+            .iter()
+            .fold(0u64, |acc, &t| acc ^ ((self.state >> (t - 1)) & 1));
+        self.state = ((self.state << 1) | fb) & ((1u64 << self.order) - 1);
+        fb == 1
+    }
+
+    /// Restarts from the seeded state.
+    pub fn reset(&mut self) {
+        self.state = self.init;
+    }
+}
+
+#[derive(Clone, Debug)]
+enum Kind {
+    Constant(f64),
+    Step {
+        time: f64,
+        amplitude: f64,
+        offset: f64,
+    },
+    Ramp {
+        slope: f64,
+        start: f64,
+        end: f64,
+        offset: f64,
+    },
+    Sine {
+        amplitude: f64,
+        w: f64,
+        phase: f64,
+        offset: f64,
+    },
+    Square {
+        amplitude: f64,
+        f: f64,
+        duty: f64,
+        offset: f64,
+    },
+    Chirp {
+        f0: f64,
+        f1: f64,
+        duration: f64,
+        amplitude: f64,
+        offset: f64,
+        log: bool,
+        repeat: bool,
+    },
+    Multisine {
+        w: Vec<f64>,
+        phase: Vec<f64>,
+        amplitude: f64,
+        offset: f64,
+    },
+    Prbs {
+        lfsr: Lfsr,
+        index: u64,
+        bit: bool,
+        amplitude: f64,
+        bit_time: f64,
+        offset: f64,
+    },
+    Noise {
+        seed: u64,
+        std: f64,
+        hold: f64,
+        offset: f64,
+    },
+    Table(Table),
+    Sum(Vec<Signal>),
+}
+
+/// A built, stateful-but-deterministic signal generator.
+#[derive(Clone, Debug)]
+pub struct Signal {
+    kind: Kind,
+}
+
+impl Signal {
+    /// Value at model time `t`, s.
+    pub fn value(&mut self, t: f64) -> f64 {
+        match &mut self.kind {
+            Kind::Constant(v) => *v,
+            Kind::Step {
+                time,
+                amplitude,
+                offset,
+            } => {
+                if t >= *time {
+                    *offset + *amplitude
+                } else {
+                    *offset
+                }
+            }
+            Kind::Ramp {
+                slope,
+                start,
+                end,
+                offset,
+            } => *offset + *slope * (t.clamp(*start, *end) - *start),
+            Kind::Sine {
+                amplitude,
+                w,
+                phase,
+                offset,
+            } => *offset + *amplitude * (*w * t + *phase).sin(),
+            Kind::Square {
+                amplitude,
+                f,
+                duty,
+                offset,
+            } => {
+                let frac = (t * *f).rem_euclid(1.0);
+                if frac < *duty {
+                    *offset + *amplitude
+                } else {
+                    *offset - *amplitude
+                }
+            }
+            Kind::Chirp {
+                f0,
+                f1,
+                duration,
+                amplitude,
+                offset,
+                log,
+                repeat,
+            } => {
+                let mut tau = t;
+                if *repeat {
+                    tau = t.rem_euclid(*duration);
+                } else if t > *duration || t < 0.0 {
+                    return *offset;
+                }
+                *offset + *amplitude * chirp_phase(*f0, *f1, *duration, *log, tau).sin()
+            }
+            Kind::Multisine {
+                w,
+                phase,
+                amplitude,
+                offset,
+            } => {
+                *offset
+                    + *amplitude
+                        * w.iter()
+                            .zip(phase.iter())
+                            .map(|(w, p)| (w * t + p).sin())
+                            .sum::<f64>()
+            }
+            Kind::Prbs {
+                lfsr,
+                index,
+                bit,
+                amplitude,
+                bit_time,
+                offset,
+            } => {
+                let k = if t <= 0.0 {
+                    0
+                } else {
+                    (t / *bit_time).floor() as u64
+                } + 1;
+                if k < *index {
+                    lfsr.reset();
+                    *index = 0;
+                }
+                while *index < k {
+                    *bit = lfsr.next_bit();
+                    *index += 1;
+                }
+                if *bit {
+                    *offset + *amplitude
+                } else {
+                    *offset - *amplitude
+                }
+            }
+            Kind::Noise {
+                seed,
+                std,
+                hold,
+                offset,
+            } => {
+                let k = (t / *hold).floor() as i64 as u64;
+                let u1 = hash_uniform(*seed, 2 * k);
+                let u2 = hash_uniform(*seed, 2 * k + 1);
+                *offset + *std * (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
+            }
+            Kind::Table(tab) => tab.value(t),
+            Kind::Sum(v) => v.iter_mut().map(|s| s.value(t)).sum(),
+        }
+    }
+}
+
+/// Phase (rad) of a chirp at time `tau` in [0, duration].
+pub fn chirp_phase(f0: f64, f1: f64, duration: f64, log: bool, tau: f64) -> f64 {
+    if log && (f1 - f0).abs() > 0.0 {
+        let k = (f1 / f0).ln();
+        2.0 * PI * f0 * duration / k * ((k * tau / duration).exp() - 1.0)
+    } else {
+        2.0 * PI * (f0 * tau + (f1 - f0) * tau * tau / (2.0 * duration))
+    }
+}
+
+impl SignalSpec {
+    /// Builds the generator; `base_dir` resolves relative CSV paths.
+    pub fn build(&self, base_dir: &Path) -> Result<Signal, ParamError> {
+        let kind = match self {
+            SignalSpec::Constant { value } => Kind::Constant(*value),
+            SignalSpec::Step {
+                time,
+                amplitude,
+                offset,
+            } => Kind::Step {
+                time: *time,
+                amplitude: *amplitude,
+                offset: *offset,
+            },
+            SignalSpec::Ramp {
+                slope,
+                start,
+                end,
+                offset,
+            } => Kind::Ramp {
+                slope: *slope,
+                start: *start,
+                end: end.unwrap_or(f64::INFINITY),
+                offset: *offset,
+            },
+            SignalSpec::Sine {
+                amplitude,
+                freq_hz,
+                phase_deg,
+                offset,
+            } => Kind::Sine {
+                amplitude: *amplitude,
+                w: 2.0 * PI * freq_hz,
+                phase: phase_deg.to_radians(),
+                offset: *offset,
+            },
+            SignalSpec::Square {
+                amplitude,
+                freq_hz,
+                duty,
+                offset,
+            } => Kind::Square {
+                amplitude: *amplitude,
+                f: *freq_hz,
+                duty: *duty,
+                offset: *offset,
+            },
+            SignalSpec::Chirp {
+                f0,
+                f1,
+                duration,
+                amplitude,
+                offset,
+                log,
+                repeat,
+            } => Kind::Chirp {
+                f0: *f0,
+                f1: *f1,
+                duration: *duration,
+                amplitude: *amplitude,
+                offset: *offset,
+                log: *log,
+                repeat: *repeat,
+            },
+            SignalSpec::Multisine {
+                freqs_hz,
+                amplitude,
+                phases,
+                offset,
+            } => {
+                let n = freqs_hz.len();
+                let phase = (0..n)
+                    .map(|k| match phases {
+                        MultisinePhases::Schroeder => -PI * ((k + 1) * k) as f64 / n as f64,
+                        MultisinePhases::Zero => 0.0,
+                        MultisinePhases::Random(seed) => 2.0 * PI * hash_uniform(*seed, k as u64),
+                    })
+                    .collect();
+                Kind::Multisine {
+                    w: freqs_hz.iter().map(|f| 2.0 * PI * f).collect(),
+                    phase,
+                    amplitude: *amplitude,
+                    offset: *offset,
+                }
+            }
+            SignalSpec::Prbs {
+                seed,
+                amplitude,
+                bit_time,
+                order,
+                offset,
+            } => Kind::Prbs {
+                lfsr: Lfsr::new(*order, *seed),
+                index: 0,
+                bit: false,
+                amplitude: *amplitude,
+                bit_time: *bit_time,
+                offset: *offset,
+            },
+            SignalSpec::Noise {
+                seed,
+                std,
+                hold,
+                offset,
+            } => Kind::Noise {
+                seed: *seed,
+                std: *std,
+                hold: *hold,
+                offset: *offset,
+            },
+            SignalSpec::Table { path, periodic } => {
+                Kind::Table(Table::from_csv(&resolve(base_dir, path), 1, *periodic)?)
+            }
+            SignalSpec::Sum(v) => Kind::Sum(
+                v.iter()
+                    .map(|s| s.build(base_dir))
+                    .collect::<Result<_, _>>()?,
+            ),
+        };
+        Ok(Signal { kind })
+    }
+}
+
+impl Validate for SignalSpec {
+    fn validate(&self) -> Result<(), FieldError> {
+        match self {
+            SignalSpec::Constant { value } => finite("value", *value, "value"),
+            SignalSpec::Step {
+                time,
+                amplitude,
+                offset,
+            } => {
+                finite("time", *time, "time in s")?;
+                finite("amplitude", *amplitude, "amplitude")?;
+                finite("offset", *offset, "offset")
+            }
+            SignalSpec::Ramp {
+                slope,
+                start,
+                end,
+                offset,
+            } => {
+                finite("slope", *slope, "slope per s")?;
+                finite("start", *start, "time in s")?;
+                if let Some(e) = end {
+                    finite("end", *e, "time in s")?;
+                    if *e < *start {
+                        return Err(FieldError::new(
+                            "end",
+                            format!("must not be before `start` ({start} s), got {e}"),
+                        ));
+                    }
+                }
+                finite("offset", *offset, "offset")
+            }
+            SignalSpec::Sine {
+                amplitude,
+                freq_hz,
+                phase_deg,
+                offset,
+            } => {
+                finite("amplitude", *amplitude, "amplitude")?;
+                non_negative("freq_hz", *freq_hz, "frequency in Hz")?;
+                finite("phase_deg", *phase_deg, "phase in degrees")?;
+                finite("offset", *offset, "offset")
+            }
+            SignalSpec::Square {
+                amplitude,
+                freq_hz,
+                duty,
+                offset,
+            } => {
+                finite("amplitude", *amplitude, "amplitude")?;
+                positive("freq_hz", *freq_hz, "frequency in Hz")?;
+                if !(duty.is_finite() && *duty > 0.0 && *duty < 1.0) {
+                    return Err(FieldError::new(
+                        "duty",
+                        format!("must be a duty fraction strictly between 0 and 1, got {duty}"),
+                    ));
+                }
+                finite("offset", *offset, "offset")
+            }
+            SignalSpec::Chirp {
+                f0,
+                f1,
+                duration,
+                amplitude,
+                offset,
+                log,
+                ..
+            } => {
+                if *log {
+                    positive("f0", *f0, "start frequency in Hz (logarithmic sweep)")?;
+                    positive("f1", *f1, "end frequency in Hz (logarithmic sweep)")?;
+                } else {
+                    non_negative("f0", *f0, "start frequency in Hz")?;
+                    non_negative("f1", *f1, "end frequency in Hz")?;
+                }
+                positive("duration", *duration, "duration in s")?;
+                finite("amplitude", *amplitude, "amplitude")?;
+                finite("offset", *offset, "offset")
+            }
+            SignalSpec::Multisine {
+                freqs_hz,
+                amplitude,
+                offset,
+                ..
+            } => {
+                if freqs_hz.is_empty() {
+                    return Err(FieldError::new(
+                        "freqs_hz",
+                        "must list at least one frequency in Hz, got an empty list",
+                    ));
+                }
+                for (k, f) in freqs_hz.iter().enumerate() {
+                    non_negative(&format!("freqs_hz[{k}]"), *f, "frequency in Hz")?;
+                }
+                finite("amplitude", *amplitude, "amplitude")?;
+                finite("offset", *offset, "offset")
+            }
+            SignalSpec::Prbs {
+                amplitude,
+                bit_time,
+                order,
+                offset,
+                ..
+            } => {
+                finite("amplitude", *amplitude, "amplitude")?;
+                positive("bit_time", *bit_time, "bit time in s")?;
+                if !(2..=32).contains(order) {
+                    return Err(FieldError::new(
+                        "order",
+                        format!("must be a register length from 2 to 32, got {order}"),
+                    ));
+                }
+                finite("offset", *offset, "offset")
+            }
+            SignalSpec::Noise {
+                std, hold, offset, ..
+            } => {
+                non_negative("std", *std, "standard deviation")?;
+                positive("hold", *hold, "hold time in s")?;
+                finite("offset", *offset, "offset")
+            }
+            SignalSpec::Table { .. } => Ok(()),
+            SignalSpec::Sum(v) => {
+                for (k, s) in v.iter().enumerate() {
+                    s.validate().map_err(|e| e.within(&format!("[{k}]")))?;
+                }
+                Ok(())
+            }
+        }
+    }
+}

@@ -1,0 +1,125 @@
+//! The wire formats that travel over iceoryx2.
+//!
+//! Every data port carries one universal [`Frame`]: a header (cycle, time stamp, generation,
+//! flags) and a fixed array of `f64` signals whose names come from the port's schema in the
+//! graph. Recorder, CLI and foreign clients (iceoryx2 has C and Python bindings) can read any
+//! port without knowing Rust types. The control plane uses [`Tick`] (supervisor → nodes),
+//! [`Done`] (nodes → supervisor) and [`CycleReport`] (supervisor → recorder).
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Most signals one port can carry.
+pub const MAX_SIGNALS: usize = 32;
+/// Most nodes one graph can hold.
+pub const MAX_NODES: usize = 32;
+
+/// One sample of one port for one cycle.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct Frame {
+    /// Cycle number k this frame belongs to.
+    pub cycle: u64,
+    /// CLOCK_MONOTONIC time at which the frame was published, ns.
+    pub stamp_ns: u64,
+    /// Generation of the producing process (1 for the first).
+    pub generation: u32,
+    /// Bit flags, see [`Frame::FALLBACK`].
+    pub flags: u32,
+    /// Number of valid entries in `values`.
+    pub len: u32,
+    /// Padding, always zero.
+    pub reserved: u32,
+    /// Signal values in the order of the port's schema (SI units).
+    pub values: [f64; MAX_SIGNALS],
+}
+
+impl Frame {
+    /// Flag: a driver applied the fallback on at least one input in this cycle.
+    pub const FALLBACK: u32 = 1;
+
+    /// An empty frame with `len` zero-valued signals.
+    pub fn zeroed(len: usize) -> Self {
+        Frame {
+            cycle: 0,
+            stamp_ns: 0,
+            generation: 0,
+            flags: 0,
+            len: len as u32,
+            reserved: 0,
+            values: [0.0; MAX_SIGNALS],
+        }
+    }
+}
+
+/// Start of a cycle, published by the supervisor to every node.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct Tick {
+    /// Cycle number k.
+    pub cycle: u64,
+    /// Model time of the cycle start, k·T, ns.
+    pub t_ns: u64,
+    /// Absolute CLOCK_MONOTONIC deadline of the actuate step, ns; 0 = none (lockstep).
+    pub deadline_ns: u64,
+    /// Cycle period T, ns.
+    pub period_ns: u64,
+    /// What to do: [`Tick::RUN`] or [`Tick::STOP`].
+    pub command: u32,
+    /// Padding, always zero.
+    pub reserved: u32,
+    /// Active generation of each node, by node index.
+    pub generations: [u32; MAX_NODES],
+}
+
+impl Tick {
+    /// Run cycle `cycle`.
+    pub const RUN: u32 = 0;
+    /// Put outputs into the safe state and exit.
+    pub const STOP: u32 = 1;
+}
+
+/// A node's report to the supervisor.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct Done {
+    /// Index of the node in the graph.
+    pub node: u32,
+    /// Generation of the reporting process.
+    pub generation: u32,
+    /// Cycle that was finished (or `u64::MAX` with [`Done::READY`]).
+    pub cycle: u64,
+    /// CLOCK_MONOTONIC time just before the node published its last output (drivers: when
+    /// the commands were applied), ns.
+    pub stamp_ns: u64,
+    /// Bit mask of the input ports that fell back at the deadline (drivers).
+    pub fallback_mask: u64,
+    /// Bit flags, see [`Done::READY`].
+    pub flags: u32,
+    /// Padding, always zero.
+    pub reserved: u32,
+}
+
+impl Done {
+    /// The node has attached all its ports and waits for ticks.
+    pub const READY: u32 = 1;
+    /// The node failed; it exits after this report.
+    pub const FAILED: u32 = 2;
+}
+
+/// The supervisor's verdict on a closed cycle, for the recorder.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct CycleReport {
+    /// Cycle number k.
+    pub cycle: u64,
+    /// Model time k·T, ns.
+    pub t_ns: u64,
+    /// Bit mask of nodes (by index) that missed the deadline in this cycle.
+    pub miss_mask: u64,
+    /// 1 when a driver applied a fallback in this cycle.
+    pub fallback: u32,
+    /// Padding, always zero.
+    pub reserved: u32,
+    /// Active generation of each node, by node index.
+    pub generations: [u32; MAX_NODES],
+}

@@ -1,0 +1,161 @@
+//! Graph files: parsing, checking and resolving into the wiring every process uses.
+//!
+//! [`Graph::load`] is what `hil check` runs and what every process of a run repeats at
+//! start-up: the RON file is parsed (unknown keys, unknown node kinds, syntax), then checked
+//! (ports, signal names, loops without a delay, deadline, referenced parameter files), and
+//! every error names `file:line:column` and what would be valid.
+
+mod check;
+mod ports;
+mod spec;
+
+pub use ports::{
+    LOAD_MODEL_IN, LOAD_MODEL_OUT, PortDecl, RIG_APPLIED, RIG_SENSORS, STIMULUS_OUT,
+};
+pub use spec::{
+    Connection, Fallback, GraphSpec, Mode, NodeKind, Overrun, OverrunPolicy, RealtimeSetup,
+    Record,
+};
+
+use hil_models::params::ParamError;
+use std::path::{Path, PathBuf};
+
+/// Where an input port gets its frames from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Source {
+    /// Index of the producing node.
+    pub node: usize,
+    /// Name of the producing port.
+    pub port: String,
+    /// 0: frame of this cycle; 1: frame of the previous cycle.
+    pub delay: u32,
+    /// For each signal of the input, its index in the producer's frame.
+    pub map: Vec<usize>,
+}
+
+/// A resolved input port.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Input {
+    /// Port name (for the recorder: `node.port` of the recorded port).
+    pub name: String,
+    /// Signal names the node reads, in order.
+    pub signals: Vec<String>,
+    /// Producer, or `None` when unconnected (reads zeros).
+    pub source: Option<Source>,
+}
+
+/// A resolved output port.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Output {
+    /// Port name.
+    pub name: String,
+    /// Signal names, in frame order.
+    pub signals: Vec<String>,
+    /// Published at the cycle start (drivers) rather than after the inputs.
+    pub sampled: bool,
+    /// Nodes that consume this port (they are woken on publish).
+    pub consumers: Vec<usize>,
+}
+
+/// One process of the graph, resolved.
+#[derive(Debug, Clone)]
+pub struct NodeInfo {
+    /// Name in the graph.
+    pub name: String,
+    /// Index in [`Graph::nodes`] (alphabetical order of names).
+    pub index: usize,
+    /// Kind and parameters.
+    pub kind: NodeKind,
+    /// Input ports.
+    pub inputs: Vec<Input>,
+    /// Output ports.
+    pub outputs: Vec<Output>,
+}
+
+/// A checked graph.
+#[derive(Debug, Clone)]
+pub struct Graph {
+    /// The graph file.
+    pub file: PathBuf,
+    /// Its folder: relative paths in the file resolve against it.
+    pub dir: PathBuf,
+    /// The file as written (after command-line overrides).
+    pub spec: GraphSpec,
+    /// The processes.
+    pub nodes: Vec<NodeInfo>,
+}
+
+impl Graph {
+    /// Parses and checks a graph file.
+    pub fn load(path: &Path) -> Result<Graph, ParamError> {
+        let src = hil_models::params::read_source(path)?;
+        let spec: GraphSpec = hil_models::params::parse_ron(&src, path)?;
+        check::resolve(path, &src, spec)
+    }
+
+    /// Cycle period T, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.spec.rate_hz).round() as u64
+    }
+
+    /// Cycle period T, s.
+    pub fn period(&self) -> f64 {
+        self.period_ns() as f64 * 1e-9
+    }
+
+    /// Deadline D after the cycle start, ns.
+    pub fn deadline_ns(&self) -> u64 {
+        match self.spec.deadline {
+            Some(d) => (d * 1e9).round() as u64,
+            None => self.period_ns(),
+        }
+    }
+
+    /// Run length in cycles (`None`: until stopped).
+    pub fn cycles(&self) -> Option<u64> {
+        self.spec.cycles.or_else(|| {
+            self.spec
+                .duration
+                .map(|d| (d * self.spec.rate_hz).round() as u64)
+        })
+    }
+
+    /// The node called `name`.
+    pub fn node(&self, name: &str) -> Option<&NodeInfo> {
+        self.nodes.iter().find(|n| n.name == name)
+    }
+
+    /// Resolves a path written in the graph file.
+    pub fn path(&self, rel: &str) -> PathBuf {
+        hil_models::params::resolve(&self.dir, Path::new(rel))
+    }
+
+    /// Applies command-line overrides and checks the result again.
+    pub fn with_overrides(mut self, o: &Overrides) -> Result<Graph, ParamError> {
+        if let Some(m) = o.mode {
+            self.spec.mode = m;
+        }
+        if let Some(r) = o.rate_hz {
+            self.spec.rate_hz = r;
+        }
+        if o.cycles.is_some() || o.duration.is_some() {
+            self.spec.cycles = o.cycles;
+            self.spec.duration = o.duration;
+        }
+        let src = hil_models::params::read_source(&self.file)?;
+        check::resolve(&self.file, &src, self.spec)
+    }
+}
+
+/// Command-line overrides of a graph's settings (`hil run` options).
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// `--mode`.
+    pub mode: Option<Mode>,
+    /// `--rate-hz`.
+    pub rate_hz: Option<f64>,
+    /// `--cycles`.
+    pub cycles: Option<u64>,
+    /// `--duration`, s.
+    pub duration: Option<f64>,
+}

@@ -1,0 +1,128 @@
+//! Child processes of a run: how the supervisor starts them, what they inherit, and how
+//! they are stopped. Every child dies with its supervisor (PR_SET_PDEATHSIG), so no run
+//! leaves orphans even when the supervisor is killed.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+/// Environment variables through which a child learns its place in the run.
+pub mod env {
+    /// Instance name.
+    pub const INSTANCE: &str = "HIL_INSTANCE";
+    /// Absolute path of the graph file.
+    pub const GRAPH: &str = "HIL_GRAPH";
+    /// The node's name in the graph.
+    pub const NODE: &str = "HIL_NODE";
+    /// The process's generation.
+    pub const GENERATION: &str = "HIL_GENERATION";
+    /// Overrides: `realtime` or `lockstep`.
+    pub const MODE: &str = "HIL_MODE";
+    /// Override of the rate, Hz.
+    pub const RATE_HZ: &str = "HIL_RATE_HZ";
+    /// Override of the trace path (recorder).
+    pub const TRACE: &str = "HIL_TRACE";
+    /// PID of the supervisor.
+    pub const SUPERVISOR_PID: &str = "HIL_SUPERVISOR_PID";
+}
+
+/// Finds the executable of an `Exec` node: a path (with `/`) relative to the graph folder,
+/// else a name next to the running binary, in its `examples/` folder, then on PATH.
+pub fn find_program(program: &str, graph_dir: &Path) -> Option<PathBuf> {
+    if program.contains('/') {
+        let p = hil_models::params::resolve(graph_dir, Path::new(program));
+        return p.is_file().then_some(p);
+    }
+    let mut dirs = Vec::new();
+    if let Ok(exe) = std::env::current_exe()
+        && let Some(d) = exe.parent()
+    {
+        dirs.push(d.to_path_buf());
+        dirs.push(d.join("examples"));
+        // Test binaries live in target/<profile>/deps.
+        if let Some(up) = d.parent() {
+            dirs.push(up.join("examples"));
+        }
+    }
+    if let Some(path) = std::env::var_os("PATH") {
+        dirs.extend(std::env::split_paths(&path));
+    }
+    dirs.into_iter().map(|d| d.join(program)).find(|p| p.is_file())
+}
+
+/// Makes the calling process receive SIGTERM when its parent dies; returns false when the
+/// parent is already gone.
+pub fn die_with_parent(expected_parent: Option<u32>) -> bool {
+    // SAFETY: prctl with PR_SET_PDEATHSIG and a signal number has no memory effects.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) };
+    match expected_parent {
+        // SAFETY: getppid has no preconditions.
+        Some(pid) => (unsafe { libc::getppid() }) as u32 == pid,
+        None => true,
+    }
+}
+
+/// Whether the supervisor with `pid` is still our parent.
+pub fn parent_alive(pid: u32) -> bool {
+    // SAFETY: getppid has no preconditions.
+    unsafe { libc::getppid() as u32 == pid }
+}
+
+/// A started child with its node name.
+pub struct ChildProc {
+    /// Node name.
+    pub name: String,
+    /// The process.
+    pub child: Child,
+    /// Exit status once reaped.
+    pub status: Option<std::process::ExitStatus>,
+}
+
+impl ChildProc {
+    /// Starts `cmd` as the process of node `name`.
+    pub fn spawn(name: &str, mut cmd: Command) -> std::io::Result<ChildProc> {
+        use std::os::unix::process::CommandExt;
+        // SAFETY: the pre-exec hook only calls async-signal-safe prctl.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        Ok(ChildProc {
+            name: name.to_string(),
+            child: cmd.spawn()?,
+            status: None,
+        })
+    }
+
+    /// Reaps the child if it has exited; returns its status then.
+    pub fn poll(&mut self) -> Option<std::process::ExitStatus> {
+        if self.status.is_none() {
+            self.status = self.child.try_wait().ok().flatten();
+        }
+        self.status
+    }
+
+    /// Sends a signal (no effect once reaped).
+    pub fn signal(&mut self, sig: i32) {
+        if self.poll().is_none() {
+            // SAFETY: kill with a PID we own and have not reaped.
+            unsafe { libc::kill(self.child.id() as i32, sig) };
+        }
+    }
+}
+
+/// Waits up to `grace` for every child to exit, then kills the rest; reaps all.
+pub fn stop_all(children: &mut [ChildProc], grace: Duration) {
+    let until = Instant::now() + grace;
+    while Instant::now() < until && children.iter_mut().any(|c| c.poll().is_none()) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for c in children.iter_mut() {
+        if c.poll().is_none() {
+            c.signal(libc::SIGKILL);
+            c.status = c.child.wait().ok();
+        }
+    }
+}

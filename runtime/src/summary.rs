@@ -1,0 +1,82 @@
+//! The result of a run: cycles, misses per node, latency figures. Printed at the end of
+//! `hil run` and written as JSON with `--summary-json`.
+
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Latency figures of a run, µs.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Latency {
+    /// Median, µs.
+    pub p50_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// Maximum, µs.
+    pub max_us: f64,
+    /// Number of samples.
+    pub samples: u64,
+}
+
+impl Latency {
+    /// Figures of a histogram of nanoseconds.
+    pub fn of(h: &hdrhistogram::Histogram<u64>) -> Latency {
+        if h.is_empty() {
+            return Latency::default();
+        }
+        Latency {
+            p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
+            p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
+            max_us: h.max() as f64 / 1e3,
+            samples: h.len(),
+        }
+    }
+}
+
+/// Summary of a run.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Summary {
+    /// Instance name.
+    pub instance: String,
+    /// `realtime` or `lockstep`.
+    pub mode: String,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles flagged as missed (any node late), grace period included.
+    pub missed_cycles: u64,
+    /// Of those, in the start-up grace period.
+    pub grace_misses: u64,
+    /// Cycles in which a driver applied the fallback.
+    pub fallback_cycles: u64,
+    /// Deadline misses per node.
+    pub misses: BTreeMap<String, u64>,
+    /// Wall time of the cycle loop, s.
+    pub wall_s: f64,
+    /// Achieved cycle rate, Hz.
+    pub rate_hz: f64,
+    /// Tick-to-actuate latency of the drivers (realtime: from the scheduled cycle start).
+    pub latency: Latency,
+    /// How the run ended: `completed`, `signal`, or the failure.
+    pub ended: String,
+}
+
+impl std::fmt::Display for Summary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "summary: {} cycles in {:.3} s ({:.0} cycles/s, {}), ended: {}",
+            self.cycles, self.wall_s, self.rate_hz, self.mode, self.ended
+        )?;
+        writeln!(
+            f,
+            "  missed cycles: {} ({} in start-up grace), fallback cycles: {}",
+            self.missed_cycles, self.grace_misses, self.fallback_cycles
+        )?;
+        let per: Vec<String> = self.misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
+        writeln!(f, "  misses per node: {}", per.join(", "))?;
+        write!(
+            f,
+            "  tick-to-actuate latency: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs ({} samples)",
+            self.latency.p50_us, self.latency.p99_us, self.latency.max_us, self.latency.samples
+        )
+    }
+}

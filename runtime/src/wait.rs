@@ -1,0 +1,68 @@
+//! Wait strategies: how a process waits for the next tick or for its inputs.
+//!
+//! - `Block`: sleep on an iceoryx2 event until another process notifies (6–30 µs wake-up
+//!   on a 2-core VM, no CPU burnt);
+//! - `Spin`: poll the subscribers in a tight loop (~0.3 µs per hop, one core burnt);
+//! - `Hybrid`: spin for a while, then block.
+
+use crate::bus::Waker;
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+/// How a process waits; chosen per graph.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub enum WaitStrategy {
+    /// Sleep on an event until notified.
+    #[default]
+    Block,
+    /// Poll without sleeping.
+    Spin,
+    /// Poll for `spin` seconds, then sleep on the event.
+    Hybrid {
+        /// How long to poll before blocking, s.
+        spin: f64,
+    },
+}
+
+/// Longest single block, so that stop requests and watchdogs are seen promptly.
+const BLOCK_SLICE: Duration = Duration::from_millis(20);
+
+impl WaitStrategy {
+    /// Waits until `ready()` is true or the CLOCK_MONOTONIC time `until_ns` passes
+    /// (`None`: no limit). Returns whether `ready()` became true. `ready` is polled after
+    /// every wake-up; the waker is drained so that old events do not cause busy loops.
+    pub fn wait(
+        &self,
+        waker: &Waker,
+        until_ns: Option<u64>,
+        mut ready: impl FnMut() -> bool,
+    ) -> bool {
+        let start = crate::clock::now_ns();
+        let spin_ns = match *self {
+            WaitStrategy::Block => 0,
+            WaitStrategy::Spin => u64::MAX,
+            WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
+        };
+        loop {
+            if ready() {
+                return true;
+            }
+            let now = crate::clock::now_ns();
+            if let Some(u) = until_ns
+                && now >= u
+            {
+                return false;
+            }
+            if now.saturating_sub(start) < spin_ns {
+                std::hint::spin_loop();
+                continue;
+            }
+            let mut slice = BLOCK_SLICE;
+            if let Some(u) = until_ns {
+                slice = slice.min(Duration::from_nanos(u - now));
+            }
+            waker.wait(slice);
+        }
+    }
+}
