@@ -8,7 +8,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "hil", version, about = "Hardware-in-the-loop runtime for mechanical load emulation")]
+#[command(
+    name = "hil",
+    version,
+    about = "Hardware-in-the-loop runtime for mechanical load emulation"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -25,6 +29,12 @@ enum Cmd {
     },
     /// Benchmark a graph: lockstep cycles per second and realtime tick-to-actuate latency.
     Bench(BenchArgs),
+    /// Compare a real (reference) and an emulated trace: RMS/max error, correlation, delay.
+    Compare(hil_tools::compare::CompareArgs),
+    /// The impedance an emulated load presents to the actuator, from a multisine trace.
+    Impedance(hil_tools::impedance::ImpedanceArgs),
+    /// Plot signals of a trace to PNG or SVG.
+    Plot(hil_tools::plot::PlotArgs),
     /// Run one built-in node (started by `hil run`, not by hand).
     #[command(hide = true)]
     Node {
@@ -95,14 +105,23 @@ fn main() -> ExitCode {
     match cli.command {
         Cmd::Check { graph } => match load(&graph, &Overrides::default()) {
             Ok(g) => {
-                println!("{}: ok ({} nodes, {} Hz, {:?})", graph.display(), g.nodes.len(), g.spec.rate_hz, g.spec.mode);
+                println!(
+                    "{}: ok ({} nodes, {} Hz, {:?})",
+                    graph.display(),
+                    g.nodes.len(),
+                    g.spec.rate_hz,
+                    g.spec.mode
+                );
                 ExitCode::SUCCESS
             }
             Err(code) => code,
         },
         Cmd::Run(a) => {
             if !hil_runtime::bus::valid_instance(&a.instance) {
-                eprintln!("error: --instance {:?} is invalid: use 1 to 32 of A-Z a-z 0-9 _ -", a.instance);
+                eprintln!(
+                    "error: --instance {:?} is invalid: use 1 to 32 of A-Z a-z 0-9 _ -",
+                    a.instance
+                );
                 return ExitCode::from(2);
             }
             if let Some(d) = a.duration
@@ -112,7 +131,13 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
             let o = Overrides {
-                mode: a.mode.as_deref().map(|m| if m == "lockstep" { Mode::Lockstep } else { Mode::Realtime }),
+                mode: a.mode.as_deref().map(|m| {
+                    if m == "lockstep" {
+                        Mode::Lockstep
+                    } else {
+                        Mode::Realtime
+                    }
+                }),
                 rate_hz: a.rate_hz,
                 cycles: a.cycles,
                 duration: a.duration,
@@ -121,7 +146,12 @@ fn main() -> ExitCode {
                 Ok(g) => g,
                 Err(code) => return code,
             };
-            let opts = RunOptions { instance: a.instance, trace: a.trace, status: true, node_program: None };
+            let opts = RunOptions {
+                instance: a.instance,
+                trace: a.trace,
+                status: true,
+                node_program: None,
+            };
             let (summary, code) = match run(&graph, &opts) {
                 Ok(s) => (Some(s), ExitCode::SUCCESS),
                 Err(f) => {
@@ -142,6 +172,9 @@ fn main() -> ExitCode {
             code
         }
         Cmd::Bench(a) => bench(&a),
+        Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
+        Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
+        Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
         Cmd::Node { name, .. } => run_node(&name),
     }
 }
@@ -150,13 +183,21 @@ fn main() -> ExitCode {
 fn run_node(name: &str) -> ExitCode {
     let result = stop_flag().and_then(|stop| {
         let env = NodeEnv::from_env()?;
-        anyhow::ensure!(env.name == name, "node name {name} does not match HIL_NODE {}", env.name);
+        anyhow::ensure!(
+            env.name == name,
+            "node name {name} does not match HIL_NODE {}",
+            env.name
+        );
         match &env.info().kind {
             NodeKind::SimRig { .. } => run_with(&env, stop, hil_drivers::sim_rig::SimRig::new),
             NodeKind::Stimulus { .. } => run_with(&env, stop, hil_nodes::stimulus::Stimulus::new),
-            NodeKind::LoadModel { .. } => run_with(&env, stop, hil_nodes::load_model::LoadModel::new),
+            NodeKind::LoadModel { .. } => {
+                run_with(&env, stop, hil_nodes::load_model::LoadModel::new)
+            }
             NodeKind::Recorder { .. } => hil_nodes::recorder::run(&env, stop),
-            NodeKind::Exec { .. } => anyhow::bail!("node `{name}` is an Exec node: it runs its own program"),
+            NodeKind::Exec { .. } => {
+                anyhow::bail!("node `{name}` is an Exec node: it runs its own program")
+            }
         }
     });
     match result {
@@ -189,6 +230,17 @@ fn bench(a: &BenchArgs) -> ExitCode {
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(1)
+        }
+    }
+}
+
+/// Exit code of an offline tool: 2 for bad input, 1 for a failure.
+fn tool(result: Result<(), hil_tools::ToolError>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit_code() as u8)
         }
     }
 }

@@ -28,7 +28,10 @@ impl SimRig {
         };
         let path = setup.path(params);
         let p = RigParams::load(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let dir = path.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
+        let dir = path
+            .parent()
+            .unwrap_or(std::path::Path::new("."))
+            .to_path_buf();
         let rig = Rig::new(&p, &dir).map_err(|e| anyhow::anyhow!("{e}"))?;
         let a1 = &p.actuator_amp;
         let (gain2, u2_max) = match &p.load_motor_amp {

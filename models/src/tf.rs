@@ -92,7 +92,7 @@ pub fn poly_roots(p: &[f64]) -> Vec<Complex> {
     let q: Vec<f64> = p
         .iter()
         .enumerate()
-        .map(|(k, c)| c * sigma.powi((n - k) as i32) / p[0])
+        .map(|(k, c)| c / (p[0] * sigma.powi(k as i32)))
         .collect();
     let mut m = DMatrix::<f64>::zeros(n, n);
     for k in 0..n {

@@ -81,10 +81,16 @@ fn negative_inertia_names_file_line_column_and_field() {
 fn zero_resistance_and_nan_fail() {
     let e = err_of::<MotorParams>(&MOTOR.replace("r: 3.97", "r: 0.0"));
     assert_eq!((e.line, e.column), (2, 5), "{e}");
-    assert!(e.message.contains("`r`") && e.message.contains("positive resistance"), "{e}");
+    assert!(
+        e.message.contains("`r`") && e.message.contains("positive resistance"),
+        "{e}"
+    );
     let e = err_of::<MotorParams>(&MOTOR.replace("b: 2.3e-6", "b: NaN"));
     assert_eq!((e.line, e.column), (7, 5), "{e}");
-    assert!(e.message.contains("`b`") && e.message.contains("NaN"), "{e}");
+    assert!(
+        e.message.contains("`b`") && e.message.contains("NaN"),
+        "{e}"
+    );
     let e = err_of::<MotorParams>(&MOTOR.replace("kt: 0.0373", "kt: inf"));
     assert!(e.message.contains("`kt`"), "{e}");
 }
@@ -93,7 +99,10 @@ fn zero_resistance_and_nan_fail() {
 fn unknown_key_and_missing_field_fail_with_position() {
     let e = err_of::<MotorParams>(&MOTOR.replace("    b: 2.3e-6,", "    bb: 2.3e-6,"));
     assert_eq!(e.line, 7, "{e}");
-    assert!(e.message.contains("unknown field `bb`") && e.message.contains("`b`"), "{e}");
+    assert!(
+        e.message.contains("unknown field `bb`") && e.message.contains("`b`"),
+        "{e}"
+    );
     let e = err_of::<MotorParams>(&MOTOR.replace("    kt: 0.0373,\n", ""));
     assert!(e.message.contains("missing field `kt`"), "{e}");
     assert!(e.line >= 1 && e.column >= 1);
@@ -125,7 +134,11 @@ fn rig_file_inline_errors_are_positioned_in_the_rig_file() {
     let path = d.join("inline_test.ron");
     let e = RigParams::parse(src, &path).unwrap_err();
     assert_eq!((e.line, e.column), (6, 9), "{e}");
-    assert!(e.message.contains("field `load.j` must be a positive inertia"), "{e}");
+    assert!(
+        e.message
+            .contains("field `load.j` must be a positive inertia"),
+        "{e}"
+    );
     // unknown key inside an inline part: position of the key in the rig file
     let bad = src.replace("j: -2e-6", "jj: 2e-6");
     let e = RigParams::parse(&bad, &path).unwrap_err();
@@ -158,7 +171,8 @@ fn load_and_signal_specs_validate() {
     assert!(e.message.contains("field `b2`"), "{e}");
     let e = err_of::<LoadSpec>("Sum([Inertia(j: 1e-6, b: 0.0), Inertia(j: 0.0, b: 0.0)])");
     assert!(e.message.contains("field `[1].j`"), "{e}");
-    let e = err_of::<SignalSpec>("Chirp(f0: 0.0, f1: 100.0, duration: 1.0, amplitude: 1.0, log: true)");
+    let e =
+        err_of::<SignalSpec>("Chirp(f0: 0.0, f1: 100.0, duration: 1.0, amplitude: 1.0, log: true)");
     assert!(e.message.contains("field `f0`"), "{e}");
     let ok: SignalSpec = parse_validated(
         "Sum([Sine(amplitude: 1.0, freq_hz: 2.0), Prbs(seed: 3, amplitude: 0.5, bit_time: 0.01)])",

@@ -30,12 +30,18 @@ fn rig_params(coupling: CouplingParams, load: LoadSpec) -> RigParams {
 
 #[test]
 fn current_drive_step_response_matches_first_order_solution() {
-    let load = LoadSpec::Inertia { j: 2.0e-6, b: 1.0e-6 };
+    let load = LoadSpec::Inertia {
+        j: 2.0e-6,
+        b: 1.0e-6,
+    };
     let p = rig_params(CouplingParams::Rigid, load);
     let mut rig = Rig::new(&p, Path::new(".")).unwrap();
     let i = 0.01; // A, commanded through the PA228 at 1 A/V
     // Current loop already settled at i (the step is in the torque, not in the current loop).
-    rig.set_state(RigState { i1: i, ..Default::default() });
+    rig.set_state(RigState {
+        i1: i,
+        ..Default::default()
+    });
     let (kt, j, b) = (p.actuator.kt, p.actuator.j + 2.0e-6, p.actuator.b + 1.0e-6);
     let dt = 1e-3;
     let mut worst = 0.0f64;
@@ -58,7 +64,10 @@ fn fan_steady_state_matches_quadratic_root() {
     let p = rig_params(CouplingParams::Rigid, load);
     let mut rig = Rig::new(&p, Path::new(".")).unwrap();
     let i = 0.5;
-    rig.set_state(RigState { i1: i, ..Default::default() });
+    rig.set_state(RigState {
+        i1: i,
+        ..Default::default()
+    });
     for _ in 0..1000 {
         rig.step(&RigInput { u1: i, u2: 0.0 }, 1e-3);
     }
@@ -67,7 +76,10 @@ fn fan_steady_state_matches_quadratic_root() {
     let exact = (-b1t + (b1t * b1t + 4.0 * b2 * t).sqrt()) / (2.0 * b2);
     let w = rig.sense().omega1;
     // Tolerance: 0.1 % relative.
-    assert!(((w - exact) / exact).abs() < 1e-3, "ω = {w}, expected {exact}");
+    assert!(
+        ((w - exact) / exact).abs() < 1e-3,
+        "ω = {w}, expected {exact}"
+    );
 }
 
 #[test]
@@ -88,11 +100,23 @@ fn fan_rig_file_steady_state_with_coulomb_and_steel_shaft() {
     let exact = (-b1t + (b1t * b1t + 4.0 * b2 * t).sqrt()) / (2.0 * b2);
     let s = rig.sense();
     // Tolerance: 0.1 % relative on both sides of the shaft.
-    assert!(((s.omega1 - exact) / exact).abs() < 1e-3, "ω1 = {}, expected {exact}", s.omega1);
-    assert!(((s.omega2 - exact) / exact).abs() < 1e-3, "ω2 = {}", s.omega2);
+    assert!(
+        ((s.omega1 - exact) / exact).abs() < 1e-3,
+        "ω1 = {}, expected {exact}",
+        s.omega1
+    );
+    assert!(
+        ((s.omega2 - exact) / exact).abs() < 1e-3,
+        "ω2 = {}",
+        s.omega2
+    );
     // In steady state the shaft carries the fan torque.
     let tf = b1 * exact + b2 * exact * exact;
-    assert!(((s.shaft_torque - tf) / tf).abs() < 1e-3, "shaft {}", s.shaft_torque);
+    assert!(
+        ((s.shaft_torque - tf) / tf).abs() < 1e-3,
+        "shaft {}",
+        s.shaft_torque
+    );
 }
 
 fn energy_run(coupling: CouplingParams) -> f64 {
@@ -119,7 +143,12 @@ fn energy_run(coupling: CouplingParams) -> f64 {
 #[test]
 fn undamped_steel_shaft_conserves_energy_over_10_s() {
     // The paper's 8 mm steel shaft (Ks ≈ 425 N·m/rad, torsional mode ≈ 3 kHz), 1 kHz cycle.
-    let c = CouplingParams::Shaft { g: 79.3e9, d: 8e-3, length: 0.075, damping: 0.0 };
+    let c = CouplingParams::Shaft {
+        g: 79.3e9,
+        d: 8e-3,
+        length: 0.075,
+        damping: 0.0,
+    };
     let worst = energy_run(c);
     // Tolerance: 0.1 % of the initial energy over 10 s (RK4 at h·ω = 0.04: ~3e-4 expected).
     eprintln!("steel shaft energy drift over 10 s: {worst:e}");
@@ -128,7 +157,10 @@ fn undamped_steel_shaft_conserves_energy_over_10_s() {
 
 #[test]
 fn undamped_soft_spring_conserves_energy_over_10_s() {
-    let worst = energy_run(CouplingParams::Flexible { ks: 5.0, damping: 0.0 });
+    let worst = energy_run(CouplingParams::Flexible {
+        ks: 5.0,
+        damping: 0.0,
+    });
     // Tolerance: 0.1 % of the initial energy over 10 s.
     assert!(worst < 1e-3, "energy drift {worst}");
 }
@@ -137,12 +169,20 @@ fn undamped_soft_spring_conserves_energy_over_10_s() {
 fn stiff_shaft_at_1khz_is_stable_and_matches_rigid_solution() {
     let d = params_dir();
     let flex = RigParams::load(&d.join("rig_real_load.ron")).unwrap();
-    let rigid = RigParams { coupling: CouplingParams::Rigid, ..flex.clone() };
+    let rigid = RigParams {
+        coupling: CouplingParams::Rigid,
+        ..flex.clone()
+    };
     let mut a = Rig::new(&flex, &d).unwrap();
     let mut b = Rig::new(&rigid, &d).unwrap();
-    let mut sig = SignalSpec::Sine { amplitude: 0.2, freq_hz: 2.0, phase_deg: 0.0, offset: 0.0 }
-        .build(&d)
-        .unwrap();
+    let mut sig = SignalSpec::Sine {
+        amplitude: 0.2,
+        freq_hz: 2.0,
+        phase_deg: 0.0,
+        offset: 0.0,
+    }
+    .build(&d)
+    .unwrap();
     let (mut max_w, mut max_err, mut max_twist) = (0.0f64, 0.0f64, 0.0f64);
     for k in 0..2000 {
         let t = k as f64 * 1e-3;
@@ -150,13 +190,21 @@ fn stiff_shaft_at_1khz_is_stable_and_matches_rigid_solution() {
         a.step(&RigInput { u1: u, u2: 0.0 }, 1e-3);
         b.step(&RigInput { u1: u, u2: 0.0 }, 1e-3);
         let (sa, sb) = (a.sense(), b.sense());
-        assert!(sa.omega1.is_finite() && sa.theta2.is_finite(), "unstable at cycle {k}");
+        assert!(
+            sa.omega1.is_finite() && sa.theta2.is_finite(),
+            "unstable at cycle {k}"
+        );
         max_w = max_w.max(sb.omega1.abs());
-        max_err = max_err.max((sa.omega1 - sb.omega1).abs()).max((sa.omega2 - sb.omega1).abs());
+        max_err = max_err
+            .max((sa.omega1 - sb.omega1).abs())
+            .max((sa.omega2 - sb.omega1).abs());
         max_twist = max_twist.max((sa.theta1 - sa.theta2).abs());
     }
     // Tolerance: 0.5 % of the speed range at 2 Hz (low frequency), Coulomb friction included.
-    assert!(max_err < 5e-3 * max_w, "max |Δω| = {max_err}, range {max_w}");
+    assert!(
+        max_err < 5e-3 * max_w,
+        "max |Δω| = {max_err}, range {max_w}"
+    );
     // Stable: the twist stays at the level of the transmitted torque / Ks (< 1 mrad).
     assert!(max_twist < 1e-3, "twist {max_twist}");
 }
@@ -168,15 +216,32 @@ fn rig_is_deterministic_bit_for_bit() {
     p.noise.current_std = 0.01;
     let run = || {
         let mut rig = Rig::new(&p, &d).unwrap();
-        let mut sig = SignalSpec::Prbs { seed: 7, amplitude: 0.3, bit_time: 5e-3, order: 9, offset: 0.0 }
-            .build(&d)
-            .unwrap();
+        let mut sig = SignalSpec::Prbs {
+            seed: 7,
+            amplitude: 0.3,
+            bit_time: 5e-3,
+            order: 9,
+            offset: 0.0,
+        }
+        .build(&d)
+        .unwrap();
         let mut out = Vec::new();
         for k in 0..200 {
             let s = rig.sense();
-            out.push((s.omega1.to_bits(), s.i1.to_bits(), s.count2, s.edge_time1.to_bits()));
+            out.push((
+                s.omega1.to_bits(),
+                s.i1.to_bits(),
+                s.count2,
+                s.edge_time1.to_bits(),
+            ));
             let u = sig.value(k as f64 * 1e-3);
-            rig.step(&RigInput { u1: u, u2: -0.5 * u }, 1e-3);
+            rig.step(
+                &RigInput {
+                    u1: u,
+                    u2: -0.5 * u,
+                },
+                1e-3,
+            );
         }
         out
     };
@@ -191,7 +256,11 @@ fn compliance_limits_current_slew() {
     rig.step(&RigInput { u1: 5.0, u2: 0.0 }, 1e-5);
     let i = rig.sense().i1;
     let max_rate = p.actuator_amp.supply_v / p.actuator.l; // A/s at i = 0, ω = 0
-    assert!(i <= max_rate * 1e-5 * 1.0001 && i > 0.0, "i = {i}, bound {}", max_rate * 1e-5);
+    assert!(
+        i <= max_rate * 1e-5 * 1.0001 && i > 0.0,
+        "i = {i}, bound {}",
+        max_rate * 1e-5
+    );
     // Without compliance the 2 kHz loop would give 5·(1 − e^{−2π·2000·1e-5}) ≈ 0.59 A.
     assert!(i < 0.5);
 }

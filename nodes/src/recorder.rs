@@ -36,15 +36,20 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let file = std::fs::File::create(&path).with_context(|| format!("creating trace {}", path.display()))?;
+    let file = std::fs::File::create(&path)
+        .with_context(|| format!("creating trace {}", path.display()))?;
     let mut out = BufWriter::with_capacity(1 << 16, file);
 
     let bus = Bus::attach(&env.instance, &env.name)?;
     let mut ports = Vec::new();
     for i in &info.inputs {
-        let s = i.source.as_ref().expect("recorder inputs are always connected");
+        let s = i
+            .source
+            .as_ref()
+            .expect("recorder inputs are always connected");
         ports.push(Port {
-            sub: bus.subscriber::<Frame>(&format!("port/{}/{}", graph.nodes[s.node].name, s.port))?,
+            sub: bus
+                .subscriber::<Frame>(&format!("port/{}/{}", graph.nodes[s.node].name, s.port))?,
             queue: VecDeque::new(),
         });
     }
@@ -58,7 +63,11 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     let mut header = vec!["cycle".to_string(), "t".to_string()];
     let mut cells: Vec<(usize, usize)> = Vec::new(); // (port, signal index)
     for p in &graph.spec.record.ports {
-        let k = info.inputs.iter().position(|i| &i.name == p).expect("checked");
+        let k = info
+            .inputs
+            .iter()
+            .position(|i| &i.name == p)
+            .expect("checked");
         for (j, s) in info.inputs[k].signals.iter().enumerate() {
             header.push(format!("{p}.{s}"));
             cells.push((k, j));
@@ -66,20 +75,44 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     }
     for (alias, target) in &graph.spec.record.columns {
         let (port, signal) = target.rsplit_once('.').expect("checked");
-        let k = info.inputs.iter().position(|i| i.name == port).expect("checked");
-        let j = info.inputs[k].signals.iter().position(|s| s == signal).expect("checked");
+        let k = info
+            .inputs
+            .iter()
+            .position(|i| i.name == port)
+            .expect("checked");
+        let j = info.inputs[k]
+            .signals
+            .iter()
+            .position(|s| s == signal)
+            .expect("checked");
         header.push(alias.clone());
         cells.push((k, j));
     }
     header.push("flags.miss".into());
     header.push("flags.fallback".into());
-    let gen_nodes: Vec<usize> = graph.nodes.iter().filter(|n| !n.kind.is_recorder()).map(|n| n.index).collect();
+    let gen_nodes: Vec<usize> = graph
+        .nodes
+        .iter()
+        .filter(|n| !n.kind.is_recorder())
+        .map(|n| n.index)
+        .collect();
     for &g in &gen_nodes {
         header.push(format!("gen.{}", graph.nodes[g].name));
     }
     writeln!(out, "{}", header.join(","))?;
 
-    bus::send(&done, Done { node: info.index as u32, generation: env.generation, cycle: u64::MAX, stamp_ns: now_ns(), fallback_mask: 0, flags: Done::READY, reserved: 0 })?;
+    bus::send(
+        &done,
+        Done {
+            node: info.index as u32,
+            generation: env.generation,
+            cycle: u64::MAX,
+            stamp_ns: now_ns(),
+            fallback_mask: 0,
+            flags: Done::READY,
+            reserved: 0,
+        },
+    )?;
     bus::wake(&wake_sup);
 
     let lockstep = graph.spec.mode == Mode::Lockstep;
@@ -142,7 +175,18 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             writeln!(out, "{line}")?;
             rows += 1;
             if lockstep {
-                bus::send(&done, Done { node: info.index as u32, generation: env.generation, cycle: r.cycle, stamp_ns: now_ns(), fallback_mask: 0, flags: 0, reserved: 0 })?;
+                bus::send(
+                    &done,
+                    Done {
+                        node: info.index as u32,
+                        generation: env.generation,
+                        cycle: r.cycle,
+                        stamp_ns: now_ns(),
+                        fallback_mask: 0,
+                        flags: 0,
+                        reserved: 0,
+                    },
+                )?;
                 bus::wake(&wake_sup);
             }
         }

@@ -50,15 +50,23 @@ fn without_recorder(graph: &Graph) -> Graph {
 
 /// Runs `graph` (without its recorder) for `cycles` in lockstep, then in realtime at
 /// `rate_hz`, under `instance`.
-pub fn bench(graph: &Graph, cycles: u64, rate_hz: f64, instance: &str) -> anyhow::Result<BenchReport> {
+pub fn bench(
+    graph: &Graph,
+    cycles: u64,
+    rate_hz: f64,
+    instance: &str,
+) -> anyhow::Result<BenchReport> {
     let base = without_recorder(graph);
     let once = |mode: Mode, rate: Option<f64>| -> anyhow::Result<Summary> {
-        let g = base.clone().with_overrides(&Overrides {
-            mode: Some(mode),
-            rate_hz: rate,
-            cycles: Some(cycles),
-            duration: None,
-        }).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let g = base
+            .clone()
+            .with_overrides(&Overrides {
+                mode: Some(mode),
+                rate_hz: rate,
+                cycles: Some(cycles),
+                duration: None,
+            })
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         let opts = RunOptions {
             instance: instance.to_string(),
             trace: None,

@@ -120,7 +120,10 @@ impl Bus {
             .map_err(|e| anyhow!("cannot subscribe to {rel}: {e:?}"))
     }
 
-    fn event(&self, who: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+    fn event(
+        &self,
+        who: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
         self.node
             .service_builder(&self.service_name(&format!("wake/{who}"))?)
             .event()
@@ -166,7 +169,10 @@ pub fn send<T: Debug + ZeroCopySend + Copy + 'static>(p: &Pub<T>, value: T) -> R
 }
 
 /// Receives everything pending, calling `f` for each value in order.
-pub fn drain<T: Debug + ZeroCopySend + Copy + 'static>(s: &Sub<T>, mut f: impl FnMut(T)) -> Result<()> {
+pub fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
+    s: &Sub<T>,
+    mut f: impl FnMut(T),
+) -> Result<()> {
     while let Some(sample) = s.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
         f(*sample);
     }
@@ -211,7 +217,9 @@ pub fn leftovers(instance: &str) -> Vec<String> {
 }
 
 fn list_dir(dir: &Path, prefix: &str, recurse: bool, out: &mut Vec<String>) {
-    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in rd.flatten() {
         let path = e.path();
         if path.is_dir() {

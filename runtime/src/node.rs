@@ -181,17 +181,31 @@ pub struct NodeEnv {
 impl NodeEnv {
     /// Reads the environment and loads the graph.
     pub fn from_env() -> Result<NodeEnv> {
-        let var = |k: &str| std::env::var(k).map_err(|_| anyhow!("{k} is not set: this program is a node of a hil graph; start it with `hil run GRAPH`"));
+        let var = |k: &str| {
+            std::env::var(k).map_err(|_| anyhow!("{k} is not set: this program is a node of a hil graph; start it with `hil run GRAPH`"))
+        };
         let instance = var(env::INSTANCE)?;
         let graph_path = PathBuf::from(var(env::GRAPH)?);
         let name = var(env::NODE)?;
-        let generation = std::env::var(env::GENERATION).ok().and_then(|g| g.parse().ok()).unwrap_or(1);
+        let generation = std::env::var(env::GENERATION)
+            .ok()
+            .and_then(|g| g.parse().ok())
+            .unwrap_or(1);
         let mut o = Overrides::default();
         if let Ok(m) = std::env::var(env::MODE) {
-            o.mode = Some(if m == "lockstep" { Mode::Lockstep } else { Mode::Realtime });
+            o.mode = Some(if m == "lockstep" {
+                Mode::Lockstep
+            } else {
+                Mode::Realtime
+            });
         }
-        o.rate_hz = std::env::var(env::RATE_HZ).ok().and_then(|r| r.parse().ok());
-        let graph = Graph::load(&graph_path).map_err(|e| anyhow!("{e}"))?.with_overrides(&o).map_err(|e| anyhow!("{e}"))?;
+        o.rate_hz = std::env::var(env::RATE_HZ)
+            .ok()
+            .and_then(|r| r.parse().ok());
+        let graph = Graph::load(&graph_path)
+            .map_err(|e| anyhow!("{e}"))?
+            .with_overrides(&o)
+            .map_err(|e| anyhow!("{e}"))?;
         if graph.node(&name).is_none() {
             return Err(anyhow!("the graph has no node `{name}`"));
         }
@@ -200,7 +214,9 @@ impl NodeEnv {
             graph,
             name,
             generation,
-            supervisor: std::env::var(env::SUPERVISOR_PID).ok().and_then(|p| p.parse().ok()),
+            supervisor: std::env::var(env::SUPERVISOR_PID)
+                .ok()
+                .and_then(|p| p.parse().ok()),
             trace: std::env::var_os(env::TRACE).map(PathBuf::from),
         })
     }
@@ -253,7 +269,9 @@ impl InState {
         self.recent[slot] = Some(f);
     }
     fn frame_for(&self, cycle: u64) -> Option<&Frame> {
-        self.recent[(cycle % 4) as usize].as_ref().filter(|f| f.cycle == cycle)
+        self.recent[(cycle % 4) as usize]
+            .as_ref()
+            .filter(|f| f.cycle == cycle)
     }
     fn newest(&self) -> Option<u64> {
         self.recent.iter().flatten().map(|f| f.cycle).max()
@@ -261,17 +279,27 @@ impl InState {
 }
 
 /// The loop of one node process, with an explicit environment and stop flag.
-pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(env: &NodeEnv, stop: Arc<AtomicBool>, make: F) -> Result<()> {
+pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
+    env: &NodeEnv,
+    stop: Arc<AtomicBool>,
+    make: F,
+) -> Result<()> {
     if let Some(pid) = env.supervisor
         && !crate::process::die_with_parent(Some(pid))
     {
-        return Err(anyhow!("the supervisor exited before node `{}` started", env.name));
+        return Err(anyhow!(
+            "the supervisor exited before node `{}` started",
+            env.name
+        ));
     }
     let graph = &env.graph;
     let info = env.info();
     if let Some(rt) = &graph.spec.realtime {
         for w in crate::rt::apply(rt) {
-            eprintln!("warning: node `{}`: real-time setup not permitted here ({w}); running without it", env.name);
+            eprintln!(
+                "warning: node `{}`: real-time setup not permitted here ({w}); running without it",
+                env.name
+            );
         }
     }
     let bus = Bus::attach(&env.instance, &env.name)?;
@@ -279,30 +307,49 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(env: &NodeEnv, stop: Ar
     for i in &info.inputs {
         let (sub, map, delay) = match &i.source {
             Some(s) => (
-                Some(bus.subscriber::<Frame>(&format!("port/{}/{}", graph.nodes[s.node].name, s.port))?),
+                Some(bus.subscriber::<Frame>(&format!(
+                    "port/{}/{}",
+                    graph.nodes[s.node].name, s.port
+                ))?),
                 s.map.clone(),
                 s.delay as u64,
             ),
             None => (None, vec![], 0),
         };
-        ins.push(InState { sub, recent: [None; 4], map, delay });
+        ins.push(InState {
+            sub,
+            recent: [None; 4],
+            map,
+            delay,
+        });
     }
     let pubs: Vec<Pub<Frame>> = info
         .outputs
         .iter()
         .map(|o| bus.publisher::<Frame>(&format!("port/{}/{}", env.name, o.name)))
         .collect::<Result<_>>()?;
-    let mut consumers: Vec<usize> = info.outputs.iter().flat_map(|o| o.consumers.iter().copied()).collect();
+    let mut consumers: Vec<usize> = info
+        .outputs
+        .iter()
+        .flat_map(|o| o.consumers.iter().copied())
+        .collect();
     consumers.sort_unstable();
     consumers.dedup();
-    let wake_consumers: Vec<Notifier<ipc::Service>> =
-        consumers.iter().map(|&c| bus.notifier(&graph.nodes[c].name)).collect::<Result<_>>()?;
+    let wake_consumers: Vec<Notifier<ipc::Service>> = consumers
+        .iter()
+        .map(|&c| bus.notifier(&graph.nodes[c].name))
+        .collect::<Result<_>>()?;
     let ticks = bus.subscriber::<Tick>("tick")?;
     let done = bus.publisher::<Done>("done")?;
     let wake_sup = bus.notifier("supervisor")?;
     let waker = bus.waker(&env.name)?;
 
-    let setup = Setup { graph, node: info, generation: env.generation, instance: &env.instance };
+    let setup = Setup {
+        graph,
+        node: info,
+        generation: env.generation,
+        instance: &env.instance,
+    };
     let mut node = make(&setup).with_context(|| format!("node `{}` could not start", env.name))?;
     node.safe_state();
 
@@ -310,11 +357,39 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(env: &NodeEnv, stop: Ar
         cycle: 0,
         t: 0.0,
         dt: graph.period(),
-        inputs: info.inputs.iter().map(|i| InPort { name: i.name.clone(), signals: i.signals.clone(), values: vec![0.0; i.signals.len()], fell_back: false }).collect(),
-        outputs: info.outputs.iter().map(|o| OutPort { name: o.name.clone(), signals: o.signals.clone(), values: vec![0.0; o.signals.len()] }).collect(),
+        inputs: info
+            .inputs
+            .iter()
+            .map(|i| InPort {
+                name: i.name.clone(),
+                signals: i.signals.clone(),
+                values: vec![0.0; i.signals.len()],
+                fell_back: false,
+            })
+            .collect(),
+        outputs: info
+            .outputs
+            .iter()
+            .map(|o| OutPort {
+                name: o.name.clone(),
+                signals: o.signals.clone(),
+                values: vec![0.0; o.signals.len()],
+            })
+            .collect(),
     };
     let report = |cycle: u64, stamp: u64, mask: u64, flags: u32| -> Result<()> {
-        bus::send(&done, Done { node: info.index as u32, generation: env.generation, cycle, stamp_ns: stamp, fallback_mask: mask, flags, reserved: 0 })?;
+        bus::send(
+            &done,
+            Done {
+                node: info.index as u32,
+                generation: env.generation,
+                cycle,
+                stamp_ns: stamp,
+                fallback_mask: mask,
+                flags,
+                reserved: 0,
+            },
+        )?;
         bus::wake(&wake_sup);
         Ok(())
     };
@@ -352,7 +427,10 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(env: &NodeEnv, stop: Ar
                 if !safe && now_ns() - last_tick_ns > watchdog_ns {
                     node.safe_state();
                     safe = true;
-                    eprintln!("warning: node `{}`: no tick for {} s, outputs in the safe state", env.name, graph.spec.watchdog);
+                    eprintln!(
+                        "warning: node `{}`: no tick for {} s, outputs in the safe state",
+                        env.name, graph.spec.watchdog
+                    );
                 }
                 continue;
             }
@@ -372,7 +450,13 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(env: &NodeEnv, stop: Ar
             let stamp = now_ns();
             for (k, o) in info.outputs.iter().enumerate() {
                 if o.sampled {
-                    publish(&pubs[k], &io.outputs[k].values, tick.cycle, stamp, env.generation)?;
+                    publish(
+                        &pubs[k],
+                        &io.outputs[k].values,
+                        tick.cycle,
+                        stamp,
+                        env.generation,
+                    )?;
                 }
             }
             if info.outputs.iter().any(|o| o.sampled) {
@@ -452,7 +536,13 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(env: &NodeEnv, stop: Ar
             let stamp = if is_driver { actuated } else { now_ns() };
             for (k, o) in info.outputs.iter().enumerate() {
                 if !o.sampled {
-                    publish(&pubs[k], &io.outputs[k].values, tick.cycle, stamp, env.generation)?;
+                    publish(
+                        &pubs[k],
+                        &io.outputs[k].values,
+                        tick.cycle,
+                        stamp,
+                        env.generation,
+                    )?;
                 }
             }
             if info.outputs.iter().any(|o| !o.sampled) {

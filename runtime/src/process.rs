@@ -47,7 +47,9 @@ pub fn find_program(program: &str, graph_dir: &Path) -> Option<PathBuf> {
     if let Some(path) = std::env::var_os("PATH") {
         dirs.extend(std::env::split_paths(&path));
     }
-    dirs.into_iter().map(|d| d.join(program)).find(|p| p.is_file())
+    dirs.into_iter()
+        .map(|d| d.join(program))
+        .find(|p| p.is_file())
 }
 
 /// Makes the calling process receive SIGTERM when its parent dies; returns false when the

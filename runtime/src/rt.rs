@@ -17,7 +17,11 @@ pub fn apply(setup: &RealtimeSetup) -> Vec<String> {
                 libc::CPU_SET(c, &mut set);
             }
             if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                warnings.push(format!("CPU affinity {:?}: {}", setup.cpus, std::io::Error::last_os_error()));
+                warnings.push(format!(
+                    "CPU affinity {:?}: {}",
+                    setup.cpus,
+                    std::io::Error::last_os_error()
+                ));
             }
         }
         let param = libc::sched_param {

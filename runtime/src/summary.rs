@@ -71,7 +71,11 @@ impl std::fmt::Display for Summary {
             "  missed cycles: {} ({} in start-up grace), fallback cycles: {}",
             self.missed_cycles, self.grace_misses, self.fallback_cycles
         )?;
-        let per: Vec<String> = self.misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
+        let per: Vec<String> = self
+            .misses
+            .iter()
+            .map(|(n, m)| format!("{n} {m}"))
+            .collect();
         writeln!(f, "  misses per node: {}", per.join(", "))?;
         write!(
             f,

@@ -244,7 +244,12 @@ fn run_inner(
     let mut summary = Summary {
         instance: opts.instance.clone(),
         mode: if lockstep { "lockstep" } else { "realtime" }.into(),
-        misses: graph.nodes.iter().filter(|n| !n.kind.is_recorder()).map(|n| (n.name.clone(), 0)).collect(),
+        misses: graph
+            .nodes
+            .iter()
+            .filter(|n| !n.kind.is_recorder())
+            .map(|n| (n.name.clone(), 0))
+            .collect(),
         ..Summary::default()
     };
     let mut counted = vec![0u64; n];
@@ -284,7 +289,11 @@ fn run_inner(
         done_at.iter_mut().for_each(|d| *d = 0);
         done_mask.iter_mut().for_each(|d| *d = 0);
         let mut failed_node: Option<usize> = None;
-        let limit = if lockstep { now_ns() + hang_ns } else { t_k + period };
+        let limit = if lockstep {
+            now_ns() + hang_ns
+        } else {
+            t_k + period
+        };
         let mut checks = 0u32;
         let complete = wait.wait(&waker, Some(limit), || {
             let _ = bus::drain(&dones, |d| {
@@ -307,7 +316,10 @@ fn run_inner(
                 || (checks % 64 == 0 && children.iter_mut().any(|c| c.poll().is_some()))
         });
         if let Some(i) = failed_node {
-            failure = Some(format!("node `{}` failed in cycle {k} (see its error above)", graph.nodes[i].name));
+            failure = Some(format!(
+                "node `{}` failed in cycle {k} (see its error above)",
+                graph.nodes[i].name
+            ));
             break;
         }
         if let Some(msg) = exited(children) {
@@ -378,12 +390,19 @@ fn run_inner(
                     let late = if done_at[i] == 0 {
                         "no report before the next tick".to_string()
                     } else {
-                        format!("done {:.1} µs after the cycle start", (done_at[i] - t_k) as f64 / 1e3)
+                        format!(
+                            "done {:.1} µs after the cycle start",
+                            (done_at[i] - t_k) as f64 / 1e3
+                        )
                     };
                     eprintln!(
                         "warning: node `{name}` missed the deadline of cycle {k} ({late}; deadline {:.1} µs){}",
                         deadline as f64 / 1e3,
-                        if warned == 10 { "; further misses are counted in the summary" } else { "" }
+                        if warned == 10 {
+                            "; further misses are counted in the summary"
+                        } else {
+                            ""
+                        }
                     );
                 }
                 match policy {
@@ -416,12 +435,20 @@ fn run_inner(
                         failed_node = Some(i);
                     }
                 });
-                (0..n).all(|i| !recorder[i] || done_at[i] != 0) || failed_node.is_some() || stop.load(Ordering::Relaxed)
+                (0..n).all(|i| !recorder[i] || done_at[i] != 0)
+                    || failed_node.is_some()
+                    || stop.load(Ordering::Relaxed)
             });
             if let Some(i) = failed_node {
-                failure = Some(format!("node `{}` failed in cycle {k} (see its error above)", graph.nodes[i].name));
+                failure = Some(format!(
+                    "node `{}` failed in cycle {k} (see its error above)",
+                    graph.nodes[i].name
+                ));
             } else if !ok && !stop.load(Ordering::Relaxed) {
-                failure = Some(format!("the recorder did not write cycle {k} within {} s", graph.spec.startup_timeout));
+                failure = Some(format!(
+                    "the recorder did not write cycle {k} within {} s",
+                    graph.spec.startup_timeout
+                ));
             }
         }
         if failure.is_some() {

@@ -5,6 +5,26 @@
 //! - [`impedance`]: the emulated impedance seen by the actuator, from a multisine run.
 //! - [`plot`]: `hil plot` and the drawing helpers shared by the other tools.
 //! - [`error`]: [`ToolError`], with exit codes 2 (input) and 1 (runtime).
+//!
+//! Wiring into the `hil` binary (each subcommand is an args struct and a `run`):
+//!
+//! ```ignore
+//! #[derive(clap::Subcommand)]
+//! enum Cmd {
+//!     Compare(hil_tools::compare::CompareArgs),
+//!     Impedance(hil_tools::impedance::ImpedanceArgs),
+//!     Plot(hil_tools::plot::PlotArgs),
+//! }
+//! let result = match cmd {
+//!     Cmd::Compare(a) => hil_tools::compare::run(&a),
+//!     Cmd::Impedance(a) => hil_tools::impedance::run(&a),
+//!     Cmd::Plot(a) => hil_tools::plot::run(&a),
+//! };
+//! if let Err(e) = result {
+//!     eprintln!("error: {e}");
+//!     std::process::exit(e.exit_code());
+//! }
+//! ```
 
 #![warn(missing_docs)]
 

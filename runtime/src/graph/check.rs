@@ -81,7 +81,10 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
     if !(spec.rate_hz.is_finite() && spec.rate_hz > 0.0 && spec.rate_hz <= 100_000.0) {
         return Err(loc.at_key(
             "rate_hz",
-            format!("`rate_hz` must be a rate in Hz between 0 and 100000, got {}", spec.rate_hz),
+            format!(
+                "`rate_hz` must be a rate in Hz between 0 and 100000, got {}",
+                spec.rate_hz
+            ),
         ));
     }
     let period = 1.0 / spec.rate_hz;
@@ -104,22 +107,40 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
     if let Some(d) = spec.duration
         && !(d.is_finite() && d > 0.0)
     {
-        return Err(loc.at_key("duration", format!("`duration` must be a positive number of seconds, got {d}")));
+        return Err(loc.at_key(
+            "duration",
+            format!("`duration` must be a positive number of seconds, got {d}"),
+        ));
     }
-    for (key, v) in [("startup_timeout", spec.startup_timeout), ("watchdog", spec.watchdog)] {
+    for (key, v) in [
+        ("startup_timeout", spec.startup_timeout),
+        ("watchdog", spec.watchdog),
+    ] {
         if !(v.is_finite() && v > 0.0) {
-            return Err(loc.at_key(key, format!("`{key}` must be a positive number of seconds, got {v}")));
+            return Err(loc.at_key(
+                key,
+                format!("`{key}` must be a positive number of seconds, got {v}"),
+            ));
         }
     }
     if let crate::wait::WaitStrategy::Hybrid { spin } = spec.wait
         && !(spin.is_finite() && (0.0..=period).contains(&spin))
     {
-        return Err(loc.at_key("wait", format!("`Hybrid(spin)` must be between 0 and the period {period} s, got {spin}")));
+        return Err(loc.at_key(
+            "wait",
+            format!("`Hybrid(spin)` must be between 0 and the period {period} s, got {spin}"),
+        ));
     }
     if let Some(rt) = &spec.realtime
         && !(1..=99).contains(&rt.priority)
     {
-        return Err(loc.at_key("priority", format!("`priority` must be a SCHED_FIFO priority 1 to 99, got {}", rt.priority)));
+        return Err(loc.at_key(
+            "priority",
+            format!(
+                "`priority` must be a SCHED_FIFO priority 1 to 99, got {}",
+                rt.priority
+            ),
+        ));
     }
 
     // Nodes.
@@ -127,7 +148,13 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
         return Err(loc.at_key("nodes", "`nodes` is empty; a graph needs at least one node, e.g. `\"rig\": SimRig(params: \"rig.ron\")`".into()));
     }
     if spec.nodes.len() > MAX_NODES {
-        return Err(loc.at_key("nodes", format!("a graph holds at most {MAX_NODES} nodes, this one has {}", spec.nodes.len())));
+        return Err(loc.at_key(
+            "nodes",
+            format!(
+                "a graph holds at most {MAX_NODES} nodes, this one has {}",
+                spec.nodes.len()
+            ),
+        ));
     }
     let mut nodes: Vec<NodeInfo> = Vec::new();
     for (index, (name, kind)) in spec.nodes.iter().enumerate() {
@@ -140,12 +167,21 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
         let inputs = kind
             .inputs()
             .into_iter()
-            .map(|p| Input { name: p.name, signals: p.signals, source: None })
+            .map(|p| Input {
+                name: p.name,
+                signals: p.signals,
+                source: None,
+            })
             .collect();
         let outputs: Vec<Output> = kind
             .outputs()
             .into_iter()
-            .map(|p| Output { name: p.name, signals: p.signals, sampled: p.sampled, consumers: vec![] })
+            .map(|p| Output {
+                name: p.name,
+                signals: p.signals,
+                sampled: p.sampled,
+                consumers: vec![],
+            })
             .collect();
         for o in &outputs {
             if o.signals.len() > MAX_SIGNALS || o.signals.is_empty() {
@@ -154,11 +190,23 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
                 )));
             }
         }
-        nodes.push(NodeInfo { name: name.clone(), index, kind: kind.clone(), inputs, outputs });
+        nodes.push(NodeInfo {
+            name: name.clone(),
+            index,
+            kind: kind.clone(),
+            inputs,
+            outputs,
+        });
     }
     let node_names: Vec<String> = nodes.iter().map(|n| n.name.clone()).collect();
     let find = |n: &str| node_names.iter().position(|x| x == n);
-    let names = || node_names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ");
+    let names = || {
+        node_names
+            .iter()
+            .map(|n| format!("`{n}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
 
     // Connections.
     let mut seen = std::collections::HashMap::<String, usize>::new();
@@ -170,51 +218,147 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
     for c in &spec.connections {
         let nf = nth(&c.from);
         let nt = nth(&c.to);
-        let (pn, pp) = split_port(&c.from).ok_or_else(|| loc.at_literal("connections", &c.from, nf, format!(
-            "`from: {:?}` must name an output as \"node.port\"", c.from)))?;
-        let (cn, cp) = split_port(&c.to).ok_or_else(|| loc.at_literal("connections", &c.to, nt, format!(
-            "`to: {:?}` must name an input as \"node.port\"", c.to)))?;
-        let pi = find(pn).ok_or_else(|| loc.at_literal("connections", &c.from, nf, format!(
-            "no node `{pn}` in this graph; nodes are {}", names())))?;
-        let ci = find(cn).ok_or_else(|| loc.at_literal("connections", &c.to, nt, format!(
-            "no node `{cn}` in this graph; nodes are {}", names())))?;
-        let out = nodes[pi].outputs.iter().position(|o| o.name == pp).ok_or_else(|| {
-            let valid: Vec<_> = nodes[pi].outputs.iter().map(|o| format!("`{pn}.{}`", o.name)).collect();
-            loc.at_literal("connections", &c.from, nf, format!(
-                "node `{pn}` ({}) has no output `{pp}`; its outputs are {}", nodes[pi].kind.kind_name(),
-                if valid.is_empty() { "none".into() } else { valid.join(", ") }))
+        let (pn, pp) = split_port(&c.from).ok_or_else(|| {
+            loc.at_literal(
+                "connections",
+                &c.from,
+                nf,
+                format!("`from: {:?}` must name an output as \"node.port\"", c.from),
+            )
         })?;
-        let inp = nodes[ci].inputs.iter().position(|i| i.name == cp).ok_or_else(|| {
-            let valid: Vec<_> = nodes[ci].inputs.iter().map(|i| format!("`{cn}.{}`", i.name)).collect();
-            loc.at_literal("connections", &c.to, nt, format!(
-                "node `{cn}` ({}) has no input `{cp}`; its inputs are {}", nodes[ci].kind.kind_name(),
-                if valid.is_empty() { "none".into() } else { valid.join(", ") }))
+        let (cn, cp) = split_port(&c.to).ok_or_else(|| {
+            loc.at_literal(
+                "connections",
+                &c.to,
+                nt,
+                format!("`to: {:?}` must name an input as \"node.port\"", c.to),
+            )
         })?;
+        let pi = find(pn).ok_or_else(|| {
+            loc.at_literal(
+                "connections",
+                &c.from,
+                nf,
+                format!("no node `{pn}` in this graph; nodes are {}", names()),
+            )
+        })?;
+        let ci = find(cn).ok_or_else(|| {
+            loc.at_literal(
+                "connections",
+                &c.to,
+                nt,
+                format!("no node `{cn}` in this graph; nodes are {}", names()),
+            )
+        })?;
+        let out = nodes[pi]
+            .outputs
+            .iter()
+            .position(|o| o.name == pp)
+            .ok_or_else(|| {
+                let valid: Vec<_> = nodes[pi]
+                    .outputs
+                    .iter()
+                    .map(|o| format!("`{pn}.{}`", o.name))
+                    .collect();
+                loc.at_literal(
+                    "connections",
+                    &c.from,
+                    nf,
+                    format!(
+                        "node `{pn}` ({}) has no output `{pp}`; its outputs are {}",
+                        nodes[pi].kind.kind_name(),
+                        if valid.is_empty() {
+                            "none".into()
+                        } else {
+                            valid.join(", ")
+                        }
+                    ),
+                )
+            })?;
+        let inp = nodes[ci]
+            .inputs
+            .iter()
+            .position(|i| i.name == cp)
+            .ok_or_else(|| {
+                let valid: Vec<_> = nodes[ci]
+                    .inputs
+                    .iter()
+                    .map(|i| format!("`{cn}.{}`", i.name))
+                    .collect();
+                loc.at_literal(
+                    "connections",
+                    &c.to,
+                    nt,
+                    format!(
+                        "node `{cn}` ({}) has no input `{cp}`; its inputs are {}",
+                        nodes[ci].kind.kind_name(),
+                        if valid.is_empty() {
+                            "none".into()
+                        } else {
+                            valid.join(", ")
+                        }
+                    ),
+                )
+            })?;
         if c.delay > 1 {
-            return Err(loc.at_literal("connections", &c.to, nt, format!(
-                "`delay` must be 0 or 1 cycle, got {}", c.delay)));
+            return Err(loc.at_literal(
+                "connections",
+                &c.to,
+                nt,
+                format!("`delay` must be 0 or 1 cycle, got {}", c.delay),
+            ));
         }
         if nodes[ci].inputs[inp].source.is_some() {
-            return Err(loc.at_literal("connections", &c.to, nt, format!(
-                "input `{}` is connected twice; an input takes exactly one producer", c.to)));
+            return Err(loc.at_literal(
+                "connections",
+                &c.to,
+                nt,
+                format!(
+                    "input `{}` is connected twice; an input takes exactly one producer",
+                    c.to
+                ),
+            ));
         }
         let produced = &nodes[pi].outputs[out].signals;
         let mut map = Vec::new();
         for s in &nodes[ci].inputs[inp].signals {
             match produced.iter().position(|p| p == s) {
                 Some(k) => map.push(k),
-                None => return Err(loc.at_literal("connections", &c.to, nt, format!(
-                    "input `{}` needs signal `{s}` but output `{}` carries only {}", c.to, c.from,
-                    produced.iter().map(|p| format!("`{p}`")).collect::<Vec<_>>().join(", ")))),
+                None => {
+                    return Err(loc.at_literal(
+                        "connections",
+                        &c.to,
+                        nt,
+                        format!(
+                            "input `{}` needs signal `{s}` but output `{}` carries only {}",
+                            c.to,
+                            c.from,
+                            produced
+                                .iter()
+                                .map(|p| format!("`{p}`"))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    ));
+                }
             }
         }
-        nodes[ci].inputs[inp].source = Some(Source { node: pi, port: pp.to_string(), delay: c.delay, map });
+        nodes[ci].inputs[inp].source = Some(Source {
+            node: pi,
+            port: pp.to_string(),
+            delay: c.delay,
+            map,
+        });
         nodes[pi].outputs[out].consumers.push(ci);
     }
     check_loops(&loc, &spec, &nodes)?;
 
     // Recording: every recorder subscribes to the recorded ports and the ports of columns.
-    let recorders: Vec<usize> = nodes.iter().filter(|n| n.kind.is_recorder()).map(|n| n.index).collect();
+    let recorders: Vec<usize> = nodes
+        .iter()
+        .filter(|n| n.kind.is_recorder())
+        .map(|n| n.index)
+        .collect();
     let mut recorded: Vec<(String, usize)> = Vec::new(); // ("node.port", nth occurrence)
     let mut counts = std::collections::HashMap::<String, usize>::new();
     for p in &spec.record.ports {
@@ -223,11 +367,19 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
         *n += 1;
     }
     for (alias, target) in &spec.record.columns {
-        let (port, signal) = target.rsplit_once('.').ok_or_else(|| loc.at_literal("columns", target, 0, format!(
-            "column `{alias}` must name a signal as \"node.port.signal\", got {target:?}")))?;
-        let (n, p) = split_port(port).ok_or_else(|| loc.at_literal("columns", target, 0, format!(
-            "column `{alias}` must name a signal as \"node.port.signal\", got {target:?}")))?;
-        let ok = find(n).and_then(|i| nodes[i].outputs.iter().find(|o| o.name == p)).map(|o| o.signals.iter().any(|s| s == signal));
+        let (port, signal) =
+            target.rsplit_once('.').ok_or_else(|| {
+                loc.at_literal("columns", target, 0, format!(
+            "column `{alias}` must name a signal as \"node.port.signal\", got {target:?}"))
+            })?;
+        let (n, p) =
+            split_port(port).ok_or_else(|| {
+                loc.at_literal("columns", target, 0, format!(
+            "column `{alias}` must name a signal as \"node.port.signal\", got {target:?}"))
+            })?;
+        let ok = find(n)
+            .and_then(|i| nodes[i].outputs.iter().find(|o| o.name == p))
+            .map(|o| o.signals.iter().any(|s| s == signal));
         match ok {
             Some(true) => {}
             Some(false) | None => return Err(loc.at_literal("columns", target, 0, format!(
@@ -238,15 +390,24 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
         }
     }
     if !recorded.is_empty() && recorders.is_empty() {
-        return Err(loc.at_key("record", "`record` lists ports but the graph has no `Recorder` node to write them".into()));
+        return Err(loc.at_key(
+            "record",
+            "`record` lists ports but the graph has no `Recorder` node to write them".into(),
+        ));
     }
     for (port, n) in &recorded {
         let n = if *n == usize::MAX { 0 } else { *n };
-        let bad = || loc.at_literal("ports", port, n, format!(
-            "recorded port {port:?} is not an output of this graph; write \"node.port\" of an existing output"));
+        let bad = || {
+            loc.at_literal("ports", port, n, format!(
+            "recorded port {port:?} is not an output of this graph; write \"node.port\" of an existing output"))
+        };
         let (pn, pp) = split_port(port).ok_or_else(bad)?;
         let pi = find(pn).ok_or_else(bad)?;
-        let out = nodes[pi].outputs.iter().position(|o| o.name == pp).ok_or_else(bad)?;
+        let out = nodes[pi]
+            .outputs
+            .iter()
+            .position(|o| o.name == pp)
+            .ok_or_else(bad)?;
         for &r in &recorders {
             if nodes[r].inputs.iter().any(|i| &i.name == port) {
                 continue;
@@ -256,13 +417,23 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
             nodes[r].inputs.push(Input {
                 name: port.clone(),
                 signals,
-                source: Some(Source { node: pi, port: pp.to_string(), delay: 0, map }),
+                source: Some(Source {
+                    node: pi,
+                    port: pp.to_string(),
+                    delay: 0,
+                    map,
+                }),
             });
             nodes[pi].outputs[out].consumers.push(r);
         }
     }
 
-    Ok(Graph { file: file.to_path_buf(), dir, spec, nodes })
+    Ok(Graph {
+        file: file.to_path_buf(),
+        dir,
+        spec,
+        nodes,
+    })
 }
 
 /// A loop through nodes without a one-cycle delay cannot be scheduled.
@@ -273,7 +444,10 @@ fn check_loops(loc: &Locator, spec: &GraphSpec, nodes: &[NodeInfo]) -> Result<()
     for c in &nodes[..] {
         for i in &c.inputs {
             if let Some(s) = &i.source {
-                let sampled = nodes[s.node].outputs.iter().any(|o| o.name == s.port && o.sampled);
+                let sampled = nodes[s.node]
+                    .outputs
+                    .iter()
+                    .any(|o| o.name == s.port && o.sampled);
                 if s.delay == 0 && !sampled {
                     adj[s.node].push(c.index);
                 }
@@ -281,7 +455,12 @@ fn check_loops(loc: &Locator, spec: &GraphSpec, nodes: &[NodeInfo]) -> Result<()
         }
     }
     // Depth-first search for a back edge.
-    fn dfs(v: usize, adj: &[Vec<usize>], state: &mut [u8], stack: &mut Vec<usize>) -> Option<Vec<usize>> {
+    fn dfs(
+        v: usize,
+        adj: &[Vec<usize>],
+        state: &mut [u8],
+        stack: &mut Vec<usize>,
+    ) -> Option<Vec<usize>> {
         state[v] = 1;
         stack.push(v);
         for &w in &adj[v] {
@@ -308,10 +487,9 @@ fn check_loops(loc: &Locator, spec: &GraphSpec, nodes: &[NodeInfo]) -> Result<()
             // Point at the connection that closes the loop.
             let last = nodes[*cyc.last().unwrap_or(&0)].name.as_str();
             let first = nodes[cyc[0]].name.as_str();
-            let conn = spec
-                .connections
-                .iter()
-                .find(|c| c.from.starts_with(&format!("{last}.")) && c.to.starts_with(&format!("{first}.")));
+            let conn = spec.connections.iter().find(|c| {
+                c.from.starts_with(&format!("{last}.")) && c.to.starts_with(&format!("{first}."))
+            });
             let msg = format!(
                 "the connections form a loop without delay ({} → {}); add `delay: 1` to one connection of the loop",
                 names.join(" → "),
@@ -342,8 +520,9 @@ fn check_kind(loc: &Locator, dir: &Path, name: &str, kind: &NodeKind) -> Result<
             hil_models::rig::RigParams::load(&exists(params, "rig parameter file")?)?;
         }
         NodeKind::Stimulus { signal } => {
-            signal.validate().map_err(|e| loc.at_literal("nodes", name, 0, format!(
-                "signal of node `{name}`: {e}")))?;
+            signal.validate().map_err(|e| {
+                loc.at_literal("nodes", name, 0, format!("signal of node `{name}`: {e}"))
+            })?;
             signal.build(dir)?;
         }
         NodeKind::LoadModel { rig, load, .. } => {

@@ -9,12 +9,9 @@ mod check;
 mod ports;
 mod spec;
 
-pub use ports::{
-    LOAD_MODEL_IN, LOAD_MODEL_OUT, PortDecl, RIG_APPLIED, RIG_SENSORS, STIMULUS_OUT,
-};
+pub use ports::{LOAD_MODEL_IN, LOAD_MODEL_OUT, PortDecl, RIG_APPLIED, RIG_SENSORS, STIMULUS_OUT};
 pub use spec::{
-    Connection, Fallback, GraphSpec, Mode, NodeKind, Overrun, OverrunPolicy, RealtimeSetup,
-    Record,
+    Connection, Fallback, GraphSpec, Mode, NodeKind, Overrun, OverrunPolicy, RealtimeSetup, Record,
 };
 
 use hil_models::params::ParamError;

@@ -101,7 +101,10 @@ impl NodeKind {
 
     /// A driver samples at the cycle start and must actuate by the deadline.
     pub fn is_driver(&self) -> bool {
-        matches!(self, NodeKind::SimRig { .. } | NodeKind::Exec { driver: true, .. })
+        matches!(
+            self,
+            NodeKind::SimRig { .. } | NodeKind::Exec { driver: true, .. }
+        )
     }
 
     /// The recorder is off the critical path: no deadline, never waited for in realtime.

@@ -1,0 +1,42 @@
+//! A pass-through node that is late on purpose: it copies `in.u` to `out.u` and, on the
+//! cycles given with `--late 100,250`, sleeps `--sleep-us` microseconds before publishing.
+//! The deadline tests put it between the stimulus and the rig.
+
+use hil_runtime::node::{Io, Node, run};
+
+struct Late {
+    cycles: Vec<u64>,
+    sleep: std::time::Duration,
+}
+
+impl Node for Late {
+    fn cycle(&mut self, io: &mut Io) -> anyhow::Result<()> {
+        if self.cycles.contains(&io.cycle()) {
+            std::thread::sleep(self.sleep);
+        }
+        let u = io.get("in", "u");
+        io.set("out", "u", u);
+        Ok(())
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    let args: Vec<String> = std::env::args().collect();
+    let arg = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+    };
+    let cycles = arg("--late")
+        .map(|s| s.split(',').filter_map(|c| c.trim().parse().ok()).collect())
+        .unwrap_or_default();
+    let sleep_us: u64 = arg("--sleep-us")
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2000);
+    run(move |_| {
+        Ok(Late {
+            cycles,
+            sleep: std::time::Duration::from_micros(sleep_us),
+        })
+    })
+}

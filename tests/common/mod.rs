@@ -1,0 +1,166 @@
+//! Helpers shared by the integration tests: run the real `hil` binary, give every test its
+//! own instance name, and check that nothing is left behind.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::atomic::{AtomicU32, Ordering};
+
+/// The `hil` binary under test.
+pub fn hil() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hil"))
+}
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A unique instance name for this test (distinct across parallel tests and test binaries).
+pub fn instance(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t{}-{}-{}",
+        std::process::id(),
+        tag,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A fresh scratch folder for this test.
+pub fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join("hil-tests").join(instance(tag));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs `hil` with `args` and returns its output.
+pub fn run(args: &[&str]) -> Output {
+    hil()
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("hil runs")
+}
+
+/// Text of stderr.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Text of stdout.
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Processes whose environment names `instance` (children of a run).
+pub fn processes_of(instance: &str) -> Vec<u32> {
+    let needle = format!("HIL_INSTANCE={instance}");
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if let Ok(env) = std::fs::read(e.path().join("environ"))
+            && env.split(|&b| b == 0).any(|v| v == needle.as_bytes())
+        {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// Asserts that no process and no iceoryx2 file of `instance` remains.
+pub fn assert_clean(instance: &str) {
+    let procs = processes_of(instance);
+    assert!(
+        procs.is_empty(),
+        "processes of instance {instance} remain: {procs:?}"
+    );
+    let files = hil_runtime::bus::leftovers(instance);
+    assert!(
+        files.is_empty(),
+        "iceoryx2 files of instance {instance} remain: {files:?}"
+    );
+}
+
+/// A CSV trace: header and rows as strings.
+pub struct Trace {
+    /// Column names.
+    pub header: Vec<String>,
+    /// Rows of cells.
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Trace {
+    /// Reads a trace written by the recorder.
+    pub fn read(path: &Path) -> Trace {
+        let text =
+            std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let mut lines = text.lines();
+        let header = lines
+            .next()
+            .expect("header")
+            .split(',')
+            .map(String::from)
+            .collect();
+        let rows = lines
+            .map(|l| l.split(',').map(String::from).collect())
+            .collect();
+        Trace { header, rows }
+    }
+
+    /// Index of column `name`.
+    pub fn col(&self, name: &str) -> usize {
+        self.header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name} in {:?}", self.header))
+    }
+
+    /// Column `name` as numbers.
+    pub fn values(&self, name: &str) -> Vec<f64> {
+        let c = self.col(name);
+        self.rows.iter().map(|r| r[c].parse().unwrap()).collect()
+    }
+
+    /// Cycles (column `cycle`) where column `name` is 1.
+    pub fn cycles_where(&self, name: &str) -> Vec<u64> {
+        let c = self.col(name);
+        let k = self.col("cycle");
+        self.rows
+            .iter()
+            .filter(|r| r[c] == "1")
+            .map(|r| r[k].parse().unwrap())
+            .collect()
+    }
+
+    /// The signal columns: everything but flags and generations.
+    pub fn signal_columns(&self) -> Vec<usize> {
+        (0..self.header.len())
+            .filter(|&i| {
+                !self.header[i].starts_with("flags.") && !self.header[i].starts_with("gen.")
+            })
+            .collect()
+    }
+}
+
+/// The summary JSON a run wrote.
+pub fn summary(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("summary written"))
+        .expect("summary is JSON")
+}
+
+/// Serialises the tests that measure wall-clock behaviour, so that they do not disturb each
+/// other on a 2-core machine.
+pub fn realtime_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Writes a graph file into `dir`, with `@ROOT@` replaced by the repository root.
+pub fn write_graph(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text.replace("@ROOT@", &root().display().to_string())).unwrap();
+    p
+}

@@ -1,0 +1,212 @@
+//! `hil run` end to end in lockstep: real processes over real shared memory.
+
+mod common;
+use common::*;
+
+/// Two lockstep runs of the quickstart graph give byte-identical traces.
+#[test]
+fn lockstep_quickstart_is_deterministic() {
+    let dir = scratch("det");
+    let mut traces = Vec::new();
+    for n in 0..2 {
+        let inst = instance("det");
+        let trace = dir.join(format!("run{n}.csv"));
+        let o = run(&[
+            "run",
+            "graphs/quickstart.ron",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "3",
+            "--instance",
+            &inst,
+            "--trace",
+            trace.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "run {n} failed: {}", stderr(&o));
+        assert_clean(&inst);
+        traces.push(std::fs::read(&trace).unwrap());
+    }
+    assert_eq!(traces[0].len(), traces[1].len());
+    assert!(traces[0] == traces[1], "lockstep traces differ");
+    let t = Trace::read(&dir.join("run0.csv"));
+    assert_eq!(t.rows.len(), 3000);
+    // The paper's Real-time Trace names are present, and the fan was driven.
+    for c in [
+        "td",
+        "td_tq",
+        "pdm",
+        "Vdmf",
+        "t1",
+        "t1_tq",
+        "flags.miss",
+        "flags.fallback",
+        "gen.emulator",
+    ] {
+        t.col(c);
+    }
+    let vmax = t.values("Vdmf").iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+    assert!(
+        vmax > 10.0,
+        "the chirp moved the rig (max |Vdmf| = {vmax} rad/s)"
+    );
+}
+
+/// Two instances of the same graph run side by side and give the same trace as alone.
+#[test]
+fn two_instances_side_by_side() {
+    let dir = scratch("pair");
+    let names = [instance("pairA"), instance("pairB")];
+    let handles: Vec<_> = names
+        .iter()
+        .map(|inst| {
+            let trace = dir.join(format!("{inst}.csv"));
+            hil()
+                .args([
+                    "run",
+                    "graphs/quickstart.ron",
+                    "--mode",
+                    "lockstep",
+                    "--duration",
+                    "2",
+                    "--instance",
+                    inst,
+                    "--trace",
+                    trace.to_str().unwrap(),
+                ])
+                .current_dir(root())
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for h in handles {
+        let o = h.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let a = std::fs::read(dir.join(format!("{}.csv", names[0]))).unwrap();
+    let b = std::fs::read(dir.join(format!("{}.csv", names[1]))).unwrap();
+    assert!(a == b, "side-by-side runs interfered: traces differ");
+    assert_eq!(
+        Trace::read(&dir.join(format!("{}.csv", names[0])))
+            .rows
+            .len(),
+        2000
+    );
+    for n in &names {
+        assert_clean(n);
+    }
+}
+
+/// A user node written against the node API runs as an `Exec` node.
+#[test]
+fn user_node_runs_as_exec() {
+    let dir = scratch("user");
+    let inst = instance("user");
+    let trace = dir.join("user.csv");
+    let o = run(&[
+        "run",
+        "graphs/user_node.ron",
+        "--instance",
+        &inst,
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+    let t = Trace::read(&trace);
+    let w = t.values("rig.sensors.omega1");
+    let y = t.values("gain.out.y");
+    assert_eq!(w.len(), 1000);
+    // Same cycle, exact arithmetic: y = 2·ω bit for bit.
+    for (k, (w, y)) in w.iter().zip(&y).enumerate() {
+        assert_eq!(*y, 2.0 * w, "cycle {k}");
+    }
+    assert!(w.last().unwrap().abs() > 1.0, "the step moved the rig");
+}
+
+/// A run stopped by SIGTERM shuts down cleanly: exit 0, summary, nothing left.
+#[test]
+fn sigterm_stops_cleanly() {
+    let dir = scratch("term");
+    let inst = instance("term");
+    let trace = dir.join("t.csv");
+    let child = hil()
+        .args([
+            "run",
+            "graphs/quickstart.ron",
+            "--mode",
+            "lockstep",
+            "--cycles",
+            "100000000",
+            "--instance",
+            &inst,
+            "--trace",
+            trace.to_str().unwrap(),
+        ])
+        .current_dir(root())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // SAFETY: kill on the PID of a child we own.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("ended: signal"), "{}", stdout(&o));
+    assert_clean(&inst);
+    assert!(Trace::read(&trace).rows.len() > 10);
+}
+
+/// A supervisor killed with SIGKILL takes its children with it, and the next run under the
+/// same instance name starts cleanly.
+#[test]
+fn killed_supervisor_leaves_nothing_that_blocks_the_next_run() {
+    let inst = instance("kill");
+    let dir = scratch("kill");
+    let trace = dir.join("k.csv");
+    let mut child = hil()
+        .args([
+            "run",
+            "graphs/quickstart.ron",
+            "--mode",
+            "lockstep",
+            "--cycles",
+            "100000000",
+            "--instance",
+            &inst,
+            "--trace",
+            trace.to_str().unwrap(),
+        ])
+        .current_dir(root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // The children die with their parent (PR_SET_PDEATHSIG).
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while !processes_of(&inst).is_empty() && std::time::Instant::now() < until {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(processes_of(&inst).is_empty(), "orphans of instance {inst}");
+    // Stale files may remain after SIGKILL; the next run removes them and works.
+    let o = run(&[
+        "run",
+        "graphs/quickstart.ron",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "200",
+        "--instance",
+        &inst,
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+}
