@@ -316,6 +316,17 @@ pub fn locate(src: &str, field_path: &str) -> (usize, usize) {
     found.map_or((1, 1), |o| line_col(src, o))
 }
 
+/// Formats a number for messages: plain for ordinary magnitudes, exponent form otherwise
+/// (`-1e-6`, not `-0.000001`).
+pub fn fmt_num(v: f64) -> String {
+    let a = v.abs();
+    if v.is_finite() && a != 0.0 && !(1e-3..1e6).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// Checks that `v` is finite and > 0.
 pub fn positive(field: &str, v: f64, what: &str) -> Result<(), FieldError> {
     if v.is_finite() && v > 0.0 {
@@ -323,7 +334,7 @@ pub fn positive(field: &str, v: f64, what: &str) -> Result<(), FieldError> {
     } else {
         Err(FieldError::new(
             field,
-            format!("must be a positive {what}, got {v}"),
+            format!("must be a positive {what}, got {}", fmt_num(v)),
         ))
     }
 }
@@ -335,7 +346,7 @@ pub fn non_negative(field: &str, v: f64, what: &str) -> Result<(), FieldError> {
     } else {
         Err(FieldError::new(
             field,
-            format!("must be a non-negative {what}, got {v}"),
+            format!("must be a non-negative {what}, got {}", fmt_num(v)),
         ))
     }
 }
@@ -347,7 +358,7 @@ pub fn finite(field: &str, v: f64, what: &str) -> Result<(), FieldError> {
     } else {
         Err(FieldError::new(
             field,
-            format!("must be a finite {what}, got {v}"),
+            format!("must be a finite {what}, got {}", fmt_num(v)),
         ))
     }
 }

@@ -73,7 +73,7 @@ fn negative_inertia_names_file_line_column_and_field() {
     assert_eq!((e.line, e.column), (6, 5), "{e}");
     assert_eq!(
         e.to_string(),
-        "params/bad.ron:6:5: field `j` must be a positive inertia in kg·m², got -0.000001"
+        "params/bad.ron:6:5: field `j` must be a positive inertia in kg·m², got -1e-6"
     );
 }
 

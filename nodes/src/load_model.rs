@@ -2,7 +2,7 @@
 //! emulates a load, with a law of `hil_models::emulation`.
 
 use anyhow::{Result, anyhow};
-use hil_models::emulation::{EmulationInput, Emulator};
+use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig};
 use hil_models::encoder::Encoder;
 use hil_models::rig::RigParams;
 use hil_runtime::graph::NodeKind;
@@ -13,6 +13,19 @@ pub struct LoadModel {
     emulator: Emulator,
 }
 
+/// What the load model knows of the rig from its rig file.
+pub fn emulator_rig(rig: &RigParams, dt: f64) -> Option<EmulatorRig> {
+    let motor = rig.load_motor.clone()?;
+    let amp = rig.load_motor_amp.as_ref()?;
+    Some(EmulatorRig {
+        i_limit: motor.i_max.min(amp.i_limit),
+        actuator: rig.actuator.clone(),
+        motor,
+        q: Encoder::new(&rig.encoder).q(),
+        dt,
+    })
+}
+
 impl LoadModel {
     /// Loads the rig and load files of the node's spec.
     pub fn new(setup: &Setup) -> Result<LoadModel> {
@@ -21,17 +34,19 @@ impl LoadModel {
         };
         let rig_path = setup.path(rig);
         let rig = RigParams::load(&rig_path).map_err(|e| anyhow!("{e}"))?;
-        let motor = rig
-            .load_motor
-            .clone()
-            .ok_or_else(|| anyhow!("rig file {} has no load_motor", rig_path.display()))?;
+        let er = emulator_rig(&rig, setup.period()).ok_or_else(|| {
+            anyhow!(
+                "rig file {} has no load_motor (with its amplifier)",
+                rig_path.display()
+            )
+        })?;
         let load_path = setup.path(load);
         let spec = hil_models::load::load_spec_file(&load_path).map_err(|e| anyhow!("{e}"))?;
         let dir = load_path.parent().unwrap_or(std::path::Path::new("."));
         let load = spec.build(dir).map_err(|e| anyhow!("{e}"))?;
-        let q = Encoder::new(&rig.encoder).q();
+        law.validate(setup.period()).map_err(|e| anyhow!("{e}"))?;
         Ok(LoadModel {
-            emulator: Emulator::new(law, load, motor, q, setup.period()),
+            emulator: Emulator::new(law, load, er),
         })
     }
 }
@@ -44,6 +59,7 @@ impl Node for LoadModel {
             count1: s[0] as i64,
             count2: s[1] as i64,
             i1: s[2],
+            edge_time2: s[3],
         };
         let out = self.emulator.step(&input);
         io.output("cmd").copy_from_slice(&[
@@ -51,6 +67,9 @@ impl Node for LoadModel {
             out.estimate.omega,
             out.estimate.alpha,
             out.torque_ref,
+            out.omega_ref,
+            out.i_ff,
+            out.i_fb,
         ]);
         Ok(())
     }

@@ -63,6 +63,9 @@ impl Bus {
             ));
         }
         set_log_level(LogLevel::Error);
+        // Timers of this process (deadline waits) fire within 1 µs, not the default 50 µs.
+        // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
+        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1000) };
         let node = NodeBuilder::new()
             .name(&NodeName::new(name).map_err(|e| anyhow!("node name {name:?}: {e:?}"))?)
             .config(&config(instance)?)
@@ -191,8 +194,25 @@ pub struct Waker {
 
 impl Waker {
     /// Blocks until notified or `timeout` passes; drains all pending notifications.
+    ///
+    /// iceoryx2's own `timed_wait` sets SO_RCVTIMEO on its socket, which Linux rounds up to
+    /// whole jiffies (4 ms at HZ=250): far too coarse for a deadline. The listener's file
+    /// descriptor is waited on with `ppoll` instead, whose timeout is a high-resolution timer.
     pub fn wait(&self, timeout: Duration) {
-        let _ = self.listener.timed_wait(|_| {}, timeout);
+        // SAFETY: the descriptor stays owned by the listener, which outlives this call.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+        unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        let _ = self.listener.try_wait(|_| {});
     }
 }
 

@@ -182,6 +182,19 @@ fn run_inner(
     let recorder: Vec<bool> = graph.nodes.iter().map(|n| n.kind.is_recorder()).collect();
     let driver: Vec<bool> = graph.nodes.iter().map(|n| n.kind.is_driver()).collect();
     let wait = graph.spec.wait;
+    // A node that needs a frame of this cycle is woken by its producer (and then finds the
+    // tick too): waking it with the tick as well would only cost a context switch.
+    let wake_on_tick: Vec<bool> = graph
+        .nodes
+        .iter()
+        .map(|n| {
+            !n.kind.is_recorder()
+                && (n.kind.is_driver()
+                    || n.inputs
+                        .iter()
+                        .all(|i| i.source.as_ref().is_none_or(|s| s.delay > 0)))
+        })
+        .collect();
 
     // Start-up: every node attaches and reports ready.
     let mut ready = vec![false; n];
@@ -283,7 +296,9 @@ fn run_inner(
             generations,
         };
         bus::send(&ticks, tick).map_err(e)?;
-        wakes.iter().for_each(bus::wake);
+        for (w, _) in wakes.iter().zip(&wake_on_tick).filter(|(_, on)| **on) {
+            bus::wake(w);
+        }
 
         // Collect done reports for cycle k.
         done_at.iter_mut().for_each(|d| *d = 0);
@@ -353,7 +368,10 @@ fn run_inner(
                 hist.saturating_record(done_at[i].saturating_sub(t_k));
                 fallback |= done_mask[i] != 0;
             }
-            if !lockstep && (done_at[i] == 0 || done_at[i] > t_k + deadline) {
+            // A driver that applied the fallback acted at its deadline: the miss belongs to
+            // the producers of the commands it lacked.
+            let fell_back = driver[i] && done_mask[i] != 0;
+            if !lockstep && !fell_back && (done_at[i] == 0 || done_at[i] > t_k + deadline) {
                 miss_mask |= 1 << i;
             }
         }

@@ -525,14 +525,93 @@ fn check_kind(loc: &Locator, dir: &Path, name: &str, kind: &NodeKind) -> Result<
             })?;
             signal.build(dir)?;
         }
-        NodeKind::LoadModel { rig, load, .. } => {
+        NodeKind::LoadModel { rig, load, law } => {
             let rig_path = exists(rig, "rig parameter file")?;
             let rp = hil_models::rig::RigParams::load(&rig_path)?;
             if rp.load_motor.is_none() {
                 return Err(loc.at_literal("nodes", rig, 0, format!(
                     "rig file {rig:?} of load model `{name}` has no `load_motor`; a load model needs the emulator motor's parameters")));
             }
-            hil_models::load::load_spec_file(&exists(load, "load file")?)?;
+            let load_path = exists(load, "load file")?;
+            let mut spec = hil_models::load::load_spec_file(&load_path)?;
+            spec.rebase(load_path.parent().unwrap_or(Path::new(".")));
+            // Stability guard: the law and estimator must give a stable loop on this rig.
+            // The rate is not passed to check_kind: re-read it from the (already parsed) source.
+            let dt = hil_models::params::ron_options()
+                .from_str::<GraphSpec>(loc.src)
+                .map(|g| 1.0 / g.rate_hz)
+                .unwrap_or(1e-3);
+            // Position: the `law:` key after this node's name (comments skipped), else the name.
+            let at_law = |msg: String| {
+                let quoted = format!("\"{name}\"");
+                let from = loc.key("nodes").unwrap_or(0);
+                let found = loc.src[from..].find(&quoted).and_then(|o| {
+                    let start = from + o;
+                    let mut at = start;
+                    while let Some(p) = loc.src[at..].find("law") {
+                        let k = at + p;
+                        let line_start = loc.src[..k].rfind('\n').map_or(0, |x| x + 1);
+                        let in_comment = loc.src[line_start..k].contains("//");
+                        let after = loc.src[k + 3..].trim_start();
+                        let before_ok = !loc.src[..k]
+                            .chars()
+                            .next_back()
+                            .is_some_and(|c| c.is_alphanumeric() || c == '_');
+                        if !in_comment && before_ok && after.starts_with(':') {
+                            return Some(k);
+                        }
+                        at = k + 3;
+                    }
+                    None
+                });
+                match found {
+                    Some(k) => {
+                        let (l, c) = line_col(loc.src, k);
+                        ParamError::new(loc.file, l, c, msg)
+                    }
+                    None => loc.at_literal("nodes", name, 0, msg),
+                }
+            };
+            law.validate(dt)
+                .map_err(|e| at_law(format!("law of load model `{name}`: {e}")))?;
+            let (Some(motor), Some(amp)) = (rp.load_motor.clone(), rp.load_motor_amp.as_ref())
+            else {
+                unreachable!("validated: a load motor has an amplifier")
+            };
+            let er = hil_models::emulation::EmulatorRig {
+                i_limit: motor.i_max.min(amp.i_limit),
+                actuator: rp.actuator.clone(),
+                motor,
+                q: hil_models::encoder::Encoder::new(&rp.encoder).q(),
+                dt,
+            };
+            let s = hil_models::emulation::stability(law, &spec, &er)
+                .map_err(|e| at_law(format!("law of load model `{name}`: {e}")))?;
+            let raw_id = law.estimator().is_raw_difference()
+                && matches!(law, hil_models::emulation::LawSpec::InverseDynamics { .. });
+            if s.stable && raw_id && s.k.abs() >= 1.0 {
+                eprintln!(
+                    "warning: {}: load model `{name}`: inverse dynamics with raw differencing at k = (J_L − J₂)/(J₁ + J₂) = {:.3}: outside the |k| < 1 rule; with this timing the loop is stable only for −1 < k < 2, so the margin is small",
+                    loc.file.display(),
+                    s.k
+                );
+            }
+            if !s.stable {
+                let why = if raw_id {
+                    format!(
+                        "inverse dynamics with raw differencing is stable only for −1 < k < 2 (rule of thumb |k| < 1), k = (J_L − J₂)/(J₁ + J₂); here k = {:.3}",
+                        s.k
+                    )
+                } else {
+                    format!(
+                        "the closed loop of this law and estimator on the linearised rig diverges (k = (J_L − J₂)/(J₁ + J₂) = {:.3})",
+                        s.k
+                    )
+                };
+                return Err(at_law(format!(
+                    "law of load model `{name}` is unstable: {why}; use ModelFollowing, a filtered estimator (e.g. `Observer(bandwidth_hz: 40.0)`), or a load closer to the load motor's own inertia"
+                )));
+            }
         }
         NodeKind::Recorder { .. } => {}
         NodeKind::Exec { program, .. } => {

@@ -25,7 +25,15 @@ pub const STIMULUS_OUT: &[&str] = &["u"];
 /// Signals a load model needs on its `sensors` input.
 pub const LOAD_MODEL_IN: &[&str] = &["count1", "count2", "i1", "edge_time2"];
 /// Signals of the load model's `cmd` port.
-pub const LOAD_MODEL_OUT: &[&str] = &["i", "omega_hat", "alpha_hat", "torque_ref"];
+pub const LOAD_MODEL_OUT: &[&str] = &[
+    "i",          // load-motor current command, A
+    "omega_hat",  // speed estimate of the load motor, rad/s
+    "alpha_hat",  // acceleration estimate, rad/s²
+    "torque_ref", // torque of the virtual load J_L·α + T_L, N·m
+    "omega_ref",  // reference-model speed (model following), rad/s
+    "i_ff",       // feed-forward part of i, A
+    "i_fb",       // feedback (PI) part of i, A
+];
 
 /// A port of a node: name, signal names, and for outputs whether it is sampled at the
 /// cycle start (driver) or computed from the inputs.

@@ -1,0 +1,262 @@
+//! `hil run` on the wall clock: cycle accounting, deadlines, fallback and overrun policy.
+//! These tests measure time, so they take a lock and run one at a time.
+
+mod common;
+use common::*;
+
+/// A realtime run at 1 kHz for 10 s records 10 000 consecutive cycles, and the misses in
+/// the summary equal the `flags.miss` column of the trace.
+#[test]
+fn realtime_10s_records_every_cycle_and_counts_misses() {
+    let _rt = realtime_lock();
+    let dir = scratch("rt10");
+    let inst = instance("rt10");
+    let trace = dir.join("rt.csv");
+    let json = dir.join("summary.json");
+    let o = run(&[
+        "run",
+        "graphs/quickstart.ron",
+        "--duration",
+        "10",
+        "--rate-hz",
+        "1000",
+        "--instance",
+        &inst,
+        "--trace",
+        trace.to_str().unwrap(),
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+    let t = Trace::read(&trace);
+    assert_eq!(t.rows.len(), 10_000, "one row per cycle");
+    let cycles: Vec<u64> = t.values("cycle").iter().map(|&c| c as u64).collect();
+    assert!(
+        cycles.iter().copied().eq(0..10_000),
+        "cycles are consecutive from 0"
+    );
+    let s = summary(&json);
+    assert_eq!(s["cycles"], 10_000);
+    let flagged = t.cycles_where("flags.miss").len() as u64;
+    assert_eq!(
+        s["missed_cycles"].as_u64().unwrap(),
+        flagged,
+        "summary misses = trace flags"
+    );
+    let fallbacks = t.cycles_where("flags.fallback").len() as u64;
+    assert_eq!(s["fallback_cycles"].as_u64().unwrap(), fallbacks);
+    eprintln!(
+        "10 s at 1 kHz: {flagged} missed cycles, latency {}",
+        s["latency"]
+    );
+}
+
+/// A realtime run at 1 kHz without misses gives the same signal columns as lockstep.
+#[test]
+fn realtime_without_misses_equals_lockstep() {
+    let _rt = realtime_lock();
+    let dir = scratch("rtls");
+    let lock = dir.join("lockstep.csv");
+    let inst = instance("ls");
+    let o = run(&[
+        "run",
+        "graphs/quickstart.ron",
+        "--mode",
+        "lockstep",
+        "--duration",
+        "2",
+        "--instance",
+        &inst,
+        "--trace",
+        lock.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let reference = Trace::read(&lock);
+    // A 2-core machine may be disturbed by something else: up to three tries for a clean run.
+    let mut misses = Vec::new();
+    for attempt in 0..3 {
+        let inst = instance("rt");
+        let trace = dir.join(format!("realtime{attempt}.csv"));
+        let json = dir.join(format!("summary{attempt}.json"));
+        let o = run(&[
+            "run",
+            "graphs/quickstart.ron",
+            "--mode",
+            "realtime",
+            "--duration",
+            "2",
+            "--instance",
+            &inst,
+            "--trace",
+            trace.to_str().unwrap(),
+            "--summary-json",
+            json.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_clean(&inst);
+        let s = summary(&json);
+        let missed = s["missed_cycles"].as_u64().unwrap();
+        if missed > 0 {
+            misses.push(missed);
+            continue;
+        }
+        let rt = Trace::read(&trace);
+        assert_eq!(rt.header, reference.header);
+        assert_eq!(rt.rows.len(), reference.rows.len());
+        for c in reference.signal_columns() {
+            for (k, (a, b)) in reference.rows.iter().zip(&rt.rows).enumerate() {
+                assert_eq!(
+                    a[c], b[c],
+                    "column {} differs at cycle {k}",
+                    reference.header[c]
+                );
+            }
+        }
+        return;
+    }
+    panic!("no realtime run without misses in three tries (misses: {misses:?})");
+}
+
+fn late_graph(dir: &std::path::Path, policy: &str, late: &str) -> std::path::PathBuf {
+    write_graph(
+        dir,
+        "late.ron",
+        &format!(
+            r#"
+// 200 Hz, deadline 2 ms: the late node sleeps 3 ms (past the deadline, within the period).
+Graph(
+    rate_hz: 200.0,
+    deadline: 0.002,
+    mode: Realtime,
+    cycles: 400,
+    overrun: (policy: {policy}, grace_cycles: 0),
+    fallback: Zero,
+    nodes: {{
+        "rig": SimRig(params: "@ROOT@/params/rig_real_load.ron"),
+        "drive": Stimulus(signal: Constant(value: 1.0)),
+        "late": Exec(
+            program: "late_node",
+            args: ["--late", "{late}", "--sleep-us", "3000"],
+            inputs: {{"in": ["u"]}},
+            outputs: {{"out": ["u"]}},
+        ),
+        "recorder": Recorder(path: "late.csv"),
+    }},
+    connections: [
+        (from: "drive.out", to: "late.in"),
+        (from: "late.out", to: "rig.u1"),
+    ],
+    record: (ports: ["rig.applied", "late.out"]),
+)
+"#
+        ),
+    )
+}
+
+/// A node that sleeps past the deadline on chosen cycles is caught on exactly those cycles,
+/// and the driver applies the fallback (here: zero) on exactly those cycles.
+///
+/// A loaded 2-core machine can add a miss of its own; such a run is repeated (up to three
+/// tries), but the chosen cycles must be caught in every run.
+#[test]
+fn late_node_is_caught_on_exactly_its_cycles() {
+    let _rt = realtime_lock();
+    let expected = vec![50, 120, 121, 300];
+    let mut extra = Vec::new();
+    for attempt in 0..3 {
+        let dir = scratch("late");
+        let graph = late_graph(&dir, "Warn", "50,120,121,300");
+        let inst = instance("late");
+        let json = dir.join("summary.json");
+        let o = run(&[
+            "run",
+            graph.to_str().unwrap(),
+            "--instance",
+            &inst,
+            "--summary-json",
+            json.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_clean(&inst);
+        let t = Trace::read(&dir.join("late.csv"));
+        assert_eq!(t.rows.len(), 400);
+        let missed = t.cycles_where("flags.miss");
+        for c in &expected {
+            assert!(
+                missed.contains(c),
+                "attempt {attempt}: late cycle {c} not caught: {missed:?}"
+            );
+        }
+        if missed != expected {
+            extra.push(missed);
+            continue;
+        }
+        assert_eq!(
+            t.cycles_where("flags.fallback"),
+            expected,
+            "fallback cycles"
+        );
+        assert_eq!(
+            t.cycles_where("rig.applied.fallback"),
+            expected,
+            "the driver's own flag"
+        );
+        // Fallback Zero: the actuator got 0 V on exactly those cycles, 1 V elsewhere.
+        let u = t.values("rig.applied.u1");
+        for (k, u) in u.iter().enumerate() {
+            let want = if expected.contains(&(k as u64)) {
+                0.0
+            } else {
+                1.0
+            };
+            assert_eq!(*u, want, "applied u1 at cycle {k}");
+        }
+        let s = summary(&json);
+        assert_eq!(
+            s["misses"]["late"], 4,
+            "misses counted for the late node: {}",
+            s["misses"]
+        );
+        assert_eq!(
+            s["misses"]["rig"], 0,
+            "the rig fell back at its deadline: not late"
+        );
+        assert_eq!(s["missed_cycles"], 4);
+        return;
+    }
+    panic!("every try had misses besides the chosen cycles: {extra:?}");
+}
+
+/// `StopAfter(N)` ends the run with exit 1 and a message naming the node.
+#[test]
+fn stop_after_n_misses_exits_1_naming_the_node() {
+    let _rt = realtime_lock();
+    let dir = scratch("stop");
+    let graph = late_graph(&dir, "StopAfter(2)", "60,70,80");
+    let inst = instance("stop");
+    let json = dir.join("summary.json");
+    let o = run(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--instance",
+        &inst,
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("node `late` missed 2 deadlines") && err.contains("StopAfter(2)"),
+        "{err}"
+    );
+    assert_clean(&inst);
+    let s = summary(&json);
+    assert_eq!(
+        s["cycles"], 71,
+        "stopped right after the second miss, at cycle 70"
+    );
+    let t = Trace::read(&dir.join("late.csv"));
+    let missed = t.cycles_where("flags.miss");
+    assert!(missed.contains(&60) && missed.contains(&70), "{missed:?}");
+}
