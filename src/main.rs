@@ -92,12 +92,14 @@ struct BenchArgs {
 }
 
 fn load(path: &std::path::Path, o: &Overrides) -> Result<Graph, ExitCode> {
-    Graph::load(path)
-        .and_then(|g| g.with_overrides(o))
-        .map_err(|e| {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        })
+    let graph = Graph::load_with(path, o).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
+    for w in &graph.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(graph)
 }
 
 fn main() -> ExitCode {
@@ -156,7 +158,7 @@ fn main() -> ExitCode {
                 Ok(s) => (Some(s), ExitCode::SUCCESS),
                 Err(f) => {
                     eprintln!("error: {f}");
-                    (f.summary, ExitCode::from(1))
+                    (f.summary.map(|s| *s), ExitCode::from(1))
                 }
             };
             if let Some(s) = summary {

@@ -134,6 +134,20 @@ const CASES: &[Case] = &[
         at: "11:31",
         says: "not found",
     },
+    Case {
+        name: "signal_mismatch",
+        from: "    },\n    connections: [\n",
+        to: "        \"g\": Exec(program: \"gain_node\", inputs: {\"in\": [\"omega9\"]}, outputs: {\"out\": [\"y\"]}),\n    },\n    connections: [\n        (from: \"rig.sensors\", to: \"g.in\"),\n",
+        at: "14:35",
+        says: "needs signal `omega9`",
+    },
+    Case {
+        name: "loop_without_delay",
+        from: "    },\n    connections: [\n",
+        to: "        \"a\": Exec(program: \"gain_node\", inputs: {\"in\": [\"y\"]}, outputs: {\"out\": [\"y\"]}),\n        \"b\": Exec(program: \"gain_node\", inputs: {\"in\": [\"y\"]}, outputs: {\"out\": [\"y\"]}),\n    },\n    connections: [\n        (from: \"a.out\", to: \"b.in\"),\n        (from: \"b.out\", to: \"a.in\"),\n",
+        at: "16:29",
+        says: "loop without delay",
+    },
 ];
 
 #[test]

@@ -477,9 +477,9 @@ mod tests {
         }
     }
 
-    /// Raw differencing: stable for |k| < 1, unstable beyond (k = (J_L − J₂)/(J₁ + J₂)).
+    /// Raw differencing: stable for −1 < k < 2 (k = (J_L − J₂)/(J₁ + J₂)), unstable beyond.
     #[test]
-    fn raw_inverse_dynamics_needs_k_below_one() {
+    fn raw_inverse_dynamics_stable_for_k_between_minus_1_and_2() {
         let r = rig();
         let j12 = r.actuator.j + r.motor.j;
         for (k, expect) in [

@@ -121,12 +121,33 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     let mut lost_values = 0u64;
     let mut next_cycle = 0u64;
     let mut stopping = false;
+    let mut connect = false;
     let mut line = String::with_capacity(1024);
     loop {
         let mut pending: Vec<CycleReport> = Vec::new();
         WaitStrategy::Block.wait(&waker, Some(now_ns() + 50_000_000), || {
             let _ = bus::drain(&reports, |r| pending.push(r));
-            let _ = bus::drain(&ticks, |t| stopping |= t.command == Tick::STOP);
+            let _ = bus::drain(&ticks, |t| {
+                stopping |= t.command == Tick::STOP;
+                connect |= t.command == Tick::CONNECT;
+            });
+            if connect {
+                connect = false;
+                bus::connect(&done);
+                let _ = bus::send(
+                    &done,
+                    Done {
+                        node: info.index as u32,
+                        generation: env.generation,
+                        cycle: u64::MAX,
+                        stamp_ns: now_ns(),
+                        fallback_mask: 0,
+                        flags: Done::CONNECTED,
+                        reserved: 0,
+                    },
+                );
+                bus::wake(&wake_sup);
+            }
             !pending.is_empty() || stopping || stop.load(Ordering::Relaxed)
         });
         if stopping {

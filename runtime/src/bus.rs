@@ -182,6 +182,13 @@ pub fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
     Ok(())
 }
 
+/// Connects a publisher to every subscriber that exists now (iceoryx2 otherwise connects
+/// on the first send).
+pub fn connect<T: Debug + ZeroCopySend + 'static>(p: &Pub<T>) {
+    use iceoryx2::port::update_connections::UpdateConnections;
+    let _ = p.update_connections();
+}
+
 /// Wakes a process (errors are ignored: a missing listener is not a fault of the sender).
 pub fn wake(n: &Notifier<ipc::Service>) {
     let _ = n.notify();

@@ -76,6 +76,9 @@ impl Tick {
     pub const RUN: u32 = 0;
     /// Put outputs into the safe state and exit.
     pub const STOP: u32 = 1;
+    /// Start-up: connect every publisher to its subscribers now (iceoryx2 connects lazily
+    /// on the first send, which would make cycle 0 slow), then report [`Done::CONNECTED`].
+    pub const CONNECT: u32 = 2;
 }
 
 /// A node's report to the supervisor.
@@ -104,6 +107,8 @@ impl Done {
     pub const READY: u32 = 1;
     /// The node failed; it exits after this report.
     pub const FAILED: u32 = 2;
+    /// The node has connected its publishers (answer to [`Tick::CONNECT`]).
+    pub const CONNECTED: u32 = 4;
 }
 
 /// The supervisor's verdict on a closed cycle, for the recorder.

@@ -409,7 +409,7 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             // Wait for the next tick (keep only the newest: a late node catches up).
             let got = wait.wait(&waker, Some(now_ns() + watchdog_ns), || {
                 let _ = bus::drain(&ticks, |t| {
-                    if last_cycle.is_none_or(|c| t.cycle > c || t.command == Tick::STOP) {
+                    if last_cycle.is_none_or(|c| t.cycle > c || t.command != Tick::RUN) {
                         pending = Some(t)
                     }
                 });
@@ -437,6 +437,12 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             let tick = pending.take().expect("ready implies a tick");
             if tick.command == Tick::STOP {
                 return Ok(());
+            }
+            if tick.command == Tick::CONNECT {
+                pubs.iter().for_each(bus::connect);
+                bus::connect(&done);
+                report(u64::MAX, now_ns(), 0, Done::CONNECTED)?;
+                continue;
             }
             last_tick_ns = now_ns();
             safe = false;

@@ -43,7 +43,7 @@ pub struct RunFailure {
     /// One sentence.
     pub message: String,
     /// What ran before the failure.
-    pub summary: Option<Summary>,
+    pub summary: Option<Box<Summary>>,
 }
 
 impl std::fmt::Display for RunFailure {
@@ -55,7 +55,7 @@ impl std::fmt::Display for RunFailure {
 fn fail(message: impl Into<String>, summary: Option<Summary>) -> RunFailure {
     RunFailure {
         message: message.into(),
-        summary,
+        summary: summary.map(Box::new),
     }
 }
 
@@ -241,6 +241,50 @@ fn run_inner(
         ));
     }
 
+    // Connect every publisher before cycle 0, so that the first cycle is not slowed down
+    // by iceoryx2 setting up connections lazily.
+    bus::connect(&ticks);
+    bus::connect(&reports);
+    let connect = Tick {
+        cycle: u64::MAX,
+        t_ns: 0,
+        deadline_ns: 0,
+        period_ns: graph.period_ns(),
+        command: Tick::CONNECT,
+        reserved: 0,
+        generations,
+    };
+    bus::send(&ticks, connect).map_err(e)?;
+    wakes.iter().for_each(bus::wake);
+    let mut connected = vec![false; n];
+    let until = now_ns() + (graph.spec.startup_timeout * 1e9) as u64;
+    let all_connected = WaitStrategy::Block.wait(&waker, Some(until), || {
+        let _ = bus::drain(&dones, |d| {
+            let i = d.node as usize;
+            if i < n && d.flags & Done::CONNECTED != 0 {
+                connected[i] = true;
+            }
+        });
+        connected.iter().all(|&c| c) || stop.load(Ordering::Relaxed)
+    });
+    if !all_connected && !stop.load(Ordering::Relaxed) {
+        let missing: Vec<_> = graph
+            .nodes
+            .iter()
+            .zip(&connected)
+            .filter(|(_, c)| !**c)
+            .map(|(n, _)| format!("`{}`", n.name))
+            .collect();
+        return Err(fail(
+            format!(
+                "node {} did not connect its ports within the start-up timeout of {} s",
+                missing.join(", "),
+                graph.spec.startup_timeout
+            ),
+            None,
+        ));
+    }
+
     // Cycles.
     let period = graph.period_ns();
     let deadline = graph.deadline_ns();
@@ -271,7 +315,7 @@ fn run_inner(
     let status = opts.status && std::io::stderr().is_terminal();
     let mut last_status = now_ns();
     let mut warned = 0u32;
-    let t_start = now_ns() + 2_000_000;
+    let t_start = now_ns() + 5_000_000;
     let mut failure: Option<String> = None;
     let mut k: u64 = 0;
     let mut done_at = vec![0u64; n];
@@ -328,7 +372,7 @@ fn run_inner(
             (if lockstep { others } else { all })
                 || failed_node.is_some()
                 || stop.load(Ordering::Relaxed)
-                || (checks % 64 == 0 && children.iter_mut().any(|c| c.poll().is_some()))
+                || (checks.is_multiple_of(64) && children.iter_mut().any(|c| c.poll().is_some()))
         });
         if let Some(i) = failed_node {
             failure = Some(format!(

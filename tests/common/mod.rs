@@ -130,7 +130,7 @@ impl Trace {
         let k = self.col("cycle");
         self.rows
             .iter()
-            .filter(|r| r[c] == "1")
+            .filter(|r| r[c].parse::<f64>() == Ok(1.0))
             .map(|r| r[k].parse().unwrap())
             .collect()
     }

@@ -32,16 +32,22 @@ impl Locator<'_> {
 
     /// Offset of the top-level key `name:`.
     fn key(&self, name: &str) -> Option<usize> {
-        let mut from = 0;
+        self.key_after(name, 0)
+    }
+
+    /// Offset of the first key `name:` at or after `from`, outside comments.
+    fn key_after(&self, name: &str, mut from: usize) -> Option<usize> {
         while let Some(o) = self.src[from..].find(name) {
             let at = from + o;
+            let line_start = self.src[..at].rfind('\n').map_or(0, |x| x + 1);
+            let in_comment = self.src[line_start..at].contains("//");
             let before_ok = at == 0
                 || !self.src[..at]
                     .chars()
                     .next_back()
                     .is_some_and(|c| c.is_alphanumeric() || c == '_');
             let after = self.src[at + name.len()..].trim_start();
-            if before_ok && after.starts_with(':') {
+            if !in_comment && before_ok && after.starts_with(':') {
                 return Some(at);
             }
             from = at + name.len();
@@ -144,6 +150,7 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
     }
 
     // Nodes.
+    let mut warnings = Vec::new();
     if spec.nodes.is_empty() {
         return Err(loc.at_key("nodes", "`nodes` is empty; a graph needs at least one node, e.g. `\"rig\": SimRig(params: \"rig.ron\")`".into()));
     }
@@ -163,7 +170,7 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
                 "node name {name:?} is invalid: use a lowercase letter then up to 23 of a-z 0-9 _"
             )));
         }
-        check_kind(&loc, &dir, name, kind)?;
+        check_kind(&loc, &dir, name, kind, period, &mut warnings)?;
         let inputs = kind
             .inputs()
             .into_iter()
@@ -433,6 +440,7 @@ pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, 
         dir,
         spec,
         nodes,
+        warnings,
     })
 }
 
@@ -441,7 +449,7 @@ fn check_loops(loc: &Locator, spec: &GraphSpec, nodes: &[NodeInfo]) -> Result<()
     // Edge p → c when c needs p's frame of the same cycle and p computes it from its inputs.
     let n = nodes.len();
     let mut adj = vec![Vec::new(); n];
-    for c in &nodes[..] {
+    for c in nodes {
         for i in &c.inputs {
             if let Some(s) = &i.source {
                 let sampled = nodes[s.node]
@@ -505,7 +513,14 @@ fn check_loops(loc: &Locator, spec: &GraphSpec, nodes: &[NodeInfo]) -> Result<()
 }
 
 /// Checks a node's parameters, including the files it references.
-fn check_kind(loc: &Locator, dir: &Path, name: &str, kind: &NodeKind) -> Result<(), ParamError> {
+fn check_kind(
+    loc: &Locator,
+    dir: &Path,
+    name: &str,
+    kind: &NodeKind,
+    dt: f64,
+    warnings: &mut Vec<String>,
+) -> Result<(), ParamError> {
     let exists = |rel: &str, what: &str| -> Result<std::path::PathBuf, ParamError> {
         let p = resolve_path(dir, Path::new(rel));
         if p.is_file() {
@@ -536,35 +551,12 @@ fn check_kind(loc: &Locator, dir: &Path, name: &str, kind: &NodeKind) -> Result<
             let mut spec = hil_models::load::load_spec_file(&load_path)?;
             spec.rebase(load_path.parent().unwrap_or(Path::new(".")));
             // Stability guard: the law and estimator must give a stable loop on this rig.
-            // The rate is not passed to check_kind: re-read it from the (already parsed) source.
-            let dt = hil_models::params::ron_options()
-                .from_str::<GraphSpec>(loc.src)
-                .map(|g| 1.0 / g.rate_hz)
-                .unwrap_or(1e-3);
-            // Position: the `law:` key after this node's name (comments skipped), else the name.
+            // Errors point at the `law:` key of this node (else at its name).
             let at_law = |msg: String| {
-                let quoted = format!("\"{name}\"");
-                let from = loc.key("nodes").unwrap_or(0);
-                let found = loc.src[from..].find(&quoted).and_then(|o| {
-                    let start = from + o;
-                    let mut at = start;
-                    while let Some(p) = loc.src[at..].find("law") {
-                        let k = at + p;
-                        let line_start = loc.src[..k].rfind('\n').map_or(0, |x| x + 1);
-                        let in_comment = loc.src[line_start..k].contains("//");
-                        let after = loc.src[k + 3..].trim_start();
-                        let before_ok = !loc.src[..k]
-                            .chars()
-                            .next_back()
-                            .is_some_and(|c| c.is_alphanumeric() || c == '_');
-                        if !in_comment && before_ok && after.starts_with(':') {
-                            return Some(k);
-                        }
-                        at = k + 3;
-                    }
-                    None
-                });
-                match found {
+                let node_at = loc.src[loc.key("nodes").unwrap_or(0)..]
+                    .find(&format!("\"{name}\""))
+                    .map(|o| o + loc.key("nodes").unwrap_or(0));
+                match node_at.and_then(|n| loc.key_after("law", n)) {
                     Some(k) => {
                         let (l, c) = line_col(loc.src, k);
                         ParamError::new(loc.file, l, c, msg)
@@ -590,11 +582,11 @@ fn check_kind(loc: &Locator, dir: &Path, name: &str, kind: &NodeKind) -> Result<
             let raw_id = law.estimator().is_raw_difference()
                 && matches!(law, hil_models::emulation::LawSpec::InverseDynamics { .. });
             if s.stable && raw_id && s.k.abs() >= 1.0 {
-                eprintln!(
-                    "warning: {}: load model `{name}`: inverse dynamics with raw differencing at k = (J_L − J₂)/(J₁ + J₂) = {:.3}: outside the |k| < 1 rule; with this timing the loop is stable only for −1 < k < 2, so the margin is small",
+                warnings.push(format!(
+                    "{}: load model `{name}`: inverse dynamics with raw differencing at k = (J_L − J₂)/(J₁ + J₂) = {:.3}: outside the |k| < 1 rule; with this timing the loop is stable only for −1 < k < 2, so the margin is small",
                     loc.file.display(),
                     s.k
-                );
+                ));
             }
             if !s.stable {
                 let why = if raw_id {

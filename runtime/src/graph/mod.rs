@@ -80,13 +80,21 @@ pub struct Graph {
     pub spec: GraphSpec,
     /// The processes.
     pub nodes: Vec<NodeInfo>,
+    /// Warnings of the check (valid, but worth a look); `hil check` and `hil run` print them.
+    pub warnings: Vec<String>,
 }
 
 impl Graph {
     /// Parses and checks a graph file.
     pub fn load(path: &Path) -> Result<Graph, ParamError> {
+        Graph::load_with(path, &Overrides::default())
+    }
+
+    /// Parses a graph file, applies command-line overrides, and checks the result.
+    pub fn load_with(path: &Path, o: &Overrides) -> Result<Graph, ParamError> {
         let src = hil_models::params::read_source(path)?;
-        let spec: GraphSpec = hil_models::params::parse_ron(&src, path)?;
+        let mut spec: GraphSpec = hil_models::params::parse_ron(&src, path)?;
+        o.apply(&mut spec);
         check::resolve(path, &src, spec)
     }
 
@@ -129,16 +137,7 @@ impl Graph {
 
     /// Applies command-line overrides and checks the result again.
     pub fn with_overrides(mut self, o: &Overrides) -> Result<Graph, ParamError> {
-        if let Some(m) = o.mode {
-            self.spec.mode = m;
-        }
-        if let Some(r) = o.rate_hz {
-            self.spec.rate_hz = r;
-        }
-        if o.cycles.is_some() || o.duration.is_some() {
-            self.spec.cycles = o.cycles;
-            self.spec.duration = o.duration;
-        }
+        o.apply(&mut self.spec);
         let src = hil_models::params::read_source(&self.file)?;
         check::resolve(&self.file, &src, self.spec)
     }
@@ -155,4 +154,20 @@ pub struct Overrides {
     pub cycles: Option<u64>,
     /// `--duration`, s.
     pub duration: Option<f64>,
+}
+
+impl Overrides {
+    /// Writes the overrides into a graph spec.
+    pub fn apply(&self, spec: &mut GraphSpec) {
+        if let Some(m) = self.mode {
+            spec.mode = m;
+        }
+        if let Some(r) = self.rate_hz {
+            spec.rate_hz = r;
+        }
+        if self.cycles.is_some() || self.duration.is_some() {
+            spec.cycles = self.cycles;
+            spec.duration = self.duration;
+        }
+    }
 }
