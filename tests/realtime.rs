@@ -269,3 +269,34 @@ fn stop_after_n_misses_exits_1_naming_the_node() {
     let missed = t.cycles_where("flags.miss");
     assert!(missed.contains(&60) && missed.contains(&70), "{missed:?}");
 }
+
+/// `hil bench` measures lockstep throughput and realtime latency and writes them as JSON.
+#[test]
+fn bench_reports_throughput_and_latency() {
+    let _rt = realtime_lock();
+    let dir = scratch("bench");
+    let json = dir.join("bench.json");
+    let inst = instance("bench");
+    let o = run(&[
+        "bench",
+        "graphs/quickstart.ron",
+        "--cycles",
+        "500",
+        "--instance",
+        &inst,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+    let b = summary(&json);
+    assert!(b["lockstep_cycles_per_s"].as_f64().unwrap() > 100.0, "{b}");
+    let lat = &b["realtime_latency"];
+    assert!(lat["samples"].as_u64().unwrap() > 400, "{b}");
+    let (p50, p99, max) = (
+        lat["p50_us"].as_f64().unwrap(),
+        lat["p99_us"].as_f64().unwrap(),
+        lat["max_us"].as_f64().unwrap(),
+    );
+    assert!(0.0 < p50 && p50 <= p99 && p99 <= max, "{b}");
+}

@@ -23,7 +23,7 @@
 use crate::bus::{self, Bus, Pub, Sub};
 use crate::clock::now_ns;
 use crate::frame::{Done, Frame, Tick};
-use crate::graph::{Fallback, Graph, Mode, NodeInfo, NodeKind, Overrides};
+use crate::graph::{Fallback, Graph, NodeInfo, NodeKind};
 use crate::process::env;
 use anyhow::{Context, Result, anyhow};
 use iceoryx2::port::notifier::Notifier;
@@ -191,21 +191,8 @@ impl NodeEnv {
             .ok()
             .and_then(|g| g.parse().ok())
             .unwrap_or(1);
-        let mut o = Overrides::default();
-        if let Ok(m) = std::env::var(env::MODE) {
-            o.mode = Some(if m == "lockstep" {
-                Mode::Lockstep
-            } else {
-                Mode::Realtime
-            });
-        }
-        o.rate_hz = std::env::var(env::RATE_HZ)
-            .ok()
-            .and_then(|r| r.parse().ok());
-        let graph = Graph::load(&graph_path)
-            .map_err(|e| anyhow!("{e}"))?
-            .with_overrides(&o)
-            .map_err(|e| anyhow!("{e}"))?;
+        let dir = PathBuf::from(var(env::GRAPH_DIR)?);
+        let graph = Graph::load_effective(&graph_path, &dir).map_err(|e| anyhow!("{e}"))?;
         if graph.node(&name).is_none() {
             return Err(anyhow!("the graph has no node `{name}`"));
         }

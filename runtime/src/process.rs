@@ -10,16 +10,14 @@ use std::time::{Duration, Instant};
 pub mod env {
     /// Instance name.
     pub const INSTANCE: &str = "HIL_INSTANCE";
-    /// Absolute path of the graph file.
+    /// The effective graph the supervisor runs (RON, written for its children).
     pub const GRAPH: &str = "HIL_GRAPH";
+    /// Folder of the original graph file: relative paths resolve against it.
+    pub const GRAPH_DIR: &str = "HIL_GRAPH_DIR";
     /// The node's name in the graph.
     pub const NODE: &str = "HIL_NODE";
     /// The process's generation.
     pub const GENERATION: &str = "HIL_GENERATION";
-    /// Overrides: `realtime` or `lockstep`.
-    pub const MODE: &str = "HIL_MODE";
-    /// Override of the rate, Hz.
-    pub const RATE_HZ: &str = "HIL_RATE_HZ";
     /// Override of the trace path (recorder).
     pub const TRACE: &str = "HIL_TRACE";
     /// PID of the supervisor.

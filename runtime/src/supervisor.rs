@@ -91,11 +91,21 @@ pub fn run(graph: &Graph, opts: &RunOptions) -> Result<Summary, RunFailure> {
     let result = run_inner(graph, opts, &stop, &mut children);
     stop_all(&mut children, Duration::from_secs(3));
     bus::purge(&opts.instance);
+    let _ = std::fs::remove_file(effective_graph_path(&opts.instance));
     result
 }
 
+/// Where the supervisor writes the effective graph for its children.
+fn effective_graph_path(instance: &str) -> PathBuf {
+    std::env::temp_dir()
+        .join("hil")
+        .join(format!("{instance}.graph.ron"))
+}
+
 fn spawn(graph: &Graph, opts: &RunOptions, children: &mut Vec<ChildProc>) -> Result<()> {
-    let graph_abs = std::fs::canonicalize(&graph.file)?;
+    let effective = effective_graph_path(&opts.instance);
+    std::fs::write(&effective, graph.effective_source())?;
+    let dir = std::path::absolute(&graph.dir)?;
     let hil = match &opts.node_program {
         Some(p) => p.clone(),
         None => std::env::current_exe()?,
@@ -116,18 +126,11 @@ fn spawn(graph: &Graph, opts: &RunOptions, children: &mut Vec<ChildProc>) -> Res
             }
         };
         cmd.env(env::INSTANCE, &opts.instance)
-            .env(env::GRAPH, &graph_abs)
+            .env(env::GRAPH, &effective)
+            .env(env::GRAPH_DIR, &dir)
             .env(env::NODE, &n.name)
             .env(env::GENERATION, "1")
             .env(env::SUPERVISOR_PID, std::process::id().to_string())
-            .env(
-                env::MODE,
-                match graph.spec.mode {
-                    Mode::Realtime => "realtime",
-                    Mode::Lockstep => "lockstep",
-                },
-            )
-            .env(env::RATE_HZ, graph.spec.rate_hz.to_string())
             .stdin(std::process::Stdio::null());
         if let Some(t) = &opts.trace {
             cmd.env(env::TRACE, std::path::absolute(t)?);

@@ -79,9 +79,15 @@ fn split_port(s: &str) -> Option<(&str, &str)> {
 }
 
 /// Checks `spec` (parsed from `src` at `file`) and resolves it into a [`Graph`].
-pub(super) fn resolve(file: &Path, src: &str, spec: GraphSpec) -> Result<Graph, ParamError> {
+/// Relative paths in the file resolve against `dir`.
+pub(super) fn resolve(
+    file: &Path,
+    dir: &Path,
+    src: &str,
+    spec: GraphSpec,
+) -> Result<Graph, ParamError> {
     let loc = Locator { file, src };
-    let dir = file.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let dir = dir.to_path_buf();
 
     // Timing.
     if !(spec.rate_hz.is_finite() && spec.rate_hz > 0.0 && spec.rate_hz <= 100_000.0) {

@@ -95,7 +95,25 @@ impl Graph {
         let src = hil_models::params::read_source(path)?;
         let mut spec: GraphSpec = hil_models::params::parse_ron(&src, path)?;
         o.apply(&mut spec);
-        check::resolve(path, &src, spec)
+        check::resolve(path, &folder(path), &src, spec)
+    }
+
+    /// Loads the effective graph a supervisor wrote for its children
+    /// ([`Graph::effective_source`]), resolving relative paths against `dir`, the folder of
+    /// the original graph file.
+    pub fn load_effective(path: &Path, dir: &Path) -> Result<Graph, ParamError> {
+        let src = hil_models::params::read_source(path)?;
+        let spec: GraphSpec = hil_models::params::parse_ron(&src, path)?;
+        let mut g = check::resolve(path, dir, &src, spec)?;
+        g.warnings.clear();
+        Ok(g)
+    }
+
+    /// The graph as run (overrides applied), as RON: what the supervisor hands its children,
+    /// so that every process works from the same graph.
+    pub fn effective_source(&self) -> String {
+        ron::ser::to_string_pretty(&self.spec, ron::ser::PrettyConfig::default())
+            .expect("a graph spec serialises")
     }
 
     /// Cycle period T, ns.
@@ -139,8 +157,12 @@ impl Graph {
     pub fn with_overrides(mut self, o: &Overrides) -> Result<Graph, ParamError> {
         o.apply(&mut self.spec);
         let src = hil_models::params::read_source(&self.file)?;
-        check::resolve(&self.file, &src, self.spec)
+        check::resolve(&self.file, &self.dir, &src, self.spec)
     }
+}
+
+fn folder(path: &Path) -> PathBuf {
+    path.parent().unwrap_or(Path::new(".")).to_path_buf()
 }
 
 /// Command-line overrides of a graph's settings (`hil run` options).
