@@ -103,15 +103,7 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
 
     bus::send(
         &done,
-        Done {
-            node: info.index as u32,
-            generation: env.generation,
-            cycle: u64::MAX,
-            stamp_ns: now_ns(),
-            fallback_mask: 0,
-            flags: Done::READY,
-            reserved: 0,
-        },
+        Done::new(info.index, env.generation, u64::MAX, now_ns(), Done::READY),
     )?;
     bus::wake(&wake_sup);
 
@@ -136,15 +128,13 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
                 bus::connect(&done);
                 let _ = bus::send(
                     &done,
-                    Done {
-                        node: info.index as u32,
-                        generation: env.generation,
-                        cycle: u64::MAX,
-                        stamp_ns: now_ns(),
-                        fallback_mask: 0,
-                        flags: Done::CONNECTED,
-                        reserved: 0,
-                    },
+                    Done::new(
+                        info.index,
+                        env.generation,
+                        u64::MAX,
+                        now_ns(),
+                        Done::CONNECTED,
+                    ),
                 );
                 bus::wake(&wake_sup);
             }
@@ -198,15 +188,7 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             if lockstep {
                 bus::send(
                     &done,
-                    Done {
-                        node: info.index as u32,
-                        generation: env.generation,
-                        cycle: r.cycle,
-                        stamp_ns: now_ns(),
-                        fallback_mask: 0,
-                        flags: 0,
-                        reserved: 0,
-                    },
+                    Done::new(info.index, env.generation, r.cycle, now_ns(), 0),
                 )?;
                 bus::wake(&wake_sup);
             }

@@ -103,6 +103,19 @@ pub struct Done {
 }
 
 impl Done {
+    /// A report of `node` (index) in `generation` on `cycle`, stamped `stamp_ns`.
+    pub fn new(node: usize, generation: u32, cycle: u64, stamp_ns: u64, flags: u32) -> Done {
+        Done {
+            node: node as u32,
+            generation,
+            cycle,
+            stamp_ns,
+            fallback_mask: 0,
+            flags,
+            reserved: 0,
+        }
+    }
+
     /// The node has attached all its ports and waits for ticks.
     pub const READY: u32 = 1;
     /// The node failed; it exits after this report.

@@ -282,12 +282,9 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
     let graph = &env.graph;
     let info = env.info();
     if let Some(rt) = &graph.spec.realtime {
-        for w in crate::rt::apply(rt) {
-            eprintln!(
-                "warning: node `{}`: real-time setup not permitted here ({w}); running without it",
-                env.name
-            );
-        }
+        // The supervisor applies the same setup first and warns once where it is not
+        // permitted; the nodes follow silently.
+        let _ = crate::rt::apply(rt);
     }
     let bus = Bus::attach(&env.instance, &env.name)?;
     let mut ins: Vec<InState> = Vec::new();
@@ -365,18 +362,9 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             .collect(),
     };
     let report = |cycle: u64, stamp: u64, mask: u64, flags: u32| -> Result<()> {
-        bus::send(
-            &done,
-            Done {
-                node: info.index as u32,
-                generation: env.generation,
-                cycle,
-                stamp_ns: stamp,
-                fallback_mask: mask,
-                flags,
-                reserved: 0,
-            },
-        )?;
+        let mut d = Done::new(info.index, env.generation, cycle, stamp, flags);
+        d.fallback_mask = mask;
+        bus::send(&done, d)?;
         bus::wake(&wake_sup);
         Ok(())
     };
@@ -441,18 +429,7 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             // Sample (drivers), publish the sampled outputs at once.
             node.sample(&mut io)?;
             let stamp = now_ns();
-            for (k, o) in info.outputs.iter().enumerate() {
-                if o.sampled {
-                    publish(
-                        &pubs[k],
-                        &io.outputs[k].values,
-                        tick.cycle,
-                        stamp,
-                        env.generation,
-                    )?;
-                }
-            }
-            if info.outputs.iter().any(|o| o.sampled) {
+            if publish_outputs(&pubs, &io, info, true, tick.cycle, stamp, env.generation)? {
                 wake_consumers.iter().for_each(bus::wake);
             }
             // Await the inputs of this cycle; drivers only until the deadline.
@@ -527,18 +504,7 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             let actuated = now_ns();
             node.cycle(&mut io)?;
             let stamp = if is_driver { actuated } else { now_ns() };
-            for (k, o) in info.outputs.iter().enumerate() {
-                if !o.sampled {
-                    publish(
-                        &pubs[k],
-                        &io.outputs[k].values,
-                        tick.cycle,
-                        stamp,
-                        env.generation,
-                    )?;
-                }
-            }
-            if info.outputs.iter().any(|o| !o.sampled) {
+            if publish_outputs(&pubs, &io, info, false, tick.cycle, stamp, env.generation)? {
                 wake_consumers.iter().for_each(bus::wake);
             }
             report(tick.cycle, stamp, mask, 0)?;
@@ -551,6 +517,26 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
         return Err(anyhow!("node `{}`: {e:#}", env.name));
     }
     Ok(())
+}
+
+/// Publishes the outputs that are (`sampled`) or are not sampled; true when any was.
+fn publish_outputs(
+    pubs: &[Pub<Frame>],
+    io: &Io,
+    info: &NodeInfo,
+    sampled: bool,
+    cycle: u64,
+    stamp: u64,
+    generation: u32,
+) -> Result<bool> {
+    let mut any = false;
+    for (k, o) in info.outputs.iter().enumerate() {
+        if o.sampled == sampled {
+            publish(&pubs[k], &io.outputs[k].values, cycle, stamp, generation)?;
+            any = true;
+        }
+    }
+    Ok(any)
 }
 
 fn publish(p: &Pub<Frame>, values: &[f64], cycle: u64, stamp: u64, generation: u32) -> Result<()> {

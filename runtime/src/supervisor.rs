@@ -152,6 +152,70 @@ fn exited(children: &mut [ChildProc]) -> Option<String> {
     None
 }
 
+/// The start-up handshakes: every node reports a flag within the start-up timeout.
+struct StartUp<'a> {
+    graph: &'a Graph,
+    dones: &'a bus::Sub<Done>,
+    waker: &'a bus::Waker,
+    stop: &'a Arc<AtomicBool>,
+}
+
+impl StartUp<'_> {
+    /// Waits until every node has reported `flag`; a failure, an exited child or the
+    /// timeout is a run failure that names the nodes (`what`: what they did not do).
+    fn await_all(
+        &self,
+        children: &mut [ChildProc],
+        flag: u32,
+        what: &str,
+    ) -> Result<(), RunFailure> {
+        let n = self.graph.nodes.len();
+        let mut seen = vec![false; n];
+        let mut failed: Option<String> = None;
+        let until = now_ns() + (self.graph.spec.startup_timeout * 1e9) as u64;
+        let all = WaitStrategy::Block.wait(self.waker, Some(until), || {
+            let _ = bus::drain(self.dones, |d| {
+                let i = d.node as usize;
+                if i < n && d.flags & Done::FAILED != 0 {
+                    failed = Some(self.graph.nodes[i].name.clone());
+                }
+                if i < n && d.flags & flag != 0 {
+                    seen[i] = true;
+                }
+            });
+            seen.iter().all(|&r| r)
+                || failed.is_some()
+                || self.stop.load(Ordering::Relaxed)
+                || children.iter_mut().any(|c| c.poll().is_some())
+        });
+        if let Some(name) = failed {
+            return Err(fail(format!("node `{name}` failed at start-up"), None));
+        }
+        if let Some(msg) = exited(children) {
+            return Err(fail(format!("{msg} during start-up"), None));
+        }
+        if !all && !self.stop.load(Ordering::Relaxed) {
+            let missing: Vec<_> = self
+                .graph
+                .nodes
+                .iter()
+                .zip(&seen)
+                .filter(|(_, r)| !**r)
+                .map(|(n, _)| format!("`{}`", n.name))
+                .collect();
+            return Err(fail(
+                format!(
+                    "node {} did not {what} within the start-up timeout of {} s",
+                    missing.join(", "),
+                    self.graph.spec.startup_timeout
+                ),
+                None,
+            ));
+        }
+        Ok(())
+    }
+}
+
 fn run_inner(
     graph: &Graph,
     opts: &RunOptions,
@@ -199,53 +263,16 @@ fn run_inner(
         })
         .collect();
 
-    // Start-up: every node attaches and reports ready.
-    let mut ready = vec![false; n];
-    let mut failed: Option<String> = None;
-    let until = now_ns() + (graph.spec.startup_timeout * 1e9) as u64;
-    let all_ready = WaitStrategy::Block.wait(&waker, Some(until), || {
-        let _ = bus::drain(&dones, |d| {
-            let i = d.node as usize;
-            if i < n {
-                if d.flags & Done::FAILED != 0 {
-                    failed = Some(graph.nodes[i].name.clone());
-                }
-                if d.flags & Done::READY != 0 {
-                    ready[i] = true;
-                }
-            }
-        });
-        ready.iter().all(|&r| r)
-            || failed.is_some()
-            || stop.load(Ordering::Relaxed)
-            || children.iter_mut().any(|c| c.poll().is_some())
-    });
-    if let Some(name) = failed {
-        return Err(fail(format!("node `{name}` failed at start-up"), None));
-    }
-    if let Some(msg) = exited(children) {
-        return Err(fail(format!("{msg} during start-up"), None));
-    }
-    if !all_ready && !stop.load(Ordering::Relaxed) {
-        let missing: Vec<_> = graph
-            .nodes
-            .iter()
-            .zip(&ready)
-            .filter(|(_, r)| !**r)
-            .map(|(n, _)| format!("`{}`", n.name))
-            .collect();
-        return Err(fail(
-            format!(
-                "node {} did not come up within the start-up timeout of {} s",
-                missing.join(", "),
-                graph.spec.startup_timeout
-            ),
-            None,
-        ));
-    }
-
-    // Connect every publisher before cycle 0, so that the first cycle is not slowed down
-    // by iceoryx2 setting up connections lazily.
+    // Start-up: every node attaches and reports ready; then every publisher is connected
+    // before cycle 0, so that the first cycle is not slowed down by iceoryx2 setting up
+    // connections lazily on the first send.
+    let phase = StartUp {
+        graph,
+        dones: &dones,
+        waker: &waker,
+        stop,
+    };
+    phase.await_all(children, Done::READY, "come up")?;
     bus::connect(&ticks);
     bus::connect(&reports);
     let connect = Tick {
@@ -259,34 +286,7 @@ fn run_inner(
     };
     bus::send(&ticks, connect).map_err(e)?;
     wakes.iter().for_each(bus::wake);
-    let mut connected = vec![false; n];
-    let until = now_ns() + (graph.spec.startup_timeout * 1e9) as u64;
-    let all_connected = WaitStrategy::Block.wait(&waker, Some(until), || {
-        let _ = bus::drain(&dones, |d| {
-            let i = d.node as usize;
-            if i < n && d.flags & Done::CONNECTED != 0 {
-                connected[i] = true;
-            }
-        });
-        connected.iter().all(|&c| c) || stop.load(Ordering::Relaxed)
-    });
-    if !all_connected && !stop.load(Ordering::Relaxed) {
-        let missing: Vec<_> = graph
-            .nodes
-            .iter()
-            .zip(&connected)
-            .filter(|(_, c)| !**c)
-            .map(|(n, _)| format!("`{}`", n.name))
-            .collect();
-        return Err(fail(
-            format!(
-                "node {} did not connect its ports within the start-up timeout of {} s",
-                missing.join(", "),
-                graph.spec.startup_timeout
-            ),
-            None,
-        ));
-    }
+    phase.await_all(children, Done::CONNECTED, "connect its ports")?;
 
     // Cycles.
     let period = graph.period_ns();
