@@ -59,9 +59,17 @@ fn fail(message: impl Into<String>, summary: Option<Summary>) -> RunFailure {
     }
 }
 
-/// Holds an exclusive lock on the instance name for the duration of a run.
+/// Holds an exclusive lock on the instance name for the duration of a run; the lock file
+/// is removed when the run ends.
 struct InstanceLock {
     _file: std::fs::File,
+    path: PathBuf,
+}
+
+impl Drop for InstanceLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
 }
 
 impl InstanceLock {
@@ -69,14 +77,15 @@ impl InstanceLock {
         use std::os::fd::AsRawFd;
         let dir = std::env::temp_dir().join("hil");
         std::fs::create_dir_all(&dir)?;
-        let file = std::fs::File::create(dir.join(format!("{instance}.lock")))?;
+        let path = dir.join(format!("{instance}.lock"));
+        let file = std::fs::File::create(&path)?;
         // SAFETY: flock on a file descriptor we own.
         if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
             return Err(anyhow!(
                 "instance `{instance}` is already running; choose another name with --instance"
             ));
         }
-        Ok(InstanceLock { _file: file })
+        Ok(InstanceLock { _file: file, path })
     }
 }
 
