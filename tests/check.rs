@@ -89,7 +89,8 @@ const CASES: &[Case] = &[
         name: "missing_file",
         from: "@ROOT@/loads/fan.ron",
         to: "@ROOT@/loads/no_such_fan.ron",
-        at: "9:85",
+        // The column depends on where the repository is: at the opening quote of the path.
+        at: "9:quote",
         says: "does not exist",
     },
     Case {
@@ -183,7 +184,18 @@ fn bad_graphs_exit_2_with_position_and_start_nothing() {
                 run(&["run", gs, "--instance", &inst])
             };
             let err = stderr(&o);
-            let want = format!("{gs}:{}: ", c.at);
+            let at = match c.at.strip_suffix(":quote") {
+                Some(line) => {
+                    let text = std::fs::read_to_string(&g).unwrap();
+                    let l: usize = line.parse().unwrap();
+                    let row = text.lines().nth(l - 1).unwrap();
+                    let lit = c.to.replace("@ROOT@", &root().display().to_string());
+                    let col = row[..row.find(&lit).unwrap()].chars().count();
+                    format!("{l}:{col}")
+                }
+                None => c.at.to_string(),
+            };
+            let want = format!("{gs}:{at}: ");
             let ok = o.status.code() == Some(2)
                 && err.starts_with(&format!("error: {want}"))
                 && err.contains(c.says)
