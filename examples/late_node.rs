@@ -1,16 +1,21 @@
 //! A pass-through node that is late on purpose: it copies `in.u` to `out.u` and, on the
 //! cycles given with `--late 100,250`, sleeps `--sleep-us` microseconds before publishing.
-//! The deadline tests put it between the stimulus and the rig.
+//! The deadline tests put it between the stimulus and the rig; with `--fail-at N` it
+//! fails in cycle N (the tests of runtime failures).
 
 use hil_runtime::node::{Io, Node, run};
 
 struct Late {
     cycles: Vec<u64>,
     sleep: std::time::Duration,
+    fail_at: Option<u64>,
 }
 
 impl Node for Late {
     fn cycle(&mut self, io: &mut Io) -> anyhow::Result<()> {
+        if self.fail_at == Some(io.cycle()) {
+            anyhow::bail!("failing on purpose in cycle {}", io.cycle());
+        }
         if self.cycles.contains(&io.cycle()) {
             std::thread::sleep(self.sleep);
         }
@@ -33,10 +38,12 @@ fn main() -> std::process::ExitCode {
     let sleep_us: u64 = arg("--sleep-us")
         .and_then(|s| s.parse().ok())
         .unwrap_or(2000);
+    let fail_at = arg("--fail-at").and_then(|s| s.parse().ok());
     run(move |_| {
         Ok(Late {
             cycles,
             sleep: std::time::Duration::from_micros(sleep_us),
+            fail_at,
         })
     })
 }

@@ -210,3 +210,85 @@ fn killed_supervisor_leaves_nothing_that_blocks_the_next_run() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_clean(&inst);
 }
+
+/// A node that fails mid-run ends the run with exit 1 naming it; nothing is left.
+#[test]
+fn failing_node_ends_the_run_with_exit_1() {
+    let dir = scratch("fail");
+    let graph = write_graph(
+        &dir,
+        "fail.ron",
+        r#"Graph(
+    rate_hz: 1000.0,
+    mode: Lockstep,
+    cycles: 1000,
+    nodes: {
+        "rig": SimRig(params: "@ROOT@/params/rig_real_load.ron"),
+        "drive": Stimulus(signal: Constant(value: 1.0)),
+        "late": Exec(program: "late_node", args: ["--fail-at", "123"],
+                     inputs: {"in": ["u"]}, outputs: {"out": ["u"]}),
+    },
+    connections: [
+        (from: "drive.out", to: "late.in"),
+        (from: "late.out", to: "rig.u1"),
+    ],
+)"#,
+    );
+    let inst = instance("fail");
+    let json = dir.join("summary.json");
+    let o = run(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--instance",
+        &inst,
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("failing on purpose in cycle 123"),
+        "the node's own cause: {err}"
+    );
+    assert!(
+        err.contains("node `late` failed in cycle 123"),
+        "the supervisor names it: {err}"
+    );
+    assert_eq!(summary(&json)["cycles"], 123, "cycles 0..=122 completed");
+    assert_clean(&inst);
+}
+
+/// A node that never attaches is named after the start-up timeout; nothing is left.
+#[test]
+fn startup_timeout_names_the_node() {
+    let dir = scratch("startup");
+    // `sleep` is a program that never attaches to the bus.
+    let graph = write_graph(
+        &dir,
+        "startup.ron",
+        r#"Graph(
+    rate_hz: 1000.0,
+    mode: Lockstep,
+    cycles: 10,
+    startup_timeout: 1.0,
+    nodes: {
+        "rig": SimRig(params: "@ROOT@/params/rig_real_load.ron"),
+        "mute": Exec(program: "sleep", args: ["30"]),
+    },
+)"#,
+    );
+    let inst = instance("startup");
+    let t0 = std::time::Instant::now();
+    let o = run(&["run", graph.to_str().unwrap(), "--instance", &inst]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("node `mute` did not come up within the start-up timeout of 1 s"),
+        "{err}"
+    );
+    assert!(
+        t0.elapsed() < std::time::Duration::from_secs(10),
+        "gave up after the timeout"
+    );
+    assert_clean(&inst);
+}

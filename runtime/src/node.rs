@@ -242,7 +242,7 @@ pub fn run<N: Node, F: FnOnce(&Setup) -> Result<N>>(make: F) -> ExitCode {
     }
 }
 
-/// A latest-frames buffer for one input (the few most recent cycles).
+/// A latest-frames buffer for one input: the frames of the last four cycles, by cycle % 4.
 struct InState {
     sub: Option<Sub<Frame>>,
     recent: [Option<Frame>; 4],
@@ -251,10 +251,6 @@ struct InState {
 }
 
 impl InState {
-    fn push(&mut self, f: Frame) {
-        let slot = (f.cycle % 4) as usize;
-        self.recent[slot] = Some(f);
-    }
     fn frame_for(&self, cycle: u64) -> Option<&Frame> {
         self.recent[(cycle % 4) as usize]
             .as_ref()
@@ -439,11 +435,8 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
                 let mut all = true;
                 for s in ins.iter_mut() {
                     if let Some(sub) = &s.sub {
-                        let mut got = Vec::new();
-                        let _ = bus::drain(sub, |f| got.push(f));
-                        for f in got {
-                            s.push(f);
-                        }
+                        let recent = &mut s.recent;
+                        let _ = bus::drain(sub, |f| recent[(f.cycle % 4) as usize] = Some(f));
                         let need = tick.cycle.checked_sub(s.delay);
                         if let Some(need) = need
                             && s.frame_for(need).is_none()
@@ -453,14 +446,15 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
                         }
                     }
                 }
-                if !all && !is_driver {
-                    // A newer tick means this cycle is lost for us: catch up instead.
+                if !all {
+                    // A stop ends the wait for every node. A newer cycle means this one is
+                    // lost: a node catches up, a driver keeps to its deadline.
                     let _ = bus::drain(&ticks, |t| {
                         if t.cycle > tick.cycle || t.command == Tick::STOP {
                             pending = Some(t)
                         }
                     });
-                    newer = pending.is_some();
+                    newer = pending.is_some_and(|p| p.command == Tick::STOP || !is_driver);
                 }
                 all || newer || stop.load(Ordering::Relaxed)
             });
