@@ -10,6 +10,7 @@
 pub mod bench;
 pub mod bus;
 pub mod clock;
+mod cycles;
 pub mod frame;
 pub mod graph;
 pub mod node;

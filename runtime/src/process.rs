@@ -113,6 +113,14 @@ impl ChildProc {
     }
 }
 
+/// The first child that has exited, described ("node `x` exited unexpectedly (status)").
+pub fn first_exited(children: &mut [ChildProc]) -> Option<String> {
+    children.iter_mut().find_map(|c| {
+        c.poll()
+            .map(|st| format!("node `{}` exited unexpectedly ({st})", c.name))
+    })
+}
+
 /// Waits up to `grace` for every child to exit, then kills the rest; reaps all.
 pub fn stop_all(children: &mut [ChildProc], grace: Duration) {
     let until = Instant::now() + grace;

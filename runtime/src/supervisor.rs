@@ -1,23 +1,22 @@
-//! The supervisor (`hil run`): starts the graph's processes, owns the clock, runs the
-//! cycles, watches deadlines, applies the overrun policy and shuts everything down.
+//! The supervisor (`hil run`): takes the instance, starts the graph's processes, waits
+//! until each has attached and connected, runs the cycles ([`crate::cycles`]: ticks,
+//! deadlines, overrun policy, reports for the recorder), then stops every process and
+//! removes every iceoryx2 resource of the instance.
 //!
 //! Cycle k: the supervisor publishes tick k at t₀ + k·T (realtime) or as soon as cycle k−1
 //! is closed (lockstep). Nodes run in data-flow order (each waits for the frames of cycle k
 //! on its inputs), drivers sample first and actuate by t_k + D with the fallback on any
-//! missing command. A node that reports done after t_k + D, or not before the next tick,
-//! missed cycle k. The supervisor then closes the cycle with a [`CycleReport`] for the
-//! recorder. In lockstep the recorder's acknowledgement is awaited too, so no sample is
-//! ever dropped; in realtime the recorder is off the critical path.
+//! missing command. In lockstep the recorder's acknowledgement is awaited too, so no
+//! sample is ever dropped; in realtime the recorder is off the critical path.
 
 use crate::bus::{self, Bus};
-use crate::clock::{now_ns, wait_until_ns};
+use crate::clock::now_ns;
 use crate::frame::{CycleReport, Done, MAX_NODES, Tick};
-use crate::graph::{Graph, Mode, OverrunPolicy};
+use crate::graph::Graph;
 use crate::process::{ChildProc, env, find_program, stop_all};
-use crate::summary::{Latency, Summary};
+use crate::summary::Summary;
 use crate::wait::WaitStrategy;
 use anyhow::{Result, anyhow};
-use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Arc;
@@ -152,15 +151,6 @@ fn spawn(graph: &Graph, opts: &RunOptions, children: &mut Vec<ChildProc>) -> Res
     Ok(())
 }
 
-fn exited(children: &mut [ChildProc]) -> Option<String> {
-    for c in children.iter_mut() {
-        if let Some(st) = c.poll() {
-            return Some(format!("node `{}` exited unexpectedly ({st})", c.name));
-        }
-    }
-    None
-}
-
 /// The start-up handshakes: every node reports a flag within the start-up timeout.
 struct StartUp<'a> {
     graph: &'a Graph,
@@ -200,7 +190,7 @@ impl StartUp<'_> {
         if let Some(name) = failed {
             return Err(fail(format!("node `{name}` failed at start-up"), None));
         }
-        if let Some(msg) = exited(children) {
+        if let Some(msg) = crate::process::first_exited(children) {
             return Err(fail(format!("{msg} during start-up"), None));
         }
         if !all && !self.stop.load(Ordering::Relaxed) {
@@ -255,23 +245,6 @@ fn run_inner(
     for g in generations.iter_mut().take(n) {
         *g = 1;
     }
-    let recorder: Vec<bool> = graph.nodes.iter().map(|n| n.kind.is_recorder()).collect();
-    let driver: Vec<bool> = graph.nodes.iter().map(|n| n.kind.is_driver()).collect();
-    let wait = graph.spec.wait;
-    // A node that needs a frame of this cycle is woken by its producer (and then finds the
-    // tick too): waking it with the tick as well would only cost a context switch.
-    let wake_on_tick: Vec<bool> = graph
-        .nodes
-        .iter()
-        .map(|n| {
-            !n.kind.is_recorder()
-                && (n.kind.is_driver()
-                    || n.inputs
-                        .iter()
-                        .all(|i| i.source.as_ref().is_none_or(|s| s.delay > 0)))
-        })
-        .collect();
-
     // Start-up: every node attaches and reports ready; then every publisher is connected
     // before cycle 0, so that the first cycle is not slowed down by iceoryx2 setting up
     // connections lazily on the first send.
@@ -298,261 +271,17 @@ fn run_inner(
     phase.await_all(children, Done::CONNECTED, "connect its ports")?;
 
     // Cycles.
+    let ports = crate::cycles::Ports {
+        ticks: &ticks,
+        dones: &dones,
+        reports: &reports,
+        waker: &waker,
+        wakes: &wakes,
+    };
+    let mut cycles = crate::cycles::Cycles::new(graph, ports, stop, generations, &opts.instance);
+    let (failure, k) = cycles.run(children, opts.status);
+    let summary = cycles.summary;
     let period = graph.period_ns();
-    let deadline = graph.deadline_ns();
-    let lockstep = graph.spec.mode == Mode::Lockstep;
-    let total = graph.cycles();
-    let policy = graph.spec.overrun.policy;
-    let grace = graph.spec.overrun.grace_cycles;
-    let spin_ns = match wait {
-        WaitStrategy::Block => 0,
-        WaitStrategy::Spin => 200_000,
-        WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
-    };
-    let hang_ns = (graph.spec.startup_timeout * 1e9) as u64;
-    let mut summary = Summary {
-        instance: opts.instance.clone(),
-        mode: if lockstep { "lockstep" } else { "realtime" }.into(),
-        misses: graph
-            .nodes
-            .iter()
-            .filter(|n| !n.kind.is_recorder())
-            .map(|n| (n.name.clone(), 0))
-            .collect(),
-        ..Summary::default()
-    };
-    let mut counted = vec![0u64; n];
-    let mut hist = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-        .expect("valid histogram bounds");
-    let status = opts.status && std::io::stderr().is_terminal();
-    let mut last_status = now_ns();
-    let mut warned = 0u32;
-    let t_start = now_ns() + 5_000_000;
-    let mut failure: Option<String> = None;
-    let mut k: u64 = 0;
-    let mut done_at = vec![0u64; n];
-    let mut done_mask = vec![0u64; n];
-
-    while total.is_none_or(|t| k < t) && !stop.load(Ordering::Relaxed) {
-        let t_k = if lockstep {
-            now_ns()
-        } else {
-            t_start + k * period
-        };
-        if !lockstep {
-            wait_until_ns(t_k, spin_ns);
-        }
-        let tick = Tick {
-            cycle: k,
-            t_ns: k * period,
-            deadline_ns: if lockstep { 0 } else { t_k + deadline },
-            period_ns: period,
-            command: Tick::RUN,
-            reserved: 0,
-            generations,
-        };
-        bus::send(&ticks, tick).map_err(e)?;
-        for (w, _) in wakes.iter().zip(&wake_on_tick).filter(|(_, on)| **on) {
-            bus::wake(w);
-        }
-
-        // Collect done reports for cycle k.
-        done_at.iter_mut().for_each(|d| *d = 0);
-        done_mask.iter_mut().for_each(|d| *d = 0);
-        let mut failed_node: Option<usize> = None;
-        let limit = if lockstep {
-            now_ns() + hang_ns
-        } else {
-            t_k + period
-        };
-        let mut checks = 0u32;
-        let complete = wait.wait(&waker, Some(limit), || {
-            let _ = bus::drain(&dones, |d| {
-                let i = d.node as usize;
-                if i < n && d.flags & Done::FAILED != 0 {
-                    failed_node = Some(i);
-                }
-                if i < n && d.cycle == k && d.flags == 0 {
-                    done_at[i] = d.stamp_ns.max(1);
-                    done_mask[i] = d.fallback_mask;
-                }
-            });
-            checks += 1;
-            let all = (0..n).all(|i| done_at[i] != 0 || (recorder[i] && !lockstep));
-            // Lockstep: the recorder is awaited after the report; everything else now.
-            let others = (0..n).all(|i| done_at[i] != 0 || recorder[i]);
-            (if lockstep { others } else { all })
-                || failed_node.is_some()
-                || stop.load(Ordering::Relaxed)
-                || (checks.is_multiple_of(64) && children.iter_mut().any(|c| c.poll().is_some()))
-        });
-        if let Some(i) = failed_node {
-            failure = Some(format!(
-                "node `{}` failed in cycle {k} (see its error above)",
-                graph.nodes[i].name
-            ));
-            break;
-        }
-        if let Some(msg) = exited(children) {
-            failure = Some(format!("{msg} in cycle {k}"));
-            break;
-        }
-        if stop.load(Ordering::Relaxed) {
-            break;
-        }
-        if lockstep && !complete {
-            let late: Vec<_> = (0..n)
-                .filter(|&i| done_at[i] == 0 && !recorder[i])
-                .map(|i| format!("`{}`", graph.nodes[i].name))
-                .collect();
-            failure = Some(format!(
-                "node {} did not finish cycle {k} within {} s",
-                late.join(", "),
-                graph.spec.startup_timeout
-            ));
-            break;
-        }
-
-        // Close cycle k.
-        let mut miss_mask = 0u64;
-        let mut fallback = false;
-        for i in 0..n {
-            if recorder[i] {
-                continue;
-            }
-            if driver[i] && done_at[i] != 0 {
-                hist.saturating_record(done_at[i].saturating_sub(t_k));
-                fallback |= done_mask[i] != 0;
-            }
-            // A driver that applied the fallback acted at its deadline: the miss belongs to
-            // the producers of the commands it lacked.
-            let fell_back = driver[i] && done_mask[i] != 0;
-            if !lockstep && !fell_back && (done_at[i] == 0 || done_at[i] > t_k + deadline) {
-                miss_mask |= 1 << i;
-            }
-        }
-        let report = CycleReport {
-            cycle: k,
-            t_ns: k * period,
-            miss_mask,
-            fallback: fallback as u32,
-            reserved: 0,
-            generations,
-        };
-        bus::send(&reports, report).map_err(e)?;
-        for (i, w) in wakes.iter().enumerate() {
-            if recorder[i] {
-                bus::wake(w);
-            }
-        }
-        summary.cycles = k + 1;
-        summary.fallback_cycles += fallback as u64;
-        if miss_mask != 0 {
-            summary.missed_cycles += 1;
-            if k < grace {
-                summary.grace_misses += 1;
-            }
-            for i in (0..n).filter(|i| miss_mask & (1 << i) != 0) {
-                let name = &graph.nodes[i].name;
-                *summary.misses.entry(name.clone()).or_default() += 1;
-                if k < grace {
-                    continue;
-                }
-                counted[i] += 1;
-                if warned < 10 {
-                    warned += 1;
-                    let late = if done_at[i] == 0 {
-                        "no report before the next tick".to_string()
-                    } else {
-                        format!(
-                            "done {:.1} µs after the cycle start",
-                            (done_at[i] - t_k) as f64 / 1e3
-                        )
-                    };
-                    eprintln!(
-                        "warning: node `{name}` missed the deadline of cycle {k} ({late}; deadline {:.1} µs){}",
-                        deadline as f64 / 1e3,
-                        if warned == 10 {
-                            "; further misses are counted in the summary"
-                        } else {
-                            ""
-                        }
-                    );
-                }
-                match policy {
-                    OverrunPolicy::Warn => {}
-                    OverrunPolicy::StopAfter(limit) if counted[i] >= limit => {
-                        failure = Some(format!(
-                            "node `{name}` missed {} deadlines (overrun policy StopAfter({limit})); stopped at cycle {k}",
-                            counted[i]
-                        ));
-                    }
-                    OverrunPolicy::StopAfter(_) => {}
-                    OverrunPolicy::SafeStop => {
-                        failure = Some(format!(
-                            "node `{name}` missed the deadline of cycle {k} (overrun policy SafeStop); outputs set to the safe state and stopped"
-                        ));
-                    }
-                }
-            }
-        }
-        if lockstep && recorder.iter().any(|&r| r) {
-            // Wait for the recorder(s) to write row k before the next tick.
-            let until = now_ns() + hang_ns;
-            let ok = wait.wait(&waker, Some(until), || {
-                let _ = bus::drain(&dones, |d| {
-                    let i = d.node as usize;
-                    if i < n && d.cycle == k && d.flags == 0 {
-                        done_at[i] = d.stamp_ns.max(1);
-                    }
-                    if i < n && d.flags & Done::FAILED != 0 {
-                        failed_node = Some(i);
-                    }
-                });
-                (0..n).all(|i| !recorder[i] || done_at[i] != 0)
-                    || failed_node.is_some()
-                    || stop.load(Ordering::Relaxed)
-            });
-            if let Some(i) = failed_node {
-                failure = Some(format!(
-                    "node `{}` failed in cycle {k} (see its error above)",
-                    graph.nodes[i].name
-                ));
-            } else if !ok && !stop.load(Ordering::Relaxed) {
-                failure = Some(format!(
-                    "the recorder did not write cycle {k} within {} s",
-                    graph.spec.startup_timeout
-                ));
-            }
-        }
-        if failure.is_some() {
-            break;
-        }
-        if status && now_ns() - last_status > 250_000_000 {
-            last_status = now_ns();
-            let wall = (now_ns() - t_start) as f64 * 1e-9;
-            let _ = write!(
-                std::io::stderr(),
-                "\rcycle {k}  {:.0} cycles/s  misses {}  worst latency {:.1} µs   ",
-                (k + 1) as f64 / wall.max(1e-9),
-                summary.missed_cycles,
-                hist.max() as f64 / 1e3
-            );
-        }
-        k += 1;
-    }
-    if status {
-        eprintln!();
-    }
-    let wall = now_ns().saturating_sub(t_start) as f64 * 1e-9;
-    summary.wall_s = wall;
-    summary.rate_hz = summary.cycles as f64 / wall.max(1e-9);
-    summary.latency = Latency::of(&hist);
-    summary.ended = match (&failure, stop.load(Ordering::Relaxed)) {
-        (Some(f), _) => f.clone(),
-        (None, true) => "signal".into(),
-        (None, false) => "completed".into(),
-    };
 
     // Stop: every node puts its outputs into the safe state and exits.
     let stop_tick = Tick {

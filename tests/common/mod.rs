@@ -153,9 +153,14 @@ pub fn summary(path: &Path) -> serde_json::Value {
 
 /// Serialises the tests that measure wall-clock behaviour, so that they do not disturb each
 /// other on a 2-core machine.
+/// It also flushes dirty pages first (traces written by earlier tests), so that their
+/// write-back does not run during the measurement.
 pub fn realtime_lock() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+    let guard = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    // SAFETY: sync has no preconditions.
+    unsafe { libc::sync() };
+    guard
 }
 
 /// Writes a graph file into `dir`, with `@ROOT@` replaced by the repository root.

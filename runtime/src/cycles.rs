@@ -1,0 +1,462 @@
+//! The cycle loop of the supervisor: tick, collect the done reports, close the cycle.
+//!
+//! A node missed cycle k when its report is stamped after t_k + D (a driver that applied
+//! the fallback acted at its deadline and is not late), or when no report for k came at
+//! all. In realtime a cycle whose reports are not all in when the next tick is due stays
+//! open for one more period, so that a report stamped in time but delivered late (the
+//! process was preempted between actuating and reporting) is not taken for a miss. Cycles
+//! are closed in order; each close publishes the [`CycleReport`] the recorder writes.
+
+use crate::bus::{self, Pub, Sub, Waker};
+use crate::clock::{now_ns, wait_until_ns};
+use crate::frame::{CycleReport, Done, MAX_NODES, Tick};
+use crate::graph::{Graph, Mode, OverrunPolicy};
+use crate::process::{ChildProc, first_exited};
+use crate::summary::{Latency, Summary};
+use crate::wait::WaitStrategy;
+use anyhow::Result;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::ipc;
+use std::io::{IsTerminal, Write};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The supervisor's ports, as the cycle loop uses them.
+pub(crate) struct Ports<'a> {
+    /// Ticks to every node.
+    pub ticks: &'a Pub<Tick>,
+    /// Done reports from every node.
+    pub dones: &'a Sub<Done>,
+    /// Cycle reports to the recorders.
+    pub reports: &'a Pub<CycleReport>,
+    /// The supervisor's own wake-up.
+    pub waker: &'a Waker,
+    /// Wake-ups of the nodes, by index.
+    pub wakes: &'a [Notifier<ipc::Service>],
+}
+
+/// A cycle whose reports are being collected.
+struct Open {
+    k: u64,
+    t_k: u64,
+    /// Stamp of each node's report (0: none yet).
+    done_at: Vec<u64>,
+    /// Fallback mask of each node's report.
+    mask: Vec<u64>,
+}
+
+impl Open {
+    fn new(k: u64, t_k: u64, n: usize) -> Open {
+        Open {
+            k,
+            t_k,
+            done_at: vec![0; n],
+            mask: vec![0; n],
+        }
+    }
+}
+
+/// How a collection ended.
+enum Collected {
+    /// Every awaited report is in.
+    Complete,
+    /// The time limit passed first.
+    Timeout,
+    /// A node reported a failure, a child exited, or a stop was requested.
+    Aborted(Option<String>),
+}
+
+/// The state of the cycle loop.
+pub(crate) struct Cycles<'a> {
+    graph: &'a Graph,
+    ports: Ports<'a>,
+    stop: &'a Arc<AtomicBool>,
+    generations: [u32; MAX_NODES],
+    recorder: Vec<bool>,
+    driver: Vec<bool>,
+    wake_on_tick: Vec<bool>,
+    lockstep: bool,
+    period: u64,
+    deadline: u64,
+    hang_ns: u64,
+    /// Counted misses per node (outside the start-up grace), for the overrun policy.
+    counted: Vec<u64>,
+    hist: hdrhistogram::Histogram<u64>,
+    warned: u32,
+    /// What the run has done so far.
+    pub summary: Summary,
+}
+
+impl<'a> Cycles<'a> {
+    /// Prepares the loop for `graph`.
+    pub fn new(
+        graph: &'a Graph,
+        ports: Ports<'a>,
+        stop: &'a Arc<AtomicBool>,
+        generations: [u32; MAX_NODES],
+        instance: &str,
+    ) -> Cycles<'a> {
+        let lockstep = graph.spec.mode == Mode::Lockstep;
+        Cycles {
+            graph,
+            ports,
+            stop,
+            generations,
+            recorder: graph.nodes.iter().map(|n| n.kind.is_recorder()).collect(),
+            driver: graph.nodes.iter().map(|n| n.kind.is_driver()).collect(),
+            // A node that needs a frame of this cycle is woken by its producer (and then
+            // finds the tick too): waking it with the tick as well only costs a switch.
+            wake_on_tick: graph
+                .nodes
+                .iter()
+                .map(|n| {
+                    !n.kind.is_recorder()
+                        && (n.kind.is_driver()
+                            || n.inputs
+                                .iter()
+                                .all(|i| i.source.as_ref().is_none_or(|s| s.delay > 0)))
+                })
+                .collect(),
+            lockstep,
+            period: graph.period_ns(),
+            deadline: graph.deadline_ns(),
+            hang_ns: (graph.spec.startup_timeout * 1e9) as u64,
+            counted: vec![0; graph.nodes.len()],
+            hist: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
+                .expect("valid histogram bounds"),
+            warned: 0,
+            summary: Summary {
+                instance: instance.to_string(),
+                mode: if lockstep { "lockstep" } else { "realtime" }.into(),
+                misses: graph
+                    .nodes
+                    .iter()
+                    .filter(|n| !n.kind.is_recorder())
+                    .map(|n| (n.name.clone(), 0))
+                    .collect(),
+                ..Summary::default()
+            },
+        }
+    }
+
+    /// Runs the cycles until the graph's length, a stop request or a failure. Returns the
+    /// failure, if any, and the number of ticks sent.
+    pub fn run(&mut self, children: &mut [ChildProc], status: bool) -> (Option<String>, u64) {
+        let total = self.graph.cycles();
+        let spin_ns = match self.graph.spec.wait {
+            WaitStrategy::Block => 0,
+            WaitStrategy::Spin => 200_000,
+            WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
+        };
+        let status = status && std::io::stderr().is_terminal();
+        let t_start = now_ns() + 5_000_000;
+        let mut last_status = now_ns();
+        let mut pending: Option<Open> = None;
+        let mut failure: Option<String> = None;
+        let mut k = 0u64;
+        while total.is_none_or(|t| k < t) && !self.stop.load(Ordering::Relaxed) {
+            let t_k = if self.lockstep {
+                now_ns()
+            } else {
+                t_start + k * self.period
+            };
+            if !self.lockstep {
+                wait_until_ns(t_k, spin_ns);
+            }
+            if let Err(e) = self.tick(k, t_k) {
+                failure = Some(format!("{e:#}"));
+                break;
+            }
+            k += 1;
+            let mut open = Open::new(k - 1, t_k, self.graph.nodes.len());
+            let limit = if self.lockstep {
+                now_ns() + self.hang_ns
+            } else {
+                t_k + self.period
+            };
+            let collected = self.collect(&mut open, pending.as_mut(), limit, children, false);
+            if let Collected::Aborted(why) = collected {
+                failure = why;
+                break;
+            }
+            if let Some(p) = pending.take() {
+                failure = self.close(p);
+            }
+            match collected {
+                Collected::Timeout if self.lockstep => {
+                    failure = Some(self.hang_message(&open));
+                }
+                Collected::Timeout => pending = Some(open),
+                _ => {
+                    let cycle = open.k;
+                    failure = failure.or(self.close(open));
+                    if self.lockstep && failure.is_none() {
+                        failure = self.await_recorders(cycle, children);
+                    }
+                }
+            }
+            if failure.is_some() {
+                break;
+            }
+            if status && now_ns() - last_status > 250_000_000 {
+                last_status = now_ns();
+                let wall = (now_ns() - t_start) as f64 * 1e-9;
+                let _ = write!(
+                    std::io::stderr(),
+                    "\rcycle {k}  {:.0} cycles/s  misses {}  worst latency {:.1} µs   ",
+                    k as f64 / wall.max(1e-9),
+                    self.summary.missed_cycles,
+                    self.hist.max() as f64 / 1e3
+                );
+            }
+        }
+        if let Some(mut p) = pending.take() {
+            // The last cycle still open: its reports get one more period.
+            let limit = now_ns() + self.period;
+            let _ = self.collect(&mut p, None, limit, children, false);
+            failure = failure.or(self.close(p));
+        }
+        if status {
+            eprintln!();
+        }
+        let wall = now_ns().saturating_sub(t_start) as f64 * 1e-9;
+        let s = &mut self.summary;
+        s.wall_s = wall;
+        s.rate_hz = s.cycles as f64 / wall.max(1e-9);
+        s.latency = Latency::of(&self.hist);
+        s.ended = match (&failure, self.stop.load(Ordering::Relaxed)) {
+            (Some(f), _) => f.clone(),
+            (None, true) => "signal".into(),
+            (None, false) => "completed".into(),
+        };
+        (failure, k)
+    }
+
+    /// Publishes tick `k` (cycle start `t_k`) and wakes the nodes that wait for it.
+    fn tick(&self, k: u64, t_k: u64) -> Result<()> {
+        let tick = Tick {
+            cycle: k,
+            t_ns: k * self.period,
+            deadline_ns: if self.lockstep {
+                0
+            } else {
+                t_k + self.deadline
+            },
+            period_ns: self.period,
+            command: Tick::RUN,
+            reserved: 0,
+            generations: self.generations,
+        };
+        bus::send(self.ports.ticks, tick)?;
+        for (w, _) in self
+            .ports
+            .wakes
+            .iter()
+            .zip(&self.wake_on_tick)
+            .filter(|(_, on)| **on)
+        {
+            bus::wake(w);
+        }
+        Ok(())
+    }
+
+    /// Collects reports into `open` (and the still open previous cycle) until every node
+    /// has reported on `open` (the recorders only with `recorders`), or `limit` passes.
+    fn collect(
+        &self,
+        open: &mut Open,
+        mut previous: Option<&mut Open>,
+        limit: u64,
+        children: &mut [ChildProc],
+        recorders: bool,
+    ) -> Collected {
+        let n = self.graph.nodes.len();
+        let mut failed: Option<usize> = None;
+        let mut exited: Option<String> = None;
+        let mut checks = 0u32;
+        let complete = self
+            .graph
+            .spec
+            .wait
+            .wait(self.ports.waker, Some(limit), || {
+                let _ = bus::drain(self.ports.dones, |d| {
+                    let i = d.node as usize;
+                    if i >= n {
+                        return;
+                    }
+                    if d.flags & Done::FAILED != 0 {
+                        failed = Some(i);
+                    }
+                    if d.flags != 0 {
+                        return;
+                    }
+                    let target = if d.cycle == open.k {
+                        Some(&mut *open)
+                    } else {
+                        previous.as_deref_mut().filter(|p| p.k == d.cycle)
+                    };
+                    if let Some(o) = target {
+                        o.done_at[i] = d.stamp_ns.max(1);
+                        o.mask[i] = d.fallback_mask;
+                    }
+                });
+                checks += 1;
+                if checks.is_multiple_of(64) {
+                    exited = first_exited(children);
+                }
+                (0..n).all(|i| open.done_at[i] != 0 || (self.recorder[i] && !recorders))
+                    || failed.is_some()
+                    || exited.is_some()
+                    || self.stop.load(Ordering::Relaxed)
+            });
+        if let Some(i) = failed {
+            return Collected::Aborted(Some(format!(
+                "node `{}` failed in cycle {} (see its error above)",
+                self.graph.nodes[i].name, open.k
+            )));
+        }
+        if let Some(msg) = exited.or_else(|| first_exited(children)) {
+            return Collected::Aborted(Some(format!("{msg} in cycle {}", open.k)));
+        }
+        if self.stop.load(Ordering::Relaxed) {
+            return Collected::Aborted(None);
+        }
+        if complete {
+            Collected::Complete
+        } else {
+            Collected::Timeout
+        }
+    }
+
+    fn hang_message(&self, open: &Open) -> String {
+        let late: Vec<_> = (0..self.graph.nodes.len())
+            .filter(|&i| open.done_at[i] == 0 && !self.recorder[i])
+            .map(|i| format!("`{}`", self.graph.nodes[i].name))
+            .collect();
+        format!(
+            "node {} did not finish cycle {} within {} s",
+            late.join(", "),
+            open.k,
+            self.graph.spec.startup_timeout
+        )
+    }
+
+    /// Closes a cycle: misses, fallback, latency, the report for the recorder, the overrun
+    /// policy. Returns the failure the policy calls for.
+    fn close(&mut self, o: Open) -> Option<String> {
+        let (k, t_k, deadline) = (o.k, o.t_k, self.deadline);
+        let mut miss_mask = 0u64;
+        let mut fallback = false;
+        for i in 0..self.graph.nodes.len() {
+            if self.recorder[i] {
+                continue;
+            }
+            let fell_back = self.driver[i] && o.mask[i] != 0;
+            if self.driver[i] && o.done_at[i] != 0 {
+                self.hist
+                    .saturating_record(o.done_at[i].saturating_sub(t_k));
+                fallback |= fell_back;
+            }
+            // A driver that applied the fallback acted at its deadline: the miss belongs to
+            // the producers of the commands it lacked.
+            if !self.lockstep && !fell_back && (o.done_at[i] == 0 || o.done_at[i] > t_k + deadline)
+            {
+                miss_mask |= 1 << i;
+            }
+        }
+        let report = CycleReport {
+            cycle: k,
+            t_ns: k * self.period,
+            miss_mask,
+            fallback: fallback as u32,
+            reserved: 0,
+            generations: self.generations,
+        };
+        if let Err(e) = bus::send(self.ports.reports, report) {
+            return Some(format!("{e:#}"));
+        }
+        for (i, w) in self.ports.wakes.iter().enumerate() {
+            if self.recorder[i] {
+                bus::wake(w);
+            }
+        }
+        let grace = self.graph.spec.overrun.grace_cycles;
+        let s = &mut self.summary;
+        s.cycles = k + 1;
+        s.fallback_cycles += fallback as u64;
+        if miss_mask == 0 {
+            return None;
+        }
+        s.missed_cycles += 1;
+        if k < grace {
+            s.grace_misses += 1;
+        }
+        let mut failure = None;
+        for i in (0..self.graph.nodes.len()).filter(|i| miss_mask & (1 << i) != 0) {
+            let name = &self.graph.nodes[i].name;
+            *s.misses.entry(name.clone()).or_default() += 1;
+            if k < grace {
+                continue;
+            }
+            self.counted[i] += 1;
+            if self.warned < 10 {
+                self.warned += 1;
+                let late = if o.done_at[i] == 0 {
+                    "no report within a period after the next tick".to_string()
+                } else {
+                    format!(
+                        "done {:.1} µs after the cycle start",
+                        (o.done_at[i] - t_k) as f64 / 1e3
+                    )
+                };
+                eprintln!(
+                    "warning: node `{name}` missed the deadline of cycle {k} ({late}; deadline {:.1} µs){}",
+                    deadline as f64 / 1e3,
+                    if self.warned == 10 {
+                        "; further misses are counted in the summary"
+                    } else {
+                        ""
+                    }
+                );
+            }
+            match self.graph.spec.overrun.policy {
+                OverrunPolicy::Warn => {}
+                OverrunPolicy::StopAfter(limit) if self.counted[i] >= limit => {
+                    failure = Some(format!(
+                        "node `{name}` missed {} deadlines (overrun policy StopAfter({limit})); stopped at cycle {k}",
+                        self.counted[i]
+                    ));
+                }
+                OverrunPolicy::StopAfter(_) => {}
+                OverrunPolicy::SafeStop => {
+                    failure = Some(format!(
+                        "node `{name}` missed the deadline of cycle {k} (overrun policy SafeStop); outputs set to the safe state and stopped"
+                    ));
+                }
+            }
+        }
+        failure
+    }
+
+    /// Lockstep: waits until every recorder has written row `k`.
+    fn await_recorders(&self, k: u64, children: &mut [ChildProc]) -> Option<String> {
+        if !self.recorder.iter().any(|&r| r) {
+            return None;
+        }
+        let n = self.graph.nodes.len();
+        let mut open = Open::new(k, 0, n);
+        // Only the recorders are awaited: mark everyone else as in.
+        for i in (0..n).filter(|&i| !self.recorder[i]) {
+            open.done_at[i] = 1;
+        }
+        let limit = now_ns() + self.hang_ns;
+        match self.collect(&mut open, None, limit, children, true) {
+            Collected::Complete => None,
+            Collected::Aborted(why) => why,
+            Collected::Timeout => Some(format!(
+                "the recorder did not write cycle {k} within {} s",
+                self.graph.spec.startup_timeout
+            )),
+        }
+    }
+}
