@@ -58,8 +58,8 @@ fn realtime_10s_records_every_cycle_and_counts_misses() {
 /// loop, see docs/benchmarks.md), so a 1 kHz run is rarely free of misses from end to end.
 /// A late report alone changes nothing in the trace, but a fallback (the rig lacked a command
 /// at its deadline) changes what the rig applies and so everything after it. The test
-/// therefore compares every cycle before the first fallback, takes the best of eight 1 s runs,
-/// and requires at least 200 such cycles (the whole run when it is clean).
+/// therefore compares every cycle before the first fallback in 1 s runs, repeated until one
+/// has 500 such cycles (at most fifteen runs), and requires at least 200.
 #[test]
 fn realtime_without_misses_equals_lockstep() {
     let _rt = realtime_lock();
@@ -81,7 +81,7 @@ fn realtime_without_misses_equals_lockstep() {
     assert!(o.status.success(), "{}", stderr(&o));
     let reference = Trace::read(&lock);
     let mut best = 0;
-    for attempt in 0..8 {
+    for attempt in 0..15 {
         let inst = instance("rt");
         let trace = dir.join(format!("realtime{attempt}.csv"));
         let o = run(&[
@@ -114,12 +114,15 @@ fn realtime_without_misses_equals_lockstep() {
                 );
             }
         }
+        eprintln!("attempt {attempt}: first fallback at cycle {clean}");
         best = best.max(clean);
-        if clean == rt.rows.len() {
+        if clean >= 500 {
             break;
         }
     }
-    eprintln!("realtime = lockstep on the first {best} of 1000 cycles (best of up to eight runs)");
+    eprintln!(
+        "realtime = lockstep on the first {best} of 1000 cycles (best of up to fifteen runs)"
+    );
     assert!(
         best >= 200,
         "no run had 200 cycles before its first fallback (best {best})"

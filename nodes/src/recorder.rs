@@ -117,7 +117,9 @@ pub fn run(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     let mut line = String::with_capacity(1024);
     loop {
         let mut pending: Vec<CycleReport> = Vec::new();
-        WaitStrategy::Block.wait(&waker, Some(now_ns() + 50_000_000), || {
+        // Realtime: nobody wakes the recorder per cycle; it polls every 20 ms (the subscriber
+        // buffers hold 512 cycles) and writes what came in a batch.
+        WaitStrategy::Block.wait(&waker, Some(now_ns() + 20_000_000), || {
             let _ = bus::drain(&reports, |r| pending.push(r));
             let _ = bus::drain(&ticks, |t| {
                 stopping |= t.command == Tick::STOP;

@@ -149,7 +149,7 @@ impl<'a> Cycles<'a> {
             WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
         };
         let status = status && std::io::stderr().is_terminal();
-        let t_start = now_ns() + 5_000_000;
+        let t_start = now_ns() + 500_000;
         let mut last_status = now_ns();
         let mut pending: Option<Open> = None;
         let mut failure: Option<String> = None;
@@ -375,9 +375,13 @@ impl<'a> Cycles<'a> {
         if let Err(e) = bus::send(self.ports.reports, report) {
             return Some(format!("{e:#}"));
         }
-        for (i, w) in self.ports.wakes.iter().enumerate() {
-            if self.recorder[i] {
-                bus::wake(w);
+        // Lockstep waits for the recorders row by row; in realtime they poll and write in
+        // batches, off the critical path, instead of competing for a core every cycle.
+        if self.lockstep {
+            for (i, w) in self.ports.wakes.iter().enumerate() {
+                if self.recorder[i] {
+                    bus::wake(w);
+                }
             }
         }
         let grace = self.graph.spec.overrun.grace_cycles;

@@ -308,10 +308,13 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
         .iter()
         .map(|o| bus.publisher::<Frame>(&format!("port/{}/{}", env.name, o.name)))
         .collect::<Result<_>>()?;
+    // Recorders are not woken by data: the supervisor's cycle report (lockstep) or their
+    // own polling (realtime) drives them, off the critical path.
     let mut consumers: Vec<usize> = info
         .outputs
         .iter()
         .flat_map(|o| o.consumers.iter().copied())
+        .filter(|&c| !graph.nodes[c].kind.is_recorder())
         .collect();
     consumers.sort_unstable();
     consumers.dedup();
