@@ -66,36 +66,15 @@ fn realtime_without_misses_equals_lockstep() {
     let dir = scratch("rtls");
     let lock = dir.join("lockstep.csv");
     let inst = instance("ls");
-    let o = run(&[
-        "run",
-        "graphs/quickstart.ron",
-        "--mode",
-        "lockstep",
-        "--duration",
-        "1",
-        "--instance",
-        &inst,
-        "--trace",
-        lock.to_str().unwrap(),
-    ]);
+    let o = run_owned(&quickstart("lockstep", "duration", "1", &inst, &lock));
     assert!(o.status.success(), "{}", stderr(&o));
     let reference = Trace::read(&lock);
     let mut best = 0;
+    let mut firsts = Vec::new();
     for attempt in 0..15 {
         let inst = instance("rt");
         let trace = dir.join(format!("realtime{attempt}.csv"));
-        let o = run(&[
-            "run",
-            "graphs/quickstart.ron",
-            "--mode",
-            "realtime",
-            "--duration",
-            "1",
-            "--instance",
-            &inst,
-            "--trace",
-            trace.to_str().unwrap(),
-        ]);
+        let o = run_owned(&quickstart("realtime", "duration", "1", &inst, &trace));
         assert!(o.status.success(), "{}", stderr(&o));
         assert_clean(&inst);
         let rt = Trace::read(&trace);
@@ -115,6 +94,7 @@ fn realtime_without_misses_equals_lockstep() {
             }
         }
         eprintln!("attempt {attempt}: first fallback at cycle {clean}");
+        firsts.push(clean);
         best = best.max(clean);
         if clean >= 500 {
             break;
@@ -125,7 +105,7 @@ fn realtime_without_misses_equals_lockstep() {
     );
     assert!(
         best >= 200,
-        "no run had 200 cycles before its first fallback (best {best})"
+        "no run had 200 cycles before its first fallback (first fallbacks: {firsts:?})"
     );
 }
 

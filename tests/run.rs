@@ -11,18 +11,7 @@ fn lockstep_quickstart_is_deterministic() {
     for n in 0..2 {
         let inst = instance("det");
         let trace = dir.join(format!("run{n}.csv"));
-        let o = run(&[
-            "run",
-            "graphs/quickstart.ron",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "3",
-            "--instance",
-            &inst,
-            "--trace",
-            trace.to_str().unwrap(),
-        ]);
+        let o = run_owned(&quickstart("lockstep", "duration", "3", &inst, &trace));
         assert!(o.status.success(), "run {n} failed: {}", stderr(&o));
         assert_clean(&inst);
         traces.push(std::fs::read(&trace).unwrap());
@@ -61,24 +50,7 @@ fn two_instances_side_by_side() {
         .iter()
         .map(|inst| {
             let trace = dir.join(format!("{inst}.csv"));
-            hil()
-                .args([
-                    "run",
-                    "graphs/quickstart.ron",
-                    "--mode",
-                    "lockstep",
-                    "--duration",
-                    "2",
-                    "--instance",
-                    inst,
-                    "--trace",
-                    trace.to_str().unwrap(),
-                ])
-                .current_dir(root())
-                .stdout(std::process::Stdio::null())
-                .stderr(std::process::Stdio::piped())
-                .spawn()
-                .unwrap()
+            spawn(&quickstart("lockstep", "duration", "2", inst, &trace))
         })
         .collect();
     for h in handles {
@@ -132,24 +104,13 @@ fn sigterm_stops_cleanly() {
     let dir = scratch("term");
     let inst = instance("term");
     let trace = dir.join("t.csv");
-    let child = hil()
-        .args([
-            "run",
-            "graphs/quickstart.ron",
-            "--mode",
-            "lockstep",
-            "--cycles",
-            "100000000",
-            "--instance",
-            &inst,
-            "--trace",
-            trace.to_str().unwrap(),
-        ])
-        .current_dir(root())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn(&quickstart(
+        "lockstep",
+        "cycles",
+        "100000000",
+        &inst,
+        &trace,
+    ));
     std::thread::sleep(std::time::Duration::from_millis(1500));
     // SAFETY: kill on the PID of a child we own.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
@@ -167,24 +128,13 @@ fn killed_supervisor_leaves_nothing_that_blocks_the_next_run() {
     let inst = instance("kill");
     let dir = scratch("kill");
     let trace = dir.join("k.csv");
-    let mut child = hil()
-        .args([
-            "run",
-            "graphs/quickstart.ron",
-            "--mode",
-            "lockstep",
-            "--cycles",
-            "100000000",
-            "--instance",
-            &inst,
-            "--trace",
-            trace.to_str().unwrap(),
-        ])
-        .current_dir(root())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn(&quickstart(
+        "lockstep",
+        "cycles",
+        "100000000",
+        &inst,
+        &trace,
+    ));
     std::thread::sleep(std::time::Duration::from_millis(1500));
     child.kill().unwrap();
     child.wait().unwrap();
@@ -195,18 +145,7 @@ fn killed_supervisor_leaves_nothing_that_blocks_the_next_run() {
     }
     assert!(processes_of(&inst).is_empty(), "orphans of instance {inst}");
     // Stale files may remain after SIGKILL; the next run removes them and works.
-    let o = run(&[
-        "run",
-        "graphs/quickstart.ron",
-        "--mode",
-        "lockstep",
-        "--cycles",
-        "200",
-        "--instance",
-        &inst,
-        "--trace",
-        trace.to_str().unwrap(),
-    ]);
+    let o = run_owned(&quickstart("lockstep", "cycles", "200", &inst, &trace));
     assert!(o.status.success(), "{}", stderr(&o));
     assert_clean(&inst);
 }

@@ -34,6 +34,44 @@ pub fn scratch(tag: &str) -> PathBuf {
     d
 }
 
+/// `run graphs/quickstart.ron --mode MODE --LEN VALUE --instance INST --trace TRACE`.
+pub fn quickstart(mode: &str, len: &str, value: &str, inst: &str, trace: &Path) -> Vec<String> {
+    [
+        "run",
+        "graphs/quickstart.ron",
+        "--mode",
+        mode,
+        &format!("--{len}"),
+        value,
+        "--instance",
+        inst,
+        "--trace",
+        trace.to_str().unwrap(),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// Starts `hil` with `args` in the background, its output piped.
+pub fn spawn(args: &[String]) -> std::process::Child {
+    hil()
+        .args(args)
+        .current_dir(root())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("hil starts")
+}
+
+/// Runs `hil` with `args` (owned strings) and returns its output.
+pub fn run_owned(args: &[String]) -> Output {
+    hil()
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("hil runs")
+}
+
 /// Runs `hil` with `args` and returns its output.
 pub fn run(args: &[&str]) -> Output {
     hil()
