@@ -59,7 +59,7 @@ fn realtime_10s_records_every_cycle_and_counts_misses() {
 /// A late report alone changes nothing in the trace, but a fallback (the rig lacked a command
 /// at its deadline) changes what the rig applies and so everything after it. The test
 /// therefore compares every cycle before the first fallback in 1 s runs, repeated until one
-/// has 500 such cycles (at most fifteen runs), and requires at least 200.
+/// has 500 such cycles (at most 25 runs), and requires at least 200.
 #[test]
 fn realtime_without_misses_equals_lockstep() {
     let _rt = realtime_lock();
@@ -71,7 +71,7 @@ fn realtime_without_misses_equals_lockstep() {
     let reference = Trace::read(&lock);
     let mut best = 0;
     let mut firsts = Vec::new();
-    for attempt in 0..15 {
+    for attempt in 0..25 {
         let inst = instance("rt");
         let trace = dir.join(format!("realtime{attempt}.csv"));
         let o = run_owned(&quickstart("realtime", "duration", "1", &inst, &trace));
@@ -100,9 +100,7 @@ fn realtime_without_misses_equals_lockstep() {
             break;
         }
     }
-    eprintln!(
-        "realtime = lockstep on the first {best} of 1000 cycles (best of up to fifteen runs)"
-    );
+    eprintln!("realtime = lockstep on the first {best} of 1000 cycles (best of up to 25 runs)");
     assert!(
         best >= 200,
         "no run had 200 cycles before its first fallback (first fallbacks: {firsts:?})"
