@@ -159,14 +159,7 @@ fn late_node_is_caught_on_exactly_its_cycles() {
         let graph = late_graph(&dir, "Warn", "50,120,121,250");
         let inst = instance("late");
         let json = dir.join("summary.json");
-        let o = run(&[
-            "run",
-            graph.to_str().unwrap(),
-            "--instance",
-            &inst,
-            "--summary-json",
-            json.to_str().unwrap(),
-        ]);
+        let o = run_with_summary(&graph, &inst, &json);
         assert!(o.status.success(), "{}", stderr(&o));
         assert_clean(&inst);
         let t = Trace::read(&dir.join("late.csv"));
@@ -226,14 +219,7 @@ fn stop_after_n_misses_exits_1_naming_the_node() {
     let graph = late_graph(&dir, "StopAfter(2)", "60,70,80");
     let inst = instance("stop");
     let json = dir.join("summary.json");
-    let o = run(&[
-        "run",
-        graph.to_str().unwrap(),
-        "--instance",
-        &inst,
-        "--summary-json",
-        json.to_str().unwrap(),
-    ]);
+    let o = run_with_summary(&graph, &inst, &json);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(

@@ -175,14 +175,7 @@ fn failing_node_ends_the_run_with_exit_1() {
     );
     let inst = instance("fail");
     let json = dir.join("summary.json");
-    let o = run(&[
-        "run",
-        graph.to_str().unwrap(),
-        "--instance",
-        &inst,
-        "--summary-json",
-        json.to_str().unwrap(),
-    ]);
+    let o = run_with_summary(&graph, &inst, &json);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(

@@ -118,17 +118,8 @@ impl EstimatorSpec {
                     Err(format!("`window` must be 3 to 10000 samples, got {window}"))
                 }
             }
-            EstimatorSpec::TrackingLoop { bandwidth_hz } => {
-                band("bandwidth_hz", bandwidth_hz, false)?;
-                if bandwidth_hz * dt > 0.1 {
-                    return Err(format!(
-                        "`bandwidth_hz` {bandwidth_hz} is too high for the rate: keep it below {} Hz (0.1/T)",
-                        0.1 / dt
-                    ));
-                }
-                Ok(())
-            }
-            EstimatorSpec::Observer { bandwidth_hz } => {
+            EstimatorSpec::TrackingLoop { bandwidth_hz }
+            | EstimatorSpec::Observer { bandwidth_hz } => {
                 band("bandwidth_hz", bandwidth_hz, false)?;
                 if bandwidth_hz * dt > 0.1 {
                     return Err(format!(

@@ -72,6 +72,18 @@ pub fn run_owned(args: &[String]) -> Output {
         .expect("hil runs")
 }
 
+/// Runs `hil run GRAPH --instance INST --summary-json JSON` and returns its output.
+pub fn run_with_summary(graph: &Path, inst: &str, json: &Path) -> Output {
+    run(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--instance",
+        inst,
+        "--summary-json",
+        json.to_str().unwrap(),
+    ])
+}
+
 /// Runs `hil` with `args` and returns its output.
 pub fn run(args: &[&str]) -> Output {
     hil()
