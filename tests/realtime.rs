@@ -267,3 +267,22 @@ fn bench_reports_throughput_and_latency() {
     );
     assert!(0.0 < p50 && p50 <= p99 && p99 <= max, "{b}");
 }
+
+/// `SafeStop` stops at the first miss with exit 1, naming the node and the cycle.
+#[test]
+fn safe_stop_stops_at_the_first_miss() {
+    let _rt = realtime_lock();
+    let dir = scratch("safe");
+    let graph = late_graph(&dir, "SafeStop", "40");
+    let inst = instance("safe");
+    let json = dir.join("summary.json");
+    let o = run_with_summary(&graph, &inst, &json);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("node `late` missed the deadline of cycle 40 (overrun policy SafeStop)"),
+        "{err}"
+    );
+    assert_eq!(summary(&json)["cycles"], 41);
+    assert_clean(&inst);
+}

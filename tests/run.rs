@@ -224,3 +224,35 @@ fn startup_timeout_names_the_node() {
     );
     assert_clean(&inst);
 }
+
+/// When ticks stop (the supervisor is frozen), the driver's watchdog puts its outputs into
+/// the safe state; the run goes on when the supervisor does.
+#[test]
+fn watchdog_puts_the_driver_in_the_safe_state() {
+    let dir = scratch("wd");
+    let inst = instance("wd");
+    let trace = dir.join("wd.csv");
+    let child = spawn(&quickstart(
+        "lockstep",
+        "cycles",
+        "100000000",
+        &inst,
+        &trace,
+    ));
+    std::thread::sleep(std::time::Duration::from_millis(1000));
+    let pid = child.id() as i32;
+    // SAFETY: signals to the PID of a child we own.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(std::time::Duration::from_millis(600));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    unsafe { libc::kill(pid, libc::SIGTERM) };
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("node `rig`: no tick for 0.2 s, outputs in the safe state"),
+        "{err}"
+    );
+    assert_clean(&inst);
+}

@@ -401,10 +401,13 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
                 if !safe && now_ns() - last_tick_ns > watchdog_ns {
                     node.safe_state();
                     safe = true;
-                    eprintln!(
-                        "warning: node `{}`: no tick for {} s, outputs in the safe state",
-                        env.name, graph.spec.watchdog
-                    );
+                    // Only a driver has outputs whose safe state matters to say.
+                    if is_driver {
+                        eprintln!(
+                            "warning: node `{}`: no tick for {} s, outputs in the safe state",
+                            env.name, graph.spec.watchdog
+                        );
+                    }
                 }
                 continue;
             }
