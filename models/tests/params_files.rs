@@ -27,9 +27,10 @@ fn shipped_parameter_files_load() {
     let expect = 79.3e9 * std::f64::consts::PI * 8e-3f64.powi(4) / 32.0 / 0.075;
     assert!((ks - expect).abs() < 1e-12 * expect && (ks - 425.2).abs() < 0.1);
     let _: CouplingParams = load_validated(&d.join("shaft_flexible_spring.ron")).unwrap();
-    let p = load_spec_file(&d.join("parker_rotor.ron")).unwrap();
+    let loads = d.join("../loads");
+    let p = load_spec_file(&loads.join("parker_rotor.ron")).unwrap();
     assert_eq!(p.inertia(), 2.0e-6);
-    let f = load_spec_file(&d.join("fan.ron")).unwrap();
+    let f = load_spec_file(&loads.join("fan.ron")).unwrap();
     assert!(matches!(f, LoadSpec::Fan { .. }));
 }
 
