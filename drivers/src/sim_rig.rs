@@ -46,11 +46,6 @@ impl SimRig {
             applied: RigInput { u1: 0.0, u2: 0.0 },
         })
     }
-
-    /// The inputs applied in the last actuate step.
-    pub fn applied(&self) -> &RigInput {
-        &self.applied
-    }
 }
 
 impl Node for SimRig {

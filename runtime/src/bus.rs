@@ -78,11 +78,6 @@ impl Bus {
         })
     }
 
-    /// The instance name.
-    pub fn instance(&self) -> &str {
-        &self.instance
-    }
-
     fn service_name(&self, rel: &str) -> Result<ServiceName> {
         ServiceName::new(&format!("hil/{}/{rel}", self.instance))
             .map_err(|e| anyhow!("service name {rel:?}: {e:?}"))

@@ -34,17 +34,18 @@ pub struct Frame {
 }
 
 impl Frame {
-    /// Flag: a driver applied the fallback on at least one input in this cycle.
+    /// Flag: the producer applied the fallback on at least one input in this cycle (the
+    /// outputs it computed after that carry the flag).
     pub const FALLBACK: u32 = 1;
 
-    /// An empty frame with `len` zero-valued signals.
-    pub fn zeroed(len: usize) -> Self {
+    /// A frame of `cycle` stamped `stamp_ns` (CLOCK_MONOTONIC, ns), no signals yet.
+    pub fn header(cycle: u64, stamp_ns: u64, generation: u32, flags: u32) -> Self {
         Frame {
-            cycle: 0,
-            stamp_ns: 0,
-            generation: 0,
-            flags: 0,
-            len: len as u32,
+            cycle,
+            stamp_ns,
+            generation,
+            flags,
+            len: 0,
             reserved: 0,
             values: [0.0; MAX_SIGNALS],
         }

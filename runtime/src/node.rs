@@ -431,7 +431,8 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             // Sample (drivers), publish the sampled outputs at once.
             node.sample(&mut io)?;
             let stamp = now_ns();
-            if publish_outputs(&pubs, &io, info, true, tick.cycle, stamp, env.generation)? {
+            let header = Frame::header(tick.cycle, stamp, env.generation, 0);
+            if publish_outputs(&pubs, &io, info, true, header)? {
                 wake_consumers.iter().for_each(bus::wake);
             }
             // Await the inputs of this cycle; drivers only until the deadline.
@@ -504,7 +505,9 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             let actuated = now_ns();
             node.cycle(&mut io)?;
             let stamp = if is_driver { actuated } else { now_ns() };
-            if publish_outputs(&pubs, &io, info, false, tick.cycle, stamp, env.generation)? {
+            let flags = if mask != 0 { Frame::FALLBACK } else { 0 };
+            let header = Frame::header(tick.cycle, stamp, env.generation, flags);
+            if publish_outputs(&pubs, &io, info, false, header)? {
                 wake_consumers.iter().for_each(bus::wake);
             }
             report(tick.cycle, stamp, mask, 0)?;
@@ -519,31 +522,25 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
     Ok(())
 }
 
-/// Publishes the outputs that are (`sampled`) or are not sampled; true when any was.
+/// Publishes the outputs that are (`sampled`) or are not sampled, each as a frame with the
+/// header of `header`; true when any was.
 fn publish_outputs(
     pubs: &[Pub<Frame>],
     io: &Io,
     info: &NodeInfo,
     sampled: bool,
-    cycle: u64,
-    stamp: u64,
-    generation: u32,
+    header: Frame,
 ) -> Result<bool> {
     let mut any = false;
     for (k, o) in info.outputs.iter().enumerate() {
         if o.sampled == sampled {
-            publish(&pubs[k], &io.outputs[k].values, cycle, stamp, generation)?;
+            let values = &io.outputs[k].values;
+            let mut f = header;
+            f.len = values.len() as u32;
+            f.values[..values.len()].copy_from_slice(values);
+            bus::send(&pubs[k], f)?;
             any = true;
         }
     }
     Ok(any)
-}
-
-fn publish(p: &Pub<Frame>, values: &[f64], cycle: u64, stamp: u64, generation: u32) -> Result<()> {
-    let mut f = Frame::zeroed(values.len());
-    f.cycle = cycle;
-    f.stamp_ns = stamp;
-    f.generation = generation;
-    f.values[..values.len()].copy_from_slice(values);
-    bus::send(p, f)
 }

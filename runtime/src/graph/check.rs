@@ -73,6 +73,16 @@ fn valid_name(name: &str) -> bool {
         && name.len() <= 24
 }
 
+/// "`node.a`, `node.b`", or "none".
+fn port_list<'a>(node: &str, ports: impl Iterator<Item = &'a String>) -> String {
+    let list: Vec<_> = ports.map(|p| format!("`{node}.{p}`")).collect();
+    if list.is_empty() {
+        "none".into()
+    } else {
+        list.join(", ")
+    }
+}
+
 fn split_port(s: &str) -> Option<(&str, &str)> {
     let (n, p) = s.split_once('.')?;
     (!n.is_empty() && !p.is_empty() && !p.contains('.')).then_some((n, p))
@@ -268,23 +278,14 @@ pub(super) fn resolve(
             .iter()
             .position(|o| o.name == pp)
             .ok_or_else(|| {
-                let valid: Vec<_> = nodes[pi]
-                    .outputs
-                    .iter()
-                    .map(|o| format!("`{pn}.{}`", o.name))
-                    .collect();
+                let valid = port_list(pn, nodes[pi].outputs.iter().map(|o| &o.name));
                 loc.at_literal(
                     "connections",
                     &c.from,
                     nf,
                     format!(
-                        "node `{pn}` ({}) has no output `{pp}`; its outputs are {}",
+                        "node `{pn}` ({}) has no output `{pp}`; its outputs are {valid}",
                         nodes[pi].kind.kind_name(),
-                        if valid.is_empty() {
-                            "none".into()
-                        } else {
-                            valid.join(", ")
-                        }
                     ),
                 )
             })?;
@@ -293,23 +294,14 @@ pub(super) fn resolve(
             .iter()
             .position(|i| i.name == cp)
             .ok_or_else(|| {
-                let valid: Vec<_> = nodes[ci]
-                    .inputs
-                    .iter()
-                    .map(|i| format!("`{cn}.{}`", i.name))
-                    .collect();
+                let valid = port_list(cn, nodes[ci].inputs.iter().map(|i| &i.name));
                 loc.at_literal(
                     "connections",
                     &c.to,
                     nt,
                     format!(
-                        "node `{cn}` ({}) has no input `{cp}`; its inputs are {}",
+                        "node `{cn}` ({}) has no input `{cp}`; its inputs are {valid}",
                         nodes[ci].kind.kind_name(),
-                        if valid.is_empty() {
-                            "none".into()
-                        } else {
-                            valid.join(", ")
-                        }
                     ),
                 )
             })?;
