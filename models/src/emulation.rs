@@ -181,6 +181,22 @@ pub struct EmulatorRig {
     pub dt: f64,
 }
 
+impl EmulatorRig {
+    /// What a load model knows of the rig from its rig file, at cycle period `dt` (s):
+    /// `None` when the file has no load motor with its amplifier.
+    pub fn from_rig(rig: &crate::rig::RigParams, dt: f64) -> Option<EmulatorRig> {
+        let motor = rig.load_motor.clone()?;
+        let amp = rig.load_motor_amp.as_ref()?;
+        Some(EmulatorRig {
+            i_limit: motor.i_max.min(amp.i_limit),
+            actuator: rig.actuator.clone(),
+            motor,
+            q: crate::encoder::Encoder::new(&rig.encoder).q(),
+            dt,
+        })
+    }
+}
+
 /// Reference model of actuator + virtual load.
 struct Reference {
     j: f64,
@@ -532,14 +548,7 @@ mod tests {
         let dt = 1e-3;
         let mut sig = td.build(&dir).unwrap();
         let mut emu = law.map(|(l, load)| {
-            let m = p.load_motor.clone().unwrap();
-            let er = EmulatorRig {
-                i_limit: m.i_max.min(p.load_motor_amp.as_ref().unwrap().i_limit),
-                actuator: p.actuator.clone(),
-                motor: m,
-                q: rig.encoder().q(),
-                dt,
-            };
+            let er = EmulatorRig::from_rig(&p, dt).unwrap();
             Emulator::new(l, load.build(&dir).unwrap(), er)
         });
         let n = (duration / dt).round() as usize;

@@ -11,8 +11,10 @@ pub mod estimate;
 pub mod load;
 pub mod motor;
 pub mod params;
+pub mod random;
 pub mod rig;
 pub mod signal;
+pub mod table;
 pub mod tf;
 
 pub use amplifier::{AmplifierMode, AmplifierParams};

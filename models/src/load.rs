@@ -7,7 +7,7 @@
 use crate::params::{
     FieldError, ParamError, Validate, finite, load_validated, non_negative, positive, resolve,
 };
-use crate::signal::Table;
+use crate::table::Table;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};

@@ -49,7 +49,7 @@ use crate::params::{
     FieldError, ParamError, Validate, from_ron_error, line_col, load_validated, non_negative,
     positive, read_source, ron_options,
 };
-use crate::signal::Gaussian;
+use crate::random::Gaussian;
 use ron::value::RawValue;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};

@@ -1,7 +1,8 @@
 //! Encoder counting and stimulus signals.
 
 use hil_models::encoder::QuadratureDecoder;
-use hil_models::signal::{Lfsr, chirp_phase};
+use hil_models::random::Lfsr;
+use hil_models::signal::chirp_phase;
 use hil_models::*;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -19,7 +20,8 @@ fn counts_are_floor_of_angle_over_q_in_both_directions_and_across_wrap() {
     // Exact: the count is floor(θ/q) for angles on both sides of 0 and over many revolutions.
     let mut s = 12345u64;
     for _ in 0..20_000 {
-        let th = (signal::splitmix64(&mut s) as f64 / u64::MAX as f64 - 0.5) * 200.0 * PI;
+        let th =
+            (hil_models::random::splitmix64(&mut s) as f64 / u64::MAX as f64 - 0.5) * 200.0 * PI;
         assert_eq!(e.count(th), (th / q).floor() as i64, "θ = {th}");
     }
     // Across the revolution wrap (θ = 2π k ± ε) and at zero.

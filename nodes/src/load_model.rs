@@ -3,7 +3,6 @@
 
 use anyhow::{Result, anyhow};
 use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig};
-use hil_models::encoder::Encoder;
 use hil_models::rig::RigParams;
 use hil_runtime::graph::NodeKind;
 use hil_runtime::node::{Io, Node, Setup};
@@ -11,19 +10,6 @@ use hil_runtime::node::{Io, Node, Setup};
 /// Publishes `cmd` (current `i`, A, and the estimates it used).
 pub struct LoadModel {
     emulator: Emulator,
-}
-
-/// What the load model knows of the rig from its rig file.
-pub fn emulator_rig(rig: &RigParams, dt: f64) -> Option<EmulatorRig> {
-    let motor = rig.load_motor.clone()?;
-    let amp = rig.load_motor_amp.as_ref()?;
-    Some(EmulatorRig {
-        i_limit: motor.i_max.min(amp.i_limit),
-        actuator: rig.actuator.clone(),
-        motor,
-        q: Encoder::new(&rig.encoder).q(),
-        dt,
-    })
 }
 
 impl LoadModel {
@@ -34,7 +20,7 @@ impl LoadModel {
         };
         let rig_path = setup.path(rig);
         let rig = RigParams::load(&rig_path).map_err(|e| anyhow!("{e}"))?;
-        let er = emulator_rig(&rig, setup.period()).ok_or_else(|| {
+        let er = EmulatorRig::from_rig(&rig, setup.period()).ok_or_else(|| {
             anyhow!(
                 "rig file {} has no load_motor (with its amplifier)",
                 rig_path.display()

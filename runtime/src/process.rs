@@ -28,7 +28,7 @@ pub mod env {
 /// else a name next to the running binary, in its `examples/` folder, then on PATH.
 pub fn find_program(program: &str, graph_dir: &Path) -> Option<PathBuf> {
     if program.contains('/') {
-        let p = hil_models::params::resolve(graph_dir, Path::new(program));
+        let p = hil_config::resolve(graph_dir, Path::new(program));
         return p.is_file().then_some(p);
     }
     let mut dirs = Vec::new();

@@ -4,7 +4,7 @@
 use super::spec::{GraphSpec, NodeKind};
 use super::{Graph, Input, NodeInfo, Output, Source};
 use crate::frame::{MAX_NODES, MAX_SIGNALS};
-use hil_models::params::{ParamError, Validate, line_col, resolve as resolve_path};
+use hil_config::{ParamError, Validate, line_col, resolve as resolve_path};
 use std::path::Path;
 
 /// Positions errors in the graph source.
@@ -564,17 +564,8 @@ fn check_kind(
             };
             law.validate(dt)
                 .map_err(|e| at_law(format!("law of load model `{name}`: {e}")))?;
-            let (Some(motor), Some(amp)) = (rp.load_motor.clone(), rp.load_motor_amp.as_ref())
-            else {
-                unreachable!("validated: a load motor has an amplifier")
-            };
-            let er = hil_models::emulation::EmulatorRig {
-                i_limit: motor.i_max.min(amp.i_limit),
-                actuator: rp.actuator.clone(),
-                motor,
-                q: hil_models::encoder::Encoder::new(&rp.encoder).q(),
-                dt,
-            };
+            let er = hil_models::emulation::EmulatorRig::from_rig(&rp, dt)
+                .expect("validated: a load motor has an amplifier");
             let s = hil_models::emulation::stability(law, &spec, &er)
                 .map_err(|e| at_law(format!("law of load model `{name}`: {e}")))?;
             let raw_id = law.estimator().is_raw_difference()

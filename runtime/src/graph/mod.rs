@@ -14,7 +14,7 @@ pub use spec::{
     Connection, Fallback, GraphSpec, Mode, NodeKind, Overrun, OverrunPolicy, RealtimeSetup, Record,
 };
 
-use hil_models::params::ParamError;
+use hil_config::ParamError;
 use std::path::{Path, PathBuf};
 
 /// Where an input port gets its frames from.
@@ -92,8 +92,8 @@ impl Graph {
 
     /// Parses a graph file, applies command-line overrides, and checks the result.
     pub fn load_with(path: &Path, o: &Overrides) -> Result<Graph, ParamError> {
-        let src = hil_models::params::read_source(path)?;
-        let mut spec: GraphSpec = hil_models::params::parse_ron(&src, path)?;
+        let src = hil_config::read_source(path)?;
+        let mut spec: GraphSpec = hil_config::parse_ron(&src, path)?;
         o.apply(&mut spec);
         check::resolve(path, &folder(path), &src, spec)
     }
@@ -102,8 +102,8 @@ impl Graph {
     /// ([`Graph::effective_source`]), resolving relative paths against `dir`, the folder of
     /// the original graph file.
     pub fn load_effective(path: &Path, dir: &Path) -> Result<Graph, ParamError> {
-        let src = hil_models::params::read_source(path)?;
-        let spec: GraphSpec = hil_models::params::parse_ron(&src, path)?;
+        let src = hil_config::read_source(path)?;
+        let spec: GraphSpec = hil_config::parse_ron(&src, path)?;
         let mut g = check::resolve(path, dir, &src, spec)?;
         g.warnings.clear();
         Ok(g)
@@ -150,13 +150,13 @@ impl Graph {
 
     /// Resolves a path written in the graph file.
     pub fn path(&self, rel: &str) -> PathBuf {
-        hil_models::params::resolve(&self.dir, Path::new(rel))
+        hil_config::resolve(&self.dir, Path::new(rel))
     }
 
     /// Applies command-line overrides and checks the result again.
     pub fn with_overrides(mut self, o: &Overrides) -> Result<Graph, ParamError> {
         o.apply(&mut self.spec);
-        let src = hil_models::params::read_source(&self.file)?;
+        let src = hil_config::read_source(&self.file)?;
         check::resolve(&self.file, &self.dir, &src, self.spec)
     }
 }
