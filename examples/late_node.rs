@@ -3,12 +3,14 @@
 //! The deadline tests put it between the stimulus and the rig; with `--fail-at N` it
 //! fails in cycle N (the tests of runtime failures).
 
-use hil_runtime::node::{Io, Node, run};
+use hil_runtime::node::{InSignal, Io, Node, OutSignal, run};
 
 struct Late {
     cycles: Vec<u64>,
     sleep: std::time::Duration,
     fail_at: Option<u64>,
+    input: InSignal,
+    output: OutSignal,
 }
 
 impl Node for Late {
@@ -19,8 +21,7 @@ impl Node for Late {
         if self.cycles.contains(&io.cycle()) {
             std::thread::sleep(self.sleep);
         }
-        let u = io.get("in", "u");
-        io.set("out", "u", u);
+        io.set(self.output, io.get(self.input));
         Ok(())
     }
 }
@@ -39,11 +40,13 @@ fn main() -> std::process::ExitCode {
         .and_then(|s| s.parse().ok())
         .unwrap_or(2000);
     let fail_at = arg("--fail-at").and_then(|s| s.parse().ok());
-    run(move |_| {
+    run(move |setup| {
         Ok(Late {
             cycles,
             sleep: std::time::Duration::from_micros(sleep_us),
             fail_at,
+            input: setup.input_signal("in", "u")?,
+            output: setup.output_signal("out", "u")?,
         })
     })
 }

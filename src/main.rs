@@ -1,8 +1,9 @@
 //! `hil`: the command line of the hil runtime. Thin: every subcommand calls a crate.
 
 use clap::{Parser, Subcommand};
-use hil_runtime::graph::{Graph, Mode, NodeKind, Overrides};
-use hil_runtime::node::{NodeEnv, run_with, stop_flag};
+use hil_runtime::graph::{Graph, Mode, Overrides};
+use hil_runtime::kind::Registry;
+use hil_runtime::node_loop::{NodeEnv, stop_flag};
 use hil_runtime::supervisor::{RunOptions, run};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -91,8 +92,16 @@ struct BenchArgs {
     json: Option<PathBuf>,
 }
 
+/// The node kinds this binary runs: the generic ones of the runtime and the domain ones.
+fn kinds() -> Registry {
+    Registry::new()
+        .with::<hil_drivers::sim_rig::SimRigKind>()
+        .with::<hil_nodes::stimulus::StimulusKind>()
+        .with::<hil_nodes::load_model::LoadModelKind>()
+}
+
 fn load(path: &std::path::Path, o: &Overrides) -> Result<Graph, ExitCode> {
-    let graph = Graph::load_with(path, o).map_err(|e| {
+    let graph = Graph::load_with(path, o, &kinds()).map_err(|e| {
         eprintln!("error: {e}");
         ExitCode::from(2)
     })?;
@@ -190,17 +199,12 @@ fn run_node(name: &str) -> ExitCode {
             "node name {name} does not match HIL_NODE {}",
             env.name
         );
-        match &env.info().kind {
-            NodeKind::SimRig { .. } => run_with(&env, stop, hil_drivers::sim_rig::SimRig::new),
-            NodeKind::Stimulus { .. } => run_with(&env, stop, hil_nodes::stimulus::Stimulus::new),
-            NodeKind::LoadModel { .. } => {
-                run_with(&env, stop, hil_nodes::load_model::LoadModel::new)
-            }
-            NodeKind::Recorder { .. } => hil_nodes::recorder::run(&env, stop),
-            NodeKind::Exec { .. } => {
-                anyhow::bail!("node `{name}` is an Exec node: it runs its own program")
-            }
-        }
+        let registry = kinds();
+        let kind_name = &env.info().kind;
+        let kind = registry
+            .get(kind_name)
+            .ok_or_else(|| anyhow::anyhow!("node `{name}` has the unknown kind `{kind_name}`"))?;
+        kind.run(&env, stop)
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -217,7 +221,7 @@ fn bench(a: &BenchArgs) -> ExitCode {
         Ok(g) => g,
         Err(code) => return code,
     };
-    match hil_runtime::bench::bench(&graph, a.cycles, a.rate_hz, &a.instance) {
+    match hil_runtime::bench::bench(&graph, &kinds(), a.cycles, a.rate_hz, &a.instance) {
         Ok(report) => {
             println!("{report}");
             if let Some(p) = &a.json {

@@ -143,6 +143,20 @@ const CASES: &[Case] = &[
         says: "needs signal `omega9`",
     },
     Case {
+        name: "duplicate_node",
+        from: "\"drive\": Stimulus",
+        to: "\"rig\": Stimulus",
+        at: "8:9",
+        says: "duplicate key `rig` (first written at line 7, column 9)",
+    },
+    Case {
+        name: "duplicate_field",
+        from: "cycles: 10,",
+        to: "cycles: 10,\n    cycles: 20,",
+        at: "6:5",
+        says: "duplicate key `cycles`",
+    },
+    Case {
         name: "loop_without_delay",
         from: "    },\n    connections: [\n",
         to: "        \"a\": Exec(program: \"gain_node\", inputs: {\"in\": [\"y\"]}, outputs: {\"out\": [\"y\"]}),\n        \"b\": Exec(program: \"gain_node\", inputs: {\"in\": [\"y\"]}, outputs: {\"out\": [\"y\"]}),\n    },\n    connections: [\n        (from: \"a.out\", to: \"b.in\"),\n        (from: \"b.out\", to: \"a.in\"),\n",

@@ -2,6 +2,7 @@
 //! the same position and a sentence that lists what would be valid.
 
 use crate::error::ParamError;
+use crate::locate::{duplicate_key, line_col};
 use crate::validate::Validate;
 use serde::de::DeserializeOwned;
 use std::path::Path;
@@ -65,20 +66,41 @@ fn list(items: &[&str]) -> String {
 /// Parses RON source text; syntax errors, unknown keys and missing fields come back with
 /// `ron`'s position in `file`.
 pub fn parse_ron<T: DeserializeOwned>(src: &str, file: &Path) -> Result<T, ParamError> {
+    no_duplicate_keys(src, file)?;
     ron_options()
         .from_str(src)
         .map_err(|e| from_ron_error(&e, file))
 }
 
+/// A key written twice in one scope is an error at the second one (serde's maps would keep
+/// the last value without a word).
+pub fn no_duplicate_keys(src: &str, file: &Path) -> Result<(), ParamError> {
+    match duplicate_key(src) {
+        None => Ok(()),
+        Some((name, first, second)) => {
+            let (l1, c1) = line_col(src, first);
+            let (l, c) = line_col(src, second);
+            Err(ParamError::new(
+                file,
+                l,
+                c,
+                format!(
+                    "duplicate key `{name}` (first written at line {l1}, column {c1}); each key may appear once in its section: rename or remove one"
+                ),
+            ))
+        }
+    }
+}
+
 /// Reads the file to a string; a missing or unreadable file is a [`ParamError`] at 1:1.
 pub fn read_source(path: &Path) -> Result<String, ParamError> {
     std::fs::read_to_string(path).map_err(|e| {
-        ParamError::new(
-            path,
-            1,
-            1,
-            format!("cannot read the parameter file ({e}); give an existing RON file"),
-        )
+        let msg = if e.kind() == std::io::ErrorKind::InvalidData {
+            "this file is not text (it holds bytes that are not UTF-8); give a RON file".into()
+        } else {
+            format!("cannot read this file ({e}); give an existing RON file")
+        };
+        ParamError::new(path, 1, 1, msg)
     })
 }
 

@@ -1,7 +1,9 @@
-//! Driver processes: they own the I/O of a rig. Each samples its sensors at the cycle start
+//! Driver kinds: they own the I/O of a rig. Each samples its sensors at the cycle start
 //! and applies the commands of the cycle by the deadline, clamped to the limits, with zero
 //! output on start, stop, error, watchdog expiry and signals.
 //!
-//! - [`sim_rig`]: the simulated rig (plant physics of `hil_models::rig`).
+//! - [`sim_rig`]: the simulated rig (plant physics of `hil_models::rig`);
+//! - [`rig_ports`]: the ports every rig driver has.
 
+pub mod rig_ports;
 pub mod sim_rig;

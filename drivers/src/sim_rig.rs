@@ -1,13 +1,51 @@
-//! The simulated rig driver: the plant of `hil_models::rig` behind the driver protocol.
+//! The `SimRig` kind: the plant of `hil_models::rig` behind the driver protocol.
+//!
+//! ```ron
+//! "rig": SimRig(params: "../params/rig_emulated_load.ron"),
+//! ```
 //!
 //! Sample: publishes `sensors` (encoder counts, measured currents, true states) at t_k.
 //! Actuate: reads `u1` (V at the actuator amplifier input) and `i2` (A, load-motor current
 //! command), converts the current to the amplifier's input volts (gain A/V), clamps both
 //! to the amplifier limits, and integrates the plant over [t_k, t_k + T) with them held.
 
+use crate::rig_ports::{self, Applied, Current, Sensors, Voltage, names};
 use anyhow::Result;
+use hil_config::ParamError;
 use hil_models::rig::{Rig, RigInput, RigParams};
-use hil_runtime::node::{Io, Node, Setup};
+use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
+use hil_runtime::node::{Input, Io, Node, Output, Setup};
+use serde::Deserialize;
+
+/// A `SimRig` node as written in a graph file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(rename = "SimRig", deny_unknown_fields)]
+pub struct SimRigConfig {
+    /// Rig parameter file, relative to the graph file.
+    pub params: String,
+}
+
+/// The `SimRig` kind.
+pub struct SimRigKind;
+
+impl BuiltIn for SimRigKind {
+    const NAME: &'static str = "SimRig";
+    type Config = SimRigConfig;
+    type Node = SimRig;
+
+    fn declare(_: &SimRigConfig) -> Declared {
+        Declared::new(Role::Driver, rig_ports::ports())
+    }
+
+    fn check(c: &SimRigConfig, ctx: &mut CheckContext) -> Result<(), ParamError> {
+        RigParams::load(&ctx.file(&c.params, "rig parameter file")?)?;
+        Ok(())
+    }
+
+    fn build(c: SimRigConfig, setup: &Setup) -> Result<SimRig> {
+        SimRig::new(&setup.path(&c.params), setup)
+    }
+}
 
 /// The simulated rig node.
 pub struct SimRig {
@@ -18,16 +56,16 @@ pub struct SimRig {
     u1_max: f64,
     u2_max: f64,
     applied: RigInput,
+    u1: Input<Voltage>,
+    i2: Input<Current>,
+    sensors: Output<Sensors>,
+    applied_out: Output<Applied>,
 }
 
 impl SimRig {
-    /// Builds the rig from the node's `params` file.
-    pub fn new(setup: &Setup) -> Result<SimRig> {
-        let hil_runtime::graph::NodeKind::SimRig { params } = &setup.node.kind else {
-            anyhow::bail!("node `{}` is not a SimRig", setup.node.name);
-        };
-        let path = setup.path(params);
-        let p = RigParams::load(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    /// Builds the rig from the rig file at `path`, its ports from `setup`.
+    pub fn new(path: &std::path::Path, setup: &Setup) -> Result<SimRig> {
+        let p = RigParams::load(path).map_err(|e| anyhow::anyhow!("{e}"))?;
         let dir = path
             .parent()
             .unwrap_or(std::path::Path::new("."))
@@ -44,6 +82,10 @@ impl SimRig {
             u1_max: a1.i_limit / a1.gain,
             u2_max,
             applied: RigInput { u1: 0.0, u2: 0.0 },
+            u1: setup.input(names::U1)?,
+            i2: setup.input(names::I2)?,
+            sensors: setup.output(names::SENSORS)?,
+            applied_out: setup.output(names::APPLIED)?,
         })
     }
 }
@@ -51,47 +93,52 @@ impl SimRig {
 impl Node for SimRig {
     fn sample(&mut self, io: &mut Io) -> Result<()> {
         let s = self.rig.sense();
-        let out = io.output("sensors");
-        let values = [
-            s.theta1,
-            s.omega1,
-            s.count1 as f64,
-            s.theta2,
-            s.omega2,
-            s.count2 as f64,
-            s.i1,
-            s.i2,
-            s.torque1,
-            s.torque2,
-            s.shaft_torque,
-            s.edge_time1,
-            s.edge_time2,
-        ];
-        out.copy_from_slice(&values);
+        io.write(
+            self.sensors,
+            &Sensors {
+                theta1: s.theta1,
+                omega1: s.omega1,
+                count1: s.count1 as f64,
+                theta2: s.theta2,
+                omega2: s.omega2,
+                count2: s.count2 as f64,
+                i1: s.i1,
+                i2: s.i2,
+                torque1: s.torque1,
+                torque2: s.torque2,
+                shaft_torque: s.shaft_torque,
+                edge_time1: s.edge_time1,
+                edge_time2: s.edge_time2,
+            },
+        );
         Ok(())
     }
 
     fn cycle(&mut self, io: &mut Io) -> Result<()> {
-        let u1 = io.get("u1", "u");
-        let i2_cmd = io.get("i2", "i");
-        let fell_back = io.fell_back("u1") || io.fell_back("i2");
+        let u1 = io.read(self.u1).u;
+        let i2_cmd = io.read(self.i2).i;
+        let fell_back = io.fell_back(self.u1) || io.fell_back(self.i2);
         self.applied = RigInput {
             u1: clamp(u1, self.u1_max),
             u2: clamp(i2_cmd / self.gain2, self.u2_max),
         };
         self.rig.step(&self.applied, io.dt());
-        io.output("applied").copy_from_slice(&[
-            self.applied.u1,
-            self.applied.u2,
-            self.applied.u2 * self.gain2,
-            fell_back as u8 as f64,
-        ]);
+        io.write(
+            self.applied_out,
+            &Applied {
+                u1: self.applied.u1,
+                u2: self.applied.u2,
+                i2_cmd: self.applied.u2 * self.gain2,
+                fallback: fell_back as u8 as f64,
+            },
+        );
         Ok(())
     }
 
-    fn safe_state(&mut self) {
+    fn safe_state(&mut self, io: &mut Io) {
         // The simulated amplifiers get zero input; the plant itself keeps its state.
         self.applied = RigInput { u1: 0.0, u2: 0.0 };
+        io.write(self.applied_out, &Applied::default());
     }
 }
 

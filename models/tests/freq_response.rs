@@ -229,7 +229,7 @@ fn eq6_is_the_l_to_zero_limit_of_the_fourth_order_function() {
         // Tolerance: coefficients equal to 1e-12 relative.
         assert!((a - b).abs() <= 1e-12 * a.abs().max(b.abs()), "{a} vs {b}");
     }
-    // With L: |ω/U| departs from eq. 6 at 200 Hz by ~19 % (DESIGN.md §1).
+    // With L: |ω/U| departs from eq. 6 at 200 Hz by ~19 % (docs/experiment.md).
     let gl = fourth_order(&motor(2.6e-3), ks, 0.0, jl, bl);
     let ratio = gl.bode(200.0).0 / g6.bode(200.0).0;
     assert!((0.75..0.9).contains(&ratio), "ratio {ratio}");

@@ -1,9 +1,7 @@
-//! Built-in processes other than drivers:
+//! Kinds that compute (drivers are in `hil_drivers`, the recorder in `hil_runtime`):
 //!
 //! - [`stimulus`]: the actuator test signal td;
-//! - [`load_model`]: the load emulator (publishes the load-motor current);
-//! - [`recorder`]: writes the CSV trace, off the critical path.
+//! - [`load_model`]: the load emulator (publishes the load-motor current).
 
 pub mod load_model;
-pub mod recorder;
 pub mod stimulus;

@@ -1,24 +1,136 @@
-//! The load-model node: turns the rig's sensor frame into the load-motor current that
+//! The `LoadModel` kind: turns the rig's sensor frame into the load-motor current that
 //! emulates a load, with a law of `hil_models::emulation`.
+//!
+//! ```ron
+//! "emulator": LoadModel(rig: "../params/rig_emulated_load.ron", load: "../loads/fan.ron",
+//!                       law: ModelFollowing(estimator: Observer(bandwidth_hz: 40.0))),
+//! ```
+//!
+//! `hil check` runs the stability guard of the law on the linearised rig and rejects
+//! settings that diverge.
 
 use anyhow::{Result, anyhow};
-use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig};
+use hil_config::ParamError;
+use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig, LawSpec, stability};
+use hil_models::load::load_spec_file;
 use hil_models::rig::RigParams;
-use hil_runtime::graph::NodeKind;
-use hil_runtime::node::{Io, Node, Setup};
+use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
+use hil_runtime::node::{Input, Io, Node, Output, Setup};
+use hil_runtime::signals::Ports;
+use serde::Deserialize;
+use std::path::Path;
 
-/// Publishes `cmd` (current `i`, A, and the estimates it used).
-pub struct LoadModel {
-    emulator: Emulator,
+hil_runtime::signals! {
+    /// Input `sensors`: what the law needs of the rig's sensor frame.
+    pub struct Sensors {
+        /// Actuator encoder count.
+        count1,
+        /// Load-motor encoder count.
+        count2,
+        /// Measured actuator current, A.
+        i1,
+        /// Time of the last load-motor encoder edge, s.
+        edge_time2,
+    }
 }
 
-impl LoadModel {
-    /// Loads the rig and load files of the node's spec.
-    pub fn new(setup: &Setup) -> Result<LoadModel> {
-        let NodeKind::LoadModel { rig, load, law } = &setup.node.kind else {
-            return Err(anyhow!("node `{}` is not a LoadModel", setup.node.name));
+hil_runtime::signals! {
+    /// Output `cmd`: the load-motor current and the estimates it used.
+    pub struct Command {
+        /// Load-motor current command, A.
+        i,
+        /// Speed estimate of the load motor, rad/s.
+        omega_hat,
+        /// Acceleration estimate, rad/s².
+        alpha_hat,
+        /// Torque of the virtual load J_L·α + T_L, N·m.
+        torque_ref,
+        /// Reference-model speed (model following), rad/s.
+        omega_ref,
+        /// Feed-forward part of i, A.
+        i_ff,
+        /// Feedback (PI) part of i, A.
+        i_fb,
+    }
+}
+
+/// A `LoadModel` node as written in a graph file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(rename = "LoadModel", deny_unknown_fields)]
+pub struct LoadModelConfig {
+    /// Rig parameter file that describes the emulator motor and the actuator.
+    pub rig: String,
+    /// Load to emulate (a `LoadSpec` file), relative to the graph file.
+    pub load: String,
+    /// Emulation law.
+    #[serde(default)]
+    pub law: LawSpec,
+}
+
+/// The `LoadModel` kind.
+pub struct LoadModelKind;
+
+impl BuiltIn for LoadModelKind {
+    const NAME: &'static str = "LoadModel";
+    type Config = LoadModelConfig;
+    type Node = LoadModel;
+
+    fn declare(_: &LoadModelConfig) -> Declared {
+        Declared::new(
+            Role::Compute,
+            Ports::new()
+                .input::<Sensors>("sensors")
+                .output::<Command>("cmd"),
+        )
+    }
+
+    fn check(c: &LoadModelConfig, ctx: &mut CheckContext) -> Result<(), ParamError> {
+        let name = ctx.name;
+        let rig_path = ctx.file(&c.rig, "rig parameter file")?;
+        let rp = RigParams::load(&rig_path)?;
+        let Some(er) = EmulatorRig::from_rig(&rp, ctx.period) else {
+            return Err(ctx.at_literal(&c.rig, format!(
+                "rig file {:?} of load model `{name}` has no `load_motor`; a load model needs the emulator motor's parameters", c.rig)));
         };
-        let rig_path = setup.path(rig);
+        let load_path = ctx.file(&c.load, "load file")?;
+        let mut spec = load_spec_file(&load_path)?;
+        spec.rebase(load_path.parent().unwrap_or(Path::new(".")));
+        // Stability guard: the law and estimator must give a stable loop on this rig.
+        let law = &c.law;
+        let at_law = |msg: String| ctx.at_key("law", msg);
+        law.validate(ctx.period)
+            .map_err(|e| at_law(format!("law of load model `{name}`: {e}")))?;
+        let s = stability(law, &spec, &er)
+            .map_err(|e| at_law(format!("law of load model `{name}`: {e}")))?;
+        let raw_id =
+            law.estimator().is_raw_difference() && matches!(law, LawSpec::InverseDynamics { .. });
+        if !s.stable {
+            let why = if raw_id {
+                format!(
+                    "inverse dynamics with raw differencing is stable only for −1 < k < 2 (rule of thumb |k| < 1), k = (J_L − J₂)/(J₁ + J₂); here k = {:.3}",
+                    s.k
+                )
+            } else {
+                format!(
+                    "the closed loop of this law and estimator on the linearised rig diverges (k = (J_L − J₂)/(J₁ + J₂) = {:.3})",
+                    s.k
+                )
+            };
+            return Err(at_law(format!(
+                "law of load model `{name}` is unstable: {why}; use ModelFollowing, a filtered estimator (e.g. `Observer(bandwidth_hz: 40.0)`), or a load closer to the load motor's own inertia"
+            )));
+        }
+        if raw_id && s.k.abs() >= 1.0 {
+            ctx.warn(format!(
+                "inverse dynamics with raw differencing at k = (J_L − J₂)/(J₁ + J₂) = {:.3}: outside the |k| < 1 rule; with this timing the loop is stable only for −1 < k < 2, so the margin is small",
+                s.k
+            ));
+        }
+        Ok(())
+    }
+
+    fn build(c: LoadModelConfig, setup: &Setup) -> Result<LoadModel> {
+        let rig_path = setup.path(&c.rig);
         let rig = RigParams::load(&rig_path).map_err(|e| anyhow!("{e}"))?;
         let er = EmulatorRig::from_rig(&rig, setup.period()).ok_or_else(|| {
             anyhow!(
@@ -26,37 +138,47 @@ impl LoadModel {
                 rig_path.display()
             )
         })?;
-        let load_path = setup.path(load);
-        let spec = hil_models::load::load_spec_file(&load_path).map_err(|e| anyhow!("{e}"))?;
-        let dir = load_path.parent().unwrap_or(std::path::Path::new("."));
+        let load_path = setup.path(&c.load);
+        let spec = load_spec_file(&load_path).map_err(|e| anyhow!("{e}"))?;
+        let dir = load_path.parent().unwrap_or(Path::new("."));
         let load = spec.build(dir).map_err(|e| anyhow!("{e}"))?;
-        law.validate(setup.period()).map_err(|e| anyhow!("{e}"))?;
         Ok(LoadModel {
-            emulator: Emulator::new(law, load, er),
+            emulator: Emulator::new(&c.law, load, er),
+            sensors: setup.input("sensors")?,
+            cmd: setup.output("cmd")?,
         })
     }
 }
 
+/// Publishes `cmd` (current `i`, A, and the estimates it used).
+pub struct LoadModel {
+    emulator: Emulator,
+    sensors: Input<Sensors>,
+    cmd: Output<Command>,
+}
+
 impl Node for LoadModel {
     fn cycle(&mut self, io: &mut Io) -> Result<()> {
-        let s = io.input("sensors");
-        let input = EmulationInput {
+        let s = io.read(self.sensors);
+        let out = self.emulator.step(&EmulationInput {
             t: io.t(),
-            count1: s[0] as i64,
-            count2: s[1] as i64,
-            i1: s[2],
-            edge_time2: s[3],
-        };
-        let out = self.emulator.step(&input);
-        io.output("cmd").copy_from_slice(&[
-            out.i,
-            out.estimate.omega,
-            out.estimate.alpha,
-            out.torque_ref,
-            out.omega_ref,
-            out.i_ff,
-            out.i_fb,
-        ]);
+            count1: s.count1 as i64,
+            count2: s.count2 as i64,
+            i1: s.i1,
+            edge_time2: s.edge_time2,
+        });
+        io.write(
+            self.cmd,
+            &Command {
+                i: out.i,
+                omega_hat: out.estimate.omega,
+                alpha_hat: out.estimate.alpha,
+                torque_ref: out.torque_ref,
+                omega_ref: out.omega_ref,
+                i_ff: out.i_ff,
+                i_fb: out.i_fb,
+            },
+        );
         Ok(())
     }
 }

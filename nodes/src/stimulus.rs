@@ -1,30 +1,74 @@
-//! The stimulus node: publishes the actuator signal td = signal(k·T), V.
+//! The `Stimulus` kind: publishes the actuator signal td = signal(k·T), V.
+//!
+//! ```ron
+//! "drive": Stimulus(signal: Chirp(f0: 0.5, f1: 20.0, duration: 10.0, amplitude: 1.0)),
+//! ```
 
 use anyhow::{Result, anyhow};
-use hil_models::signal::Signal;
-use hil_runtime::graph::NodeKind;
-use hil_runtime::node::{Io, Node, Setup};
+use hil_config::{ParamError, Validate};
+use hil_models::signal::{Signal, SignalSpec};
+use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
+use hil_runtime::node::{Io, Node, Output, Setup};
+use hil_runtime::signals::Ports;
+use serde::Deserialize;
+
+hil_runtime::signals! {
+    /// Output `out`: the signal.
+    pub struct Out {
+        /// Signal value, V at the actuator amplifier input.
+        u,
+    }
+}
+
+/// A `Stimulus` node as written in a graph file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(rename = "Stimulus", deny_unknown_fields)]
+pub struct StimulusConfig {
+    /// The signal (V at the actuator amplifier input).
+    pub signal: SignalSpec,
+}
+
+/// The `Stimulus` kind.
+pub struct StimulusKind;
+
+impl BuiltIn for StimulusKind {
+    const NAME: &'static str = "Stimulus";
+    type Config = StimulusConfig;
+    type Node = Stimulus;
+
+    fn declare(_: &StimulusConfig) -> Declared {
+        Declared::new(Role::Compute, Ports::new().output::<Out>("out"))
+    }
+
+    fn check(c: &StimulusConfig, ctx: &mut CheckContext) -> Result<(), ParamError> {
+        c.signal
+            .validate()
+            .map_err(|e| ctx.at_key("signal", format!("signal of node `{}`: {e}", ctx.name)))?;
+        c.signal.build(ctx.dir)?;
+        Ok(())
+    }
+
+    fn build(c: StimulusConfig, setup: &Setup) -> Result<Stimulus> {
+        Ok(Stimulus {
+            signal: c
+                .signal
+                .build(&setup.graph.dir)
+                .map_err(|e| anyhow!("{e}"))?,
+            out: setup.output("out")?,
+        })
+    }
+}
 
 /// Publishes `out.u` from a signal of `hil_models::signal`.
 pub struct Stimulus {
     signal: Signal,
-}
-
-impl Stimulus {
-    /// Builds the signal of the node's spec.
-    pub fn new(setup: &Setup) -> Result<Stimulus> {
-        let NodeKind::Stimulus { signal } = &setup.node.kind else {
-            return Err(anyhow!("node `{}` is not a Stimulus", setup.node.name));
-        };
-        let signal = signal.build(&setup.graph.dir).map_err(|e| anyhow!("{e}"))?;
-        Ok(Stimulus { signal })
-    }
+    out: Output<Out>,
 }
 
 impl Node for Stimulus {
     fn cycle(&mut self, io: &mut Io) -> Result<()> {
         let u = self.signal.value(io.t());
-        io.set("out", "u", u);
+        io.write(self.out, &Out { u });
         Ok(())
     }
 }

@@ -3,6 +3,7 @@
 //! The recorder is left out so that disk writes do not colour the figures.
 
 use crate::graph::{Graph, Mode, Overrides};
+use crate::kind::Registry;
 use crate::summary::{Latency, Summary};
 use crate::supervisor::{RunOptions, run};
 use serde::Serialize;
@@ -43,7 +44,13 @@ impl std::fmt::Display for BenchReport {
 
 fn without_recorder(graph: &Graph) -> Graph {
     let mut g = graph.clone();
-    g.spec.nodes.retain(|_, k| !k.is_recorder());
+    let recorders: Vec<String> = g
+        .nodes
+        .iter()
+        .filter(|n| n.is_recorder())
+        .map(|n| n.name.clone())
+        .collect();
+    g.spec.nodes.retain(|name, _| !recorders.contains(name));
     g.spec.record = Default::default();
     g
 }
@@ -52,6 +59,7 @@ fn without_recorder(graph: &Graph) -> Graph {
 /// `rate_hz`, under `instance`.
 pub fn bench(
     graph: &Graph,
+    registry: &Registry,
     cycles: u64,
     rate_hz: f64,
     instance: &str,
@@ -60,12 +68,15 @@ pub fn bench(
     let once = |mode: Mode, rate: Option<f64>| -> anyhow::Result<Summary> {
         let g = base
             .clone()
-            .with_overrides(&Overrides {
-                mode: Some(mode),
-                rate_hz: rate,
-                cycles: Some(cycles),
-                duration: None,
-            })
+            .with_overrides(
+                &Overrides {
+                    mode: Some(mode),
+                    rate_hz: rate,
+                    cycles: Some(cycles),
+                    duration: None,
+                },
+                registry,
+            )
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let opts = RunOptions {
             instance: instance.to_string(),

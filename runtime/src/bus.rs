@@ -88,7 +88,17 @@ impl Bus {
         rel: &str,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>>
     {
-        self.node
+        self.pubsub_builder::<T>(rel)?
+            .open_or_create()
+            .map_err(|e| anyhow!("cannot open service {rel}: {e:?}"))
+    }
+
+    fn pubsub_builder<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        rel: &str,
+    ) -> Result<iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service>> {
+        Ok(self
+            .node
             .service_builder(&self.service_name(rel)?)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(BUFFER)
@@ -96,9 +106,21 @@ impl Bus {
             .enable_safe_overflow(true)
             .max_publishers(MAX_NODES + 2)
             .max_subscribers(MAX_NODES + 2)
-            .max_nodes(2 * MAX_NODES + 4)
-            .open_or_create()
-            .map_err(|e| anyhow!("cannot open service {rel}: {e:?}"))
+            .max_nodes(2 * MAX_NODES + 4))
+    }
+
+    /// A subscriber on service `rel`, which must exist (a run created it): observers
+    /// outside a run never create services of it.
+    pub fn subscriber_existing<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        rel: &str,
+    ) -> Result<Sub<T>> {
+        self.pubsub_builder::<T>(rel)?
+            .open()
+            .map_err(|e| anyhow!("service {rel} is not open: {e:?}"))?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot subscribe to {rel}: {e:?}"))
     }
 
     /// A publisher on service `rel` (relative to `hil/<instance>/`).

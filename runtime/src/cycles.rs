@@ -7,10 +7,11 @@
 //! process was preempted between actuating and reporting) is not taken for a miss. Cycles
 //! are closed in order; each close publishes the [`CycleReport`] the recorder writes.
 
+use crate::accounting::{Open, Overruns, Rules};
 use crate::bus::{self, Pub, Sub, Waker};
 use crate::clock::{now_ns, wait_until_ns};
 use crate::frame::{CycleReport, Done, MAX_NODES, Tick};
-use crate::graph::{Graph, Mode, OverrunPolicy};
+use crate::graph::{Graph, Mode};
 use crate::process::{ChildProc, first_exited};
 use crate::summary::{Latency, Summary};
 use crate::wait::WaitStrategy;
@@ -35,27 +36,6 @@ pub(crate) struct Ports<'a> {
     pub wakes: &'a [Notifier<ipc::Service>],
 }
 
-/// A cycle whose reports are being collected.
-struct Open {
-    k: u64,
-    t_k: u64,
-    /// Stamp of each node's report (0: none yet).
-    done_at: Vec<u64>,
-    /// Fallback mask of each node's report.
-    mask: Vec<u64>,
-}
-
-impl Open {
-    fn new(k: u64, t_k: u64, n: usize) -> Open {
-        Open {
-            k,
-            t_k,
-            done_at: vec![0; n],
-            mask: vec![0; n],
-        }
-    }
-}
-
 /// How a collection ended.
 enum Collected {
     /// Every awaited report is in.
@@ -73,14 +53,14 @@ pub(crate) struct Cycles<'a> {
     stop: &'a Arc<AtomicBool>,
     generations: [u32; MAX_NODES],
     recorder: Vec<bool>,
-    driver: Vec<bool>,
     wake_on_tick: Vec<bool>,
     lockstep: bool,
     period: u64,
     deadline: u64,
     hang_ns: u64,
-    /// Counted misses per node (outside the start-up grace), for the overrun policy.
-    counted: Vec<u64>,
+    rules: Rules,
+    overruns: Overruns,
+    names: Vec<String>,
     hist: hdrhistogram::Histogram<u64>,
     warned: u32,
     /// What the run has done so far.
@@ -102,16 +82,15 @@ impl<'a> Cycles<'a> {
             ports,
             stop,
             generations,
-            recorder: graph.nodes.iter().map(|n| n.kind.is_recorder()).collect(),
-            driver: graph.nodes.iter().map(|n| n.kind.is_driver()).collect(),
+            recorder: graph.nodes.iter().map(|n| n.is_recorder()).collect(),
             // A node that needs a frame of this cycle is woken by its producer (and then
             // finds the tick too): waking it with the tick as well only costs a switch.
             wake_on_tick: graph
                 .nodes
                 .iter()
                 .map(|n| {
-                    !n.kind.is_recorder()
-                        && (n.kind.is_driver()
+                    !n.is_recorder()
+                        && (n.is_driver()
                             || n.inputs
                                 .iter()
                                 .all(|i| i.source.as_ref().is_none_or(|s| s.delay > 0)))
@@ -121,7 +100,9 @@ impl<'a> Cycles<'a> {
             period: graph.period_ns(),
             deadline: graph.deadline_ns(),
             hang_ns: (graph.spec.startup_timeout * 1e9) as u64,
-            counted: vec![0; graph.nodes.len()],
+            rules: Rules::new(graph),
+            overruns: Overruns::new(graph),
+            names: graph.nodes.iter().map(|n| n.name.clone()).collect(),
             hist: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
                 .expect("valid histogram bounds"),
             warned: 0,
@@ -131,7 +112,7 @@ impl<'a> Cycles<'a> {
                 misses: graph
                     .nodes
                     .iter()
-                    .filter(|n| !n.kind.is_recorder())
+                    .filter(|n| !n.is_recorder())
                     .map(|n| (n.name.clone(), 0))
                     .collect(),
                 ..Summary::default()
@@ -168,7 +149,7 @@ impl<'a> Cycles<'a> {
                 break;
             }
             k += 1;
-            let mut open = Open::new(k - 1, t_k, self.graph.nodes.len());
+            let mut open = Open::new(k - 1, t_k);
             let limit = if self.lockstep {
                 now_ns() + self.hang_ns
             } else {
@@ -271,7 +252,7 @@ impl<'a> Cycles<'a> {
         recorders: bool,
     ) -> Collected {
         let n = self.graph.nodes.len();
-        let mut failed: Option<usize> = None;
+        let mut failed: Option<(usize, u64)> = None;
         let mut exited: Option<String> = None;
         let mut checks = 0u32;
         let complete = self
@@ -285,7 +266,7 @@ impl<'a> Cycles<'a> {
                         return;
                     }
                     if d.flags & Done::FAILED != 0 {
-                        failed = Some(i);
+                        failed = Some((i, d.cycle));
                     }
                     if d.flags != 0 {
                         return;
@@ -309,10 +290,12 @@ impl<'a> Cycles<'a> {
                     || exited.is_some()
                     || self.stop.load(Ordering::Relaxed)
             });
-        if let Some(i) = failed {
+        if let Some((i, cycle)) = failed {
+            let name = &self.graph.nodes[i].name;
+            let cause =
+                crate::process::failure_cause(&self.summary.instance, name, self.generations[i]);
             return Collected::Aborted(Some(format!(
-                "node `{}` failed in cycle {} (see its error above)",
-                self.graph.nodes[i].name, open.k
+                "node `{name}` failed in cycle {cycle}: {cause}"
             )));
         }
         if let Some(msg) = exited.or_else(|| first_exited(children)) {
@@ -345,30 +328,16 @@ impl<'a> Cycles<'a> {
     /// policy. Returns the failure the policy calls for.
     fn close(&mut self, o: Open) -> Option<String> {
         let (k, t_k, deadline) = (o.k, o.t_k, self.deadline);
-        let mut miss_mask = 0u64;
-        let mut fallback = false;
-        for i in 0..self.graph.nodes.len() {
-            if self.recorder[i] {
-                continue;
-            }
-            let fell_back = self.driver[i] && o.mask[i] != 0;
-            if self.driver[i] && o.done_at[i] != 0 {
-                self.hist
-                    .saturating_record(o.done_at[i].saturating_sub(t_k));
-                fallback |= fell_back;
-            }
-            // A driver that applied the fallback acted at its deadline: the miss belongs to
-            // the producers of the commands it lacked.
-            if !self.lockstep && !fell_back && (o.done_at[i] == 0 || o.done_at[i] > t_k + deadline)
-            {
-                miss_mask |= 1 << i;
-            }
+        let verdict = self.rules.judge(&o);
+        for l in self.rules.latencies(&o) {
+            self.hist.saturating_record(l);
         }
+        let miss_mask = verdict.miss_mask;
         let report = CycleReport {
             cycle: k,
             t_ns: k * self.period,
             miss_mask,
-            fallback: fallback as u32,
+            fallback: verdict.fallback as u32,
             reserved: 0,
             generations: self.generations,
         };
@@ -384,62 +353,43 @@ impl<'a> Cycles<'a> {
                 }
             }
         }
-        let grace = self.graph.spec.overrun.grace_cycles;
         let s = &mut self.summary;
         s.cycles = k + 1;
-        s.fallback_cycles += fallback as u64;
+        s.fallback_cycles += verdict.fallback as u64;
         if miss_mask == 0 {
             return None;
         }
         s.missed_cycles += 1;
-        if k < grace {
+        let grace = self.overruns.in_grace(k);
+        if grace {
             s.grace_misses += 1;
         }
-        let mut failure = None;
         for i in (0..self.graph.nodes.len()).filter(|i| miss_mask & (1 << i) != 0) {
-            let name = &self.graph.nodes[i].name;
+            let name = &self.names[i];
             *s.misses.entry(name.clone()).or_default() += 1;
-            if k < grace {
+            if grace || self.warned >= 10 {
                 continue;
             }
-            self.counted[i] += 1;
-            if self.warned < 10 {
-                self.warned += 1;
-                let late = if o.done_at[i] == 0 {
-                    "no report within a period after the next tick".to_string()
+            self.warned += 1;
+            let late = if o.done_at[i] == 0 {
+                "no report within a period after the next tick".to_string()
+            } else {
+                format!(
+                    "done {:.1} µs after the cycle start",
+                    (o.done_at[i] - t_k) as f64 / 1e3
+                )
+            };
+            eprintln!(
+                "warning: node `{name}` missed the deadline of cycle {k} ({late}; deadline {:.1} µs){}",
+                deadline as f64 / 1e3,
+                if self.warned == 10 {
+                    "; further misses are counted in the summary"
                 } else {
-                    format!(
-                        "done {:.1} µs after the cycle start",
-                        (o.done_at[i] - t_k) as f64 / 1e3
-                    )
-                };
-                eprintln!(
-                    "warning: node `{name}` missed the deadline of cycle {k} ({late}; deadline {:.1} µs){}",
-                    deadline as f64 / 1e3,
-                    if self.warned == 10 {
-                        "; further misses are counted in the summary"
-                    } else {
-                        ""
-                    }
-                );
-            }
-            match self.graph.spec.overrun.policy {
-                OverrunPolicy::Warn => {}
-                OverrunPolicy::StopAfter(limit) if self.counted[i] >= limit => {
-                    failure = Some(format!(
-                        "node `{name}` missed {} deadlines (overrun policy StopAfter({limit})); stopped at cycle {k}",
-                        self.counted[i]
-                    ));
+                    ""
                 }
-                OverrunPolicy::StopAfter(_) => {}
-                OverrunPolicy::SafeStop => {
-                    failure = Some(format!(
-                        "node `{name}` missed the deadline of cycle {k} (overrun policy SafeStop); outputs set to the safe state and stopped"
-                    ));
-                }
-            }
+            );
         }
-        failure
+        self.overruns.count(k, miss_mask, &self.names)
     }
 
     /// Lockstep: waits until every recorder has written row `k`.
@@ -448,7 +398,7 @@ impl<'a> Cycles<'a> {
             return None;
         }
         let n = self.graph.nodes.len();
-        let mut open = Open::new(k, 0, n);
+        let mut open = Open::new(k, 0);
         // Only the recorders are awaited: mark everyone else as in.
         for i in (0..n).filter(|&i| !self.recorder[i]) {
             open.done_at[i] = 1;

@@ -12,6 +12,8 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const MAX_SIGNALS: usize = 32;
 /// Most nodes one graph can hold.
 pub const MAX_NODES: usize = 32;
+/// Most input (and output) ports one node can have: the width of [`Done::fallback_mask`].
+pub const MAX_PORTS: usize = 64;
 
 /// One sample of one port for one cycle.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -23,7 +25,7 @@ pub struct Frame {
     pub stamp_ns: u64,
     /// Generation of the producing process (1 for the first).
     pub generation: u32,
-    /// Bit flags, see [`Frame::FALLBACK`].
+    /// Bit flags, see [`Frame::FALLBACK`] and [`Frame::SAFE`].
     pub flags: u32,
     /// Number of valid entries in `values`.
     pub len: u32,
@@ -37,6 +39,9 @@ impl Frame {
     /// Flag: the producer applied the fallback on at least one input in this cycle (the
     /// outputs it computed after that carry the flag).
     pub const FALLBACK: u32 = 1;
+    /// Flag: the producer's outputs in its safe state, published when it entered it
+    /// (cycle `u64::MAX`); no consumer of a cycle takes it, observers (probes, tests) do.
+    pub const SAFE: u32 = 2;
 
     /// A frame of `cycle` stamped `stamp_ns` (CLOCK_MONOTONIC, ns), no signals yet.
     pub fn header(cycle: u64, stamp_ns: u64, generation: u32, flags: u32) -> Self {

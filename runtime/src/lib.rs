@@ -1,21 +1,36 @@
-//! The hil runtime: graph files, the iceoryx2 bus, the node API and the supervisor.
+//! The hil runtime: graph files, the iceoryx2 bus, the node API and the supervisor. It
+//! knows no domain: node kinds are plug-ins that the `hil` binary registers ([`kind`]).
 //!
 //! - [`graph`]: graph files (RON), checked with `file:line:column` errors;
+//! - [`kind`]: node kinds and their registry; [`exec`] and [`recorder`] are the generic ones;
+//! - [`signals`]: typed port schemas;
 //! - [`frame`]: what travels over shared memory;
 //! - [`bus`]: iceoryx2 services under a per-instance prefix;
 //! - [`wait`]: block, spin and hybrid wait strategies;
-//! - [`node`]: the trait a process implements, and its loop;
-//! - [`supervisor`]: `hil run` — spawn, tick, watch deadlines, shut down.
+//! - [`node`]: the trait a process implements; [`node_loop`]: the loop that runs it;
+//! - [`supervisor`]: `hil run` — spawn, tick ([`cycles`], [`accounting`]), shut down;
+//! - [`instance`]: the per-user folder of a running instance;
+//! - [`trace`]: the trace's columns and rows.
+//! - [`probe`]: observers of a running instance from outside the run.
 
+mod accounting;
 pub mod bench;
 pub mod bus;
 pub mod clock;
 mod cycles;
+pub mod exec;
 pub mod frame;
 pub mod graph;
+pub mod instance;
+pub mod kind;
 pub mod node;
+pub mod node_loop;
+pub mod probe;
 pub mod process;
+pub mod recorder;
 pub mod rt;
+pub mod signals;
 pub mod summary;
 pub mod supervisor;
+pub mod trace;
 pub mod wait;

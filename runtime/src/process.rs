@@ -2,7 +2,6 @@
 //! they are stopped. Every child dies with its supervisor (PR_SET_PDEATHSIG), so no run
 //! leaves orphans even when the supervisor is killed.
 
-use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
@@ -10,10 +9,8 @@ use std::time::{Duration, Instant};
 pub mod env {
     /// Instance name.
     pub const INSTANCE: &str = "HIL_INSTANCE";
-    /// The effective graph the supervisor runs (RON, written for its children).
+    /// The resolved graph the supervisor runs (RON, written for its children).
     pub const GRAPH: &str = "HIL_GRAPH";
-    /// Folder of the original graph file: relative paths resolve against it.
-    pub const GRAPH_DIR: &str = "HIL_GRAPH_DIR";
     /// The node's name in the graph.
     pub const NODE: &str = "HIL_NODE";
     /// The process's generation.
@@ -22,32 +19,6 @@ pub mod env {
     pub const TRACE: &str = "HIL_TRACE";
     /// PID of the supervisor.
     pub const SUPERVISOR_PID: &str = "HIL_SUPERVISOR_PID";
-}
-
-/// Finds the executable of an `Exec` node: a path (with `/`) relative to the graph folder,
-/// else a name next to the running binary, in its `examples/` folder, then on PATH.
-pub fn find_program(program: &str, graph_dir: &Path) -> Option<PathBuf> {
-    if program.contains('/') {
-        let p = hil_config::resolve(graph_dir, Path::new(program));
-        return p.is_file().then_some(p);
-    }
-    let mut dirs = Vec::new();
-    if let Ok(exe) = std::env::current_exe()
-        && let Some(d) = exe.parent()
-    {
-        dirs.push(d.to_path_buf());
-        dirs.push(d.join("examples"));
-        // Test binaries live in target/<profile>/deps.
-        if let Some(up) = d.parent() {
-            dirs.push(up.join("examples"));
-        }
-    }
-    if let Some(path) = std::env::var_os("PATH") {
-        dirs.extend(std::env::split_paths(&path));
-    }
-    dirs.into_iter()
-        .map(|d| d.join(program))
-        .find(|p| p.is_file())
 }
 
 /// Makes the calling process receive SIGTERM when its parent dies; returns false when the
@@ -72,6 +43,10 @@ pub fn parent_alive(pid: u32) -> bool {
 pub struct ChildProc {
     /// Node name.
     pub name: String,
+    /// Instance it runs in.
+    pub instance: String,
+    /// Its generation.
+    pub generation: u32,
     /// The process.
     pub child: Child,
     /// Exit status once reaped.
@@ -79,8 +54,13 @@ pub struct ChildProc {
 }
 
 impl ChildProc {
-    /// Starts `cmd` as the process of node `name`.
-    pub fn spawn(name: &str, mut cmd: Command) -> std::io::Result<ChildProc> {
+    /// Starts `cmd` as the process of node `name`, generation `generation`, of `instance`.
+    pub fn spawn(
+        instance: &str,
+        name: &str,
+        generation: u32,
+        mut cmd: Command,
+    ) -> std::io::Result<ChildProc> {
         use std::os::unix::process::CommandExt;
         // SAFETY: the pre-exec hook only calls async-signal-safe prctl.
         unsafe {
@@ -91,6 +71,8 @@ impl ChildProc {
         }
         Ok(ChildProc {
             name: name.to_string(),
+            instance: instance.to_string(),
+            generation,
             child: cmd.spawn()?,
             status: None,
         })
@@ -113,11 +95,24 @@ impl ChildProc {
     }
 }
 
-/// The first child that has exited, described ("node `x` exited unexpectedly (status)").
+/// Why node `name` (generation `generation`) of `instance` failed: the cause it left, or a
+/// pointer to its stderr.
+pub fn failure_cause(instance: &str, name: &str, generation: u32) -> String {
+    crate::instance::take_failure(instance, name, generation)
+        .unwrap_or_else(|| "see its error above".into())
+}
+
+/// The first child that has exited, described ("node `x` exited unexpectedly (status):
+/// cause").
 pub fn first_exited(children: &mut [ChildProc]) -> Option<String> {
     children.iter_mut().find_map(|c| {
-        c.poll()
-            .map(|st| format!("node `{}` exited unexpectedly ({st})", c.name))
+        c.poll().map(|st| {
+            format!(
+                "node `{}` exited unexpectedly ({st}): {}",
+                c.name,
+                failure_cause(&c.instance, &c.name, c.generation)
+            )
+        })
     })
 }
 

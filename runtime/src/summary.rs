@@ -57,6 +57,8 @@ pub struct Summary {
     pub latency: Latency,
     /// How the run ended: `completed`, `signal`, or the failure.
     pub ended: String,
+    /// Start-up: from spawning the processes until every node had attached and connected, s.
+    pub startup_s: f64,
 }
 
 impl std::fmt::Display for Summary {

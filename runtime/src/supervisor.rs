@@ -13,7 +13,9 @@ use crate::bus::{self, Bus};
 use crate::clock::now_ns;
 use crate::frame::{CycleReport, Done, MAX_NODES, Tick};
 use crate::graph::Graph;
-use crate::process::{ChildProc, env, find_program, stop_all};
+use crate::instance::InstanceDir;
+use crate::kind::Launch;
+use crate::process::{ChildProc, env, stop_all};
 use crate::summary::Summary;
 use crate::wait::WaitStrategy;
 use anyhow::{Result, anyhow};
@@ -58,84 +60,48 @@ fn fail(message: impl Into<String>, summary: Option<Summary>) -> RunFailure {
     }
 }
 
-/// Holds an exclusive lock on the instance name for the duration of a run; the lock file
-/// is removed when the run ends.
-struct InstanceLock {
-    _file: std::fs::File,
-    path: PathBuf,
-}
-
-impl Drop for InstanceLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
-
-impl InstanceLock {
-    fn take(instance: &str) -> Result<InstanceLock> {
-        use std::os::fd::AsRawFd;
-        let dir = std::env::temp_dir().join("hil");
-        std::fs::create_dir_all(&dir)?;
-        let path = dir.join(format!("{instance}.lock"));
-        let file = std::fs::File::create(&path)?;
-        // SAFETY: flock on a file descriptor we own.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            return Err(anyhow!(
-                "instance `{instance}` is already running; choose another name with --instance"
-            ));
-        }
-        Ok(InstanceLock { _file: file, path })
-    }
-}
-
 /// Runs `graph` to the end. Returns the summary, or the failure (exit code 1).
 pub fn run(graph: &Graph, opts: &RunOptions) -> Result<Summary, RunFailure> {
-    let _lock = InstanceLock::take(&opts.instance).map_err(|e| fail(e.to_string(), None))?;
+    let dir = InstanceDir::take(&opts.instance).map_err(|e| fail(e.to_string(), None))?;
     // A previous run under this name that was killed may have left files: nobody uses
     // them now (we hold the lock), so remove them before starting.
     bus::purge(&opts.instance);
-    let stop = crate::node::stop_flag().map_err(|e| fail(e.to_string(), None))?;
+    let stop = crate::node_loop::stop_flag().map_err(|e| fail(e.to_string(), None))?;
     let mut children = Vec::new();
-    let result = run_inner(graph, opts, &stop, &mut children);
+    let result = run_inner(graph, opts, &dir, &stop, &mut children);
     stop_all(&mut children, Duration::from_secs(3));
     bus::purge(&opts.instance);
-    let _ = std::fs::remove_file(effective_graph_path(&opts.instance));
+    drop(dir);
     result
 }
 
-/// Where the supervisor writes the effective graph for its children.
-fn effective_graph_path(instance: &str) -> PathBuf {
-    std::env::temp_dir()
-        .join("hil")
-        .join(format!("{instance}.graph.ron"))
-}
-
-fn spawn(graph: &Graph, opts: &RunOptions, children: &mut Vec<ChildProc>) -> Result<()> {
-    let effective = effective_graph_path(&opts.instance);
-    std::fs::write(&effective, graph.effective_source())?;
-    let dir = std::path::absolute(&graph.dir)?;
+fn spawn(
+    graph: &Graph,
+    opts: &RunOptions,
+    dir: &InstanceDir,
+    children: &mut Vec<ChildProc>,
+) -> Result<()> {
+    let resolved = dir.graph_file();
+    graph.write_resolved(&resolved)?;
     let hil = match &opts.node_program {
         Some(p) => p.clone(),
         None => std::env::current_exe()?,
     };
     for n in &graph.nodes {
-        let mut cmd = match &n.kind {
-            crate::graph::NodeKind::Exec { program, args, .. } => {
-                let p = find_program(program, &graph.dir)
-                    .ok_or_else(|| anyhow!("program {program:?} of node `{}` not found", n.name))?;
-                let mut c = Command::new(p);
+        let mut cmd = match &n.launch {
+            Launch::Program { path, args } => {
+                let mut c = Command::new(path);
                 c.args(args);
                 c
             }
-            _ => {
+            Launch::BuiltIn => {
                 let mut c = Command::new(&hil);
                 c.args(["node", "--instance", &opts.instance, &n.name]);
                 c
             }
         };
         cmd.env(env::INSTANCE, &opts.instance)
-            .env(env::GRAPH, &effective)
-            .env(env::GRAPH_DIR, &dir)
+            .env(env::GRAPH, &resolved)
             .env(env::NODE, &n.name)
             .env(env::GENERATION, "1")
             .env(env::SUPERVISOR_PID, std::process::id().to_string())
@@ -144,7 +110,7 @@ fn spawn(graph: &Graph, opts: &RunOptions, children: &mut Vec<ChildProc>) -> Res
             cmd.env(env::TRACE, std::path::absolute(t)?);
         }
         children.push(
-            ChildProc::spawn(&n.name, cmd)
+            ChildProc::spawn(&opts.instance, &n.name, 1, cmd)
                 .map_err(|e| anyhow!("cannot start node `{}`: {e}", n.name))?,
         );
     }
@@ -154,6 +120,7 @@ fn spawn(graph: &Graph, opts: &RunOptions, children: &mut Vec<ChildProc>) -> Res
 /// The start-up handshakes: every node reports a flag within the start-up timeout.
 struct StartUp<'a> {
     graph: &'a Graph,
+    instance: &'a str,
     dones: &'a bus::Sub<Done>,
     waker: &'a bus::Waker,
     stop: &'a Arc<AtomicBool>,
@@ -188,7 +155,11 @@ impl StartUp<'_> {
                 || children.iter_mut().any(|c| c.poll().is_some())
         });
         if let Some(name) = failed {
-            return Err(fail(format!("node `{name}` failed at start-up"), None));
+            let cause = crate::process::failure_cause(self.instance, &name, 1);
+            return Err(fail(
+                format!("node `{name}` failed at start-up: {cause}"),
+                None,
+            ));
         }
         if let Some(msg) = crate::process::first_exited(children) {
             return Err(fail(format!("{msg} during start-up"), None));
@@ -218,6 +189,7 @@ impl StartUp<'_> {
 fn run_inner(
     graph: &Graph,
     opts: &RunOptions,
+    dir: &InstanceDir,
     stop: &Arc<AtomicBool>,
     children: &mut Vec<ChildProc>,
 ) -> Result<Summary, RunFailure> {
@@ -238,7 +210,8 @@ fn run_inner(
         .map(|n| bus.notifier(&n.name))
         .collect::<Result<_>>()
         .map_err(e)?;
-    spawn(graph, opts, children).map_err(e)?;
+    let t_spawn = now_ns();
+    spawn(graph, opts, dir, children).map_err(e)?;
 
     let n = graph.nodes.len();
     let mut generations = [0u32; MAX_NODES];
@@ -250,6 +223,7 @@ fn run_inner(
     // connections lazily on the first send.
     let phase = StartUp {
         graph,
+        instance: &opts.instance,
         dones: &dones,
         waker: &waker,
         stop,
@@ -278,7 +252,9 @@ fn run_inner(
         waker: &waker,
         wakes: &wakes,
     };
+    let startup_s = (now_ns() - t_spawn) as f64 * 1e-9;
     let mut cycles = crate::cycles::Cycles::new(graph, ports, stop, generations, &opts.instance);
+    cycles.summary.startup_s = startup_s;
     let (failure, k) = cycles.run(children, opts.status);
     let summary = cycles.summary;
     let period = graph.period_ns();

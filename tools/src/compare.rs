@@ -1,5 +1,5 @@
 //! `hil compare`: a run with the real load (A, the reference) against a run with the
-//! emulated load (B) under the same stimulus (DESIGN §1, fidelity by speed error).
+//! emulated load (B) under the same stimulus (fidelity by speed error, docs/experiment.md).
 
 use std::collections::HashMap;
 use std::path::PathBuf;

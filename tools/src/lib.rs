@@ -1,4 +1,4 @@
-//! hil-tools: offline analysis of recorded traces (DESIGN §1 fidelity, §6, §7).
+//! hil-tools: offline analysis of recorded traces: fidelity of an emulation, plots.
 //!
 //! - [`trace`]: reading CSV traces written by the recorder.
 //! - [`compare`]: `hil compare A.csv B.csv`, real (A) against emulated (B) runs.

@@ -1,4 +1,4 @@
-//! Reading recorded traces (CSV written by the runtime's recorder, DESIGN §7).
+//! Reading recorded traces (CSV written by the runtime's recorder; the columns are in the README).
 //!
 //! Layout: an optional run of `#` comment lines, one header row of column names, then one
 //! row per cycle. Every value is a number as Rust formats an `f64` (`NaN` for a missing

@@ -1,24 +1,31 @@
 //! Graph files: parsing, checking and resolving into the wiring every process uses.
 //!
-//! [`Graph::load`] is what `hil check` runs and what every process of a run repeats at
-//! start-up: the RON file is parsed (unknown keys, unknown node kinds, syntax), then checked
-//! (ports, signal names, loops without a delay, deadline, referenced parameter files), and
-//! every error names `file:line:column` and what would be valid.
+//! [`Graph::load`] is what `hil check` and `hil run` do: the RON file is parsed (unknown
+//! keys, duplicate keys, syntax), every node is checked by its kind from the
+//! [`Registry`] (files, ranges, stability), then the wiring (ports, signal names, loops
+//! without a delay, what to record). Every error names `file:line:column` and what would be
+//! valid. The supervisor writes the resolved graph for its children
+//! ([`Graph::write_resolved`]); they read it back ([`Graph::load_resolved`]) and trust it:
+//! no child checks anything again.
 
 mod check;
-mod ports;
+mod connect;
+mod record;
 mod spec;
 
-pub use ports::{LOAD_MODEL_IN, LOAD_MODEL_OUT, PortDecl, RIG_APPLIED, RIG_SENSORS, STIMULUS_OUT};
 pub use spec::{
-    Connection, Fallback, GraphSpec, Mode, NodeKind, Overrun, OverrunPolicy, RealtimeSetup, Record,
+    Connection, Fallback, Fault, FaultKind, GraphSpec, Mode, NodeEntry, Overrun, OverrunPolicy,
+    RealtimeSetup, Record,
 };
 
+use crate::kind::{Launch, Registry, Role};
 use hil_config::ParamError;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Where an input port gets its frames from.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Source {
     /// Index of the producing node.
     pub node: usize,
@@ -31,7 +38,7 @@ pub struct Source {
 }
 
 /// A resolved input port.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Input {
     /// Port name (for the recorder: `node.port` of the recorded port).
     pub name: String,
@@ -42,7 +49,7 @@ pub struct Input {
 }
 
 /// A resolved output port.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Output {
     /// Port name.
     pub name: String,
@@ -55,65 +62,95 @@ pub struct Output {
 }
 
 /// One process of the graph, resolved.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct NodeInfo {
     /// Name in the graph.
     pub name: String,
     /// Index in [`Graph::nodes`] (alphabetical order of names).
     pub index: usize,
-    /// Kind and parameters.
-    pub kind: NodeKind,
+    /// Kind name, e.g. `SimRig`.
+    pub kind: String,
+    /// The node's entry as written (kind and config), RON.
+    pub config: String,
+    /// Role in the cycle.
+    pub role: Role,
+    /// How the supervisor starts it.
+    pub launch: Launch,
+    /// Numeric parameters the node reads at start-up.
+    pub params: BTreeMap<String, f64>,
     /// Input ports.
     pub inputs: Vec<Input>,
     /// Output ports.
     pub outputs: Vec<Output>,
 }
 
+impl NodeInfo {
+    /// Samples at the cycle start and actuates by the deadline.
+    pub fn is_driver(&self) -> bool {
+        self.role == Role::Driver
+    }
+    /// Off the critical path: no deadline, never waited for in realtime.
+    pub fn is_recorder(&self) -> bool {
+        self.role == Role::Recorder
+    }
+}
+
 /// A checked graph.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Graph {
-    /// The graph file.
+    /// The graph file, absolute.
     pub file: PathBuf,
-    /// Its folder: relative paths in the file resolve against it.
+    /// Its folder, absolute: relative paths in the file resolve against it.
     pub dir: PathBuf,
     /// The file as written (after command-line overrides).
     pub spec: GraphSpec,
     /// The processes.
     pub nodes: Vec<NodeInfo>,
     /// Warnings of the check (valid, but worth a look); `hil check` and `hil run` print them.
+    #[serde(skip)]
     pub warnings: Vec<String>,
 }
 
 impl Graph {
-    /// Parses and checks a graph file.
-    pub fn load(path: &Path) -> Result<Graph, ParamError> {
-        Graph::load_with(path, &Overrides::default())
+    /// Parses and checks a graph file with the kinds of `registry`.
+    pub fn load(path: &Path, registry: &Registry) -> Result<Graph, ParamError> {
+        Graph::load_with(path, &Overrides::default(), registry)
     }
 
     /// Parses a graph file, applies command-line overrides, and checks the result.
-    pub fn load_with(path: &Path, o: &Overrides) -> Result<Graph, ParamError> {
-        let src = hil_config::read_source(path)?;
-        let mut spec: GraphSpec = hil_config::parse_ron(&src, path)?;
+    pub fn load_with(path: &Path, o: &Overrides, registry: &Registry) -> Result<Graph, ParamError> {
+        let file = absolute(path);
+        let src = hil_config::read_source(&file)?;
+        let mut spec: GraphSpec = hil_config::parse_ron(&src, &file)?;
         o.apply(&mut spec);
-        check::resolve(path, &folder(path), &src, spec)
+        check::resolve(&file, &src, spec, registry)
     }
 
-    /// Loads the effective graph a supervisor wrote for its children
-    /// ([`Graph::effective_source`]), resolving relative paths against `dir`, the folder of
-    /// the original graph file.
-    pub fn load_effective(path: &Path, dir: &Path) -> Result<Graph, ParamError> {
-        let src = hil_config::read_source(path)?;
-        let spec: GraphSpec = hil_config::parse_ron(&src, path)?;
-        let mut g = check::resolve(path, dir, &src, spec)?;
-        g.warnings.clear();
-        Ok(g)
+    /// Applies more command-line overrides and checks the result again.
+    pub fn with_overrides(
+        mut self,
+        o: &Overrides,
+        registry: &Registry,
+    ) -> Result<Graph, ParamError> {
+        o.apply(&mut self.spec);
+        let src = hil_config::read_source(&self.file)?;
+        check::resolve(&self.file, &src, self.spec, registry)
     }
 
-    /// The graph as run (overrides applied), as RON: what the supervisor hands its children,
-    /// so that every process works from the same graph.
-    pub fn effective_source(&self) -> String {
-        ron::ser::to_string_pretty(&self.spec, ron::ser::PrettyConfig::default())
-            .expect("a graph spec serialises")
+    /// Writes the resolved graph for the children of a run.
+    pub fn write_resolved(&self, path: &Path) -> std::io::Result<()> {
+        let text = ron::ser::to_string_pretty(self, ron::ser::PrettyConfig::default())
+            .map_err(std::io::Error::other)?;
+        std::fs::write(path, text)
+    }
+
+    /// Reads the resolved graph a supervisor wrote ([`Graph::write_resolved`]).
+    pub fn load_resolved(path: &Path) -> anyhow::Result<Graph> {
+        let src = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("cannot read the run's graph {}: {e}", path.display()))?;
+        hil_config::ron_options()
+            .from_str(&src)
+            .map_err(|e| anyhow::anyhow!("the run's graph {} is unreadable: {e}", path.display()))
     }
 
     /// Cycle period T, ns.
@@ -152,17 +189,23 @@ impl Graph {
     pub fn path(&self, rel: &str) -> PathBuf {
         hil_config::resolve(&self.dir, Path::new(rel))
     }
-
-    /// Applies command-line overrides and checks the result again.
-    pub fn with_overrides(mut self, o: &Overrides) -> Result<Graph, ParamError> {
-        o.apply(&mut self.spec);
-        let src = hil_config::read_source(&self.file)?;
-        check::resolve(&self.file, &self.dir, &src, self.spec)
-    }
 }
 
-fn folder(path: &Path) -> PathBuf {
-    path.parent().unwrap_or(Path::new(".")).to_path_buf()
+/// `path` made absolute against the current directory, `.` and `..` kept as written (a
+/// bare name `g.ron` lives in `.`).
+fn absolute(path: &Path) -> PathBuf {
+    if path.as_os_str().is_empty() {
+        return PathBuf::from(".");
+    }
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+/// The folder of a graph file (absolute when the file is).
+fn folder(file: &Path) -> PathBuf {
+    match file.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
 }
 
 /// Command-line overrides of a graph's settings (`hil run` options).

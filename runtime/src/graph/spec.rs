@@ -2,8 +2,6 @@
 //! what to record. [`super::Graph`] is the checked, resolved form.
 
 use crate::wait::WaitStrategy;
-use hil_models::emulation::LawSpec;
-use hil_models::signal::SignalSpec;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -44,13 +42,48 @@ pub struct GraphSpec {
     #[serde(default)]
     pub realtime: Option<RealtimeSetup>,
     /// The processes, by name.
-    pub nodes: BTreeMap<String, NodeKind>,
+    pub nodes: BTreeMap<String, NodeEntry>,
     /// Wiring from output ports to input ports.
     #[serde(default)]
     pub connections: Vec<Connection>,
     /// What the recorder writes.
     #[serde(default)]
     pub record: Record,
+    /// Faults injected on purpose (tests of a safety chain, restart policies, swaps).
+    #[serde(default)]
+    pub faults: Vec<Fault>,
+}
+
+/// A fault injected into a node's cycle: `(node: "rig", cycle: 300, fault: Panic)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    /// Node name.
+    pub node: String,
+    /// Cycle in which it strikes.
+    pub cycle: u64,
+    /// What happens.
+    pub fault: FaultKind,
+    /// Generation of the node it strikes (default 1, the first process).
+    #[serde(default = "first_generation")]
+    pub generation: u32,
+}
+
+fn first_generation() -> u32 {
+    1
+}
+
+/// What an injected fault does inside the node's cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FaultKind {
+    /// The cycle panics.
+    Panic,
+    /// The cycle returns an error.
+    Error,
+    /// The process exits with code 3 at once, as a crash would (no safe state, no report).
+    Exit,
+    /// The cycle sleeps this long, s (a node that misses its deadline).
+    Sleep(f64),
 }
 
 fn default_startup_timeout() -> f64 {
@@ -144,54 +177,48 @@ pub struct Record {
     pub columns: BTreeMap<String, String>,
 }
 
-/// A process of the graph: a built-in kind with its parameters, or a user executable.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub enum NodeKind {
-    /// Driver: the simulated rig (plant physics of `models::rig`).
-    SimRig {
-        /// Rig parameter file, relative to the graph file.
-        params: String,
-    },
-    /// The actuator test signal td.
-    Stimulus {
-        /// The signal (V at the actuator amplifier input).
-        signal: SignalSpec,
-    },
-    /// Load model: publishes the load-motor current that emulates a load.
-    LoadModel {
-        /// Rig parameter file that describes the emulator motor and the actuator.
-        rig: String,
-        /// Load to emulate (a `LoadSpec` file), relative to the graph file.
-        load: String,
-        /// Emulation law.
-        #[serde(default)]
-        law: LawSpec,
-    },
-    /// Writes the CSV trace of the recorded ports, off the critical path.
-    Recorder {
-        /// Trace path, relative to the graph file (overridden by `hil run --trace`).
-        path: String,
-    },
-    /// A user node: an executable written against the node API of `hil_runtime`.
-    Exec {
-        /// Program: a path relative to the graph file, or a name looked up next to `hil`,
-        /// in its `examples/` folder, then on PATH.
-        program: String,
-        /// Command-line arguments.
-        #[serde(default)]
-        args: Vec<String>,
-        /// Numeric parameters the node reads with `Setup::param`.
-        #[serde(default)]
-        params: BTreeMap<String, f64>,
-        /// Input ports and their signal names.
-        #[serde(default)]
-        inputs: BTreeMap<String, Vec<String>>,
-        /// Output ports and their signal names.
-        #[serde(default)]
-        outputs: BTreeMap<String, Vec<String>>,
-        /// True for a driver: outputs are sampled at the cycle start, inputs are due by the
-        /// deadline.
-        #[serde(default)]
-        driver: bool,
-    },
+/// A node's entry as written in the graph file: a kind and its configuration, e.g.
+/// `SimRig(params: "../params/rig.ron")` or `Exec(program: "gain_node", ...)`. The runtime
+/// does not know the kinds: the registry of the `hil` binary checks and runs them
+/// ([`crate::kind`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeEntry {
+    /// Kind name: the identifier the entry starts with (empty when there is none).
+    pub kind: String,
+    /// The whole entry as RON text, kind name included.
+    pub text: String,
+}
+
+impl NodeEntry {
+    /// An entry from its RON text.
+    pub fn new(text: &str) -> NodeEntry {
+        let text = text.trim();
+        let kind: String = text
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect();
+        let kind = if kind.starts_with(|c: char| c.is_ascii_alphabetic()) {
+            kind
+        } else {
+            String::new()
+        };
+        NodeEntry {
+            kind,
+            text: text.to_string(),
+        }
+    }
+}
+
+impl Serialize for NodeEntry {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let raw = ron::value::RawValue::from_ron(&self.text).map_err(serde::ser::Error::custom)?;
+        raw.serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for NodeEntry {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let raw = Box::<ron::value::RawValue>::deserialize(d)?;
+        Ok(NodeEntry::new(raw.get_ron()))
+    }
 }

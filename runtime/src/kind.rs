@@ -1,0 +1,274 @@
+//! Node kinds as plug-ins. The runtime knows only what is generic — [`crate::exec`] (a user
+//! program) and [`crate::recorder`] — and the `hil` binary registers the domain kinds
+//! (the simulated rig, the stimulus, the load model, ...) in a [`Registry`]. A kind is one
+//! [`BuiltIn`] impl: its config type (the RON written after the kind's name in a graph
+//! file), its ports, its check, and the [`Node`] it runs. Adding a kind is one new file and
+//! one `.with::<MyKind>()` line.
+
+use crate::graph::NodeInfo;
+use crate::node::{Node, Setup};
+use crate::node_loop::{NodeEnv, run_with};
+use crate::signals::Ports;
+use hil_config::{Fragment, Locator, ParamError};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::marker::PhantomData;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+/// What a node does in a cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Role {
+    /// Owns I/O: samples at the cycle start, actuates by the deadline.
+    Driver,
+    /// Computes outputs from the inputs of the cycle.
+    Compute,
+    /// Writes the trace, off the critical path (no deadline, never waited for in realtime).
+    Recorder,
+}
+
+/// How the supervisor starts a node's process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Launch {
+    /// `hil node NAME`: the kind runs inside the `hil` binary.
+    BuiltIn,
+    /// A program of the user's, with arguments.
+    Program {
+        /// Absolute path of the executable.
+        path: PathBuf,
+        /// Command-line arguments.
+        args: Vec<String>,
+    },
+}
+
+/// What a node of some kind is, from its config: role, ports, numeric parameters, launch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Declared {
+    /// Role in the cycle.
+    pub role: Role,
+    /// Input and output ports.
+    pub ports: Ports,
+    /// Numeric parameters the node reads at start-up ([`Setup::param`]).
+    pub params: BTreeMap<String, f64>,
+    /// How to start it.
+    pub launch: Launch,
+}
+
+impl Declared {
+    /// A built-in node with `role` and `ports`.
+    pub fn new(role: Role, ports: Ports) -> Declared {
+        Declared {
+            role,
+            ports,
+            params: BTreeMap::new(),
+            launch: Launch::BuiltIn,
+        }
+    }
+}
+
+/// What a kind's check sees of its node: the entry in the graph file (to position errors),
+/// the folder paths resolve against, the cycle period, and where warnings go.
+pub struct CheckContext<'a> {
+    /// Node name.
+    pub name: &'a str,
+    /// The node's entry in the graph file.
+    pub entry: Fragment<'a>,
+    /// Folder that relative paths in the graph file resolve against.
+    pub dir: &'a Path,
+    /// Cycle period, s.
+    pub period: f64,
+    locator: &'a Locator<'a>,
+    warnings: &'a mut Vec<String>,
+}
+
+impl<'a> CheckContext<'a> {
+    /// A context for node `name` whose entry is `entry`.
+    pub(crate) fn new(
+        name: &'a str,
+        entry: Fragment<'a>,
+        dir: &'a Path,
+        period: f64,
+        locator: &'a Locator<'a>,
+        warnings: &'a mut Vec<String>,
+    ) -> CheckContext<'a> {
+        CheckContext {
+            name,
+            entry,
+            dir,
+            period,
+            locator,
+            warnings,
+        }
+    }
+
+    fn end(&self) -> usize {
+        self.entry.offset + self.entry.text.len()
+    }
+
+    /// An error at the node's entry.
+    pub fn error(&self, msg: impl Into<String>) -> ParamError {
+        self.entry.error(msg)
+    }
+
+    /// An error at the first string `"lit"` of the node's entry (else at the entry).
+    pub fn at_literal(&self, lit: &str, msg: impl Into<String>) -> ParamError {
+        match self
+            .locator
+            .literal_in(lit, self.entry.offset, self.end(), 0)
+        {
+            Some(o) => self.locator.at(o, msg),
+            None => self.error(msg),
+        }
+    }
+
+    /// An error at the key `key:` of the node's entry (else at the entry).
+    pub fn at_key(&self, key: &str, msg: impl Into<String>) -> ParamError {
+        match self.locator.key_in(key, self.entry.offset, self.end()) {
+            Some(o) => self.locator.at(o, msg),
+            None => self.error(msg),
+        }
+    }
+
+    /// A path written in the graph file, resolved against its folder.
+    pub fn path(&self, rel: &str) -> PathBuf {
+        hil_config::resolve(self.dir, Path::new(rel))
+    }
+
+    /// The file `rel` (`what` it is, for the message) must exist; an error at its literal.
+    pub fn file(&self, rel: &str, what: &str) -> Result<PathBuf, ParamError> {
+        let p = self.path(rel);
+        if p.is_file() {
+            Ok(p)
+        } else {
+            Err(self.at_literal(
+                rel,
+                format!(
+                    "{what} {rel:?} of node `{}` does not exist (looked for {}); give a path relative to the graph file",
+                    self.name,
+                    p.display()
+                ),
+            ))
+        }
+    }
+
+    /// A warning for `hil check` and `hil run` to print (valid, but worth a look).
+    pub fn warn(&mut self, msg: impl Into<String>) {
+        let (l, c) = self.entry.position();
+        self.warnings.push(format!(
+            "{}:{l}:{c}: node `{}`: {}",
+            self.entry.file.display(),
+            self.name,
+            msg.into()
+        ));
+    }
+}
+
+/// A node kind as the registry holds it. Most kinds implement [`BuiltIn`] instead, which
+/// gives this trait for free; the recorder and `Exec` implement it directly.
+pub trait Kind: Send + Sync {
+    /// Name in graph files, e.g. `SimRig`.
+    fn name(&self) -> &'static str;
+    /// Checks a node's config (everything a run would trip over: files, ranges, stability)
+    /// and declares its ports. Errors are positioned in the graph file.
+    fn check(&self, ctx: &mut CheckContext) -> Result<Declared, ParamError>;
+    /// Runs the node's process (in `hil node`) until the supervisor stops it.
+    fn run(&self, env: &NodeEnv, stop: Arc<AtomicBool>) -> anyhow::Result<()>;
+}
+
+/// A node kind with a typed config and a [`Node`]: the way to add one.
+pub trait BuiltIn: Send + Sync + 'static {
+    /// Name in graph files, e.g. `SimRig`.
+    const NAME: &'static str;
+    /// The config as written in the graph file, e.g. `SimRig(params: "rig.ron")`; a serde
+    /// struct with `#[serde(rename = "SimRig", deny_unknown_fields)]`.
+    type Config: DeserializeOwned;
+    /// The node it runs.
+    type Node: Node;
+    /// Role and ports of a node with `config`.
+    fn declare(config: &Self::Config) -> Declared;
+    /// Checks the config beyond its syntax (files, ranges); errors positioned with `ctx`.
+    fn check(_config: &Self::Config, _ctx: &mut CheckContext) -> Result<(), ParamError> {
+        Ok(())
+    }
+    /// Builds the node in its process; `setup` resolves port handles.
+    fn build(config: Self::Config, setup: &Setup) -> anyhow::Result<Self::Node>;
+}
+
+struct Typed<K>(PhantomData<fn() -> K>);
+
+impl<K: BuiltIn> Kind for Typed<K> {
+    fn name(&self) -> &'static str {
+        K::NAME
+    }
+
+    fn check(&self, ctx: &mut CheckContext) -> Result<Declared, ParamError> {
+        let config: K::Config = ctx.entry.parse()?;
+        K::check(&config, ctx)?;
+        Ok(K::declare(&config))
+    }
+
+    fn run(&self, env: &NodeEnv, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+        let config: K::Config = config_of(env.info())?;
+        run_with(env, stop, |setup| K::build(config, setup))
+    }
+}
+
+/// Parses a node's config in its process (it was checked by the supervisor).
+pub fn config_of<T: DeserializeOwned>(info: &NodeInfo) -> anyhow::Result<T> {
+    hil_config::ron_options()
+        .from_str(&info.config)
+        .map_err(|e| anyhow::anyhow!("node `{}`: config {:?}: {e}", info.name, info.config))
+}
+
+/// The node kinds a `hil` binary knows.
+pub struct Registry {
+    kinds: Vec<Box<dyn Kind>>,
+}
+
+impl Default for Registry {
+    fn default() -> Self {
+        Registry::new()
+    }
+}
+
+impl Registry {
+    /// The generic kinds: `Exec` and `Recorder`.
+    pub fn new() -> Registry {
+        Registry { kinds: Vec::new() }
+            .with_kind(crate::exec::ExecKind)
+            .with_kind(crate::recorder::RecorderKind)
+    }
+
+    /// Registers a [`BuiltIn`] kind.
+    pub fn with<K: BuiltIn>(self) -> Registry {
+        self.with_kind(Typed::<K>(PhantomData))
+    }
+
+    /// Registers a kind that implements [`Kind`] itself.
+    pub fn with_kind(mut self, kind: impl Kind + 'static) -> Registry {
+        self.kinds.retain(|k| k.name() != kind.name());
+        self.kinds.push(Box::new(kind));
+        self
+    }
+
+    /// The kind called `name`.
+    pub fn get(&self, name: &str) -> Option<&dyn Kind> {
+        self.kinds
+            .iter()
+            .find(|k| k.name() == name)
+            .map(|k| k.as_ref())
+    }
+
+    /// Names of the registered kinds, sorted, as "`A`, `B`".
+    pub fn names(&self) -> String {
+        let mut names: Vec<_> = self
+            .kinds
+            .iter()
+            .map(|k| format!("`{}`", k.name()))
+            .collect();
+        names.sort();
+        names.join(", ")
+    }
+}

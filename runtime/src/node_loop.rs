@@ -1,0 +1,571 @@
+//! The loop of one node process: attach to the bus, wait for ticks, sample (drivers), await
+//! this cycle's input frames (drivers only until the deadline, then the fallback), run the
+//! node's cycle, publish, report done. A panic or an error anywhere in the node puts its
+//! outputs into the safe state, leaves the cause for the supervisor, sends the FAILED report
+//! and ends the process with exit code 1.
+
+use crate::bus::{self, Bus, Pub, Sub};
+use crate::clock::now_ns;
+use crate::frame::{Done, Frame, Tick};
+use crate::graph::{Fallback, FaultKind, Graph, NodeInfo};
+use crate::node::{Io, Node, Setup, exit_code};
+use crate::process::env;
+use anyhow::{Context, Result, anyhow};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::ipc;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The process's view of its run, from the environment the supervisor set.
+pub struct NodeEnv {
+    /// Instance name.
+    pub instance: String,
+    /// The resolved graph of the run.
+    pub graph: Graph,
+    /// This node's name.
+    pub name: String,
+    /// Generation.
+    pub generation: u32,
+    /// Supervisor PID.
+    pub supervisor: Option<u32>,
+    /// Trace path override.
+    pub trace: Option<PathBuf>,
+}
+
+impl NodeEnv {
+    /// Reads the environment and the resolved graph.
+    pub fn from_env() -> Result<NodeEnv> {
+        let var = |k: &str| {
+            std::env::var(k).map_err(|_| anyhow!("{k} is not set: this program is a node of a hil graph; start it with `hil run GRAPH`"))
+        };
+        let instance = var(env::INSTANCE)?;
+        let graph = Graph::load_resolved(&PathBuf::from(var(env::GRAPH)?))?;
+        let name = var(env::NODE)?;
+        let generation = std::env::var(env::GENERATION)
+            .ok()
+            .and_then(|g| g.parse().ok())
+            .unwrap_or(1);
+        if graph.node(&name).is_none() {
+            return Err(anyhow!("the graph has no node `{name}`"));
+        }
+        Ok(NodeEnv {
+            instance,
+            graph,
+            name,
+            generation,
+            supervisor: std::env::var(env::SUPERVISOR_PID)
+                .ok()
+                .and_then(|p| p.parse().ok()),
+            trace: std::env::var_os(env::TRACE).map(PathBuf::from),
+        })
+    }
+
+    /// This node's entry in the graph.
+    pub fn info(&self) -> &NodeInfo {
+        self.graph.node(&self.name).expect("checked in from_env")
+    }
+
+    /// Leaves the cause of a failure where the supervisor reports it.
+    pub fn leave_failure(&self, cause: &str) {
+        let p = crate::instance::failure_file(&self.instance, &self.name, self.generation);
+        let _ = std::fs::write(p, cause);
+    }
+}
+
+/// Registers SIGINT and SIGTERM; the flag turns true when one arrives.
+pub fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, flag.clone()).context("registering signal handlers")?;
+    }
+    Ok(flag)
+}
+
+/// Runs a user node process built by `make` until the supervisor stops it. Returns exit
+/// code 0 after a clean stop, 1 after a failure (the cause on stderr).
+pub fn run<N: Node, F: FnOnce(&Setup) -> Result<N>>(make: F) -> ExitCode {
+    exit_code(stop_flag().and_then(|stop| run_with(&NodeEnv::from_env()?, stop, make)))
+}
+
+/// The message of a panic payload.
+pub fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = p.downcast_ref::<&str>() {
+        s.to_string()
+    } else if let Some(s) = p.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "a panic without a message".into()
+    }
+}
+
+/// Runs `f`, turning a panic into an error.
+fn guarded<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(p) => Err(anyhow!("panicked in {what}: {}", panic_message(p.as_ref()))),
+    }
+}
+
+/// Strikes the faults the graph injects into this node in `cycle`.
+fn inject(graph: &Graph, env: &NodeEnv, cycle: u64) -> Result<()> {
+    for f in &graph.spec.faults {
+        if f.node != env.name || f.cycle != cycle || f.generation != env.generation {
+            continue;
+        }
+        match f.fault {
+            FaultKind::Panic => panic!("injected fault in cycle {cycle}"),
+            FaultKind::Error => return Err(anyhow!("injected fault in cycle {cycle}")),
+            FaultKind::Exit => std::process::exit(3),
+            FaultKind::Sleep(s) => std::thread::sleep(std::time::Duration::from_secs_f64(s)),
+        }
+    }
+    Ok(())
+}
+
+/// The frames of the last four cycles of one input, by cycle % 4.
+#[derive(Debug, Default, Clone, Copy)]
+pub(crate) struct Recent([Option<Frame>; 4]);
+
+impl Recent {
+    /// Keeps `f` unless it is a safe-state frame, which belongs to no cycle.
+    pub(crate) fn put(&mut self, f: Frame) {
+        if f.flags & Frame::SAFE == 0 {
+            self.0[(f.cycle % 4) as usize] = Some(f);
+        }
+    }
+    fn get(&self, cycle: u64) -> Option<&Frame> {
+        self.0[(cycle % 4) as usize]
+            .as_ref()
+            .filter(|f| f.cycle == cycle)
+    }
+    fn newest(&self) -> Option<u64> {
+        self.0.iter().flatten().map(|f| f.cycle).max()
+    }
+    /// Whether waiting longer can still bring the frame of cycle `need`.
+    pub(crate) fn lacks(&self, need: u64) -> bool {
+        self.get(need).is_none() && self.newest().is_none_or(|n| n < need)
+    }
+    /// The frame to use for cycle `need`: its own, else (a producer that ran ahead of a
+    /// late consumer) the newest one after it; `None` when neither has come.
+    pub(crate) fn choose(&self, need: u64) -> Option<&Frame> {
+        self.get(need).or_else(|| {
+            let n = self.newest()?;
+            (n > need).then(|| self.get(n)).flatten()
+        })
+    }
+}
+
+/// A node's reports to the supervisor: the `done` publisher and the supervisor's waker.
+pub(crate) struct Reporter {
+    done: Pub<Done>,
+    wake: Notifier<ipc::Service>,
+    node: usize,
+    generation: u32,
+}
+
+impl Reporter {
+    /// Reports of node `node` (index) in `generation`.
+    pub(crate) fn new(bus: &Bus, node: usize, generation: u32) -> Result<Reporter> {
+        Ok(Reporter {
+            done: bus.publisher::<Done>("done")?,
+            wake: bus.notifier("supervisor")?,
+            node,
+            generation,
+        })
+    }
+
+    /// Sends a report on `cycle` stamped `stamp` (ns) with the inputs that fell back
+    /// (`mask`) and `flags`, and wakes the supervisor.
+    pub(crate) fn send(&self, cycle: u64, stamp: u64, mask: u64, flags: u32) -> Result<()> {
+        let mut d = Done::new(self.node, self.generation, cycle, stamp, flags);
+        d.fallback_mask = mask;
+        bus::send(&self.done, d)?;
+        bus::wake(&self.wake);
+        Ok(())
+    }
+
+    /// Connects the report publisher to the supervisor now.
+    pub(crate) fn connect(&self) {
+        bus::connect(&self.done);
+    }
+}
+
+/// One input's subscription.
+struct InState {
+    sub: Option<Sub<Frame>>,
+    recent: Recent,
+    map: Vec<usize>,
+    delay: u64,
+}
+
+/// The loop of one node process, with an explicit environment and stop flag.
+pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
+    env: &NodeEnv,
+    stop: Arc<AtomicBool>,
+    make: F,
+) -> Result<()> {
+    run_inner(env, stop, make)
+}
+
+fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
+    env: &NodeEnv,
+    stop: Arc<AtomicBool>,
+    make: F,
+) -> Result<()> {
+    if let Some(pid) = env.supervisor
+        && !crate::process::die_with_parent(Some(pid))
+    {
+        return Err(anyhow!(
+            "the supervisor exited before node `{}` started",
+            env.name
+        ));
+    }
+    let graph = &env.graph;
+    let info = env.info();
+    if let Some(rt) = &graph.spec.realtime {
+        // The supervisor applies the same setup first and warns once where it is not
+        // permitted; the nodes follow silently.
+        let _ = crate::rt::apply(rt);
+    }
+    let bus = Bus::attach(&env.instance, &env.name)?;
+    let mut ins: Vec<InState> = Vec::new();
+    for i in &info.inputs {
+        let (sub, map, delay) = match &i.source {
+            Some(s) => (
+                Some(bus.subscriber::<Frame>(&format!(
+                    "port/{}/{}",
+                    graph.nodes[s.node].name, s.port
+                ))?),
+                s.map.clone(),
+                s.delay as u64,
+            ),
+            None => (None, vec![], 0),
+        };
+        ins.push(InState {
+            sub,
+            recent: Recent::default(),
+            map,
+            delay,
+        });
+    }
+    let pubs: Vec<Pub<Frame>> = info
+        .outputs
+        .iter()
+        .map(|o| bus.publisher::<Frame>(&format!("port/{}/{}", env.name, o.name)))
+        .collect::<Result<_>>()?;
+    // Recorders are not woken by data: the supervisor's cycle report (lockstep) or their
+    // own polling (realtime) drives them, off the critical path.
+    let mut consumers: Vec<usize> = info
+        .outputs
+        .iter()
+        .flat_map(|o| o.consumers.iter().copied())
+        .filter(|&c| !graph.nodes[c].is_recorder())
+        .collect();
+    consumers.sort_unstable();
+    consumers.dedup();
+    let outputs = Outputs {
+        pubs,
+        wake: consumers
+            .iter()
+            .map(|&c| bus.notifier(&graph.nodes[c].name))
+            .collect::<Result<_>>()?,
+        generation: env.generation,
+    };
+    let ticks = bus.subscriber::<Tick>("tick")?;
+    let waker = bus.waker(&env.name)?;
+    let reporter = Reporter::new(&bus, info.index, env.generation)?;
+    let report =
+        |cycle: u64, stamp: u64, mask: u64, flags: u32| reporter.send(cycle, stamp, mask, flags);
+
+    let setup = Setup {
+        graph,
+        node: info,
+        generation: env.generation,
+        instance: &env.instance,
+    };
+    let made = guarded("start-up", || make(&setup))
+        .with_context(|| format!("node `{}` could not start", env.name));
+    let mut node = match made {
+        Ok(n) => n,
+        Err(e) => {
+            env.leave_failure(&format!("{e:#}"));
+            let _ = report(u64::MAX, now_ns(), 0, Done::FAILED);
+            return Err(e);
+        }
+    };
+    let mut io = Io::for_node(info, graph.period());
+    // The cycle in progress (the last one begun), for the FAILED report.
+    let mut last_cycle: Option<u64> = None;
+    let result = outputs.safe(&mut node, &mut io, info).and_then(|()| {
+        report(u64::MAX, now_ns(), 0, Done::READY)?;
+        cycles(
+            env,
+            &stop,
+            &mut node,
+            &mut io,
+            &mut ins,
+            &outputs,
+            &ticks,
+            &waker,
+            &reporter,
+            &mut last_cycle,
+        )
+    });
+    let safe = outputs.safe(&mut node, &mut io, info);
+    let result = result.and(safe);
+    if let Err(e) = result {
+        let e = anyhow!("node `{}`: {e:#}", env.name);
+        // The cause first: the supervisor reads it when the report arrives.
+        env.leave_failure(&format!("{e:#}"));
+        let _ = report(last_cycle.unwrap_or(0), now_ns(), 0, Done::FAILED);
+        return Err(e);
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn cycles<N: Node>(
+    env: &NodeEnv,
+    stop: &AtomicBool,
+    node: &mut N,
+    io: &mut Io,
+    ins: &mut [InState],
+    outputs: &Outputs,
+    ticks: &Sub<Tick>,
+    waker: &bus::Waker,
+    reporter: &Reporter,
+    last_cycle: &mut Option<u64>,
+) -> Result<()> {
+    let graph = &env.graph;
+    let info = env.info();
+    let wait = graph.spec.wait;
+    let is_driver = info.is_driver();
+    let watchdog_ns = (graph.spec.watchdog * 1e9) as u64;
+    let fallback = graph.spec.fallback;
+    let mut pending: Option<Tick> = None;
+    let mut last_tick_ns = now_ns();
+    let mut safe = true;
+    loop {
+        // Wait for the next tick (keep only the newest: a late node catches up).
+        let got = wait.wait(waker, Some(now_ns() + watchdog_ns), || {
+            let _ = bus::drain(ticks, |t| {
+                if last_cycle.is_none_or(|c| t.cycle > c || t.command != Tick::RUN) {
+                    pending = Some(t)
+                }
+            });
+            pending.is_some() || stop.load(Ordering::Relaxed)
+        });
+        if stop.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        if !got {
+            if let Some(pid) = env.supervisor
+                && !crate::process::parent_alive(pid)
+            {
+                return Err(anyhow!("the supervisor is gone; node `{}` stops", env.name));
+            }
+            if !safe && now_ns() - last_tick_ns > watchdog_ns {
+                outputs.safe(node, io, info)?;
+                safe = true;
+                // Only a driver has outputs whose safe state matters to say.
+                if is_driver {
+                    eprintln!(
+                        "warning: node `{}`: no tick for {} s, outputs in the safe state",
+                        env.name, graph.spec.watchdog
+                    );
+                }
+            }
+            continue;
+        }
+        let tick = pending.take().expect("ready implies a tick");
+        if tick.command == Tick::STOP {
+            return Ok(());
+        }
+        if tick.command == Tick::CONNECT {
+            outputs.pubs.iter().for_each(bus::connect);
+            reporter.connect();
+            reporter.send(u64::MAX, now_ns(), 0, Done::CONNECTED)?;
+            continue;
+        }
+        last_tick_ns = now_ns();
+        safe = false;
+        *last_cycle = Some(tick.cycle);
+        io.cycle = tick.cycle;
+        io.t = tick.t_ns as f64 * 1e-9;
+        for p in &mut io.inputs {
+            p.fell_back = false;
+        }
+        // Sample (drivers), publish the sampled outputs at once.
+        guarded("sample", || node.sample(io))?;
+        outputs.publish(io, info, true, tick.cycle, now_ns(), 0)?;
+        // Await the inputs of this cycle; drivers only until the deadline.
+        let until = (is_driver && tick.deadline_ns != 0).then_some(tick.deadline_ns);
+        let mut newer = false;
+        let ready = wait.wait(waker, until, || {
+            let mut all = true;
+            for s in ins.iter_mut() {
+                if let Some(sub) = &s.sub {
+                    let recent = &mut s.recent;
+                    let _ = bus::drain(sub, |f| recent.put(f));
+                    if let Some(need) = tick.cycle.checked_sub(s.delay)
+                        && s.recent.lacks(need)
+                    {
+                        all = false;
+                    }
+                }
+            }
+            if !all {
+                // A stop ends the wait for every node. A newer cycle means this one is
+                // lost: a node catches up, a driver keeps to its deadline.
+                let _ = bus::drain(ticks, |t| {
+                    if t.cycle > tick.cycle || t.command == Tick::STOP {
+                        pending = Some(t)
+                    }
+                });
+                newer = pending.is_some_and(|p| p.command == Tick::STOP || !is_driver);
+            }
+            all || newer || stop.load(Ordering::Relaxed)
+        });
+        if stop.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        if newer && !ready {
+            continue;
+        }
+        let mut mask = 0u64;
+        for (k, s) in ins.iter().enumerate() {
+            if s.sub.is_none() {
+                continue;
+            }
+            let port = &mut io.inputs[k];
+            let Some(need) = tick.cycle.checked_sub(s.delay) else {
+                continue;
+            };
+            match s.recent.choose(need) {
+                Some(f) => {
+                    for (j, &src) in s.map.iter().enumerate() {
+                        port.values[j] = f.values[src];
+                    }
+                }
+                None => {
+                    port.fell_back = true;
+                    mask |= 1 << k;
+                    if fallback == Fallback::Zero {
+                        port.values.iter_mut().for_each(|v| *v = 0.0);
+                    }
+                }
+            }
+        }
+        // A driver actuates now (its commands are resolved); anything else is done when
+        // its outputs are computed.
+        let actuated = now_ns();
+        guarded("cycle", || {
+            inject(graph, env, tick.cycle)?;
+            node.cycle(io)
+        })?;
+        let stamp = if is_driver { actuated } else { now_ns() };
+        let flags = if mask != 0 { Frame::FALLBACK } else { 0 };
+        outputs.publish(io, info, false, tick.cycle, stamp, flags)?;
+        reporter.send(tick.cycle, stamp, mask, 0)?;
+    }
+}
+
+/// A node's output ports and the consumers to wake when they are published.
+struct Outputs {
+    pubs: Vec<Pub<Frame>>,
+    wake: Vec<Notifier<ipc::Service>>,
+    generation: u32,
+}
+
+impl Outputs {
+    /// Publishes the outputs that are (`sampled`) or are not sampled, each as a frame of
+    /// `cycle` stamped `stamp` with `flags`, and wakes the consumers when any was.
+    fn publish(
+        &self,
+        io: &Io,
+        info: &NodeInfo,
+        sampled: bool,
+        cycle: u64,
+        stamp: u64,
+        flags: u32,
+    ) -> Result<()> {
+        let header = Frame::header(cycle, stamp, self.generation, flags);
+        let mut any = false;
+        for (k, o) in info.outputs.iter().enumerate() {
+            if o.sampled == sampled {
+                let values = io.outputs[k].slice();
+                let mut f = header;
+                f.len = values.len() as u32;
+                f.values[..values.len()].copy_from_slice(values);
+                bus::send(&self.pubs[k], f)?;
+                any = true;
+            }
+        }
+        if any {
+            self.wake.iter().for_each(bus::wake);
+        }
+        Ok(())
+    }
+
+    /// Puts the node into the safe state and publishes every output as it then stands,
+    /// flagged [`Frame::SAFE`] (cycle `u64::MAX`): consumers of the cycle ignore such
+    /// frames, observers outside the run see what the driver applies now.
+    fn safe<N: Node>(&self, node: &mut N, io: &mut Io, info: &NodeInfo) -> Result<()> {
+        guarded("safe_state", || {
+            node.safe_state(io);
+            Ok(())
+        })?;
+        let header = Frame::header(u64::MAX, now_ns(), self.generation, Frame::SAFE);
+        for (k, _) in info.outputs.iter().enumerate() {
+            let values = io.outputs[k].slice();
+            let mut f = header;
+            f.len = values.len() as u32;
+            f.values[..values.len()].copy_from_slice(values);
+            bus::send(&self.pubs[k], f)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(cycle: u64, v: f64) -> Frame {
+        let mut f = Frame::header(cycle, 0, 1, 0);
+        f.values[0] = v;
+        f
+    }
+
+    #[test]
+    fn the_frame_of_the_cycle_is_chosen() {
+        let mut r = Recent::default();
+        assert!(r.lacks(0));
+        assert!(r.choose(0).is_none());
+        r.put(frame(0, 1.0));
+        r.put(frame(1, 2.0));
+        assert!(!r.lacks(1));
+        assert_eq!(r.choose(1).unwrap().values[0], 2.0);
+        assert_eq!(r.choose(0).unwrap().values[0], 1.0);
+        // Cycle 2 has not come: wait for it, nothing to use yet.
+        assert!(r.lacks(2));
+        assert!(r.choose(2).is_none());
+    }
+
+    #[test]
+    fn a_late_consumer_takes_the_newest_frame_after_its_cycle() {
+        let mut r = Recent::default();
+        for k in 0..7 {
+            r.put(frame(k, k as f64));
+        }
+        // Cycle 1's slot holds cycle 5 now: the newest frame (6) stands in.
+        assert!(!r.lacks(1));
+        assert_eq!(r.choose(1).unwrap().cycle, 6);
+        assert_eq!(r.choose(5).unwrap().cycle, 5);
+        // A frame older than the cycle never stands in for it.
+        assert!(r.choose(7).is_none());
+    }
+}

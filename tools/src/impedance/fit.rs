@@ -1,0 +1,369 @@
+//! The measurement: each excited line by a joint least-squares fit of all lines plus an
+//! offset and a linear drift, the impedance per line, and its error against the target.
+
+use std::f64::consts::PI;
+
+use rustfft::FftPlanner;
+use rustfft::num_complex::Complex;
+use serde::Serialize;
+
+/// The measured impedance at one excited frequency.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImpedancePoint {
+    /// Excited frequency (Hz).
+    pub freq_hz: f64,
+    /// Real part of Z: the emulated damping (N·m·s/rad).
+    pub re: f64,
+    /// Imaginary part of Z (N·m·s/rad); J_L·ω for a pure inertia.
+    pub im: f64,
+    /// |Z| (N·m·s/rad).
+    pub magnitude: f64,
+    /// ∠Z (degrees).
+    pub phase_deg: f64,
+    /// Amplitude of the torque line (N·m).
+    pub torque_amplitude: f64,
+    /// Amplitude of the speed line (rad/s).
+    pub speed_amplitude: f64,
+}
+
+/// How one measured point compares with the target `J_L·jω + B_L`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FidelityPoint {
+    /// Frequency (Hz).
+    pub freq_hz: f64,
+    /// |Z_target| (N·m·s/rad).
+    pub target_magnitude: f64,
+    /// ∠Z_target (degrees).
+    pub target_phase_deg: f64,
+    /// 100·(|Z| − |Z_target|)/|Z_target| (%).
+    pub magnitude_error_pct: f64,
+    /// ∠Z − ∠Z_target wrapped to (−180, 180] (degrees).
+    pub phase_error_deg: f64,
+    /// True when both errors are within the limits.
+    pub within: bool,
+}
+
+/// Fidelity of an emulated impedance: per-point errors and the bandwidth.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImpedanceFidelity {
+    /// Target inertia J_L (kg·m²).
+    pub jl: f64,
+    /// Target damping B_L (N·m·s/rad).
+    pub bl: f64,
+    /// Magnitude error limit (%).
+    pub max_magnitude_error_pct: f64,
+    /// Phase error limit (degrees).
+    pub max_phase_error_deg: f64,
+    /// Per-point errors, by increasing frequency.
+    pub points: Vec<FidelityPoint>,
+    /// Highest frequency (Hz) below the first point outside the limits; the top of the
+    /// band when every point is within, 0 when the lowest already fails.
+    pub bandwidth_hz: f64,
+    /// Frequency (Hz) of the first point outside the limits, if any.
+    pub first_failure_hz: Option<f64>,
+    /// Least-squares inertia Σω·Im Z / Σω² of the points within the bandwidth (of all
+    /// points when none is) (kg·m²).
+    pub fitted_jl: f64,
+    /// Mean real part of the same points (N·m·s/rad).
+    pub fitted_bl: f64,
+}
+
+/// Complex amplitudes `C_k` (so that `y ≈ Re(C_k e^{jω_k t})`) of the lines `freqs_hz` in
+/// each of `signals`, from one least-squares fit with an offset and a linear drift.
+pub fn line_amplitudes(t: &[f64], signals: &[&[f64]], freqs_hz: &[f64]) -> Vec<Vec<Complex<f64>>> {
+    let n = t.len();
+    let p = 2 + 2 * freqs_hz.len();
+    if n == 0 {
+        return vec![vec![Complex::new(f64::NAN, f64::NAN); freqs_hz.len()]; signals.len()];
+    }
+    let (t0, t1) = (t[0], t[n - 1]);
+    let (mid, half) = (0.5 * (t0 + t1), (0.5 * (t1 - t0)).max(f64::MIN_POSITIVE));
+    let w: Vec<f64> = freqs_hz.iter().map(|f| 2.0 * PI * f).collect();
+    let mut gram = vec![0.0; p * p];
+    let mut rhs = vec![vec![0.0; p]; signals.len()];
+    let mut basis = vec![0.0; p];
+    for i in 0..n {
+        let tt = t[i] - t0;
+        basis[0] = 1.0;
+        basis[1] = (t[i] - mid) / half;
+        for (k, wk) in w.iter().enumerate() {
+            let (s, c) = (wk * tt).sin_cos();
+            basis[2 + 2 * k] = c;
+            basis[3 + 2 * k] = s;
+        }
+        for r in 0..p {
+            let br = basis[r];
+            for c in r..p {
+                gram[r * p + c] += br * basis[c];
+            }
+        }
+        for (acc, y) in rhs.iter_mut().zip(signals) {
+            for r in 0..p {
+                acc[r] += basis[r] * y[i];
+            }
+        }
+    }
+    for r in 0..p {
+        for c in 0..r {
+            gram[r * p + c] = gram[c * p + r];
+        }
+    }
+    let Some(chol) = cholesky(&gram, p) else {
+        return vec![vec![Complex::new(f64::NAN, f64::NAN); freqs_hz.len()]; signals.len()];
+    };
+    rhs.iter()
+        .map(|b| {
+            let x = cholesky_solve(&chol, p, b);
+            (0..freqs_hz.len())
+                .map(|k| {
+                    // a cos(ω(t − t0)) + b sin(ω(t − t0)) = Re((a − jb) e^{jω(t − t0)}),
+                    // referred to t = 0.
+                    let c = Complex::new(x[2 + 2 * k], -x[3 + 2 * k]);
+                    c * Complex::from_polar(1.0, -w[k] * t0)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn cholesky(a: &[f64], p: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; p * p];
+    for i in 0..p {
+        for j in 0..=i {
+            let s: f64 = a[i * p + j] - (0..j).map(|k| l[i * p + k] * l[j * p + k]).sum::<f64>();
+            if i == j {
+                if s.is_nan() || s <= 0.0 || s.is_infinite() {
+                    return None;
+                }
+                l[i * p + i] = s.sqrt();
+            } else {
+                l[i * p + j] = s / l[j * p + j];
+            }
+        }
+    }
+    Some(l)
+}
+
+fn cholesky_solve(l: &[f64], p: usize, b: &[f64]) -> Vec<f64> {
+    let mut y = vec![0.0; p];
+    for i in 0..p {
+        y[i] = (b[i] - (0..i).map(|k| l[i * p + k] * y[k]).sum::<f64>()) / l[i * p + i];
+    }
+    let mut x = vec![0.0; p];
+    for i in (0..p).rev() {
+        x[i] = (y[i] - (i + 1..p).map(|k| l[k * p + i] * x[k]).sum::<f64>()) / l[i * p + i];
+    }
+    x
+}
+
+/// The emulated impedance `Z = T/Ω − (J₁·jω + B₁)` at each frequency `freqs_hz` (Hz), from
+/// samples of time `t` (s), actuator torque (N·m) and speed (rad/s); `j1` (kg·m²) and `b1`
+/// (N·m·s/rad) are the actuator's own rotor. Use the settled part of the record only.
+pub fn impedance(
+    t: &[f64],
+    torque: &[f64],
+    speed: &[f64],
+    freqs_hz: &[f64],
+    j1: f64,
+    b1: f64,
+) -> Vec<ImpedancePoint> {
+    let amps = line_amplitudes(t, &[torque, speed], freqs_hz);
+    freqs_hz
+        .iter()
+        .enumerate()
+        .map(|(k, &f)| {
+            let (tq, sp) = (amps[0][k], amps[1][k]);
+            let w = 2.0 * PI * f;
+            let z = tq / sp - Complex::new(b1, j1 * w);
+            ImpedancePoint {
+                freq_hz: f,
+                re: z.re,
+                im: z.im,
+                magnitude: z.norm(),
+                phase_deg: z.arg().to_degrees(),
+                torque_amplitude: tq.norm(),
+                speed_amplitude: sp.norm(),
+            }
+        })
+        .collect()
+}
+
+/// Errors of `points` against the target `J_L·jω + B_L` (`jl` in kg·m², `bl` in N·m·s/rad)
+/// with the default limits of 10 % and 10°, and the bandwidth.
+pub fn fidelity(points: &[ImpedancePoint], jl: f64, bl: f64) -> ImpedanceFidelity {
+    fidelity_with_limits(points, jl, bl, 10.0, 10.0)
+}
+
+/// [`fidelity`] with explicit limits: magnitude error in %, phase error in degrees.
+pub fn fidelity_with_limits(
+    points: &[ImpedancePoint],
+    jl: f64,
+    bl: f64,
+    max_mag_pct: f64,
+    max_phase_deg: f64,
+) -> ImpedanceFidelity {
+    let mut sorted: Vec<&ImpedancePoint> = points.iter().collect();
+    sorted.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
+    let mut out = Vec::new();
+    let (mut bandwidth, mut first_failure) = (0.0, None);
+    for p in &sorted {
+        let target = Complex::new(bl, jl * 2.0 * PI * p.freq_hz);
+        let z = Complex::new(p.re, p.im);
+        let mag_err = 100.0 * (z.norm() - target.norm()) / target.norm();
+        let mut dphi = (z.arg() - target.arg()).to_degrees();
+        while dphi > 180.0 {
+            dphi -= 360.0;
+        }
+        while dphi <= -180.0 {
+            dphi += 360.0;
+        }
+        let within = mag_err.abs() <= max_mag_pct && dphi.abs() <= max_phase_deg;
+        if first_failure.is_none() {
+            if within {
+                bandwidth = p.freq_hz;
+            } else {
+                first_failure = Some(p.freq_hz);
+            }
+        }
+        out.push(FidelityPoint {
+            freq_hz: p.freq_hz,
+            target_magnitude: target.norm(),
+            target_phase_deg: target.arg().to_degrees(),
+            magnitude_error_pct: mag_err,
+            phase_error_deg: dphi,
+            within,
+        });
+    }
+    let passing = out.iter().take_while(|q| q.within).count();
+    let fit = if passing > 0 {
+        &sorted[..passing]
+    } else {
+        &sorted[..]
+    };
+    let ws: Vec<f64> = fit.iter().map(|p| 2.0 * PI * p.freq_hz).collect();
+    let fitted_jl = fit.iter().zip(&ws).map(|(p, w)| w * p.im).sum::<f64>()
+        / ws.iter().map(|w| w * w).sum::<f64>();
+    let fitted_bl = fit.iter().map(|p| p.re).sum::<f64>() / fit.len() as f64;
+    ImpedanceFidelity {
+        jl,
+        bl,
+        max_magnitude_error_pct: max_mag_pct,
+        max_phase_error_deg: max_phase_deg,
+        points: out,
+        bandwidth_hz: bandwidth,
+        first_failure_hz: first_failure,
+        fitted_jl,
+        fitted_bl,
+    }
+}
+
+/// Frequencies (Hz) of the excited lines of `y` sampled every `dt` s: peaks of its
+/// Hann-windowed spectrum above `rel_threshold` of the largest, each refined to the
+/// maximum of the windowed DFT magnitude (golden-section search).
+pub fn excited_lines(y: &[f64], dt: f64, rel_threshold: f64) -> Vec<f64> {
+    let n = y.len();
+    if n < 16 {
+        return Vec::new();
+    }
+    let mean = y.iter().sum::<f64>() / n as f64;
+    let hann: Vec<f64> = (0..n)
+        .map(|i| 0.5 - 0.5 * (2.0 * PI * (i as f64 + 0.5) / n as f64).cos())
+        .collect();
+    let yw: Vec<f64> = y.iter().zip(&hann).map(|(v, w)| (v - mean) * w).collect();
+    let pad = 4;
+    let m = (n * pad).next_power_of_two();
+    let mut buf: Vec<Complex<f64>> = yw.iter().map(|&v| Complex::new(v, 0.0)).collect();
+    buf.resize(m, Complex::new(0.0, 0.0));
+    FftPlanner::<f64>::new()
+        .plan_fft_forward(m)
+        .process(&mut buf);
+    let mag: Vec<f64> = buf[..m / 2].iter().map(|c| c.norm()).collect();
+    let df = 1.0 / (m as f64 * dt);
+    let bin = 1.0 / (n as f64 * dt); // native resolution (Hz)
+    let lo = ((2.0 * bin / df).ceil() as usize).max(1); // skip DC and the drift
+    let peak = mag[lo.min(mag.len())..].iter().copied().fold(0.0, f64::max);
+    if peak <= 0.0 {
+        return Vec::new();
+    }
+    let dtft = |v: &[f64], f: f64| {
+        let w = 2.0 * PI * f * dt;
+        v.iter()
+            .zip(&hann)
+            .enumerate()
+            .fold(Complex::new(0.0, 0.0), |acc, (i, (&v, &h))| {
+                acc + Complex::from_polar(v * h, -w * i as f64)
+            })
+            .norm()
+    };
+    let centred: Vec<f64> = y.iter().map(|v| v - mean).collect();
+    let mut lines: Vec<f64> = Vec::new();
+    for i in lo.max(1)..mag.len() - 1 {
+        if mag[i] >= rel_threshold * peak && mag[i] > mag[i - 1] && mag[i] >= mag[i + 1] {
+            let f = i as f64 * df;
+            if lines.last().is_some_and(|&g| f - g < 2.0 * bin) {
+                continue;
+            }
+            lines.push(golden_max(
+                |f| dtft(&centred, f),
+                f - df,
+                f + df,
+                bin * 1e-6,
+            ));
+        }
+    }
+    // Leakage-cancelled refinement: fit all lines, then re-tune each one on the signal
+    // with the other lines subtracted.
+    let t: Vec<f64> = (0..n).map(|i| i as f64 * dt).collect();
+    for _ in 0..2 {
+        let amps = &line_amplitudes(&t, &[&centred], &lines)[0];
+        if amps.iter().any(|c| !c.re.is_finite()) {
+            break;
+        }
+        let waves: Vec<Vec<f64>> = lines
+            .iter()
+            .zip(amps)
+            .map(|(f, c)| {
+                t.iter()
+                    .map(|&tt| (c * Complex::from_polar(1.0, 2.0 * PI * f * tt)).re)
+                    .collect()
+            })
+            .collect();
+        let total: Vec<f64> = (0..n).map(|i| waves.iter().map(|w| w[i]).sum()).collect();
+        for k in 0..lines.len() {
+            let clean: Vec<f64> = (0..n)
+                .map(|i| centred[i] - total[i] + waves[k][i])
+                .collect();
+            let f = lines[k];
+            lines[k] = golden_max(
+                |f| dtft(&clean, f),
+                f - 0.5 * bin,
+                f + 0.5 * bin,
+                bin * 1e-7,
+            );
+        }
+    }
+    lines
+}
+
+fn golden_max(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64, tol: f64) -> f64 {
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..100 {
+        if (b - a).abs() < tol {
+            break;
+        }
+        if fc > fd {
+            b = d;
+            (d, fd) = (c, fc);
+            c = b - g * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            (c, fc) = (d, fd);
+            d = a + g * (b - a);
+            fd = f(d);
+        }
+    }
+    0.5 * (a + b)
+}
