@@ -1,12 +1,14 @@
 //! A pass-through node that is late on purpose: it copies `in.u` to `out.u` and, on the
-//! cycles given with `--late 100,250`, sleeps `--sleep-us` microseconds before publishing.
+//! cycles given with `--late 100,250` (or on every cycle with `--late all`), sleeps
+//! `--sleep-us` microseconds before publishing.
 //! The deadline tests put it between the stimulus and the rig; with `--fail-at N` it
 //! fails in cycle N (the tests of runtime failures).
 
 use hil_runtime::node::{InSignal, Io, Node, OutSignal, run};
 
 struct Late {
-    cycles: Vec<u64>,
+    /// Cycles to be late on; `None`: every cycle.
+    cycles: Option<Vec<u64>>,
     sleep: std::time::Duration,
     fail_at: Option<u64>,
     input: InSignal,
@@ -18,7 +20,7 @@ impl Node for Late {
         if self.fail_at == Some(io.cycle()) {
             anyhow::bail!("failing on purpose in cycle {}", io.cycle());
         }
-        if self.cycles.contains(&io.cycle()) {
+        if self.cycles.as_ref().is_none_or(|c| c.contains(&io.cycle())) {
             std::thread::sleep(self.sleep);
         }
         io.set(self.output, io.get(self.input));
@@ -33,9 +35,11 @@ fn main() -> std::process::ExitCode {
             .position(|a| a == name)
             .and_then(|i| args.get(i + 1))
     };
-    let cycles = arg("--late")
-        .map(|s| s.split(',').filter_map(|c| c.trim().parse().ok()).collect())
-        .unwrap_or_default();
+    let cycles = match arg("--late").map(String::as_str) {
+        Some("all") => None,
+        Some(s) => Some(s.split(',').filter_map(|c| c.trim().parse().ok()).collect()),
+        None => Some(Vec::new()),
+    };
     let sleep_us: u64 = arg("--sleep-us")
         .and_then(|s| s.parse().ok())
         .unwrap_or(2000);

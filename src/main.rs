@@ -1,5 +1,7 @@
 //! `hil`: the command line of the hil runtime. Thin: every subcommand calls a crate.
 
+mod live;
+
 use clap::{Parser, Subcommand};
 use hil_runtime::graph::{Graph, Mode, Overrides};
 use hil_runtime::kind::Registry;
@@ -30,6 +32,14 @@ enum Cmd {
     },
     /// Benchmark a graph: lockstep cycles per second and realtime tick-to-actuate latency.
     Bench(BenchArgs),
+    /// The nodes of a running instance: generation, state, restarts, misses, latency.
+    Status(live::StatusArgs),
+    /// End a running instance as planned (exit 0, trace complete).
+    Stop(live::StopArgs),
+    /// The running instances of this user.
+    List,
+    /// Replace a node's process on a running rig: shadow, warm-up, switch at one cycle.
+    Swap(live::SwapArgs),
     /// Compare a real (reference) and an emulated trace: RMS/max error, correlation, delay.
     Compare(hil_tools::compare::CompareArgs),
     /// The impedance an emulated load presents to the actuator, from a multisine trace.
@@ -72,6 +82,9 @@ struct RunArgs {
     /// Write the summary as JSON here.
     #[arg(long)]
     summary_json: Option<PathBuf>,
+    /// Replay the swaps of this log at the cycles it names (lockstep).
+    #[arg(long)]
+    swaps: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -157,14 +170,34 @@ fn main() -> ExitCode {
                 Ok(g) => g,
                 Err(code) => return code,
             };
-            let opts = RunOptions {
-                instance: a.instance,
-                trace: a.trace,
-                status: true,
-                node_program: None,
-            };
+            let mut opts = RunOptions::new(&a.instance);
+            opts.trace = a.trace;
+            opts.status = true;
+            if let Some(log) = &a.swaps {
+                if graph.spec.mode != Mode::Lockstep {
+                    eprintln!(
+                        "error: --swaps replays a swap log in lockstep; add `--mode lockstep`"
+                    );
+                    return ExitCode::from(2);
+                }
+                match hil_runtime::swaplog::read(log) {
+                    Ok(entries) => opts.replay = entries,
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(2);
+                    }
+                }
+            }
             let (summary, code) = match run(&graph, &opts) {
-                Ok(s) => (Some(s), ExitCode::SUCCESS),
+                Ok(s) => {
+                    // An interrupted run is not a completed one: 128 + the signal.
+                    let code = match s.ended.as_str() {
+                        "SIGINT" => ExitCode::from(130),
+                        "SIGTERM" => ExitCode::from(143),
+                        _ => ExitCode::SUCCESS,
+                    };
+                    (Some(s), code)
+                }
                 Err(f) => {
                     eprintln!("error: {f}");
                     (f.summary.map(|s| *s), ExitCode::from(1))
@@ -183,6 +216,10 @@ fn main() -> ExitCode {
             code
         }
         Cmd::Bench(a) => bench(&a),
+        Cmd::Status(a) => live::status(&a),
+        Cmd::Stop(a) => live::stop(&a),
+        Cmd::List => live::list(),
+        Cmd::Swap(a) => live::swap(&a, &kinds()),
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),

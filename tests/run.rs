@@ -98,27 +98,41 @@ fn user_node_runs_as_exec() {
     assert!(w.last().unwrap().abs() > 1.0, "the step moved the rig");
 }
 
-/// A run stopped by SIGTERM shuts down cleanly: exit 0, summary, nothing left.
+/// A run stopped by SIGTERM or SIGINT shuts down cleanly — summary, complete trace,
+/// nothing left — with exit code 143 or 130, so that a script can tell it from a run that
+/// ended as planned.
 #[test]
-fn sigterm_stops_cleanly() {
-    let dir = scratch("term");
-    let inst = instance("term");
-    let trace = dir.join("t.csv");
-    let child = spawn(&quickstart(
-        "lockstep",
-        "cycles",
-        "100000000",
-        &inst,
-        &trace,
-    ));
-    std::thread::sleep(std::time::Duration::from_millis(1500));
-    // SAFETY: kill on the PID of a child we own.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let o = child.wait_with_output().unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("ended: signal"), "{}", stdout(&o));
-    assert_clean(&inst);
-    assert!(Trace::read(&trace).rows.len() > 10);
+fn signals_stop_cleanly_with_their_exit_codes() {
+    for (sig, code, name) in [
+        (libc::SIGTERM, 143, "SIGTERM"),
+        (libc::SIGINT, 130, "SIGINT"),
+    ] {
+        let dir = scratch("term");
+        let inst = instance("term");
+        let trace = dir.join("t.csv");
+        let json = dir.join("s.json");
+        let mut args = quickstart("lockstep", "cycles", "100000000", &inst, &trace);
+        args.extend(["--summary-json".to_string(), json.display().to_string()]);
+        let child = spawn(&args);
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        // SAFETY: kill on the PID of a child we own.
+        unsafe { libc::kill(child.id() as i32, sig) };
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(o.status.code(), Some(code), "{}", stderr(&o));
+        assert!(
+            stdout(&o).contains(&format!("ended: {name}")),
+            "{}",
+            stdout(&o)
+        );
+        assert_clean(&inst);
+        let rows = Trace::read(&trace).rows.len() as u64;
+        assert!(rows > 10);
+        assert_eq!(
+            summary(&json)["cycles"],
+            rows,
+            "the trace holds every cycle run"
+        );
+    }
 }
 
 /// A supervisor killed with SIGKILL takes its children with it, and the next run under the
@@ -248,7 +262,7 @@ fn watchdog_puts_the_driver_in_the_safe_state() {
     std::thread::sleep(std::time::Duration::from_millis(300));
     unsafe { libc::kill(pid, libc::SIGTERM) };
     let o = child.wait_with_output().unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(143), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(
         err.contains("node `rig`: no tick for 0.2 s, outputs in the safe state"),

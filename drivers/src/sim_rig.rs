@@ -15,10 +15,10 @@ use hil_config::ParamError;
 use hil_models::rig::{Rig, RigInput, RigParams};
 use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
 use hil_runtime::node::{Input, Io, Node, Output, Setup};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// A `SimRig` node as written in a graph file.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(rename = "SimRig", deny_unknown_fields)]
 pub struct SimRigConfig {
     /// Rig parameter file, relative to the graph file.

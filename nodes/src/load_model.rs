@@ -14,10 +14,10 @@ use hil_config::ParamError;
 use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig, LawSpec, stability};
 use hil_models::load::load_spec_file;
 use hil_models::rig::RigParams;
-use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
+use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role, SwapWith};
 use hil_runtime::node::{Input, Io, Node, Output, Setup};
 use hil_runtime::signals::Ports;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 hil_runtime::signals! {
@@ -55,7 +55,7 @@ hil_runtime::signals! {
 }
 
 /// A `LoadModel` node as written in a graph file.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(rename = "LoadModel", deny_unknown_fields)]
 pub struct LoadModelConfig {
     /// Rig parameter file that describes the emulator motor and the actuator.
@@ -127,6 +127,26 @@ impl BuiltIn for LoadModelKind {
             ));
         }
         Ok(())
+    }
+
+    fn swap(mut c: LoadModelConfig, with: &SwapWith) -> Result<LoadModelConfig, String> {
+        if with.exec.is_some() {
+            return Err(
+                "a load model is swapped with --spec LOAD_FILE (and --law), not --exec".into(),
+            );
+        }
+        if with.spec.is_none() && with.law.is_none() {
+            return Err("give the new load with --spec LOAD_FILE (and/or a new --law)".into());
+        }
+        if let Some(spec) = &with.spec {
+            c.load = spec.display().to_string();
+        }
+        if let Some(law) = &with.law {
+            c.law = hil_config::ron_options()
+                .from_str(law)
+                .map_err(|e| format!("--law {law:?} is not a law: {e}; e.g. `ModelFollowing(estimator: Observer(bandwidth_hz: 40.0))`"))?;
+        }
+        Ok(c)
     }
 
     fn build(c: LoadModelConfig, setup: &Setup) -> Result<LoadModel> {

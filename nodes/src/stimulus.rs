@@ -10,7 +10,7 @@ use hil_models::signal::{Signal, SignalSpec};
 use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
 use hil_runtime::node::{Io, Node, Output, Setup};
 use hil_runtime::signals::Ports;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 hil_runtime::signals! {
     /// Output `out`: the signal.
@@ -21,7 +21,7 @@ hil_runtime::signals! {
 }
 
 /// A `Stimulus` node as written in a graph file.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(rename = "Stimulus", deny_unknown_fields)]
 pub struct StimulusConfig {
     /// The signal (V at the actuator amplifier input).

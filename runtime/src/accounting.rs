@@ -20,6 +20,8 @@ pub(crate) struct Open {
     pub done_at: [u64; MAX_NODES],
     /// Fallback mask of each node's report.
     pub mask: [u64; MAX_NODES],
+    /// Whether a swap's new process (lockstep awaits it) has reported, by node.
+    pub shadow: [bool; MAX_NODES],
 }
 
 impl Open {
@@ -30,6 +32,7 @@ impl Open {
             t_k,
             done_at: [0; MAX_NODES],
             mask: [0; MAX_NODES],
+            shadow: [false; MAX_NODES],
         }
     }
 }

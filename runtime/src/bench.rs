@@ -78,12 +78,7 @@ pub fn bench(
                 registry,
             )
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let opts = RunOptions {
-            instance: instance.to_string(),
-            trace: None,
-            status: false,
-            node_program: None,
-        };
+        let opts = RunOptions::new(instance);
         run(&g, &opts).map_err(|f| anyhow::anyhow!("{f}"))
     };
     let lock = once(Mode::Lockstep, None)?;

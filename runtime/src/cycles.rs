@@ -1,26 +1,26 @@
 //! The cycle loop of the supervisor: tick, collect the done reports, close the cycle.
 //!
-//! A node missed cycle k when its report is stamped after t_k + D (a driver that applied
-//! the fallback acted at its deadline and is not late), or when no report for k came at
-//! all. In realtime a cycle whose reports are not all in when the next tick is due stays
-//! open for one more period, so that a report stamped in time but delivered late (the
-//! process was preempted between actuating and reporting) is not taken for a miss. Cycles
-//! are closed in order; each close publishes the [`CycleReport`] the recorder writes.
+//! Who is late and what the overrun policy makes of it is in [`crate::accounting`]; how
+//! processes come and go (swaps, restarts) in [`crate::lifecycle`]. In realtime a cycle
+//! whose reports are not all in when the next tick is due stays open for one more period,
+//! so that a report stamped in time but delivered late (the process was preempted between
+//! actuating and reporting) is not taken for a miss. Cycles are closed in order; each close
+//! publishes the [`CycleReport`] the recorder writes.
 
 use crate::accounting::{Open, Overruns, Rules};
 use crate::bus::{self, Pub, Sub, Waker};
 use crate::clock::{now_ns, wait_until_ns};
-use crate::frame::{CycleReport, Done, MAX_NODES, Tick};
+use crate::control::{Request, Server, Status};
+use crate::frame::{CycleReport, Done, Tick};
 use crate::graph::{Graph, Mode};
-use crate::process::{ChildProc, first_exited};
+use crate::lifecycle::{Lifecycle, Report};
 use crate::summary::{Latency, Summary};
 use crate::wait::WaitStrategy;
 use anyhow::Result;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::ipc;
 use std::io::{IsTerminal, Write};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// The supervisor's ports, as the cycle loop uses them.
 pub(crate) struct Ports<'a> {
@@ -34,6 +34,8 @@ pub(crate) struct Ports<'a> {
     pub waker: &'a Waker,
     /// Wake-ups of the nodes, by index.
     pub wakes: &'a [Notifier<ipc::Service>],
+    /// The bus, to clean up after dead processes.
+    pub bus: &'a bus::Bus,
 }
 
 /// How a collection ended.
@@ -42,16 +44,36 @@ enum Collected {
     Complete,
     /// The time limit passed first.
     Timeout,
-    /// A node reported a failure, a child exited, or a stop was requested.
+    /// Lockstep: a node died in this cycle, which cannot complete; the loop goes on with
+    /// the next one once the node is back.
+    Crashed,
+    /// A node failed for good, or a stop was requested.
     Aborted(Option<String>),
+}
+
+/// Why the loop stops early.
+pub(crate) struct Stops<'a> {
+    /// The signal that asked to stop (SIGINT, SIGTERM), 0 for none.
+    pub signal: &'a AtomicUsize,
+    /// `hil stop`: a planned end.
+    pub planned: Option<&'a AtomicBool>,
+}
+
+impl Stops<'_> {
+    fn requested(&self) -> bool {
+        self.signal.load(Ordering::Relaxed) != 0
+            || self.planned.is_some_and(|p| p.load(Ordering::Relaxed))
+    }
 }
 
 /// The state of the cycle loop.
 pub(crate) struct Cycles<'a> {
     graph: &'a Graph,
     ports: Ports<'a>,
-    stop: &'a Arc<AtomicBool>,
-    generations: [u32; MAX_NODES],
+    stops: Stops<'a>,
+    control: Option<&'a Server>,
+    /// The processes of the run.
+    pub life: Lifecycle,
     recorder: Vec<bool>,
     wake_on_tick: Vec<bool>,
     lockstep: bool,
@@ -63,6 +85,8 @@ pub(crate) struct Cycles<'a> {
     names: Vec<String>,
     hist: hdrhistogram::Histogram<u64>,
     warned: u32,
+    t_start: u64,
+    last_cycle: u64,
     /// What the run has done so far.
     pub summary: Summary,
 }
@@ -72,16 +96,18 @@ impl<'a> Cycles<'a> {
     pub fn new(
         graph: &'a Graph,
         ports: Ports<'a>,
-        stop: &'a Arc<AtomicBool>,
-        generations: [u32; MAX_NODES],
+        stops: Stops<'a>,
+        control: Option<&'a Server>,
+        life: Lifecycle,
         instance: &str,
     ) -> Cycles<'a> {
         let lockstep = graph.spec.mode == Mode::Lockstep;
         Cycles {
             graph,
             ports,
-            stop,
-            generations,
+            stops,
+            control,
+            life,
             recorder: graph.nodes.iter().map(|n| n.is_recorder()).collect(),
             // A node that needs a frame of this cycle is woken by its producer (and then
             // finds the tick too): waking it with the tick as well only costs a switch.
@@ -106,6 +132,8 @@ impl<'a> Cycles<'a> {
             hist: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
                 .expect("valid histogram bounds"),
             warned: 0,
+            t_start: now_ns(),
+            last_cycle: 0,
             summary: Summary {
                 instance: instance.to_string(),
                 mode: if lockstep { "lockstep" } else { "realtime" }.into(),
@@ -122,7 +150,7 @@ impl<'a> Cycles<'a> {
 
     /// Runs the cycles until the graph's length, a stop request or a failure. Returns the
     /// failure, if any, and the number of ticks sent.
-    pub fn run(&mut self, children: &mut [ChildProc], status: bool) -> (Option<String>, u64) {
+    pub fn run(&mut self, status: bool) -> (Option<String>, u64) {
         let total = self.graph.cycles();
         let spin_ns = match self.graph.spec.wait {
             WaitStrategy::Block => 0,
@@ -130,16 +158,32 @@ impl<'a> Cycles<'a> {
             WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
         };
         let status = status && std::io::stderr().is_terminal();
-        let t_start = now_ns() + 500_000;
+        self.t_start = now_ns() + 500_000;
         let mut last_status = now_ns();
+        let mut last_snapshot = 0u64;
         let mut pending: Option<Open> = None;
         let mut failure: Option<String> = None;
         let mut k = 0u64;
-        while total.is_none_or(|t| k < t) && !self.stop.load(Ordering::Relaxed) {
+        self.snapshot();
+        while total.is_none_or(|t| k < t) && !self.stops.requested() {
+            if let Some(c) = self.control {
+                while let Ok((req, reply)) = c.requests.try_recv() {
+                    match req {
+                        Request::Swap(r) => self.life.request_swap(r, reply, k),
+                        _ => {
+                            let _ = reply.send(crate::control::Reply::error("not for the loop"));
+                        }
+                    }
+                }
+            }
+            if let Some(f) = self.life.before_tick(k, self.ports.dones, self.ports.waker) {
+                failure = Some(f);
+                break;
+            }
             let t_k = if self.lockstep {
                 now_ns()
             } else {
-                t_start + k * self.period
+                self.t_start + k * self.period
             };
             if !self.lockstep {
                 wait_until_ns(t_k, spin_ns);
@@ -148,6 +192,7 @@ impl<'a> Cycles<'a> {
                 failure = Some(format!("{e:#}"));
                 break;
             }
+            self.last_cycle = k;
             k += 1;
             let mut open = Open::new(k - 1, t_k);
             let limit = if self.lockstep {
@@ -155,7 +200,7 @@ impl<'a> Cycles<'a> {
             } else {
                 t_k + self.period
             };
-            let collected = self.collect(&mut open, pending.as_mut(), limit, children, false);
+            let collected = self.collect(&mut open, pending.as_mut(), limit, false);
             if let Collected::Aborted(why) = collected {
                 failure = why;
                 break;
@@ -167,21 +212,26 @@ impl<'a> Cycles<'a> {
                 Collected::Timeout if self.lockstep => {
                     failure = Some(self.hang_message(&open));
                 }
-                Collected::Timeout => pending = Some(open),
+                Collected::Timeout | Collected::Crashed => pending = Some(open),
                 _ => {
                     let cycle = open.k;
                     failure = failure.or(self.close(open));
                     if self.lockstep && failure.is_none() {
-                        failure = self.await_recorders(cycle, children);
+                        failure = self.await_recorders(cycle);
                     }
                 }
             }
             if failure.is_some() {
                 break;
             }
-            if status && now_ns() - last_status > 250_000_000 {
-                last_status = now_ns();
-                let wall = (now_ns() - t_start) as f64 * 1e-9;
+            let now = now_ns();
+            if self.control.is_some() && now - last_snapshot > 50_000_000 {
+                last_snapshot = now;
+                self.snapshot();
+            }
+            if status && now - last_status > 250_000_000 {
+                last_status = now;
+                let wall = (now - self.t_start) as f64 * 1e-9;
                 let _ = write!(
                     std::io::stderr(),
                     "\rcycle {k}  {:.0} cycles/s  misses {}  worst latency {:.1} µs   ",
@@ -194,23 +244,46 @@ impl<'a> Cycles<'a> {
         if let Some(mut p) = pending.take() {
             // The last cycle still open: its reports get one more period.
             let limit = now_ns() + self.period;
-            let _ = self.collect(&mut p, None, limit, children, false);
+            let _ = self.collect(&mut p, None, limit, false);
             failure = failure.or(self.close(p));
         }
         if status {
             eprintln!();
         }
-        let wall = now_ns().saturating_sub(t_start) as f64 * 1e-9;
+        let wall = now_ns().saturating_sub(self.t_start) as f64 * 1e-9;
         let s = &mut self.summary;
         s.wall_s = wall;
         s.rate_hz = s.cycles as f64 / wall.max(1e-9);
         s.latency = Latency::of(&self.hist);
-        s.ended = match (&failure, self.stop.load(Ordering::Relaxed)) {
+        let signal = self.stops.signal.load(Ordering::Relaxed) as i32;
+        s.ended = match (&failure, signal) {
             (Some(f), _) => f.clone(),
-            (None, true) => "signal".into(),
-            (None, false) => "completed".into(),
+            (None, libc::SIGINT) => "SIGINT".into(),
+            (None, libc::SIGTERM) => "SIGTERM".into(),
+            (None, _) if self.stops.requested() => "stopped".into(),
+            (None, _) => "completed".into(),
         };
         (failure, k)
+    }
+
+    /// Writes the status the control plane serves.
+    fn snapshot(&self) {
+        let Some(c) = self.control else { return };
+        let s = Status {
+            instance: self.summary.instance.clone(),
+            graph: self.graph.file.display().to_string(),
+            pid: std::process::id(),
+            mode: self.summary.mode.clone(),
+            rate_hz: self.graph.spec.rate_hz,
+            cycle: self.last_cycle,
+            missed_cycles: self.summary.missed_cycles,
+            fallback_cycles: self.summary.fallback_cycles,
+            uptime_s: now_ns().saturating_sub(self.t_start) as f64 * 1e-9,
+            nodes: self.life.status(&self.summary.misses),
+        };
+        if let Ok(mut g) = c.status.lock() {
+            *g = s;
+        }
     }
 
     /// Publishes tick `k` (cycle start `t_k`) and wakes the nodes that wait for it.
@@ -226,7 +299,7 @@ impl<'a> Cycles<'a> {
             period_ns: self.period,
             command: Tick::RUN,
             reserved: 0,
-            generations: self.generations,
+            generations: self.life.gens,
         };
         bus::send(self.ports.ticks, tick)?;
         for (w, _) in self
@@ -244,64 +317,86 @@ impl<'a> Cycles<'a> {
     /// Collects reports into `open` (and the still open previous cycle) until every node
     /// has reported on `open` (the recorders only with `recorders`), or `limit` passes.
     fn collect(
-        &self,
+        &mut self,
         open: &mut Open,
         mut previous: Option<&mut Open>,
         limit: u64,
-        children: &mut [ChildProc],
         recorders: bool,
     ) -> Collected {
         let n = self.graph.nodes.len();
         let mut failed: Option<(usize, u64)> = None;
         let mut exited: Option<String> = None;
-        let mut checks = 0u32;
-        let complete = self
-            .graph
-            .spec
-            .wait
-            .wait(self.ports.waker, Some(limit), || {
-                let _ = bus::drain(self.ports.dones, |d| {
-                    let i = d.node as usize;
-                    if i >= n {
-                        return;
-                    }
-                    if d.flags & Done::FAILED != 0 {
-                        failed = Some((i, d.cycle));
-                    }
-                    if d.flags != 0 {
-                        return;
-                    }
-                    let target = if d.cycle == open.k {
-                        Some(&mut *open)
-                    } else {
-                        previous.as_deref_mut().filter(|p| p.k == d.cycle)
-                    };
-                    if let Some(o) = target {
-                        o.done_at[i] = d.stamp_ns.max(1);
-                        o.mask[i] = d.fallback_mask;
-                    }
-                });
-                checks += 1;
-                if checks.is_multiple_of(64) {
-                    exited = first_exited(children);
+        let mut crashed = false;
+        let mut last_poll = now_ns();
+        let instance = self.summary.instance.clone();
+        let life = &mut self.life;
+        let (dones, waker) = (self.ports.dones, self.ports.waker);
+        let (recorder, stops, lockstep) = (&self.recorder, &self.stops, self.lockstep);
+        let complete = self.graph.spec.wait.wait(waker, Some(limit), || {
+            let _ = bus::drain(dones, |d| {
+                let i = d.node as usize;
+                if i >= n {
+                    return;
                 }
-                (0..n).all(|i| open.done_at[i] != 0 || (self.recorder[i] && !recorders))
-                    || failed.is_some()
-                    || exited.is_some()
-                    || self.stop.load(Ordering::Relaxed)
+                if life.report(&d) == Report::Other {
+                    if d.flags == 0
+                        && d.cycle == open.k
+                        && life.awaited_shadow(i, d.cycle) == Some(d.generation)
+                    {
+                        open.shadow[i] = true;
+                    }
+                    return;
+                }
+                if d.flags & Done::FAILED != 0 {
+                    failed = Some((i, d.cycle));
+                    return;
+                }
+                let target = if d.cycle == open.k {
+                    Some(&mut *open)
+                } else {
+                    previous.as_deref_mut().filter(|p| p.k == d.cycle)
+                };
+                if let Some(o) = target {
+                    o.done_at[i] = d.stamp_ns.max(1);
+                    o.mask[i] = d.fallback_mask;
+                }
             });
-        if let Some((i, cycle)) = failed {
-            let name = &self.graph.nodes[i].name;
-            let cause =
-                crate::process::failure_cause(&self.summary.instance, name, self.generations[i]);
-            return Collected::Aborted(Some(format!(
-                "node `{name}` failed in cycle {cycle}: {cause}"
-            )));
+            if let Some((i, cycle)) = failed.take() {
+                let cause = crate::process::failure_cause(
+                    &instance,
+                    &life_name(life, i),
+                    life.gens.active(i, cycle),
+                );
+                match life.crashed(i, cycle, cause) {
+                    Some(f) => exited = Some(f),
+                    None => crashed = true,
+                }
+            }
+            let now = now_ns();
+            if now - last_poll > 2_000_000 {
+                last_poll = now;
+                let down_before: Vec<bool> = (0..n).map(|i| life.is_down(i)).collect();
+                if let Some(f) = life.poll_exits(open.k) {
+                    exited = Some(f);
+                }
+                crashed |= (0..n).any(|i| life.is_down(i) && !down_before[i]);
+            }
+            let all = (0..n).all(|i| {
+                (open.done_at[i] != 0 || (recorder[i] && !recorders) || life.is_down(i))
+                    && (recorders || life.awaited_shadow(i, open.k).is_none() || open.shadow[i])
+            });
+            all || exited.is_some() || (crashed && lockstep) || stops.requested()
+        });
+        if let Some(f) = exited {
+            return Collected::Aborted(Some(f));
         }
-        if let Some(msg) = exited.or_else(|| first_exited(children)) {
-            return Collected::Aborted(Some(format!("{msg} in cycle {}", open.k)));
+        if crashed {
+            self.ports.bus.cleanup_dead();
+            if self.lockstep {
+                return Collected::Crashed;
+            }
         }
-        if self.stop.load(Ordering::Relaxed) {
+        if self.stops.requested() {
             return Collected::Aborted(None);
         }
         if complete {
@@ -332,6 +427,12 @@ impl<'a> Cycles<'a> {
         for l in self.rules.latencies(&o) {
             self.hist.saturating_record(l);
         }
+        for i in 0..self.graph.nodes.len() {
+            if o.done_at[i] != 0 {
+                self.life.latency(i, o.done_at[i].saturating_sub(t_k));
+            }
+        }
+        self.life.closed(k, t_k);
         let miss_mask = verdict.miss_mask;
         let report = CycleReport {
             cycle: k,
@@ -339,7 +440,7 @@ impl<'a> Cycles<'a> {
             miss_mask,
             fallback: verdict.fallback as u32,
             reserved: 0,
-            generations: self.generations,
+            generations: self.life.gens.resolved(k),
         };
         if let Err(e) = bus::send(self.ports.reports, report) {
             return Some(format!("{e:#}"));
@@ -354,7 +455,7 @@ impl<'a> Cycles<'a> {
             }
         }
         let s = &mut self.summary;
-        s.cycles = k + 1;
+        s.cycles = s.cycles.max(k + 1);
         s.fallback_cycles += verdict.fallback as u64;
         if miss_mask == 0 {
             return None;
@@ -364,9 +465,15 @@ impl<'a> Cycles<'a> {
         if grace {
             s.grace_misses += 1;
         }
+        let mut counted = miss_mask;
         for i in (0..self.graph.nodes.len()).filter(|i| miss_mask & (1 << i) != 0) {
             let name = &self.names[i];
             *s.misses.entry(name.clone()).or_default() += 1;
+            // A node that is restarting has no process to blame.
+            if self.life.is_down(i) && !self.life.is_stopped(i) {
+                counted &= !(1 << i);
+                continue;
+            }
             if grace || self.warned >= 10 {
                 continue;
             }
@@ -389,11 +496,11 @@ impl<'a> Cycles<'a> {
                 }
             );
         }
-        self.overruns.count(k, miss_mask, &self.names)
+        self.overruns.count(k, counted, &self.names)
     }
 
     /// Lockstep: waits until every recorder has written row `k`.
-    fn await_recorders(&self, k: u64, children: &mut [ChildProc]) -> Option<String> {
+    fn await_recorders(&mut self, k: u64) -> Option<String> {
         if !self.recorder.iter().any(|&r| r) {
             return None;
         }
@@ -404,8 +511,8 @@ impl<'a> Cycles<'a> {
             open.done_at[i] = 1;
         }
         let limit = now_ns() + self.hang_ns;
-        match self.collect(&mut open, None, limit, children, true) {
-            Collected::Complete => None,
+        match self.collect(&mut open, None, limit, true) {
+            Collected::Complete | Collected::Crashed => None,
             Collected::Aborted(why) => why,
             Collected::Timeout => Some(format!(
                 "the recorder did not write cycle {k} within {} s",
@@ -413,4 +520,8 @@ impl<'a> Cycles<'a> {
             )),
         }
     }
+}
+
+fn life_name(life: &Lifecycle, i: usize) -> String {
+    life.name(i).to_string()
 }

@@ -6,11 +6,11 @@
 //!              inputs: {"in": ["omega1"]}, outputs: {"out": ["y"]}),
 //! ```
 
-use crate::kind::{CheckContext, Declared, Kind, Launch, Role};
+use crate::kind::{CheckContext, Declared, Kind, Launch, Role, SwapWith};
 use crate::node_loop::NodeEnv;
 use crate::signals::Ports;
 use hil_config::ParamError;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
@@ -18,7 +18,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 /// An `Exec` node as written in a graph file.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(rename = "Exec", deny_unknown_fields)]
 pub struct ExecConfig {
     /// Program: a path relative to the graph file, or a name looked up in the graph's
@@ -145,6 +145,20 @@ impl Kind for ExecKind {
             params: c.params,
             launch: Launch::Program { path, args: c.args },
         })
+    }
+
+    fn swap(&self, entry: &str, with: &SwapWith) -> Result<String, String> {
+        let mut c: ExecConfig = hil_config::ron_options()
+            .from_str(entry)
+            .map_err(|e| format!("the node's entry is unreadable: {e}"))?;
+        let Some(cmd) = &with.exec else {
+            return Err("an Exec node is swapped with --exec PROGRAM [ARGS...]".into());
+        };
+        let (program, args) = cmd.split_first().ok_or("--exec needs a program")?;
+        c.program = program.clone();
+        c.args = args.to_vec();
+        ron::ser::to_string_pretty(&c, ron::ser::PrettyConfig::new().struct_names(true))
+            .map_err(|e| format!("cannot write the new entry: {e}"))
     }
 
     fn run(&self, env: &NodeEnv, _stop: Arc<AtomicBool>) -> anyhow::Result<()> {

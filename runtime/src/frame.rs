@@ -73,8 +73,69 @@ pub struct Tick {
     pub command: u32,
     /// Padding, always zero.
     pub reserved: u32,
-    /// Active generation of each node, by node index.
-    pub generations: [u32; MAX_NODES],
+    /// Which process of each node is active, and since when.
+    pub generations: Generations,
+}
+
+/// The generations of the nodes of a graph as a tick announces them: node i runs
+/// generation `current[i]` from cycle `since[i]` on and `previous[i]` before it, so a swap
+/// or a restart is announced before it takes effect and every consumer switches at the same
+/// cycle. With `blend[i] = N > 0` consumers ramp from the previous generation's output to
+/// the current one's over cycles `since..since + N`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Generations {
+    /// Generation active from `since` on, by node index.
+    pub current: [u32; MAX_NODES],
+    /// Generation active before `since`.
+    pub previous: [u32; MAX_NODES],
+    /// First cycle of `current`.
+    pub since: [u64; MAX_NODES],
+    /// Blend length in cycles (0: switch at once).
+    pub blend: [u32; MAX_NODES],
+}
+
+impl Generations {
+    /// Every node in generation 1 from cycle 0.
+    pub fn first() -> Generations {
+        Generations {
+            current: [1; MAX_NODES],
+            previous: [1; MAX_NODES],
+            since: [0; MAX_NODES],
+            blend: [0; MAX_NODES],
+        }
+    }
+
+    /// The generation of `node` whose frames count in `cycle`.
+    pub fn active(&self, node: usize, cycle: u64) -> u32 {
+        if cycle >= self.since[node] {
+            self.current[node]
+        } else {
+            self.previous[node]
+        }
+    }
+
+    /// During a blend, the weight of the current generation's output in `cycle`, in (0, 1);
+    /// `None` outside a blend.
+    pub fn blend_weight(&self, node: usize, cycle: u64) -> Option<f64> {
+        let n = self.blend[node] as u64;
+        let since = self.since[node];
+        (n > 0 && cycle >= since && cycle < since + n)
+            .then(|| (cycle - since + 1) as f64 / (n + 1) as f64)
+    }
+
+    /// Announces `generation` for `node` from cycle `since`, blended over `blend` cycles.
+    pub fn switch(&mut self, node: usize, generation: u32, since: u64, blend: u32) {
+        self.previous[node] = self.current[node];
+        self.current[node] = generation;
+        self.since[node] = since;
+        self.blend[node] = blend;
+    }
+
+    /// The active generation of every node in `cycle`.
+    pub fn resolved(&self, cycle: u64) -> [u32; MAX_NODES] {
+        std::array::from_fn(|i| self.active(i, cycle))
+    }
 }
 
 impl Tick {

@@ -165,6 +165,18 @@ impl<'a> CheckContext<'a> {
     }
 }
 
+/// What `hil swap` asks of a node's config: a new spec file (a load model's load), a new
+/// law, or a new program (an `Exec` node).
+#[derive(Debug, Clone, Default)]
+pub struct SwapWith {
+    /// The new spec file, absolute.
+    pub spec: Option<PathBuf>,
+    /// The new law, RON.
+    pub law: Option<String>,
+    /// The new program and its arguments.
+    pub exec: Option<Vec<String>>,
+}
+
 /// A node kind as the registry holds it. Most kinds implement [`BuiltIn`] instead, which
 /// gives this trait for free; the recorder and `Exec` implement it directly.
 pub trait Kind: Send + Sync {
@@ -175,6 +187,10 @@ pub trait Kind: Send + Sync {
     fn check(&self, ctx: &mut CheckContext) -> Result<Declared, ParamError>;
     /// Runs the node's process (in `hil node`) until the supervisor stops it.
     fn run(&self, env: &NodeEnv, stop: Arc<AtomicBool>) -> anyhow::Result<()>;
+    /// The node's entry after `hil swap` with `with` (RON), or why it cannot be.
+    fn swap(&self, _entry: &str, _with: &SwapWith) -> Result<String, String> {
+        Err(format!("nodes of kind `{}` cannot be swapped", self.name()))
+    }
 }
 
 /// A node kind with a typed config and a [`Node`]: the way to add one.
@@ -183,7 +199,7 @@ pub trait BuiltIn: Send + Sync + 'static {
     const NAME: &'static str;
     /// The config as written in the graph file, e.g. `SimRig(params: "rig.ron")`; a serde
     /// struct with `#[serde(rename = "SimRig", deny_unknown_fields)]`.
-    type Config: DeserializeOwned;
+    type Config: DeserializeOwned + Serialize;
     /// The node it runs.
     type Node: Node;
     /// Role and ports of a node with `config`.
@@ -194,6 +210,11 @@ pub trait BuiltIn: Send + Sync + 'static {
     }
     /// Builds the node in its process; `setup` resolves port handles.
     fn build(config: Self::Config, setup: &Setup) -> anyhow::Result<Self::Node>;
+    /// The config after `hil swap` with `with`, or why it cannot be (default: the kind is
+    /// not swappable).
+    fn swap(_config: Self::Config, _with: &SwapWith) -> Result<Self::Config, String> {
+        Err(format!("nodes of kind `{}` cannot be swapped", Self::NAME))
+    }
 }
 
 struct Typed<K>(PhantomData<fn() -> K>);
@@ -213,6 +234,38 @@ impl<K: BuiltIn> Kind for Typed<K> {
         let config: K::Config = config_of(env.info())?;
         run_with(env, stop, |setup| K::build(config, setup))
     }
+
+    fn swap(&self, entry: &str, with: &SwapWith) -> Result<String, String> {
+        let config: K::Config = hil_config::ron_options()
+            .from_str(entry)
+            .map_err(|e| format!("the node's entry is unreadable: {e}"))?;
+        let new = K::swap(config, with)?;
+        ron::ser::to_string_pretty(&new, ron::ser::PrettyConfig::new().struct_names(true))
+            .map_err(|e| format!("cannot write the new entry: {e}"))
+    }
+}
+
+/// Checks the entry `text` of node `name` on its own (a swap's new entry): relative paths
+/// resolve against `dir`, `period` is the cycle period (s); errors inside the entry are
+/// positioned in a pseudo-file named `what`.
+pub fn check_entry(
+    registry: &Registry,
+    name: &str,
+    text: &str,
+    dir: &Path,
+    period: f64,
+    what: &Path,
+) -> Result<(Declared, Vec<String>), ParamError> {
+    let entry = crate::graph::NodeEntry::new(text);
+    let locator = Locator::new(what, &entry.text);
+    let fragment = Fragment::new(what, &entry.text, &entry.text, 0);
+    let kind = registry
+        .get(&entry.kind)
+        .ok_or_else(|| fragment.error(format!("unknown kind `{}`", entry.kind)))?;
+    let mut warnings = Vec::new();
+    let mut ctx = CheckContext::new(name, fragment, dir, period, &locator, &mut warnings);
+    let d = kind.check(&mut ctx)?;
+    Ok((d, warnings))
 }
 
 /// Parses a node's config in its process (it was checked by the supervisor).

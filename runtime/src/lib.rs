@@ -9,6 +9,9 @@
 //! - [`wait`]: block, spin and hybrid wait strategies;
 //! - [`node`]: the trait a process implements; [`node_loop`]: the loop that runs it;
 //! - [`supervisor`]: `hil run` — spawn, tick ([`cycles`], [`accounting`]), shut down;
+//! - [`lifecycle`]: generations, hot swaps and restarts; [`swaplog`]: their log;
+//! - [`control`]: the control plane (`hil status`, `hil stop`, `hil swap`); [`swap`]: the
+//!   client's checks before a swap;
 //! - [`instance`]: the per-user folder of a running instance;
 //! - [`trace`]: the trace's columns and rows.
 //! - [`probe`]: observers of a running instance from outside the run.
@@ -17,12 +20,14 @@ mod accounting;
 pub mod bench;
 pub mod bus;
 pub mod clock;
+pub mod control;
 mod cycles;
 pub mod exec;
 pub mod frame;
 pub mod graph;
 pub mod instance;
 pub mod kind;
+mod lifecycle;
 pub mod node;
 pub mod node_loop;
 pub mod probe;
@@ -32,5 +37,7 @@ pub mod rt;
 pub mod signals;
 pub mod summary;
 pub mod supervisor;
+pub mod swap;
+pub mod swaplog;
 pub mod trace;
 pub mod wait;

@@ -6,7 +6,7 @@
 
 use crate::bus::{self, Bus, Pub, Sub};
 use crate::clock::now_ns;
-use crate::frame::{Done, Frame, Tick};
+use crate::frame::{Done, Frame, Generations, Tick};
 use crate::graph::{Fallback, FaultKind, Graph, NodeInfo};
 use crate::node::{Io, Node, Setup, exit_code};
 use crate::process::env;
@@ -42,8 +42,20 @@ impl NodeEnv {
             std::env::var(k).map_err(|_| anyhow!("{k} is not set: this program is a node of a hil graph; start it with `hil run GRAPH`"))
         };
         let instance = var(env::INSTANCE)?;
-        let graph = Graph::load_resolved(&PathBuf::from(var(env::GRAPH)?))?;
+        let mut graph = Graph::load_resolved(&PathBuf::from(var(env::GRAPH)?))?;
         let name = var(env::NODE)?;
+        // A swap hands the new process its own entry.
+        if let Some(p) = std::env::var_os(env::NODE_INFO) {
+            let p = PathBuf::from(p);
+            let text = std::fs::read_to_string(&p)
+                .map_err(|e| anyhow!("cannot read the node entry {}: {e}", p.display()))?;
+            let info: NodeInfo = hil_config::ron_options()
+                .from_str(&text)
+                .map_err(|e| anyhow!("the node entry {} is unreadable: {e}", p.display()))?;
+            if let Some(slot) = graph.nodes.iter_mut().find(|n| n.name == info.name) {
+                *slot = info;
+            }
+        }
         let generation = std::env::var(env::GENERATION)
             .ok()
             .and_then(|g| g.parse().ok())
@@ -125,37 +137,72 @@ fn inject(graph: &Graph, env: &NodeEnv, cycle: u64) -> Result<()> {
     Ok(())
 }
 
-/// The frames of the last four cycles of one input, by cycle % 4.
+/// The last frames of one input: four cycles of up to two generations of the producer
+/// (during a swap the old and the new process both publish).
 #[derive(Debug, Default, Clone, Copy)]
-pub(crate) struct Recent([Option<Frame>; 4]);
+pub(crate) struct Recent {
+    frames: [Option<Frame>; 8],
+    next: usize,
+}
 
 impl Recent {
     /// Keeps `f` unless it is a safe-state frame, which belongs to no cycle.
     pub(crate) fn put(&mut self, f: Frame) {
         if f.flags & Frame::SAFE == 0 {
-            self.0[(f.cycle % 4) as usize] = Some(f);
+            self.frames[self.next] = Some(f);
+            self.next = (self.next + 1) % self.frames.len();
         }
     }
-    fn get(&self, cycle: u64) -> Option<&Frame> {
-        self.0[(cycle % 4) as usize]
-            .as_ref()
-            .filter(|f| f.cycle == cycle)
+    fn find(&self, cycle: u64, generation: u32) -> Option<&Frame> {
+        self.frames
+            .iter()
+            .flatten()
+            .find(|f| f.cycle == cycle && f.generation == generation)
     }
-    fn newest(&self) -> Option<u64> {
-        self.0.iter().flatten().map(|f| f.cycle).max()
+    fn newest(&self, generation: u32) -> Option<&Frame> {
+        self.frames
+            .iter()
+            .flatten()
+            .filter(|f| f.generation == generation)
+            .max_by_key(|f| f.cycle)
     }
-    /// Whether waiting longer can still bring the frame of cycle `need`.
-    pub(crate) fn lacks(&self, need: u64) -> bool {
-        self.get(need).is_none() && self.newest().is_none_or(|n| n < need)
+    /// Whether waiting longer can still bring the frame of cycle `need` from `generation`.
+    pub(crate) fn lacks(&self, need: u64, generation: u32) -> bool {
+        self.find(need, generation).is_none()
+            && self.newest(generation).is_none_or(|f| f.cycle < need)
     }
-    /// The frame to use for cycle `need`: its own, else (a producer that ran ahead of a
-    /// late consumer) the newest one after it; `None` when neither has come.
-    pub(crate) fn choose(&self, need: u64) -> Option<&Frame> {
-        self.get(need).or_else(|| {
-            let n = self.newest()?;
-            (n > need).then(|| self.get(n)).flatten()
-        })
+    /// The frame of `generation` to use for cycle `need`: its own, else (a producer that
+    /// ran ahead of a late consumer) the newest one after it; `None` when neither has come.
+    pub(crate) fn choose(&self, need: u64, generation: u32) -> Option<&Frame> {
+        self.find(need, generation)
+            .or_else(|| self.newest(generation).filter(|f| f.cycle > need))
     }
+}
+
+/// Reads input values for cycle `need` of a producer whose generations are `gens` (node
+/// index `producer`): the active generation's frame, mixed with the previous one's during
+/// a blend. Writes the values through `map` into `out`; false when the frame is missing.
+fn read_input(
+    recent: &Recent,
+    gens: &Generations,
+    producer: usize,
+    need: u64,
+    map: &[usize],
+    out: &mut [f64],
+) -> bool {
+    let Some(f) = recent.choose(need, gens.active(producer, need)) else {
+        return false;
+    };
+    let old = gens
+        .blend_weight(producer, need)
+        .and_then(|w| Some((w, recent.choose(need, gens.previous[producer])?)));
+    for (j, &src) in map.iter().enumerate() {
+        out[j] = match old {
+            Some((w, o)) => (1.0 - w) * o.values[src] + w * f.values[src],
+            None => f.values[src],
+        };
+    }
+    true
 }
 
 /// A node's reports to the supervisor: the `done` publisher and the supervisor's waker.
@@ -197,6 +244,8 @@ impl Reporter {
 struct InState {
     sub: Option<Sub<Frame>>,
     recent: Recent,
+    /// Index of the producing node.
+    producer: usize,
     map: Vec<usize>,
     delay: u64,
 }
@@ -233,20 +282,22 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
     let bus = Bus::attach(&env.instance, &env.name)?;
     let mut ins: Vec<InState> = Vec::new();
     for i in &info.inputs {
-        let (sub, map, delay) = match &i.source {
+        let (sub, producer, map, delay) = match &i.source {
             Some(s) => (
                 Some(bus.subscriber::<Frame>(&format!(
                     "port/{}/{}",
                     graph.nodes[s.node].name, s.port
                 ))?),
+                s.node,
                 s.map.clone(),
                 s.delay as u64,
             ),
-            None => (None, vec![], 0),
+            None => (None, 0, vec![], 0),
         };
         ins.push(InState {
             sub,
             recent: Recent::default(),
+            producer,
             map,
             delay,
         });
@@ -345,6 +396,13 @@ fn cycles<N: Node>(
     let is_driver = info.is_driver();
     let watchdog_ns = (graph.spec.watchdog * 1e9) as u64;
     let fallback = graph.spec.fallback;
+    let lockstep = graph.spec.mode == crate::graph::Mode::Lockstep;
+    // A process started for a swap or a restart may be told where to begin (lockstep and
+    // replays: the cycle the swap log names).
+    let first_cycle: u64 = std::env::var(env::FIRST_CYCLE)
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
     let mut pending: Option<Tick> = None;
     let mut last_tick_ns = now_ns();
     let mut safe = true;
@@ -352,7 +410,8 @@ fn cycles<N: Node>(
         // Wait for the next tick (keep only the newest: a late node catches up).
         let got = wait.wait(waker, Some(now_ns() + watchdog_ns), || {
             let _ = bus::drain(ticks, |t| {
-                if last_cycle.is_none_or(|c| t.cycle > c || t.command != Tick::RUN) {
+                let fresh = last_cycle.is_none_or(|c| t.cycle > c) && t.cycle >= first_cycle;
+                if fresh || t.command != Tick::RUN {
                     pending = Some(t)
                 }
             });
@@ -411,7 +470,8 @@ fn cycles<N: Node>(
                     let recent = &mut s.recent;
                     let _ = bus::drain(sub, |f| recent.put(f));
                     if let Some(need) = tick.cycle.checked_sub(s.delay)
-                        && s.recent.lacks(need)
+                        && s.recent
+                            .lacks(need, tick.generations.active(s.producer, need))
                     {
                         all = false;
                     }
@@ -419,13 +479,14 @@ fn cycles<N: Node>(
             }
             if !all {
                 // A stop ends the wait for every node. A newer cycle means this one is
-                // lost: a node catches up, a driver keeps to its deadline.
+                // lost: a node catches up; a driver keeps to its deadline, and in lockstep
+                // (no deadline) the newer tick is its deadline.
                 let _ = bus::drain(ticks, |t| {
                     if t.cycle > tick.cycle || t.command == Tick::STOP {
                         pending = Some(t)
                     }
                 });
-                newer = pending.is_some_and(|p| p.command == Tick::STOP || !is_driver);
+                newer = pending.is_some_and(|p| p.command == Tick::STOP || !is_driver || lockstep);
             }
             all || newer || stop.load(Ordering::Relaxed)
         });
@@ -444,18 +505,18 @@ fn cycles<N: Node>(
             let Some(need) = tick.cycle.checked_sub(s.delay) else {
                 continue;
             };
-            match s.recent.choose(need) {
-                Some(f) => {
-                    for (j, &src) in s.map.iter().enumerate() {
-                        port.values[j] = f.values[src];
-                    }
-                }
-                None => {
-                    port.fell_back = true;
-                    mask |= 1 << k;
-                    if fallback == Fallback::Zero {
-                        port.values.iter_mut().for_each(|v| *v = 0.0);
-                    }
+            if !read_input(
+                &s.recent,
+                &tick.generations,
+                s.producer,
+                need,
+                &s.map,
+                &mut port.values,
+            ) {
+                port.fell_back = true;
+                mask |= 1 << k;
+                if fallback == Fallback::Zero {
+                    port.values.iter_mut().for_each(|v| *v = 0.0);
                 }
             }
         }
@@ -543,29 +604,74 @@ mod tests {
     #[test]
     fn the_frame_of_the_cycle_is_chosen() {
         let mut r = Recent::default();
-        assert!(r.lacks(0));
-        assert!(r.choose(0).is_none());
+        assert!(r.lacks(0, 1));
+        assert!(r.choose(0, 1).is_none());
         r.put(frame(0, 1.0));
         r.put(frame(1, 2.0));
-        assert!(!r.lacks(1));
-        assert_eq!(r.choose(1).unwrap().values[0], 2.0);
-        assert_eq!(r.choose(0).unwrap().values[0], 1.0);
+        assert!(!r.lacks(1, 1));
+        assert_eq!(r.choose(1, 1).unwrap().values[0], 2.0);
+        assert_eq!(r.choose(0, 1).unwrap().values[0], 1.0);
         // Cycle 2 has not come: wait for it, nothing to use yet.
-        assert!(r.lacks(2));
-        assert!(r.choose(2).is_none());
+        assert!(r.lacks(2, 1));
+        assert!(r.choose(2, 1).is_none());
     }
 
     #[test]
     fn a_late_consumer_takes_the_newest_frame_after_its_cycle() {
         let mut r = Recent::default();
-        for k in 0..7 {
+        for k in 0..11 {
             r.put(frame(k, k as f64));
         }
-        // Cycle 1's slot holds cycle 5 now: the newest frame (6) stands in.
-        assert!(!r.lacks(1));
-        assert_eq!(r.choose(1).unwrap().cycle, 6);
-        assert_eq!(r.choose(5).unwrap().cycle, 5);
+        // Cycle 1 is long gone: the newest frame (10) stands in.
+        assert!(!r.lacks(1, 1));
+        assert_eq!(r.choose(1, 1).unwrap().cycle, 10);
+        assert_eq!(r.choose(5, 1).unwrap().cycle, 5);
         // A frame older than the cycle never stands in for it.
-        assert!(r.choose(7).is_none());
+        assert!(r.choose(11, 1).is_none());
+        // A safe-state frame is no cycle's frame.
+        let mut safe = frame(11, 0.0);
+        safe.flags = Frame::SAFE;
+        r.put(safe);
+        assert!(r.choose(11, 1).is_none());
+    }
+
+    fn gen_frame(cycle: u64, generation: u32, v: f64) -> Frame {
+        let mut f = Frame::header(cycle, 0, generation, 0);
+        f.values[0] = v;
+        f
+    }
+
+    #[test]
+    fn consumers_switch_generation_at_the_announced_cycle() {
+        let mut r = Recent::default();
+        for k in 8..12 {
+            r.put(gen_frame(k, 1, 1.0));
+            r.put(gen_frame(k, 2, 2.0));
+        }
+        let mut g = Generations::first();
+        g.switch(3, 2, 10, 0);
+        let mut out = [0.0];
+        for (k, want) in [(8, 1.0), (9, 1.0), (10, 2.0), (11, 2.0)] {
+            assert!(read_input(&r, &g, 3, k, &[0], &mut out));
+            assert_eq!(out[0], want, "cycle {k}");
+        }
+        // The new generation's frame of cycle 12 has not come: waiting can still bring it.
+        assert!(r.lacks(12, g.active(3, 12)));
+    }
+
+    #[test]
+    fn a_blend_ramps_from_the_old_output_to_the_new() {
+        let mut r = Recent::default();
+        for k in 10..14 {
+            r.put(gen_frame(k, 1, 0.0));
+            r.put(gen_frame(k, 2, 4.0));
+        }
+        let mut g = Generations::first();
+        g.switch(0, 2, 10, 3);
+        let mut out = [0.0];
+        for (k, want) in [(10, 1.0), (11, 2.0), (12, 3.0), (13, 4.0)] {
+            assert!(read_input(&r, &g, 0, k, &[0], &mut out));
+            assert!((out[0] - want).abs() < 1e-12, "cycle {k}: {}", out[0]);
+        }
     }
 }

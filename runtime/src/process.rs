@@ -19,6 +19,10 @@ pub mod env {
     pub const TRACE: &str = "HIL_TRACE";
     /// PID of the supervisor.
     pub const SUPERVISOR_PID: &str = "HIL_SUPERVISOR_PID";
+    /// First cycle a process started for a swap or a restart takes part in.
+    pub const FIRST_CYCLE: &str = "HIL_FIRST_CYCLE";
+    /// A RON file with the node's entry for this process, replacing the graph's (a swap).
+    pub const NODE_INFO: &str = "HIL_NODE_INFO";
 }
 
 /// Makes the calling process receive SIGTERM when its parent dies; returns false when the
@@ -51,6 +55,10 @@ pub struct ChildProc {
     pub child: Child,
     /// Exit status once reaped.
     pub status: Option<std::process::ExitStatus>,
+    /// When it was started.
+    pub started: Instant,
+    /// Its exit has been dealt with (or was expected: a retired generation).
+    pub settled: bool,
 }
 
 impl ChildProc {
@@ -75,6 +83,8 @@ impl ChildProc {
             generation,
             child: cmd.spawn()?,
             status: None,
+            started: Instant::now(),
+            settled: false,
         })
     }
 
@@ -102,17 +112,20 @@ pub fn failure_cause(instance: &str, name: &str, generation: u32) -> String {
         .unwrap_or_else(|| "see its error above".into())
 }
 
-/// The first child that has exited, described ("node `x` exited unexpectedly (status):
-/// cause").
+/// How a child ended: its status, and the cause it left if it left one ("exited
+/// unexpectedly (exit status: 1): cause", "exited unexpectedly (signal: 9 (SIGKILL))").
+pub fn describe_exit(c: &ChildProc, st: std::process::ExitStatus) -> String {
+    match crate::instance::take_failure(&c.instance, &c.name, c.generation) {
+        Some(cause) => format!("exited unexpectedly ({st}): {cause}"),
+        None => format!("exited unexpectedly ({st})"),
+    }
+}
+
+/// The first child that has exited, described ("node `x` exited unexpectedly ...").
 pub fn first_exited(children: &mut [ChildProc]) -> Option<String> {
     children.iter_mut().find_map(|c| {
-        c.poll().map(|st| {
-            format!(
-                "node `{}` exited unexpectedly ({st}): {}",
-                c.name,
-                failure_cause(&c.instance, &c.name, c.generation)
-            )
-        })
+        c.poll()
+            .map(|st| format!("node `{}` {}", c.name, describe_exit(c, st)))
     })
 }
 

@@ -11,18 +11,18 @@
 
 use crate::bus::{self, Bus};
 use crate::clock::now_ns;
-use crate::frame::{CycleReport, Done, MAX_NODES, Tick};
+use crate::frame::{CycleReport, Done, Generations, Tick};
 use crate::graph::Graph;
 use crate::instance::InstanceDir;
-use crate::kind::Launch;
-use crate::process::{ChildProc, env, stop_all};
+use crate::lifecycle::{Lifecycle, Spawner};
+use crate::process::{ChildProc, stop_all};
 use crate::summary::Summary;
+use crate::swaplog::SwapEntry;
 use crate::wait::WaitStrategy;
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result};
 use std::path::PathBuf;
-use std::process::Command;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 /// How to run a graph.
@@ -36,6 +36,24 @@ pub struct RunOptions {
     pub status: bool,
     /// The program that runs built-in nodes (`hil node`); default: the current executable.
     pub node_program: Option<PathBuf>,
+    /// Swaps to replay at the cycles they name (`hil run --swaps LOG`).
+    pub replay: Vec<SwapEntry>,
+    /// Serve the control plane (`hil status`, `hil stop`, `hil swap`).
+    pub control: bool,
+}
+
+impl RunOptions {
+    /// A run under `instance` with everything else as the graph says.
+    pub fn new(instance: &str) -> RunOptions {
+        RunOptions {
+            instance: instance.to_string(),
+            trace: None,
+            status: false,
+            node_program: None,
+            replay: Vec::new(),
+            control: true,
+        }
+    }
 }
 
 /// A failed run: the cause, and the summary so far when cycles ran.
@@ -60,61 +78,39 @@ fn fail(message: impl Into<String>, summary: Option<Summary>) -> RunFailure {
     }
 }
 
+/// Registers SIGINT and SIGTERM for the supervisor: the flag holds the signal's number.
+pub fn signal_flag() -> Result<Arc<AtomicUsize>> {
+    let flag = Arc::new(AtomicUsize::new(0));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_usize(sig, flag.clone(), sig as usize)
+            .context("registering signal handlers")?;
+    }
+    Ok(flag)
+}
+
+/// The trace a graph's first recorder writes (`--trace` wins), for the swap log.
+fn trace_path(graph: &Graph, opts: &RunOptions) -> Option<PathBuf> {
+    if let Some(t) = &opts.trace {
+        return Some(std::path::absolute(t).unwrap_or_else(|_| t.clone()));
+    }
+    let r = graph.nodes.iter().find(|n| n.is_recorder())?;
+    let c: crate::recorder::RecorderConfig = crate::kind::config_of(r).ok()?;
+    Some(graph.path(&c.path))
+}
+
 /// Runs `graph` to the end. Returns the summary, or the failure (exit code 1).
 pub fn run(graph: &Graph, opts: &RunOptions) -> Result<Summary, RunFailure> {
     let dir = InstanceDir::take(&opts.instance).map_err(|e| fail(e.to_string(), None))?;
     // A previous run under this name that was killed may have left files: nobody uses
     // them now (we hold the lock), so remove them before starting.
     bus::purge(&opts.instance);
-    let stop = crate::node_loop::stop_flag().map_err(|e| fail(e.to_string(), None))?;
-    let mut children = Vec::new();
-    let result = run_inner(graph, opts, &dir, &stop, &mut children);
-    stop_all(&mut children, Duration::from_secs(3));
+    let stop = signal_flag().map_err(|e| fail(e.to_string(), None))?;
+    let mut procs = Vec::new();
+    let result = run_inner(graph, opts, &dir, &stop, &mut procs);
+    stop_all(&mut procs, Duration::from_secs(3));
     bus::purge(&opts.instance);
     drop(dir);
     result
-}
-
-fn spawn(
-    graph: &Graph,
-    opts: &RunOptions,
-    dir: &InstanceDir,
-    children: &mut Vec<ChildProc>,
-) -> Result<()> {
-    let resolved = dir.graph_file();
-    graph.write_resolved(&resolved)?;
-    let hil = match &opts.node_program {
-        Some(p) => p.clone(),
-        None => std::env::current_exe()?,
-    };
-    for n in &graph.nodes {
-        let mut cmd = match &n.launch {
-            Launch::Program { path, args } => {
-                let mut c = Command::new(path);
-                c.args(args);
-                c
-            }
-            Launch::BuiltIn => {
-                let mut c = Command::new(&hil);
-                c.args(["node", "--instance", &opts.instance, &n.name]);
-                c
-            }
-        };
-        cmd.env(env::INSTANCE, &opts.instance)
-            .env(env::GRAPH, &resolved)
-            .env(env::NODE, &n.name)
-            .env(env::GENERATION, "1")
-            .env(env::SUPERVISOR_PID, std::process::id().to_string())
-            .stdin(std::process::Stdio::null());
-        if let Some(t) = &opts.trace {
-            cmd.env(env::TRACE, std::path::absolute(t)?);
-        }
-        children.push(
-            ChildProc::spawn(&opts.instance, &n.name, 1, cmd)
-                .map_err(|e| anyhow!("cannot start node `{}`: {e}", n.name))?,
-        );
-    }
-    Ok(())
 }
 
 /// The start-up handshakes: every node reports a flag within the start-up timeout.
@@ -123,7 +119,7 @@ struct StartUp<'a> {
     instance: &'a str,
     dones: &'a bus::Sub<Done>,
     waker: &'a bus::Waker,
-    stop: &'a Arc<AtomicBool>,
+    stop: &'a AtomicUsize,
 }
 
 impl StartUp<'_> {
@@ -138,6 +134,7 @@ impl StartUp<'_> {
         let n = self.graph.nodes.len();
         let mut seen = vec![false; n];
         let mut failed: Option<String> = None;
+        let stopped = || self.stop.load(Ordering::Relaxed) != 0;
         let until = now_ns() + (self.graph.spec.startup_timeout * 1e9) as u64;
         let all = WaitStrategy::Block.wait(self.waker, Some(until), || {
             let _ = bus::drain(self.dones, |d| {
@@ -151,7 +148,7 @@ impl StartUp<'_> {
             });
             seen.iter().all(|&r| r)
                 || failed.is_some()
-                || self.stop.load(Ordering::Relaxed)
+                || stopped()
                 || children.iter_mut().any(|c| c.poll().is_some())
         });
         if let Some(name) = failed {
@@ -164,7 +161,7 @@ impl StartUp<'_> {
         if let Some(msg) = crate::process::first_exited(children) {
             return Err(fail(format!("{msg} during start-up"), None));
         }
-        if !all && !self.stop.load(Ordering::Relaxed) {
+        if !all && !stopped() {
             let missing: Vec<_> = self
                 .graph
                 .nodes
@@ -190,8 +187,8 @@ fn run_inner(
     graph: &Graph,
     opts: &RunOptions,
     dir: &InstanceDir,
-    stop: &Arc<AtomicBool>,
-    children: &mut Vec<ChildProc>,
+    stop: &Arc<AtomicUsize>,
+    procs_out: &mut Vec<ChildProc>,
 ) -> Result<Summary, RunFailure> {
     let e = |e: anyhow::Error| fail(format!("{e:#}"), None);
     if let Some(rt) = &graph.spec.realtime {
@@ -210,39 +207,84 @@ fn run_inner(
         .map(|n| bus.notifier(&n.name))
         .collect::<Result<_>>()
         .map_err(e)?;
-    let t_spawn = now_ns();
-    spawn(graph, opts, dir, children).map_err(e)?;
-
-    let n = graph.nodes.len();
-    let mut generations = [0u32; MAX_NODES];
-    for g in generations.iter_mut().take(n) {
-        *g = 1;
+    let control = if opts.control {
+        let initial = crate::control::Status {
+            instance: opts.instance.clone(),
+            graph: graph.file.display().to_string(),
+            pid: std::process::id(),
+            mode: format!("{:?}", graph.spec.mode).to_lowercase(),
+            rate_hz: graph.spec.rate_hz,
+            nodes: graph
+                .nodes
+                .iter()
+                .map(|n| crate::control::NodeStatus {
+                    name: n.name.clone(),
+                    kind: n.kind.clone(),
+                    generation: 1,
+                    state: "starting".into(),
+                    ..Default::default()
+                })
+                .collect(),
+            ..Default::default()
+        };
+        Some(crate::control::Server::start(&dir.dir, initial).map_err(e)?)
+    } else {
+        None
+    };
+    let graph_file = dir.graph_file();
+    graph.write_resolved(&graph_file).map_err(|x| e(x.into()))?;
+    let spawner = Spawner {
+        hil: match &opts.node_program {
+            Some(p) => p.clone(),
+            None => std::env::current_exe().map_err(|x| e(x.into()))?,
+        },
+        instance: opts.instance.clone(),
+        graph_file,
+        dir: dir.dir.clone(),
+        trace: opts.trace.clone(),
+    };
+    let swap_log = trace_path(graph, opts).map(|t| crate::swaplog::path_for(&t));
+    if let Some(l) = &swap_log
+        && opts.replay.is_empty()
+    {
+        let _ = std::fs::remove_file(l);
     }
-    // Start-up: every node attaches and reports ready; then every publisher is connected
-    // before cycle 0, so that the first cycle is not slowed down by iceoryx2 setting up
-    // connections lazily on the first send.
-    let phase = StartUp {
-        graph,
-        instance: &opts.instance,
-        dones: &dones,
-        waker: &waker,
-        stop,
-    };
-    phase.await_all(children, Done::READY, "come up")?;
-    bus::connect(&ticks);
-    bus::connect(&reports);
-    let connect = Tick {
-        cycle: u64::MAX,
-        t_ns: 0,
-        deadline_ns: 0,
-        period_ns: graph.period_ns(),
-        command: Tick::CONNECT,
-        reserved: 0,
-        generations,
-    };
-    bus::send(&ticks, connect).map_err(e)?;
-    wakes.iter().for_each(bus::wake);
-    phase.await_all(children, Done::CONNECTED, "connect its ports")?;
+    let mut life = Lifecycle::new(graph, spawner, swap_log, opts.replay.clone());
+    let t_spawn = now_ns();
+    let started = life.start_all();
+    // Whatever happens next, the processes are stopped by `run`.
+    let result = started.map_err(e).and_then(|()| {
+        // Start-up: every node attaches and reports ready; then every publisher is
+        // connected before cycle 0, so that the first cycle is not slowed down by iceoryx2
+        // setting up connections lazily on the first send.
+        let phase = StartUp {
+            graph,
+            instance: &opts.instance,
+            dones: &dones,
+            waker: &waker,
+            stop,
+        };
+        phase.await_all(&mut life.procs, Done::READY, "come up")?;
+        bus::connect(&ticks);
+        bus::connect(&reports);
+        let connect = Tick {
+            cycle: u64::MAX,
+            t_ns: 0,
+            deadline_ns: 0,
+            period_ns: graph.period_ns(),
+            command: Tick::CONNECT,
+            reserved: 0,
+            generations: Generations::first(),
+        };
+        bus::send(&ticks, connect).map_err(e)?;
+        wakes.iter().for_each(bus::wake);
+        phase.await_all(&mut life.procs, Done::CONNECTED, "connect its ports")?;
+        Ok(())
+    });
+    if let Err(f) = result {
+        *procs_out = std::mem::take(&mut life.procs);
+        return Err(f);
+    }
 
     // Cycles.
     let ports = crate::cycles::Ports {
@@ -251,12 +293,20 @@ fn run_inner(
         reports: &reports,
         waker: &waker,
         wakes: &wakes,
+        bus: &bus,
+    };
+    let stops = crate::cycles::Stops {
+        signal: stop,
+        planned: control.as_ref().map(|c| c.stop.as_ref()),
     };
     let startup_s = (now_ns() - t_spawn) as f64 * 1e-9;
-    let mut cycles = crate::cycles::Cycles::new(graph, ports, stop, generations, &opts.instance);
+    let mut cycles =
+        crate::cycles::Cycles::new(graph, ports, stops, control.as_ref(), life, &opts.instance);
     cycles.summary.startup_s = startup_s;
-    let (failure, k) = cycles.run(children, opts.status);
+    let (failure, k) = cycles.run(opts.status);
     let summary = cycles.summary;
+    let generations = cycles.life.gens;
+    *procs_out = std::mem::take(&mut cycles.life.procs);
     let period = graph.period_ns();
 
     // Stop: every node puts its outputs into the safe state and exits.
@@ -271,8 +321,9 @@ fn run_inner(
     };
     let _ = bus::send(&ticks, stop_tick);
     wakes.iter().for_each(bus::wake);
-    stop_all(children, Duration::from_secs(3));
+    stop_all(procs_out, Duration::from_secs(3));
     bus.cleanup_dead();
+    drop(control);
     match failure {
         Some(f) => Err(fail(f, Some(summary))),
         None => Ok(summary),

@@ -31,6 +31,7 @@ pub(super) fn resolve(
     let mut warnings = Vec::new();
     let mut nodes = self::nodes(&loc, &dir, &spec, registry, &mut warnings)?;
     faults(&loc, &spec)?;
+    restarts(&loc, &spec, &nodes)?;
     super::connect::connect(&loc, &spec, &mut nodes)?;
     super::record::record(&loc, &spec, &mut nodes)?;
     Ok(Graph {
@@ -109,6 +110,50 @@ fn settings(loc: &Locator, spec: &GraphSpec) -> Result<(), ParamError> {
         ));
     }
 
+    Ok(())
+}
+
+/// Restart policies name nodes of the graph (never a driver: it owns hardware) and
+/// sensible numbers.
+fn restarts(loc: &Locator, spec: &GraphSpec, nodes: &[NodeInfo]) -> Result<(), ParamError> {
+    let check = |p: &super::RestartPolicy, at: &dyn Fn(String) -> ParamError| {
+        if let super::RestartPolicy::OnFailure {
+            max,
+            within,
+            backoff,
+        } = *p
+            && !(max >= 1
+                && within.is_finite()
+                && within > 0.0
+                && backoff.is_finite()
+                && (0.0..=60.0).contains(&backoff))
+        {
+            return Err(at(format!(
+                "`OnFailure` needs max ≥ 1, a positive window `within` (s) and a backoff of 0 to 60 s; got max {max}, within {within}, backoff {backoff}"
+            )));
+        }
+        Ok(())
+    };
+    check(&spec.restart.policy, &|m| loc.at_key("restart", m))?;
+    for (name, p) in &spec.restart.nodes {
+        let at = |m: String| loc.at_literal("restart", name, 0, m);
+        match nodes.iter().find(|n| &n.name == name) {
+            None => {
+                let names: Vec<_> = nodes.iter().map(|n| format!("`{}`", n.name)).collect();
+                return Err(at(format!(
+                    "restart policy for no node `{name}`; nodes are {}",
+                    names.join(", ")
+                )));
+            }
+            Some(n) if n.is_driver() && *p != super::RestartPolicy::Never => {
+                return Err(at(format!(
+                    "node `{name}` is a driver: it owns the rig's I/O and is never restarted behind the rig's back; remove its restart policy"
+                )));
+            }
+            _ => {}
+        }
+        check(p, &at)?;
+    }
     Ok(())
 }
 

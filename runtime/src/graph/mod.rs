@@ -15,7 +15,7 @@ mod spec;
 
 pub use spec::{
     Connection, Fallback, Fault, FaultKind, GraphSpec, Mode, NodeEntry, Overrun, OverrunPolicy,
-    RealtimeSetup, Record,
+    RealtimeSetup, Record, Restart, RestartPolicy,
 };
 
 use crate::kind::{Launch, Registry, Role};

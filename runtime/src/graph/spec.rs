@@ -32,6 +32,9 @@ pub struct GraphSpec {
     /// What a driver applies when a command is missing at the deadline.
     #[serde(default)]
     pub fallback: Fallback,
+    /// What happens when a node's process dies: the graph's policy and per-node overrides.
+    #[serde(default)]
+    pub restart: Restart,
     /// How long every node has to attach at start-up, s.
     #[serde(default = "default_startup_timeout")]
     pub startup_timeout: f64,
@@ -126,6 +129,44 @@ pub enum OverrunPolicy {
     StopAfter(u64),
     /// Put every output into the safe state and stop at the first miss (exit 1).
     SafeStop,
+}
+
+/// Restart policies: one for the graph, overridden per node.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Restart {
+    /// The graph's policy.
+    #[serde(default)]
+    pub policy: RestartPolicy,
+    /// Per-node policies, by node name.
+    #[serde(default)]
+    pub nodes: BTreeMap<String, RestartPolicy>,
+}
+
+impl Restart {
+    /// The policy of node `name`.
+    pub fn of(&self, name: &str) -> RestartPolicy {
+        self.nodes.get(name).copied().unwrap_or(self.policy)
+    }
+}
+
+/// What the supervisor does when a node's process dies (kill, panic, exit).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub enum RestartPolicy {
+    /// The run ends with exit 1 naming the node.
+    #[default]
+    Never,
+    /// Start a new generation; after `max` restarts within `within` seconds the node stays
+    /// down and the overrun policy decides (its consumers fall back, its misses count).
+    OnFailure {
+        /// Restarts allowed within the window.
+        max: u32,
+        /// The window, s.
+        within: f64,
+        /// Delay before the first restart, s; it doubles with each restart in the window.
+        #[serde(default)]
+        backoff: f64,
+    },
 }
 
 /// What a driver applies on a missing command.

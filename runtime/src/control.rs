@@ -1,0 +1,298 @@
+//! The control plane of a running instance: `hil status`, `hil stop`, `hil swap`, `hil list`.
+//!
+//! A Unix socket, `control.sock`, in the instance's folder (mode 0700, the socket itself
+//! 0600, see [`crate::instance`]): local and per user by the file system's own permissions,
+//! with nothing to configure and no port to collide on. Another user cannot even reach the
+//! folder. An iceoryx2 request-response service would have shared the instance's prefix but
+//! not this per-user guarantee, and the control plane has no need for zero copy.
+//!
+//! One JSON request per connection, one JSON reply line. A thread of the supervisor accepts
+//! connections, so the cycle loop never waits on a client: it publishes a status snapshot
+//! every few cycles and polls a channel for the requests it must carry out itself (swaps).
+
+use anyhow::{Result, anyhow};
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::fs::PermissionsExt;
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// A request to a running instance.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(tag = "cmd", rename_all = "snake_case")]
+pub enum Request {
+    /// The status of the run.
+    Status,
+    /// End the run as planned (trace complete, exit 0).
+    Stop,
+    /// Replace a node's process by a new generation.
+    Swap(SwapRequest),
+}
+
+/// What `hil swap` asks: the node, its new entry (checked by the client) and the protocol's
+/// windows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SwapRequest {
+    /// Node name.
+    pub node: String,
+    /// The node's new entry as RON (kind and config).
+    pub config: String,
+    /// How to start it.
+    pub launch: crate::kind::Launch,
+    /// Its numeric parameters.
+    pub params: std::collections::BTreeMap<String, f64>,
+    /// What the swap log records as the new spec (a file or a program).
+    pub spec: String,
+    /// Cycles the new process must meet its deadlines in shadow before it takes over.
+    pub warmup: u64,
+    /// Cycles over which consumers ramp from the old output to the new (0: switch at once).
+    pub blend: u32,
+}
+
+/// A finished swap.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SwapDone {
+    /// Node name.
+    pub node: String,
+    /// The new generation.
+    pub generation: u32,
+    /// First cycle of its warm-up in shadow.
+    pub warmup_start: u64,
+    /// The cycle K from which it is active.
+    pub cycle: u64,
+    /// From the request to the switch, s (wall clock).
+    pub seconds: f64,
+}
+
+/// A reply.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Reply {
+    /// Whether the request was carried out.
+    pub ok: bool,
+    /// Why not (one sentence), when not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The status, for [`Request::Status`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub status: Option<Status>,
+    /// The result, for [`Request::Swap`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub swap: Option<SwapDone>,
+}
+
+impl Reply {
+    /// Done, nothing to report.
+    pub fn ok() -> Reply {
+        Reply {
+            ok: true,
+            error: None,
+            status: None,
+            swap: None,
+        }
+    }
+    /// Not done, because of `why`.
+    pub fn error(why: impl Into<String>) -> Reply {
+        Reply {
+            ok: false,
+            error: Some(why.into()),
+            status: None,
+            swap: None,
+        }
+    }
+}
+
+/// The status of a run, as `hil status --json` prints it.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Status {
+    /// Instance name.
+    pub instance: String,
+    /// The graph file.
+    pub graph: String,
+    /// PID of the supervisor.
+    pub pid: u32,
+    /// `realtime` or `lockstep`.
+    pub mode: String,
+    /// Cycle rate, Hz.
+    pub rate_hz: f64,
+    /// The last cycle ticked.
+    pub cycle: u64,
+    /// Cycles that missed a deadline so far.
+    pub missed_cycles: u64,
+    /// Cycles in which a driver applied the fallback so far.
+    pub fallback_cycles: u64,
+    /// Since the cycles began, s.
+    pub uptime_s: f64,
+    /// The nodes.
+    pub nodes: Vec<NodeStatus>,
+}
+
+/// One node in [`Status`].
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct NodeStatus {
+    /// Node name.
+    pub name: String,
+    /// Kind.
+    pub kind: String,
+    /// PID of its active process (0 when none runs).
+    pub pid: u32,
+    /// Its active generation.
+    pub generation: u32,
+    /// `starting`, `shadow` (a swap's new process is warming up), `active` or `stopped`.
+    pub state: String,
+    /// Restarts after crashes so far.
+    pub restarts: u32,
+    /// Deadline misses so far.
+    pub misses: u64,
+    /// Worst report time after a cycle start, µs (drivers: tick to actuate).
+    pub worst_latency_us: f64,
+    /// Since its active process started, s.
+    pub uptime_s: f64,
+    /// The last restart: from the crash to the new generation's activation, ms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_restart_ms: Option<f64>,
+}
+
+/// Where the control socket of `instance` is.
+pub fn socket_of(instance: &str) -> PathBuf {
+    crate::instance::dir_of(instance).join("control.sock")
+}
+
+/// A request the cycle loop must carry out, with where its reply goes.
+pub type Pending = (Request, Sender<Reply>);
+
+/// The supervisor's end: the socket's thread, the shared status and the requests.
+pub struct Server {
+    /// The latest status; the cycle loop writes it.
+    pub status: Arc<Mutex<Status>>,
+    /// Set by `hil stop`: the run ends as planned.
+    pub stop: Arc<AtomicBool>,
+    /// Requests for the cycle loop.
+    pub requests: Receiver<Pending>,
+    quit: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    path: PathBuf,
+}
+
+impl Server {
+    /// Listens on the control socket of the instance whose folder is `dir`; `initial` is
+    /// the status served until the cycle loop publishes one.
+    pub fn start(dir: &Path, initial: Status) -> Result<Server> {
+        let path = dir.join("control.sock");
+        let _ = std::fs::remove_file(&path);
+        let listener = UnixListener::bind(&path)
+            .map_err(|e| anyhow!("cannot open the control socket {}: {e}", path.display()))?;
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))?;
+        listener.set_nonblocking(true)?;
+        let status = Arc::new(Mutex::new(initial));
+        let stop = Arc::new(AtomicBool::new(false));
+        let quit = Arc::new(AtomicBool::new(false));
+        let (tx, rx) = channel::<Pending>();
+        let thread = {
+            let (status, stop, quit) = (status.clone(), stop.clone(), quit.clone());
+            std::thread::Builder::new()
+                .name("control".into())
+                .spawn(move || accept(listener, status, stop, quit, tx))?
+        };
+        Ok(Server {
+            status,
+            stop,
+            requests: rx,
+            quit,
+            thread: Some(thread),
+            path,
+        })
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+fn accept(
+    listener: UnixListener,
+    status: Arc<Mutex<Status>>,
+    stop: Arc<AtomicBool>,
+    quit: Arc<AtomicBool>,
+    tx: Sender<Pending>,
+) {
+    while !quit.load(Ordering::Relaxed) {
+        match listener.accept() {
+            Ok((stream, _)) => {
+                let (status, stop, tx) = (status.clone(), stop.clone(), tx.clone());
+                let _ = std::thread::Builder::new()
+                    .name("control-client".into())
+                    .spawn(move || serve(stream, &status, &stop, &tx));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+}
+
+fn serve(stream: UnixStream, status: &Mutex<Status>, stop: &AtomicBool, tx: &Sender<Pending>) {
+    let _ = stream.set_nonblocking(false);
+    let _ = stream.set_read_timeout(Some(Duration::from_secs(5)));
+    let mut line = String::new();
+    let mut reader = BufReader::new(&stream);
+    if reader.read_line(&mut line).is_err() {
+        return;
+    }
+    let reply = match serde_json::from_str::<Request>(&line) {
+        Err(e) => Reply::error(format!("not a control request: {e}")),
+        Ok(Request::Status) => {
+            let mut r = Reply::ok();
+            r.status = Some(status.lock().map(|s| s.clone()).unwrap_or_default());
+            r
+        }
+        Ok(Request::Stop) => {
+            stop.store(true, Ordering::Relaxed);
+            Reply::ok()
+        }
+        Ok(req) => {
+            let (rtx, rrx) = channel();
+            if tx.send((req, rtx)).is_err() {
+                Reply::error("the run is ending")
+            } else {
+                rrx.recv()
+                    .unwrap_or_else(|_| Reply::error("the run ended before the request was done"))
+            }
+        }
+    };
+    let mut w = &stream;
+    let text = serde_json::to_string(&reply).unwrap_or_else(|_| "{\"ok\":false}".into());
+    let _ = writeln!(w, "{text}");
+}
+
+/// Sends `request` to the running instance `instance` and waits for the reply.
+pub fn request(instance: &str, request: &Request) -> Result<Reply> {
+    let path = socket_of(instance);
+    if !crate::instance::is_running(instance) {
+        return Err(anyhow!(
+            "no instance `{instance}` is running (see `hil list`)"
+        ));
+    }
+    let stream = UnixStream::connect(&path).map_err(|e| {
+        anyhow!(
+            "cannot reach instance `{instance}` at {}: {e}",
+            path.display()
+        )
+    })?;
+    let mut w = &stream;
+    writeln!(w, "{}", serde_json::to_string(request)?)?;
+    let mut line = String::new();
+    BufReader::new(&stream).read_line(&mut line)?;
+    serde_json::from_str(&line)
+        .map_err(|e| anyhow!("instance `{instance}` sent an unreadable reply: {e}"))
+}

@@ -1,0 +1,103 @@
+//! The swap log: every swap of a run, one JSON object a line, next to the trace
+//! (`<trace>.swaps.jsonl`). `hil run GRAPH --mode lockstep --swaps LOG` replays them at the
+//! same cycles, so that a run with swaps is as reproducible as one without.
+
+use crate::control::SwapRequest;
+use anyhow::{Result, anyhow};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// One swap as it happened.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SwapEntry {
+    /// Node name.
+    pub node: String,
+    /// The new spec (load file or program) as the user gave it.
+    pub spec: String,
+    /// The new generation.
+    pub generation: u32,
+    /// First cycle of the new process (its warm-up in shadow).
+    pub warmup_start: u64,
+    /// The cycle K from which it was active.
+    pub cycle: u64,
+    /// Blend length, cycles.
+    pub blend: u32,
+    /// The node's new entry (RON), how it was started and its parameters: what a replay
+    /// needs to start the same process.
+    pub config: String,
+    /// How it was started.
+    pub launch: crate::kind::Launch,
+    /// Its numeric parameters.
+    #[serde(default)]
+    pub params: std::collections::BTreeMap<String, f64>,
+}
+
+impl SwapEntry {
+    /// The request that replays this swap.
+    pub fn request(&self) -> SwapRequest {
+        SwapRequest {
+            node: self.node.clone(),
+            config: self.config.clone(),
+            launch: self.launch.clone(),
+            params: self.params.clone(),
+            spec: self.spec.clone(),
+            warmup: self.cycle.saturating_sub(self.warmup_start),
+            blend: self.blend,
+        }
+    }
+}
+
+/// Where the swap log of a trace goes.
+pub fn path_for(trace: &Path) -> PathBuf {
+    let mut s = trace.as_os_str().to_os_string();
+    s.push(".swaps.jsonl");
+    PathBuf::from(s)
+}
+
+/// Appends `entry` to the log at `path`.
+pub fn append(path: &Path, entry: &SwapEntry) -> Result<()> {
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| anyhow!("cannot write the swap log {}: {e}", path.display()))?;
+    writeln!(f, "{}", serde_json::to_string(entry)?)?;
+    Ok(())
+}
+
+/// Reads a swap log; errors name the file and the line.
+pub fn read(path: &Path) -> Result<Vec<SwapEntry>, hil_config::ParamError> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        hil_config::ParamError::new(path, 1, 1, format!("cannot read the swap log ({e}); give the `.swaps.jsonl` file a run wrote next to its trace"))
+    })?;
+    let mut out: Vec<SwapEntry> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let e: SwapEntry = serde_json::from_str(line).map_err(|e| {
+            hil_config::ParamError::new(
+                path,
+                n + 1,
+                e.column().max(1),
+                format!("not a swap entry ({e}); each line is a JSON object a run wrote"),
+            )
+        })?;
+        if let Some(prev) = out.last()
+            && e.warmup_start < prev.cycle
+        {
+            return Err(hil_config::ParamError::new(
+                path,
+                n + 1,
+                1,
+                format!(
+                    "swap entries must be in order: this one starts at cycle {} before the previous switch at {}",
+                    e.warmup_start, prev.cycle
+                ),
+            ));
+        }
+        out.push(e);
+    }
+    Ok(out)
+}

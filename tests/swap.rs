@@ -1,0 +1,611 @@
+//! Hot swap, the control plane and crash restart, with real processes over real shared
+//! memory: `hil swap` switches a load model at the cycle it announces, the swap log replays
+//! byte for byte, a killed emulator comes back as a new generation, failed swaps leave the
+//! running generation untouched, and `hil status`/`hil stop`/`hil list` see one instance
+//! and never the other.
+
+mod common;
+use common::*;
+use hil_runtime::frame::Frame;
+use hil_runtime::probe::Probe;
+use serde_json::Value;
+use std::path::Path;
+use std::process::Child;
+use std::time::{Duration, Instant};
+
+/// Waits until `hil status` answers for `inst`; returns the status.
+fn wait_running(inst: &str) -> Value {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let o = run(&["status", "--instance", inst, "--json"]);
+        if o.status.success() {
+            let s: Value = serde_json::from_str(&stdout(&o)).expect("status is JSON");
+            if s["nodes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|n| n["state"] == "active")
+            {
+                return s;
+            }
+        }
+        assert!(
+            Instant::now() < until,
+            "instance {inst} never came up: {}",
+            stderr(&o)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn status(inst: &str) -> Value {
+    let o = run(&["status", "--instance", inst, "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_str(&stdout(&o)).unwrap()
+}
+
+/// The active entry of `node` in a status.
+fn node<'a>(s: &'a Value, name: &str) -> &'a Value {
+    s["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["name"] == name && n["state"] != "shadow")
+        .unwrap_or_else(|| panic!("no node {name} in {s}"))
+}
+
+/// `hil swap NODE --spec SPEC --json` on `inst`; returns (generation, warmup_start, K).
+fn swap(inst: &str, node: &str, spec: &str, warmup: &str) -> (u64, u64, u64) {
+    let o = run(&[
+        "swap",
+        node,
+        "--spec",
+        spec,
+        "--instance",
+        inst,
+        "--warmup",
+        warmup,
+        "--json",
+    ]);
+    assert!(
+        o.status.success(),
+        "swap of {node} to {spec} failed: {}",
+        stderr(&o)
+    );
+    let v: Value = serde_json::from_str(stdout(&o).trim()).expect("swap prints JSON");
+    (
+        v["generation"].as_u64().unwrap(),
+        v["warmup_start"].as_u64().unwrap(),
+        v["cycle"].as_u64().unwrap(),
+    )
+}
+
+/// `hil stop` on `inst`, then the run's output.
+fn stop(inst: &str, child: Child) -> std::process::Output {
+    let o = run(&["stop", "--instance", inst]);
+    assert!(o.status.success(), "stop failed: {}", stderr(&o));
+    child.wait_with_output().unwrap()
+}
+
+/// Cycles where column `col` changes value, with the new value.
+fn changes(t: &Trace, col: &str) -> Vec<(u64, f64)> {
+    let v = t.values(col);
+    let k = t.values("cycle");
+    (1..v.len())
+        .filter(|&i| v[i] != v[i - 1])
+        .map(|i| (k[i] as u64, v[i]))
+        .collect()
+}
+
+fn lockstep_quickstart(inst: &str, trace: &Path, cycles: &str) -> Child {
+    spawn(&quickstart("lockstep", "cycles", cycles, inst, trace))
+}
+
+#[test]
+fn lockstep_swaps_switch_at_their_cycle_and_replay_byte_identical() {
+    let dir = scratch("swap-lock");
+    let inst = instance("swap-lock");
+    let trace = dir.join("run.csv");
+    let child = lockstep_quickstart(&inst, &trace, "100000000");
+    wait_running(&inst);
+    let mut switches = Vec::new();
+    for (n, spec) in ["parker_rotor", "fan", "parker_rotor", "fan", "parker_rotor"]
+        .iter()
+        .enumerate()
+    {
+        let (g, w, k) = swap(&inst, "emulator", &format!("loads/{spec}.ron"), "50");
+        assert_eq!(g, n as u64 + 2, "generations rise by one");
+        assert_eq!(k, w + 50, "lockstep: K = warm-up start + warm-up");
+        switches.push((k, g as f64));
+    }
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("ended: stopped"), "{}", stdout(&o));
+    assert_clean(&inst);
+    let t = Trace::read(&trace);
+    assert_eq!(
+        changes(&t, "gen.emulator"),
+        switches,
+        "gen.emulator rises at exactly the K each swap printed"
+    );
+    let log = std::fs::read_to_string(dir.join("run.csv.swaps.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 5, "{log}");
+
+    // The replay of the log: byte-identical.
+    let replay = dir.join("replay.csv");
+    let inst2 = instance("swap-replay");
+    let rows = t.rows.len().to_string();
+    let mut args = quickstart("lockstep", "cycles", &rows, &inst2, &replay);
+    args.extend([
+        "--swaps".to_string(),
+        dir.join("run.csv.swaps.jsonl").display().to_string(),
+    ]);
+    let o = run_owned(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst2);
+    assert!(
+        std::fs::read(&trace).unwrap() == std::fs::read(&replay).unwrap(),
+        "the replay differs from the run"
+    );
+}
+
+#[test]
+fn realtime_1khz_swaps_switch_cleanly_at_their_cycle() {
+    let _rt = realtime_lock();
+    let dir = scratch("swap-rt");
+    let inst = instance("swap-rt");
+    let trace = dir.join("run.csv");
+    let child = spawn(&quickstart("realtime", "duration", "600", &inst, &trace));
+    wait_running(&inst);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut switches = Vec::new();
+    let mut seconds = Vec::new();
+    for n in 0..10 {
+        let spec = if n % 2 == 0 { "parker_rotor" } else { "fan" };
+        let t0 = Instant::now();
+        let (g, _, k) = swap(&inst, "emulator", &format!("loads/{spec}.ron"), "100");
+        seconds.push(t0.elapsed().as_secs_f64());
+        switches.push((k, g as f64));
+    }
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+    let t = Trace::read(&trace);
+    assert_eq!(
+        changes(&t, "gen.emulator"),
+        switches,
+        "each switch at its K"
+    );
+    let miss = t.values("flags.miss");
+    let fb = t.values("flags.fallback");
+    let clean = switches
+        .iter()
+        .filter(|(k, _)| {
+            let k = *k as usize;
+            (k - 5..=k + 5).all(|c| miss[c] == 0.0 && fb[c] == 0.0)
+        })
+        .count();
+    seconds.sort_by(f64::total_cmp);
+    eprintln!(
+        "10 swaps at 1 kHz: command to switch p50 {:.3} s, max {:.3} s; {clean} of 10 switch windows (K±5) clean",
+        seconds[5], seconds[9]
+    );
+    assert!(
+        clean >= 9,
+        "only {clean} of 10 switch windows without a miss or fallback"
+    );
+}
+
+/// A graph that holds its deadlines at 100 Hz with margin: the fan emulated by model
+/// following with a 10 Hz observer.
+const SLOW: &str = r#"Graph(
+    rate_hz: 100.0,
+    mode: Realtime,
+    duration: 600.0,
+    overrun: (policy: Warn, grace_cycles: 20),
+    nodes: {
+        "rig": SimRig(params: "@ROOT@/params/rig_emulated_load.ron"),
+        "drive": Stimulus(signal: Sine(amplitude: 1.0, freq_hz: 0.5, offset: 0.5)),
+        "emulator": LoadModel(
+            rig: "@ROOT@/params/rig_emulated_load.ron",
+            load: "@ROOT@/loads/fan.ron",
+            law: ModelFollowing(estimator: Observer(bandwidth_hz: 10.0), bandwidth_hz: 10.0),
+        ),
+        "recorder": Recorder(path: "run.csv"),
+    },
+    connections: [
+        (from: "drive.out", to: "rig.u1"),
+        (from: "rig.sensors", to: "emulator.sensors"),
+        (from: "emulator.cmd", to: "rig.i2"),
+    ],
+    record: (ports: ["drive.out", "rig.sensors", "rig.applied", "emulator.cmd"]),
+)"#;
+
+#[test]
+fn realtime_100hz_swaps_give_the_lockstep_replay_signals() {
+    let _rt = realtime_lock();
+    let dir = scratch("swap-100");
+    let graph = write_graph(&dir, "slow.ron", SLOW);
+    let inst = instance("swap-100");
+    let child = spawn(&[
+        "run".into(),
+        graph.display().to_string(),
+        "--instance".into(),
+        inst.clone(),
+    ]);
+    wait_running(&inst);
+    std::thread::sleep(Duration::from_millis(300));
+    for n in 0..5 {
+        let spec = if n % 2 == 0 { "parker_rotor" } else { "fan" };
+        swap(&inst, "emulator", &format!("loads/{spec}.ron"), "20");
+    }
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+    let trace = dir.join("run.csv");
+    let t = Trace::read(&trace);
+    assert_eq!(changes(&t, "gen.emulator").len(), 5);
+    assert!(
+        t.cycles_where("flags.miss").is_empty(),
+        "no miss at 100 Hz: {:?}",
+        t.cycles_where("flags.miss")
+    );
+    // Replay in lockstep: the same signals, cycle for cycle.
+    let replay = dir.join("replay.csv");
+    let inst2 = instance("swap-100r");
+    let o = run(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--cycles",
+        &t.rows.len().to_string(),
+        "--trace",
+        replay.to_str().unwrap(),
+        "--swaps",
+        dir.join("run.csv.swaps.jsonl").to_str().unwrap(),
+        "--instance",
+        &inst2,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst2);
+    let r = Trace::read(&replay);
+    assert_eq!(r.header, t.header);
+    assert_eq!(r.rows.len(), t.rows.len());
+    let cols: Vec<usize> = t
+        .signal_columns()
+        .into_iter()
+        .chain((0..t.header.len()).filter(|&i| t.header[i].starts_with("gen.")))
+        .collect();
+    for (a, b) in t.rows.iter().zip(&r.rows) {
+        for &c in &cols {
+            assert_eq!(a[c], b[c], "column {} of cycle {}", t.header[c], a[0]);
+        }
+    }
+}
+
+#[test]
+fn a_killed_emulator_comes_back_as_a_new_generation() {
+    let _rt = realtime_lock();
+    let dir = scratch("kill");
+    let inst = instance("kill");
+    let trace = dir.join("run.csv");
+    let child = spawn(&quickstart("realtime", "duration", "600", &inst, &trace));
+    wait_running(&inst);
+    std::thread::sleep(Duration::from_millis(500));
+    let s = status(&inst);
+    let pid = node(&s, "emulator")["pid"].as_i64().unwrap() as i32;
+    let at_kill = s["cycle"].as_u64().unwrap();
+    // SAFETY: a signal to a process of this test's run.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let until = Instant::now() + Duration::from_secs(10);
+    let after = loop {
+        let s = status(&inst);
+        if node(&s, "emulator")["state"] == "active" && node(&s, "emulator")["generation"] == 2 {
+            break s;
+        }
+        assert!(
+            Instant::now() < until,
+            "the emulator did not come back: {s}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let e = node(&after, "emulator");
+    assert_eq!(e["restarts"], 1);
+    let restart_ms = e["last_restart_ms"]
+        .as_f64()
+        .expect("restart time reported");
+    std::thread::sleep(Duration::from_millis(300));
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "the loop never stopped: {}", stderr(&o));
+    assert!(
+        stderr(&o).contains("node `emulator` restarted as generation 2"),
+        "{}",
+        stderr(&o)
+    );
+    assert_clean(&inst);
+    let t = Trace::read(&trace);
+    let gens = changes(&t, "gen.emulator");
+    assert_eq!(gens.len(), 1, "{gens:?}");
+    let k = gens[0].0;
+    let fb: Vec<u64> = t
+        .cycles_where("flags.fallback")
+        .into_iter()
+        .filter(|&c| c + 5 >= at_kill)
+        .collect();
+    let first = *fb.first().expect("the rig fell back after the kill");
+    eprintln!(
+        "kill -9 at about cycle {at_kill}: fallback from cycle {first}, generation 2 active from {k}, restart {restart_ms:.1} ms after the crash"
+    );
+    assert!(first < k, "fallback began before the new generation");
+    // Every cycle from the crash to the activation fell back, or (the machine stalled) the
+    // rig's own report came too late to say so.
+    let miss = t.cycles_where("flags.miss");
+    assert!(
+        (first..k).all(|c| fb.contains(&c) || miss.contains(&c)),
+        "fallback on every cycle from the crash to the activation"
+    );
+    assert!(
+        fb.iter().all(|&c| c < k || c > k + 10),
+        "no fallback right after the activation: {fb:?}"
+    );
+    // The rows keep coming: the loop ran on through the crash.
+    assert_eq!(
+        t.values("cycle")
+            .windows(2)
+            .filter(|w| w[1] != w[0] + 1.0)
+            .count(),
+        0
+    );
+}
+
+/// A 100 Hz graph with a pass-through user node (`late`) and a load model, for swaps that
+/// must fail.
+const PASS: &str = r#"Graph(
+    rate_hz: 100.0,
+    deadline: 0.008,
+    mode: Realtime,
+    duration: 600.0,
+    overrun: (policy: Warn, grace_cycles: 20),
+    nodes: {
+        "rig": SimRig(params: "@ROOT@/params/rig_emulated_load.ron"),
+        "drive": Stimulus(signal: Constant(value: 0.5)),
+        "late": Exec(program: "late_node", inputs: {"in": ["u"]}, outputs: {"out": ["u"]}),
+        "emulator": LoadModel(
+            rig: "@ROOT@/params/rig_emulated_load.ron",
+            load: "@ROOT@/loads/fan.ron",
+            law: ModelFollowing(estimator: Observer(bandwidth_hz: 10.0), bandwidth_hz: 10.0),
+        ),
+        "recorder": Recorder(path: "run.csv"),
+    },
+    connections: [
+        (from: "drive.out", to: "late.in"),
+        (from: "late.out", to: "rig.u1"),
+        (from: "rig.sensors", to: "emulator.sensors"),
+        (from: "emulator.cmd", to: "rig.i2"),
+    ],
+    record: (ports: ["rig.applied"]),
+)"#;
+
+#[test]
+fn failed_swaps_leave_the_running_generation_untouched() {
+    let _rt = realtime_lock();
+    let dir = scratch("swap-fail");
+    let graph = write_graph(&dir, "pass.ron", PASS);
+    let bad = dir.join("bad_load.ron");
+    std::fs::write(&bad, "Inertia(\n    j: -2.0e-6,\n    b: 1.0e-6,\n)\n").unwrap();
+    let inst = instance("swap-fail");
+    let child = spawn(&[
+        "run".into(),
+        graph.display().to_string(),
+        "--instance".into(),
+        inst.clone(),
+    ]);
+    wait_running(&inst);
+    let gens = |s: &Value| {
+        (
+            node(s, "late")["generation"].as_u64().unwrap(),
+            node(s, "emulator")["generation"].as_u64().unwrap(),
+            node(s, "late")["pid"].as_u64().unwrap(),
+        )
+    };
+    let before = gens(&status(&inst));
+
+    // Invalid specs: exit 2, nothing started.
+    let o = run(&[
+        "swap",
+        "emulator",
+        "--spec",
+        "loads/no_such.ron",
+        "--instance",
+        &inst,
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("does not exist"), "{}", stderr(&o));
+    let o = run(&[
+        "swap",
+        "emulator",
+        "--spec",
+        bad.to_str().unwrap(),
+        "--instance",
+        &inst,
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("{}:2:5", bad.display())),
+        "positioned in the load file: {}",
+        stderr(&o)
+    );
+    let o = run(&[
+        "swap",
+        "late",
+        "--instance",
+        &inst,
+        "--exec",
+        "no_such_program_x",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+
+    // A program that exits at once: exit 1, the old generation runs on.
+    let o = run(&["swap", "late", "--instance", &inst, "--exec", "/bin/false"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("exited unexpectedly"), "{}", stderr(&o));
+
+    // A program that sleeps past its deadlines: exit 1 after its warm-up misses.
+    let o = run(&[
+        "swap",
+        "late",
+        "--instance",
+        &inst,
+        "--warmup",
+        "20",
+        "--exec",
+        "late_node",
+        "--late",
+        "all",
+        "--sleep-us",
+        "15000",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("missed its deadline"), "{}", stderr(&o));
+
+    let s = status(&inst);
+    assert_eq!(
+        gens(&s),
+        before,
+        "the running generations and processes are untouched"
+    );
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+    let t = Trace::read(&dir.join("run.csv"));
+    assert!(changes(&t, "gen.late").is_empty() && changes(&t, "gen.emulator").is_empty());
+}
+
+#[test]
+fn status_stop_and_two_instances_side_by_side() {
+    let _rt = realtime_lock();
+    let dir = scratch("ctl");
+    let graph = write_graph(&dir, "slow.ron", SLOW);
+    let (a, b) = (instance("ctl-a"), instance("ctl-b"));
+    let start = |inst: &str, trace: &str| {
+        spawn(&[
+            "run".into(),
+            graph.display().to_string(),
+            "--instance".into(),
+            inst.to_string(),
+            "--trace".into(),
+            dir.join(trace).display().to_string(),
+        ])
+    };
+    let (ca, cb) = (start(&a, "a.csv"), start(&b, "b.csv"));
+    let (sa, sb) = (wait_running(&a), wait_running(&b));
+    assert_eq!(sa["instance"], a.as_str());
+    assert_eq!(sb["instance"], b.as_str());
+    for s in [&sa, &sb] {
+        for n in s["nodes"].as_array().unwrap() {
+            assert!(n["pid"].as_u64().unwrap() > 0, "{n}");
+            assert_eq!(n["generation"], 1);
+            assert_eq!(n["state"], "active");
+        }
+    }
+    let pa = node(&sa, "rig")["pid"].as_u64().unwrap();
+    let pb = node(&sb, "rig")["pid"].as_u64().unwrap();
+    assert_ne!(pa, pb);
+    // The control plane is this user's alone.
+    use std::os::unix::fs::PermissionsExt;
+    let folder = hil_runtime::instance::dir_of(&a);
+    let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode(&folder), 0o700, "{}", folder.display());
+    assert_eq!(mode(&folder.join("control.sock")), 0o600);
+    assert_eq!(mode(&hil_runtime::instance::base_dir()), 0o700);
+    let o = run(&["list"]);
+    assert!(
+        stdout(&o).contains(&a) && stdout(&o).contains(&b),
+        "{}",
+        stdout(&o)
+    );
+
+    // A swap on one never touches the other.
+    swap(&a, "emulator", "loads/parker_rotor.ron", "20");
+    assert_eq!(node(&status(&a), "emulator")["generation"], 2);
+    assert_eq!(node(&status(&b), "emulator")["generation"], 1);
+
+    // `hil stop` ends one as planned: exit 0, trace complete; the other runs on.
+    let oa = stop(&a, ca);
+    assert!(oa.status.success(), "{}", stderr(&oa));
+    let out = stdout(&oa);
+    assert!(out.contains("ended: stopped"), "{out}");
+    let cycles: usize = out
+        .split("summary: ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("summary line");
+    assert_eq!(Trace::read(&dir.join("a.csv")).rows.len(), cycles);
+    assert_clean(&a);
+    assert!(status(&b)["cycle"].as_u64().unwrap() > 0);
+    let ob = stop(&b, cb);
+    assert!(ob.status.success(), "{}", stderr(&ob));
+    assert_clean(&b);
+    let o = run(&["status", "--instance", &a]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("is running"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_killed_supervisor_zeroes_the_driver_and_the_next_run_starts() {
+    let _rt = realtime_lock();
+    let dir = scratch("supkill");
+    let inst = instance("supkill");
+    let trace = dir.join("run.csv");
+    let child = spawn(&quickstart("realtime", "duration", "600", &inst, &trace));
+    let probe = Probe::attach(&inst, Duration::from_secs(30)).unwrap();
+    let applied = probe
+        .port("rig", "applied", Duration::from_secs(30))
+        .unwrap();
+    wait_running(&inst);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut last: Option<Frame> = None;
+    hil_runtime::bus::drain(&applied, |f| last = Some(f)).unwrap();
+    let before = last.expect("the rig publishes what it applies");
+    assert!(before.values[0] != 0.0, "the actuator is driven before");
+    let pid = child.id() as i32;
+    let killed = Instant::now();
+    // SAFETY: a signal to the supervisor this test started.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let mut child = child;
+    let _ = child.wait();
+    let mut safe: Option<Frame> = None;
+    while safe.is_none() && killed.elapsed() < Duration::from_secs(2) {
+        hil_runtime::bus::drain(&applied, |f| {
+            if f.flags & Frame::SAFE != 0 {
+                safe = Some(f)
+            }
+        })
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let safe = safe.expect("the rig published its safe state");
+    assert_eq!(
+        &safe.values[..3],
+        &[0.0, 0.0, 0.0],
+        "zero applied: u1, u2, i2_cmd"
+    );
+    let within = Duration::from_millis(200) + Duration::from_secs(1);
+    while !processes_of(&inst).is_empty() {
+        assert!(
+            killed.elapsed() < within,
+            "processes remain a second after the watchdog time: {:?}",
+            processes_of(&inst)
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    drop(applied);
+    drop(probe);
+    // The next run of the instance starts cleanly.
+    let o = run_owned(&quickstart("lockstep", "cycles", "200", &inst, &trace));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(Trace::read(&trace).rows.len(), 200);
+    assert_clean(&inst);
+}
