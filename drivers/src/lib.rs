@@ -3,7 +3,10 @@
 //! output on start, stop, error, watchdog expiry and signals.
 //!
 //! - [`sim_rig`]: the simulated rig (plant physics of `hil_models::rig`);
+//! - [`pa228`]: the hardware layer of a real rig (PA228 amplifiers, IIO DACs and ADCs,
+//!   Linux counters);
 //! - [`rig_ports`]: the ports every rig driver has.
 
+pub mod pa228;
 pub mod rig_ports;
 pub mod sim_rig;

@@ -1,0 +1,78 @@
+//! `hil check` for a PA228 rig: every named device and channel exists and can be read or
+//! written as the I/O object needs, without writing anything.
+
+use super::config::{EStopConfig, Pa228Config};
+use super::counter::check_count;
+use super::drive::Drive;
+use super::error::Pa228Error;
+use super::gpio::GpioInput;
+use super::iio::{DacChannel, Dir, channel_attr, check_channel};
+use super::sysfs::{Access, Bus, check_access, find_device, under_root};
+use std::path::Path;
+
+/// Every problem with the devices of `cfg` under `device_root`, each naming its file and
+/// what is wrong; empty when [`Pa228Io::open`](super::Pa228Io::open) would find everything.
+pub fn check(cfg: &Pa228Config, device_root: &Path) -> Vec<Pa228Error> {
+    let mut problems = Vec::new();
+    for (_, axis) in cfg.axes() {
+        match find_device(device_root, Bus::Iio, &axis.dac.device) {
+            Ok(dev) => {
+                let ch = axis.dac.channel;
+                match check_channel(&dev, Dir::Out, ch) {
+                    Ok(()) => {
+                        if let Err(e) = DacChannel::open(&dev, ch, axis.dac.codes)
+                            .and_then(|d| Drive::new(d, &axis.amplifier, axis.dac.codes))
+                        {
+                            problems.push(e);
+                        }
+                        let pd = channel_attr(&dev, Dir::Out, ch, "powerdown");
+                        if pd.exists()
+                            && let Err(e) = check_access(&pd, Access::Write)
+                        {
+                            problems.push(e);
+                        }
+                    }
+                    Err(e) => problems.push(e),
+                }
+            }
+            Err(e) => problems.push(e),
+        }
+        let enc = &axis.encoder;
+        match find_device(device_root, Bus::Counter, &enc.device) {
+            Ok(dev) => problems.extend(check_count(&dev, enc.count, enc.ceiling, enc.index_signal)),
+            Err(e) => problems.push(e),
+        }
+        if let Some(s) = &axis.current_sense {
+            match find_device(device_root, Bus::Iio, &s.device) {
+                Ok(dev) => {
+                    if let Err(e) = check_channel(&dev, Dir::In, s.channel) {
+                        problems.push(e);
+                    }
+                }
+                Err(e) => problems.push(e),
+            }
+        }
+    }
+    match &cfg.estop {
+        Some(EStopConfig::Gpio { path, .. }) => {
+            if let Err(e) = GpioInput::open(&under_root(device_root, path)) {
+                problems.push(e);
+            }
+        }
+        Some(EStopConfig::Iio {
+            device, channel, ..
+        }) => match find_device(device_root, Bus::Iio, device) {
+            Ok(dev) => {
+                if let Err(e) = check_channel(&dev, Dir::In, *channel) {
+                    problems.push(e);
+                }
+            }
+            Err(e) => problems.push(e),
+        },
+        None => {}
+    }
+    // Two axes on one missing device give the same problem twice: keep the first.
+    let mut seen = std::collections::HashSet::new();
+    problems.retain(|p| seen.insert(p.to_string()));
+    problems
+}
