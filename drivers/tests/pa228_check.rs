@@ -7,7 +7,10 @@ use hil_drivers::pa228::check;
 use hil_drivers::pa228::config::{CurrentSenseConfig, DeviceSpec, EStopConfig, Level};
 
 fn problems(t: &Tree, c: &hil_drivers::pa228::Pa228Config) -> Vec<String> {
-    check(c, &t.root).iter().map(|p| p.to_string()).collect()
+    check(c, &t.root, 1e-3)
+        .iter()
+        .map(|p| p.to_string())
+        .collect()
 }
 
 #[test]
@@ -123,4 +126,25 @@ fn counters_without_quadrature_and_other_inputs_are_checked() {
     assert!(has("no IIO device named `adc0`"), "{p:?}");
     assert!(has("gpio17/value"), "{p:?}");
     assert_eq!(p.len(), 5, "{p:?}");
+}
+
+#[test]
+fn a_ceiling_too_small_for_the_rate_is_a_problem() {
+    let t = Tree::new("check-ceiling");
+    hardware_example(&t, "0");
+    // 800 rad/s at 1 kHz: up to 256 counts per sample; a ceiling of 300 cannot tell ±256.
+    t.set("sys/bus/counter/devices/counter1/count0/ceiling", "300\n");
+    let p = problems(&t, &example());
+    assert!(
+        p.len() == 1
+            && p[0].contains("counter1/count0/ceiling")
+            && p[0].contains("larger `ceiling`"),
+        "{p:?}"
+    );
+    // At 10 kHz 26 counts per sample: fine.
+    let p: Vec<String> = check(&example(), &t.root, 1e-4)
+        .iter()
+        .map(|p| p.to_string())
+        .collect();
+    assert!(p.is_empty(), "{p:?}");
 }

@@ -7,13 +7,18 @@ use super::drive::Drive;
 use super::error::Pa228Error;
 use super::gpio::GpioInput;
 use super::iio::{DacChannel, Dir, channel_attr, check_channel};
-use super::sysfs::{Access, Bus, check_access, find_device, under_root};
+use super::io::ceiling_problem;
+use super::sysfs::{Access, Bus, ValueFile, check_access, find_device, under_root};
 use std::path::Path;
 
-/// Every problem with the devices of `cfg` under `device_root`, each naming its file and
-/// what is wrong; empty when [`Pa228Io::open`](super::Pa228Io::open) would find everything.
-pub fn check(cfg: &Pa228Config, device_root: &Path) -> Vec<Pa228Error> {
+/// Every problem with the devices of `cfg` under `device_root` for samples every `dt` s,
+/// each naming its file and what is wrong; empty when
+/// [`Pa228Io::open`](super::Pa228Io::open) would find everything.
+pub fn check(cfg: &Pa228Config, device_root: &Path, dt: f64) -> Vec<Pa228Error> {
     let mut problems = Vec::new();
+    if let Err(e) = cfg.estimator.validate(dt) {
+        problems.push(Pa228Error::Config(format!("field `estimator`: {e}")));
+    }
     for (_, axis) in cfg.axes() {
         match find_device(device_root, Bus::Iio, &axis.dac.device) {
             Ok(dev) => {
@@ -39,7 +44,16 @@ pub fn check(cfg: &Pa228Config, device_root: &Path) -> Vec<Pa228Error> {
         }
         let enc = &axis.encoder;
         match find_device(device_root, Bus::Counter, &enc.device) {
-            Ok(dev) => problems.extend(check_count(&dev, enc.count, enc.ceiling, enc.index_signal)),
+            Ok(dev) => {
+                let found = check_count(&dev, enc.count, enc.ceiling, enc.index_signal);
+                if found.is_empty()
+                    && let Err(e) =
+                        check_ceiling(&dev, enc.count, enc.ceiling, enc.cpr, cfg.max_speed, dt)
+                {
+                    problems.push(e);
+                }
+                problems.extend(found);
+            }
             Err(e) => problems.push(e),
         }
         if let Some(s) = &axis.current_sense {
@@ -75,4 +89,26 @@ pub fn check(cfg: &Pa228Config, device_root: &Path) -> Vec<Pa228Error> {
     let mut seen = std::collections::HashSet::new();
     problems.retain(|p| seen.insert(p.to_string()));
     problems
+}
+
+/// The count of `dev` can tell the direction of the largest change per sample.
+fn check_ceiling(
+    dev: &Path,
+    n: u32,
+    ceiling: Option<u64>,
+    cpr: u32,
+    max_speed: f64,
+    dt: f64,
+) -> Result<(), Pa228Error> {
+    let path = super::counter::count_dir(dev, n).join("ceiling");
+    let ceiling = match ceiling {
+        Some(c) => Some(c),
+        None if path.exists() => Some(ValueFile::open(&path, Access::Read)?.read_u64()?),
+        None => None,
+    };
+    let modulus = ceiling.map_or(1u128 << 64, |c| c as u128 + 1);
+    match ceiling_problem(&path, modulus, cpr, max_speed, dt) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }

@@ -101,17 +101,9 @@ fn open_axis(
     let dev = find_device(root, Bus::Counter, &e.device)?;
     let counter = CounterChannel::open(&dev, e.count, e.ceiling, e.index_signal)?;
     let q = 2.0 * PI / (4.0 * e.cpr as f64);
-    let per_cycle = max_counts(cfg.max_speed, dt, q);
-    if 2 * per_cycle as u128 >= counter.modulus() {
-        return Err(Pa228Error::Setup {
-            path: counter.path().with_file_name("ceiling"),
-            message: format!(
-                "the count wraps every {} counts, too few to tell the direction of up to {per_cycle} counts per sample (max_speed {} rad/s at {} Hz); set a larger `ceiling`",
-                counter.modulus(),
-                cfg.max_speed,
-                1.0 / dt
-            ),
-        });
+    let ceiling = counter.path().with_file_name("ceiling");
+    if let Some(err) = ceiling_problem(&ceiling, counter.modulus(), e.cpr, cfg.max_speed, dt) {
+        return Err(err);
     }
     let sense = match &axis.current_sense {
         Some(s) => {
@@ -135,6 +127,26 @@ fn open_axis(
         kt: axis.amplifier.kt,
         last_count: 0,
         edge_time: 0.0,
+    })
+}
+
+/// The error when a count running over `modulus` values cannot tell the direction of the
+/// largest change per sample (`max_speed` rad/s over `dt` s with `cpr` lines); `path` is the
+/// `ceiling` file named in it.
+pub(crate) fn ceiling_problem(
+    path: &Path,
+    modulus: u128,
+    cpr: u32,
+    max_speed: f64,
+    dt: f64,
+) -> Option<Pa228Error> {
+    let per_cycle = max_counts(max_speed, dt, 2.0 * PI / (4.0 * cpr as f64));
+    (2 * per_cycle as u128 >= modulus).then(|| Pa228Error::Setup {
+        path: path.to_path_buf(),
+        message: format!(
+            "the count wraps every {modulus} counts, too few to tell the direction of up to {per_cycle} counts per sample (max_speed {max_speed} rad/s at {} Hz); set a larger `ceiling`",
+            1.0 / dt
+        ),
     })
 }
 
