@@ -6,7 +6,7 @@ use common::*;
 use hil_drivers::pa228::config::{
     CurrentSenseConfig, DeviceSpec, Direction, EStopConfig, Level, Polarity,
 };
-use hil_drivers::pa228::{Pa228Config, Pa228Error, Pa228Io, SENSOR_SIGNALS};
+use hil_drivers::pa228::{Pa228Config, Pa228Error, Pa228Io};
 use hil_models::estimate::EstimatorSpec;
 use std::f64::consts::PI;
 
@@ -349,11 +349,20 @@ fn current_sense_reads_amps_from_the_adc() {
     // The sensors frame: the measured i1, the commanded i2 (no sense), torques kt·i.
     let a = io.actuate(0.0, 0.5).unwrap();
     let f = io.sensor_frame();
-    assert_eq!(f.len(), SENSOR_SIGNALS.len());
-    assert!((f[6] - amps(1000.0)).abs() < 1e-12);
-    assert_eq!(f[7], a.load_motor.i);
-    assert!((f[9] - 0.0373 * a.load_motor.i).abs() < 1e-15);
-    assert!(f[10].is_nan(), "no shaft torque sensor");
+    assert!((f.i1 - amps(1000.0)).abs() < 1e-12);
+    assert_eq!(f.i2, a.load_motor.i);
+    assert!((f.torque1 - 0.0373 * f.i1).abs() < 1e-15);
+    assert!((f.torque2 - 0.0373 * a.load_motor.i).abs() < 1e-15);
+    assert!(f.shaft_torque.is_nan(), "no shaft torque sensor");
+    assert_eq!(
+        (f.count1, f.theta1),
+        (s.actuator.count as f64, s.actuator.theta)
+    );
+    let applied = a.frame(true);
+    assert_eq!(
+        (applied.u2, applied.i2_cmd, applied.fallback),
+        (a.load_motor.u, a.load_motor.i, 1.0)
+    );
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! `hil check` for a PA228 rig: every named device and channel exists and can be read or
 //! written as the I/O object needs, without writing anything.
 
-use super::config::{EStopConfig, Pa228Config};
+use super::config::{EStopConfig, EncoderConfig, Pa228Config};
 use super::counter::check_count;
 use super::drive::Drive;
 use super::error::Pa228Error;
@@ -47,8 +47,7 @@ pub fn check(cfg: &Pa228Config, device_root: &Path, dt: f64) -> Vec<Pa228Error> 
             Ok(dev) => {
                 let found = check_count(&dev, enc.count, enc.ceiling, enc.index_signal);
                 if found.is_empty()
-                    && let Err(e) =
-                        check_ceiling(&dev, enc.count, enc.ceiling, enc.cpr, cfg.max_speed, dt)
+                    && let Err(e) = check_ceiling(&dev, enc, cfg.max_speed, dt)
                 {
                     problems.push(e);
                 }
@@ -94,20 +93,18 @@ pub fn check(cfg: &Pa228Config, device_root: &Path, dt: f64) -> Vec<Pa228Error> 
 /// The count of `dev` can tell the direction of the largest change per sample.
 fn check_ceiling(
     dev: &Path,
-    n: u32,
-    ceiling: Option<u64>,
-    cpr: u32,
+    enc: &EncoderConfig,
     max_speed: f64,
     dt: f64,
 ) -> Result<(), Pa228Error> {
-    let path = super::counter::count_dir(dev, n).join("ceiling");
-    let ceiling = match ceiling {
+    let path = super::counter::count_dir(dev, enc.count).join("ceiling");
+    let ceiling = match enc.ceiling {
         Some(c) => Some(c),
         None if path.exists() => Some(ValueFile::open(&path, Access::Read)?.read_u64()?),
         None => None,
     };
     let modulus = ceiling.map_or(1u128 << 64, |c| c as u128 + 1);
-    match ceiling_problem(&path, modulus, cpr, max_speed, dt) {
+    match ceiling_problem(&path, modulus, enc.encoder().q(), max_speed, dt) {
         Some(e) => Err(e),
         None => Ok(()),
     }

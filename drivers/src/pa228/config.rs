@@ -11,6 +11,7 @@
 
 use hil_config::{FieldError, ParamError, Validate, finite, fmt_num, positive};
 use hil_models::estimate::EstimatorSpec;
+use hil_models::{Encoder, EncoderParams};
 use serde::Deserialize;
 use std::path::Path;
 
@@ -261,14 +262,23 @@ impl Validate for AmplifierConfig {
     }
 }
 
+impl EncoderConfig {
+    /// The encoder of `hil_models` with these lines (counts per revolution, rad per count).
+    pub fn encoder(&self) -> Encoder {
+        Encoder::new(&self.params())
+    }
+
+    fn params(&self) -> EncoderParams {
+        EncoderParams {
+            cpr: self.cpr,
+            index_angle: 0.0,
+        }
+    }
+}
+
 impl Validate for EncoderConfig {
     fn validate(&self) -> Result<(), FieldError> {
-        if self.cpr == 0 {
-            return Err(FieldError::new(
-                "cpr",
-                "must be a positive number of lines per revolution, got 0",
-            ));
-        }
+        self.params().validate()?;
         if self.ceiling == Some(0) {
             return Err(FieldError::new(
                 "ceiling",
@@ -314,24 +324,18 @@ impl Validate for Pa228Config {
             axis.validate().map_err(|e| e.within(name))?;
         }
         let (a, l) = (&self.actuator, &self.load_motor);
-        if a.dac.device == l.dac.device && a.dac.channel == l.dac.channel {
-            return Err(FieldError::new(
-                "load_motor.dac.channel",
-                format!(
-                    "is channel {} of the {}, which the actuator uses already; give each amplifier its own DAC channel",
-                    l.dac.channel, l.dac.device
-                ),
-            ));
-        }
-        if a.encoder.device == l.encoder.device && a.encoder.count == l.encoder.count {
-            return Err(FieldError::new(
-                "load_motor.encoder.count",
-                format!(
-                    "is count{} of the {}, which the actuator uses already; give each encoder its own count",
-                    l.encoder.count, l.encoder.device
-                ),
-            ));
-        }
+        not_shared(
+            "load_motor.dac.channel",
+            (&a.dac.device, a.dac.channel),
+            (&l.dac.device, l.dac.channel),
+            &format!("channel {}", l.dac.channel),
+        )?;
+        not_shared(
+            "load_motor.encoder.count",
+            (&a.encoder.device, a.encoder.count),
+            (&l.encoder.device, l.encoder.count),
+            &format!("count{}", l.encoder.count),
+        )?;
         positive("max_speed", self.max_speed, "speed in rad/s")?;
         positive("watchdog", self.watchdog, "time in s")?;
         if matches!(self.estimator, EstimatorSpec::Observer { .. }) {
@@ -345,4 +349,24 @@ impl Validate for Pa228Config {
         }
         Ok(())
     }
+}
+
+/// An error at `field` when the load motor uses the actuator's (device, number), named
+/// `what` (`channel 0`, `count0`).
+fn not_shared(
+    field: &str,
+    actuator: (&DeviceSpec, u32),
+    load: (&DeviceSpec, u32),
+    what: &str,
+) -> Result<(), FieldError> {
+    if actuator != load {
+        return Ok(());
+    }
+    Err(FieldError::new(
+        field,
+        format!(
+            "is {what} of the {}, which the actuator uses already; give each motor its own",
+            load.0
+        ),
+    ))
 }

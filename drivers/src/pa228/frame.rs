@@ -1,5 +1,5 @@
-//! What one sample and one actuation give, and their frames in the signal order of the
-//! simulated rig's ports, so that a graph moves from `SimRig` to `Pa228Rig` unchanged.
+//! What one sample and one actuation give, and their frames on the ports of every rig
+//! driver ([`rig_ports`]), so that a graph moves from `SimRig` to `Pa228Rig` unchanged.
 //!
 //! `sensors` — what a real rig gives in place of each `SimRig` signal:
 //!
@@ -17,26 +17,7 @@
 //! (A) and `fallback` (set by the caller).
 
 use super::drive::DriveOut;
-
-/// Signal names of the `sensors` port, in frame order.
-pub const SENSOR_SIGNALS: [&str; 13] = [
-    "theta1",
-    "omega1",
-    "count1",
-    "theta2",
-    "omega2",
-    "count2",
-    "i1",
-    "i2",
-    "torque1",
-    "torque2",
-    "shaft_torque",
-    "edge_time1",
-    "edge_time2",
-];
-
-/// Signal names of the `applied` port, in frame order.
-pub const APPLIED_SIGNALS: [&str; 4] = ["u1", "u2", "i2_cmd", "fallback"];
+use crate::rig_ports;
 
 /// One motor at one sample.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -82,36 +63,36 @@ pub struct Applied {
 }
 
 impl Applied {
-    /// The `applied` frame: `u1 u2 i2_cmd fallback`.
-    pub fn frame(&self, fallback: bool) -> [f64; 4] {
-        [
-            self.actuator.u,
-            self.load_motor.u,
-            self.load_motor.i,
-            fallback as u8 as f64,
-        ]
+    /// The `applied` frame of the rig ports (`fallback` is the caller's).
+    pub fn frame(&self, fallback: bool) -> rig_ports::Applied {
+        rig_ports::Applied {
+            u1: self.actuator.u,
+            u2: self.load_motor.u,
+            i2_cmd: self.load_motor.i,
+            fallback: fallback as u8 as f64,
+        }
     }
 }
 
 /// The `sensors` frame of `s`, with `applied` for the currents when there is no current
 /// sense and `kt` (N·m/A per motor) for the torques.
-pub fn sensor_frame(s: &Sample, applied: &Applied, kt: [Option<f64>; 2]) -> [f64; 13] {
+pub fn sensor_frame(s: &Sample, applied: &Applied, kt: [Option<f64>; 2]) -> rig_ports::Sensors {
     let i1 = s.actuator.current.unwrap_or(applied.actuator.i);
     let i2 = s.load_motor.current.unwrap_or(applied.load_motor.i);
     let torque = |kt: Option<f64>, i: f64| kt.map_or(f64::NAN, |k| k * i);
-    [
-        s.actuator.theta,
-        s.actuator.omega,
-        s.actuator.count as f64,
-        s.load_motor.theta,
-        s.load_motor.omega,
-        s.load_motor.count as f64,
+    rig_ports::Sensors {
+        theta1: s.actuator.theta,
+        omega1: s.actuator.omega,
+        count1: s.actuator.count as f64,
+        theta2: s.load_motor.theta,
+        omega2: s.load_motor.omega,
+        count2: s.load_motor.count as f64,
         i1,
         i2,
-        torque(kt[0], i1),
-        torque(kt[1], i2),
-        f64::NAN,
-        s.actuator.edge_time,
-        s.load_motor.edge_time,
-    ]
+        torque1: torque(kt[0], i1),
+        torque2: torque(kt[1], i2),
+        shaft_torque: f64::NAN,
+        edge_time1: s.actuator.edge_time,
+        edge_time2: s.load_motor.edge_time,
+    }
 }

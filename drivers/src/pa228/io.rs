@@ -24,7 +24,6 @@ use super::safety::{LatchReason, SafetyNet, ZeroWriter};
 use super::sysfs::{Bus, find_device};
 use hil_config::Validate;
 use hil_models::estimate::{Estimator, Measurement, ObserverPlant};
-use std::f64::consts::PI;
 use std::path::Path;
 
 /// Names of the axes in messages.
@@ -100,9 +99,9 @@ fn open_axis(
     let e = &axis.encoder;
     let dev = find_device(root, Bus::Counter, &e.device)?;
     let counter = CounterChannel::open(&dev, e.count, e.ceiling, e.index_signal)?;
-    let q = 2.0 * PI / (4.0 * e.cpr as f64);
+    let q = e.encoder().q();
     let ceiling = counter.path().with_file_name("ceiling");
-    if let Some(err) = ceiling_problem(&ceiling, counter.modulus(), e.cpr, cfg.max_speed, dt) {
+    if let Some(err) = ceiling_problem(&ceiling, counter.modulus(), q, cfg.max_speed, dt) {
         return Err(err);
     }
     let sense = match &axis.current_sense {
@@ -131,16 +130,16 @@ fn open_axis(
 }
 
 /// The error when a count running over `modulus` values cannot tell the direction of the
-/// largest change per sample (`max_speed` rad/s over `dt` s with `cpr` lines); `path` is the
-/// `ceiling` file named in it.
+/// largest change per sample (`max_speed` rad/s over `dt` s, `q` rad per count); `path` is
+/// the `ceiling` file named in it.
 pub(crate) fn ceiling_problem(
     path: &Path,
     modulus: u128,
-    cpr: u32,
+    q: f64,
     max_speed: f64,
     dt: f64,
 ) -> Option<Pa228Error> {
-    let per_cycle = max_counts(max_speed, dt, 2.0 * PI / (4.0 * cpr as f64));
+    let per_cycle = max_counts(max_speed, dt, q);
     (2 * per_cycle as u128 >= modulus).then(|| Pa228Error::Setup {
         path: path.to_path_buf(),
         message: format!(
@@ -368,8 +367,9 @@ impl Pa228Io {
         &self.applied
     }
 
-    /// The `sensors` frame of the last sample in `SimRig` order (see [`frame`](super::frame)).
-    pub fn sensor_frame(&self) -> [f64; 13] {
+    /// The `sensors` frame of the last sample (see [`frame`](super::frame) for what stands
+    /// in for the signals a real rig cannot measure).
+    pub fn sensor_frame(&self) -> crate::rig_ports::Sensors {
         sensor_frame(
             &self.sample,
             &self.applied,

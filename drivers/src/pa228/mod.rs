@@ -11,7 +11,7 @@
 //! - [`estop`]: the latched e-stop input;
 //! - [`safety`]: zero current from signal handlers, panics and the dead-man thread;
 //! - [`io`]: the I/O object [`Pa228Io`] (open, sample, actuate, zero);
-//! - [`frame`]: samples and their frames in `SimRig` signal order;
+//! - [`frame`]: samples and their frames on the rig ports;
 //! - [`check`](mod@check): what `hil check` verifies;
 //! - [`calibrate`](mod@calibrate): zero offsets and directions, written back to the file.
 
@@ -33,5 +33,5 @@ pub use calibrate::{Calibration, CalibrationPlan, Wait, WallClock, calibrate, wr
 pub use check::check;
 pub use config::Pa228Config;
 pub use error::Pa228Error;
-pub use frame::{APPLIED_SIGNALS, Applied, AxisSample, SENSOR_SIGNALS, Sample};
+pub use frame::{Applied, AxisSample, Sample};
 pub use io::Pa228Io;
