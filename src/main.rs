@@ -29,6 +29,9 @@ enum Cmd {
     Check {
         /// Graph file (RON).
         graph: PathBuf,
+        /// Prefix every device path of hardware drivers with this folder.
+        #[arg(long)]
+        device_root: Option<PathBuf>,
     },
     /// Benchmark a graph: lockstep cycles per second and realtime tick-to-actuate latency.
     Bench(BenchArgs),
@@ -85,6 +88,9 @@ struct RunArgs {
     /// Replay the swaps of this log at the cycles it names (lockstep).
     #[arg(long)]
     swaps: Option<PathBuf>,
+    /// Prefix every device path of hardware drivers with this folder (a fake sysfs tree).
+    #[arg(long)]
+    device_root: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -127,7 +133,13 @@ fn load(path: &std::path::Path, o: &Overrides) -> Result<Graph, ExitCode> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Cmd::Check { graph } => match load(&graph, &Overrides::default()) {
+        Cmd::Check { graph, device_root } => match load(
+            &graph,
+            &Overrides {
+                device_root,
+                ..Overrides::default()
+            },
+        ) {
             Ok(g) => {
                 println!(
                     "{}: ok ({} nodes, {} Hz, {:?})",
@@ -165,6 +177,7 @@ fn main() -> ExitCode {
                 rate_hz: a.rate_hz,
                 cycles: a.cycles,
                 duration: a.duration,
+                device_root: a.device_root.clone(),
             };
             let graph = match load(&a.graph, &o) {
                 Ok(g) => g,

@@ -74,6 +74,7 @@ pub fn bench(
                     rate_hz: rate,
                     cycles: Some(cycles),
                     duration: None,
+                    device_root: None,
                 },
                 registry,
             )

@@ -79,6 +79,8 @@ pub struct CheckContext<'a> {
     pub dir: &'a Path,
     /// Cycle period, s.
     pub period: f64,
+    /// Folder that prefixes every device path (`--device-root`), for hardware drivers.
+    pub device_root: Option<&'a Path>,
     locator: &'a Locator<'a>,
     warnings: &'a mut Vec<String>,
 }
@@ -98,6 +100,7 @@ impl<'a> CheckContext<'a> {
             entry,
             dir,
             period,
+            device_root: None,
             locator,
             warnings,
         }

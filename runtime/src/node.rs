@@ -90,6 +90,11 @@ impl Setup<'_> {
         self.graph.path(rel)
     }
 
+    /// The folder hardware drivers find their devices under (`--device-root`), if any.
+    pub fn device_root(&self) -> Option<&std::path::Path> {
+        self.graph.device_root.as_deref()
+    }
+
     fn input_index(&self, port: &str) -> Result<usize> {
         self.node
             .inputs

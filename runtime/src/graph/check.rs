@@ -23,13 +23,23 @@ pub(super) fn resolve(
     file: &Path,
     src: &str,
     spec: GraphSpec,
+    device_root: Option<&Path>,
     registry: &Registry,
 ) -> Result<Graph, ParamError> {
     let loc = Locator::new(file, src);
     let dir = folder(file);
     settings(&loc, &spec)?;
     let mut warnings = Vec::new();
-    let mut nodes = self::nodes(&loc, &dir, &spec, registry, &mut warnings)?;
+    let device_root =
+        device_root.map(|r| std::path::absolute(r).unwrap_or_else(|_| r.to_path_buf()));
+    let mut nodes = self::nodes(
+        &loc,
+        &dir,
+        &spec,
+        device_root.as_deref(),
+        registry,
+        &mut warnings,
+    )?;
     faults(&loc, &spec)?;
     restarts(&loc, &spec, &nodes)?;
     super::connect::connect(&loc, &spec, &mut nodes)?;
@@ -39,6 +49,7 @@ pub(super) fn resolve(
         dir,
         spec,
         nodes,
+        device_root,
         warnings,
     })
 }
@@ -190,6 +201,7 @@ fn nodes(
     loc: &Locator,
     dir: &Path,
     spec: &GraphSpec,
+    device_root: Option<&Path>,
     registry: &Registry,
     warnings: &mut Vec<String>,
 ) -> Result<Vec<NodeInfo>, ParamError> {
@@ -230,6 +242,7 @@ fn nodes(
             )));
         };
         let mut ctx = CheckContext::new(name, fragment, dir, period, loc, warnings);
+        ctx.device_root = device_root;
         let declared = kind.check(&mut ctx)?;
         let too_many = |what: &str, n: usize| {
             fragment.error(format!(

@@ -106,6 +106,10 @@ pub struct Graph {
     pub spec: GraphSpec,
     /// The processes.
     pub nodes: Vec<NodeInfo>,
+    /// Folder that prefixes every device path of hardware drivers (`--device-root`, e.g. a
+    /// fake sysfs tree); `None`: the real `/`.
+    #[serde(default)]
+    pub device_root: Option<PathBuf>,
     /// Warnings of the check (valid, but worth a look); `hil check` and `hil run` print them.
     #[serde(skip)]
     pub warnings: Vec<String>,
@@ -123,7 +127,7 @@ impl Graph {
         let src = hil_config::read_source(&file)?;
         let mut spec: GraphSpec = hil_config::parse_ron(&src, &file)?;
         o.apply(&mut spec);
-        check::resolve(&file, &src, spec, registry)
+        check::resolve(&file, &src, spec, o.device_root.as_deref(), registry)
     }
 
     /// Applies more command-line overrides and checks the result again.
@@ -134,7 +138,8 @@ impl Graph {
     ) -> Result<Graph, ParamError> {
         o.apply(&mut self.spec);
         let src = hil_config::read_source(&self.file)?;
-        check::resolve(&self.file, &src, self.spec, registry)
+        let root = o.device_root.clone().or(self.device_root);
+        check::resolve(&self.file, &src, self.spec, root.as_deref(), registry)
     }
 
     /// Writes the resolved graph for the children of a run.
@@ -219,6 +224,8 @@ pub struct Overrides {
     pub cycles: Option<u64>,
     /// `--duration`, s.
     pub duration: Option<f64>,
+    /// `--device-root`: the folder hardware drivers find their devices under.
+    pub device_root: Option<PathBuf>,
 }
 
 impl Overrides {
