@@ -1,12 +1,12 @@
 //! `hil`: the command line of the hil runtime. Thin: every subcommand calls a crate.
 
 mod live;
+mod run;
 
 use clap::{Parser, Subcommand};
-use hil_runtime::graph::{Graph, Mode, Overrides};
+use hil_runtime::graph::{Graph, Overrides};
 use hil_runtime::kind::Registry;
 use hil_runtime::node_loop::{NodeEnv, stop_flag};
-use hil_runtime::supervisor::{RunOptions, run};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -24,7 +24,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Run a graph: start its processes, run the cycles, print a summary.
-    Run(RunArgs),
+    Run(run::RunArgs),
     /// Check a graph file (and the files it references) without starting anything.
     Check {
         /// Graph file (RON).
@@ -61,39 +61,6 @@ enum Cmd {
 }
 
 #[derive(clap::Args)]
-struct RunArgs {
-    /// Graph file (RON).
-    graph: PathBuf,
-    /// Override the graph's mode.
-    #[arg(long, value_parser = ["realtime", "lockstep"])]
-    mode: Option<String>,
-    /// Run this many cycles.
-    #[arg(long, conflicts_with = "duration")]
-    cycles: Option<u64>,
-    /// Run this long (s of model time).
-    #[arg(long)]
-    duration: Option<f64>,
-    /// Override the cycle rate, Hz.
-    #[arg(long)]
-    rate_hz: Option<f64>,
-    /// Write the trace here instead of the recorder's path.
-    #[arg(long)]
-    trace: Option<PathBuf>,
-    /// Instance name; runs with distinct names never see each other.
-    #[arg(long, default_value = "hil")]
-    instance: String,
-    /// Write the summary as JSON here.
-    #[arg(long)]
-    summary_json: Option<PathBuf>,
-    /// Replay the swaps of this log at the cycles it names (lockstep).
-    #[arg(long)]
-    swaps: Option<PathBuf>,
-    /// Prefix every device path of hardware drivers with this folder (a fake sysfs tree).
-    #[arg(long)]
-    device_root: Option<PathBuf>,
-}
-
-#[derive(clap::Args)]
 struct BenchArgs {
     /// Graph file (RON); its recorder is left out.
     graph: PathBuf,
@@ -119,9 +86,19 @@ fn kinds() -> Registry {
         .with::<hil_nodes::load_model::LoadModelKind>()
 }
 
+/// Loads and checks a graph with the command line's overrides; a bad graph is exit 2 with
+/// one sentence naming `file:line:column` (and the flags it was checked with).
 fn load(path: &std::path::Path, o: &Overrides) -> Result<Graph, ExitCode> {
     let graph = Graph::load_with(path, o, &kinds()).map_err(|e| {
-        eprintln!("error: {e}");
+        let flags = o.flags();
+        if flags.is_empty() {
+            eprintln!("error: {e}");
+        } else {
+            eprintln!(
+                "error: {e} (the graph was checked with {} from the command line)",
+                flags.join(" ")
+            );
+        }
         ExitCode::from(2)
     })?;
     for w in &graph.warnings {
@@ -152,82 +129,7 @@ fn main() -> ExitCode {
             }
             Err(code) => code,
         },
-        Cmd::Run(a) => {
-            if !hil_runtime::bus::valid_instance(&a.instance) {
-                eprintln!(
-                    "error: --instance {:?} is invalid: use 1 to 32 of A-Z a-z 0-9 _ -",
-                    a.instance
-                );
-                return ExitCode::from(2);
-            }
-            if let Some(d) = a.duration
-                && !(d.is_finite() && d > 0.0)
-            {
-                eprintln!("error: --duration must be a positive number of seconds, got {d}");
-                return ExitCode::from(2);
-            }
-            let o = Overrides {
-                mode: a.mode.as_deref().map(|m| {
-                    if m == "lockstep" {
-                        Mode::Lockstep
-                    } else {
-                        Mode::Realtime
-                    }
-                }),
-                rate_hz: a.rate_hz,
-                cycles: a.cycles,
-                duration: a.duration,
-                device_root: a.device_root.clone(),
-            };
-            let graph = match load(&a.graph, &o) {
-                Ok(g) => g,
-                Err(code) => return code,
-            };
-            let mut opts = RunOptions::new(&a.instance);
-            opts.trace = a.trace;
-            opts.status = true;
-            if let Some(log) = &a.swaps {
-                if graph.spec.mode != Mode::Lockstep {
-                    eprintln!(
-                        "error: --swaps replays a swap log in lockstep; add `--mode lockstep`"
-                    );
-                    return ExitCode::from(2);
-                }
-                match hil_runtime::swaplog::read(log) {
-                    Ok(entries) => opts.replay = entries,
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::from(2);
-                    }
-                }
-            }
-            let (summary, code) = match run(&graph, &opts) {
-                Ok(s) => {
-                    // An interrupted run is not a completed one: 128 + the signal.
-                    let code = match s.ended.as_str() {
-                        "SIGINT" => ExitCode::from(130),
-                        "SIGTERM" => ExitCode::from(143),
-                        _ => ExitCode::SUCCESS,
-                    };
-                    (Some(s), code)
-                }
-                Err(f) => {
-                    eprintln!("error: {f}");
-                    (f.summary.map(|s| *s), ExitCode::from(1))
-                }
-            };
-            if let Some(s) = summary {
-                println!("{s}");
-                if let Some(p) = a.summary_json {
-                    let json = serde_json::to_string_pretty(&s).expect("summary serialises");
-                    if let Err(e) = std::fs::write(&p, json) {
-                        eprintln!("error: cannot write {}: {e}", p.display());
-                        return ExitCode::from(1);
-                    }
-                }
-            }
-            code
-        }
+        Cmd::Run(a) => run::run(a),
         Cmd::Bench(a) => bench(&a),
         Cmd::Status(a) => live::status(&a),
         Cmd::Stop(a) => live::stop(&a),

@@ -5,7 +5,7 @@ hil_runtime::signals! {
     /// Input `u1`: the actuator amplifier's input.
     pub struct Voltage {
         /// Amplifier input, V.
-        u,
+        u: "V",
     }
 }
 
@@ -13,7 +13,7 @@ hil_runtime::signals! {
     /// Input `i2`: the load motor's current command.
     pub struct Current {
         /// Current command, A.
-        i,
+        i: "A",
     }
 }
 
@@ -21,31 +21,31 @@ hil_runtime::signals! {
     /// Output `sensors`, sampled at the cycle start.
     pub struct Sensors {
         /// Actuator angle, rad (true value in the simulation).
-        theta1,
+        theta1: "rad",
         /// Actuator speed, rad/s (true value in the simulation).
-        omega1,
+        omega1: "rad/s",
         /// Actuator encoder count.
-        count1,
+        count1: "",
         /// Far-side angle, rad (true value in the simulation).
-        theta2,
+        theta2: "rad",
         /// Far-side speed, rad/s (true value in the simulation).
-        omega2,
+        omega2: "rad/s",
         /// Far-side (load motor) encoder count.
-        count2,
+        count2: "",
         /// Measured actuator current, A.
-        i1,
+        i1: "A",
         /// Measured load-motor current, A.
-        i2,
+        i2: "A",
         /// Actuator torque Kt·i1, N·m.
-        torque1,
+        torque1: "N·m",
         /// Load-motor torque Kt·i2, N·m.
-        torque2,
+        torque2: "N·m",
         /// Torque in the coupling, N·m.
-        shaft_torque,
+        shaft_torque: "N·m",
         /// Time of the last actuator encoder edge, s.
-        edge_time1,
+        edge_time1: "s",
         /// Time of the last far-side encoder edge, s.
-        edge_time2,
+        edge_time2: "s",
     }
 }
 
@@ -53,13 +53,13 @@ hil_runtime::signals! {
     /// Output `applied`: what the actuate step applied.
     pub struct Applied {
         /// Actuator amplifier input, V (clamped).
-        u1,
+        u1: "V",
         /// Load-motor amplifier input, V (clamped).
-        u2,
+        u2: "V",
         /// Load-motor current command as applied, A.
-        i2_cmd,
+        i2_cmd: "A",
         /// 1 when a command fell back at the deadline.
-        fallback,
+        fallback: "",
     }
 }
 

@@ -24,13 +24,13 @@ hil_runtime::signals! {
     /// Input `sensors`: what the law needs of the rig's sensor frame.
     pub struct Sensors {
         /// Actuator encoder count.
-        count1,
+        count1: "",
         /// Load-motor encoder count.
-        count2,
+        count2: "",
         /// Measured actuator current, A.
-        i1,
+        i1: "A",
         /// Time of the last load-motor encoder edge, s.
-        edge_time2,
+        edge_time2: "s",
     }
 }
 
@@ -38,19 +38,19 @@ hil_runtime::signals! {
     /// Output `cmd`: the load-motor current and the estimates it used.
     pub struct Command {
         /// Load-motor current command, A.
-        i,
+        i: "A",
         /// Speed estimate of the load motor, rad/s.
-        omega_hat,
+        omega_hat: "rad/s",
         /// Acceleration estimate, rad/s².
-        alpha_hat,
+        alpha_hat: "rad/s²",
         /// Torque of the virtual load J_L·α + T_L, N·m.
-        torque_ref,
+        torque_ref: "N·m",
         /// Reference-model speed (model following), rad/s.
-        omega_ref,
+        omega_ref: "rad/s",
         /// Feed-forward part of i, A.
-        i_ff,
+        i_ff: "A",
         /// Feedback (PI) part of i, A.
-        i_fb,
+        i_fb: "A",
     }
 }
 

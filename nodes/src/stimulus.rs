@@ -16,7 +16,7 @@ hil_runtime::signals! {
     /// Output `out`: the signal.
     pub struct Out {
         /// Signal value, V at the actuator amplifier input.
-        u,
+        u: "V",
     }
 }
 

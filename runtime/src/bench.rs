@@ -73,8 +73,7 @@ pub fn bench(
                     mode: Some(mode),
                     rate_hz: rate,
                     cycles: Some(cycles),
-                    duration: None,
-                    device_root: None,
+                    ..Overrides::default()
                 },
                 registry,
             )

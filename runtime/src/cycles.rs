@@ -469,6 +469,11 @@ impl<'a> Cycles<'a> {
         for i in (0..self.graph.nodes.len()).filter(|i| miss_mask & (1 << i) != 0) {
             let name = &self.names[i];
             *s.misses.entry(name.clone()).or_default() += 1;
+            if o.done_at[i] != 0 {
+                let late_us = o.done_at[i].saturating_sub(t_k + deadline) as f64 / 1e3;
+                let w = s.worst_late_us.entry(name.clone()).or_insert(0.0);
+                *w = w.max(late_us);
+            }
             // A node that is restarting has no process to blame.
             if self.life.is_down(i) && !self.life.is_stopped(i) {
                 counted &= !(1 << i);

@@ -77,6 +77,8 @@ pub struct InstanceDir {
     /// The folder.
     pub dir: PathBuf,
     _lock: File,
+    /// The trace this run writes, locked so that no other run writes it at the same time.
+    trace: Option<File>,
 }
 
 impl InstanceDir {
@@ -106,7 +108,41 @@ impl InstanceDir {
             name: name.to_string(),
             dir,
             _lock: lock,
+            trace: None,
         })
+    }
+
+    /// Claims the trace file `path` for this run: refused while another running instance
+    /// writes it (the file is locked while a run holds it).
+    pub fn claim_trace(&mut self, path: &Path) -> Result<()> {
+        use std::os::fd::AsRawFd;
+        if let Some(d) = path.parent() {
+            let _ = std::fs::create_dir_all(d);
+        }
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| anyhow!("cannot open the trace {}: {e}", path.display()))?;
+        // SAFETY: flock on a file descriptor we own.
+        if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            let who = running()
+                .into_iter()
+                .filter(|n| n != &self.name)
+                .find(|n| {
+                    std::fs::read_to_string(dir_of(n).join("trace"))
+                        .is_ok_and(|t| Path::new(t.trim()) == path)
+                })
+                .map(|n| format!("instance `{n}`"))
+                .unwrap_or_else(|| "another running instance".into());
+            return Err(anyhow!(
+                "the trace {} is being written by {who}; give this run another path with --trace",
+                path.display()
+            ));
+        }
+        let _ = std::fs::write(self.dir.join("trace"), path.display().to_string());
+        self.trace = Some(f);
+        Ok(())
     }
 
     /// The resolved graph the children read.

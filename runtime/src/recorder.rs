@@ -55,6 +55,13 @@ impl Kind for RecorderKind {
     }
 }
 
+/// The sidecar of a trace: `<trace>.meta.json`, the units and meaning of its columns.
+pub fn meta_path(trace: &std::path::Path) -> std::path::PathBuf {
+    let mut s = trace.as_os_str().to_os_string();
+    s.push(".meta.json");
+    std::path::PathBuf::from(s)
+}
+
 struct Port {
     sub: bus::Sub<Frame>,
     queue: VecDeque<Frame>,
@@ -95,6 +102,9 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
 
     let layout = TraceLayout::new(graph, info);
     writeln!(out, "{}", layout.header_line())?;
+    let meta = meta_path(&path);
+    std::fs::write(&meta, layout.meta(graph, &env.instance))
+        .with_context(|| format!("writing {}", meta.display()))?;
     reporter.send(u64::MAX, now_ns(), 0, Done::READY)?;
 
     let lockstep = graph.spec.mode == Mode::Lockstep;
@@ -170,6 +180,9 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             info.name
         );
     }
-    eprintln!("trace: {rows} cycles written to {}", path.display());
+    eprintln!(
+        "trace: {rows} cycles written to {}",
+        hil_config::path::clean(&path).display()
+    );
     Ok(())
 }

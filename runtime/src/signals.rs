@@ -10,6 +10,8 @@ use serde::{Deserialize, Serialize};
 pub trait Signals: Copy + Default + 'static {
     /// Signal names, in frame order.
     const NAMES: &'static [&'static str];
+    /// The unit of each signal (SI, e.g. `rad/s`; empty for a count or a flag).
+    const UNITS: &'static [&'static str];
     /// The struct from frame values in the order of [`Signals::NAMES`] (missing ones 0).
     fn from_values(values: &[f64]) -> Self;
     /// Writes the fields into `out` in the order of [`Signals::NAMES`].
@@ -17,22 +19,23 @@ pub trait Signals: Copy + Default + 'static {
 }
 
 /// Declares a port schema: a `#[repr(C)]` struct of `f64` fields that implements
-/// [`Signals`]. Field doc comments say what each signal is and its unit.
+/// [`Signals`], each field with its unit. Field doc comments say what each signal is.
 ///
 /// ```
 /// hil_runtime::signals! {
 ///     /// The command of a current-driven motor.
 ///     pub struct Current {
-///         /// Current command, A.
-///         i,
+///         /// Current command.
+///         i: "A",
 ///     }
 /// }
 /// use hil_runtime::signals::Signals;
 /// assert_eq!(Current::NAMES, &["i"]);
+/// assert_eq!(Current::UNITS, &["A"]);
 /// ```
 #[macro_export]
 macro_rules! signals {
-    ($(#[$meta:meta])* $vis:vis struct $name:ident { $($(#[$fmeta:meta])* $field:ident),* $(,)? }) => {
+    ($(#[$meta:meta])* $vis:vis struct $name:ident { $($(#[$fmeta:meta])* $field:ident : $unit:literal),* $(,)? }) => {
         $(#[$meta])*
         #[derive(Debug, Clone, Copy, Default, PartialEq)]
         #[repr(C)]
@@ -41,6 +44,7 @@ macro_rules! signals {
         }
         impl $crate::signals::Signals for $name {
             const NAMES: &'static [&'static str] = &[$(stringify!($field)),*];
+            const UNITS: &'static [&'static str] = &[$($unit),*];
             fn from_values(values: &[f64]) -> Self {
                 let mut it = values.iter().copied();
                 $name { $($field: it.next().unwrap_or(0.0),)* }
@@ -61,6 +65,8 @@ pub struct PortSpec {
     pub name: String,
     /// Signal names, in frame order.
     pub signals: Vec<String>,
+    /// Unit of each signal (empty when unknown, or for a count or a flag).
+    pub units: Vec<String>,
     /// Output published at the cycle start, before inputs are awaited (drivers).
     pub sampled: bool,
 }
@@ -81,42 +87,55 @@ impl Ports {
     }
 
     /// Adds an input port of schema `S`.
-    pub fn input<S: Signals>(self, name: &str) -> Ports {
-        self.input_named(name, S::NAMES.iter().map(|s| s.to_string()).collect())
+    pub fn input<S: Signals>(mut self, name: &str) -> Ports {
+        self.inputs.push(PortSpec::of::<S>(name, false));
+        self
     }
 
     /// Adds an output port of schema `S`, computed from the inputs.
-    pub fn output<S: Signals>(self, name: &str) -> Ports {
-        self.output_named(
-            name,
-            S::NAMES.iter().map(|s| s.to_string()).collect(),
-            false,
-        )
+    pub fn output<S: Signals>(mut self, name: &str) -> Ports {
+        self.outputs.push(PortSpec::of::<S>(name, false));
+        self
     }
 
     /// Adds an output port of schema `S`, sampled at the cycle start (drivers).
-    pub fn sampled<S: Signals>(self, name: &str) -> Ports {
-        self.output_named(name, S::NAMES.iter().map(|s| s.to_string()).collect(), true)
+    pub fn sampled<S: Signals>(mut self, name: &str) -> Ports {
+        self.outputs.push(PortSpec::of::<S>(name, true));
+        self
     }
 
     /// Adds an input port whose signals are known only at run time (user nodes).
     pub fn input_named(mut self, name: &str, signals: Vec<String>) -> Ports {
-        self.inputs.push(PortSpec {
-            name: name.to_string(),
-            signals,
-            sampled: false,
-        });
+        self.inputs.push(PortSpec::named(name, signals, false));
         self
     }
 
     /// Adds an output port whose signals are known only at run time (user nodes).
     pub fn output_named(mut self, name: &str, signals: Vec<String>, sampled: bool) -> Ports {
-        self.outputs.push(PortSpec {
+        self.outputs.push(PortSpec::named(name, signals, sampled));
+        self
+    }
+}
+
+impl PortSpec {
+    /// A port of schema `S`.
+    pub fn of<S: Signals>(name: &str, sampled: bool) -> PortSpec {
+        PortSpec {
             name: name.to_string(),
+            signals: S::NAMES.iter().map(|s| s.to_string()).collect(),
+            units: S::UNITS.iter().map(|s| s.to_string()).collect(),
+            sampled,
+        }
+    }
+
+    /// A port with signals known only at run time (units unknown).
+    pub fn named(name: &str, signals: Vec<String>, sampled: bool) -> PortSpec {
+        PortSpec {
+            name: name.to_string(),
+            units: vec![String::new(); signals.len()],
             signals,
             sampled,
-        });
-        self
+        }
     }
 }
 
@@ -127,16 +146,17 @@ mod tests {
     crate::signals! {
         /// A test schema.
         struct Two {
-            /// First, m.
-            a,
-            /// Second, s.
-            b,
+            /// First.
+            a: "m",
+            /// Second.
+            b: "s",
         }
     }
 
     #[test]
     fn a_schema_round_trips_through_values() {
         assert_eq!(Two::NAMES, &["a", "b"]);
+        assert_eq!(Two::UNITS, &["m", "s"]);
         let v = Two { a: 1.5, b: -2.0 };
         let mut out = [0.0; 4];
         v.to_values(&mut out);

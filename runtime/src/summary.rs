@@ -49,6 +49,9 @@ pub struct Summary {
     pub fallback_cycles: u64,
     /// Deadline misses per node.
     pub misses: BTreeMap<String, u64>,
+    /// Per node, the latest a missed report came after the deadline, µs (misses without a
+    /// report in time are not in it).
+    pub worst_late_us: BTreeMap<String, f64>,
     /// Wall time of the cycle loop, s.
     pub wall_s: f64,
     /// Achieved cycle rate, Hz.
@@ -59,6 +62,8 @@ pub struct Summary {
     pub ended: String,
     /// Start-up: from spawning the processes until every node had attached and connected, s.
     pub startup_s: f64,
+    /// The trace the run wrote, if any.
+    pub trace: Option<String>,
 }
 
 impl std::fmt::Display for Summary {
@@ -76,13 +81,35 @@ impl std::fmt::Display for Summary {
         let per: Vec<String> = self
             .misses
             .iter()
-            .map(|(n, m)| format!("{n} {m}"))
+            .map(|(n, m)| match self.worst_late_us.get(n) {
+                Some(l) if *m > 0 => format!("{n} {m} (worst {} late)", duration(*l)),
+                _ => format!("{n} {m}"),
+            })
             .collect();
         writeln!(f, "  misses per node: {}", per.join(", "))?;
         write!(
             f,
             "  tick-to-actuate latency: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs ({} samples)",
             self.latency.p50_us, self.latency.p99_us, self.latency.max_us, self.latency.samples
-        )
+        )?;
+        if self.mode == "realtime" && self.missed_cycles > self.grace_misses {
+            write!(
+                f,
+                "\n  note: misses of a few ms about once a second are this kind of machine, not the graph: `hil bench` runs a plain timer beside the same deadline for comparison"
+            )?;
+        }
+        if let Some(t) = &self.trace {
+            write!(f, "\n  trace: {t}")?;
+        }
+        Ok(())
+    }
+}
+
+/// `850 µs`, `1.9 ms`.
+fn duration(us: f64) -> String {
+    if us < 1000.0 {
+        format!("{us:.0} µs")
+    } else {
+        format!("{:.1} ms", us / 1000.0)
     }
 }

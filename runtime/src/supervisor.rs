@@ -63,6 +63,9 @@ pub struct RunFailure {
     pub message: String,
     /// What ran before the failure.
     pub summary: Option<Box<Summary>>,
+    /// The failure is bad input (exit 2: e.g. a trace another run is writing), not a
+    /// runtime failure (exit 1).
+    pub input: bool,
 }
 
 impl std::fmt::Display for RunFailure {
@@ -75,6 +78,7 @@ fn fail(message: impl Into<String>, summary: Option<Summary>) -> RunFailure {
     RunFailure {
         message: message.into(),
         summary: summary.map(Box::new),
+        input: false,
     }
 }
 
@@ -90,17 +94,25 @@ pub fn signal_flag() -> Result<Arc<AtomicUsize>> {
 
 /// The trace a graph's first recorder writes (`--trace` wins), for the swap log.
 fn trace_path(graph: &Graph, opts: &RunOptions) -> Option<PathBuf> {
+    let clean = hil_config::path::clean;
     if let Some(t) = &opts.trace {
-        return Some(std::path::absolute(t).unwrap_or_else(|_| t.clone()));
+        return Some(clean(&std::path::absolute(t).unwrap_or_else(|_| t.clone())));
     }
     let r = graph.nodes.iter().find(|n| n.is_recorder())?;
     let c: crate::recorder::RecorderConfig = crate::kind::config_of(r).ok()?;
-    Some(graph.path(&c.path))
+    Some(clean(&graph.path(&c.path)))
 }
 
 /// Runs `graph` to the end. Returns the summary, or the failure (exit code 1).
 pub fn run(graph: &Graph, opts: &RunOptions) -> Result<Summary, RunFailure> {
-    let dir = InstanceDir::take(&opts.instance).map_err(|e| fail(e.to_string(), None))?;
+    let mut dir = InstanceDir::take(&opts.instance).map_err(|e| fail(e.to_string(), None))?;
+    if let Some(t) = trace_path(graph, opts)
+        && let Err(e) = dir.claim_trace(&t)
+    {
+        let mut f = fail(e.to_string(), None);
+        f.input = true;
+        return Err(f);
+    }
     // A previous run under this name that was killed may have left files: nobody uses
     // them now (we hold the lock), so remove them before starting.
     bus::purge(&opts.instance);
@@ -304,7 +316,11 @@ fn run_inner(
         crate::cycles::Cycles::new(graph, ports, stops, control.as_ref(), life, &opts.instance);
     cycles.summary.startup_s = startup_s;
     let (failure, k) = cycles.run(opts.status);
-    let summary = cycles.summary;
+    let mut summary = cycles.summary;
+    summary.trace = trace_path(graph, opts).map(|t| {
+        let cwd = std::env::current_dir().unwrap_or_default();
+        t.strip_prefix(&cwd).unwrap_or(&t).display().to_string()
+    });
     let generations = cycles.life.gens;
     *procs_out = std::mem::take(&mut cycles.life.procs);
     let period = graph.period_ns();

@@ -4,6 +4,11 @@
 //! Columns: `cycle`, `t` (s of model time), one column `node.port.signal` per signal of
 //! each recorded port, the named extra columns (e.g. the paper's `Vdmf`), then `flags.miss`,
 //! `flags.fallback` and `gen.NODE` for every node but the recorders.
+//!
+//! Values are written in the shortest form that reads back to the same `f64`: whole
+//! numbers (counts, flags, generations) without a decimal point, everything else as Rust's
+//! shortest round-trip representation. The units of the columns go into a sidecar file,
+//! `<trace>.meta.json` ([`TraceLayout::meta`]), which `hil compare` and `hil plot` read.
 
 use crate::frame::{CycleReport, Frame};
 use crate::graph::{Graph, NodeInfo};
@@ -13,6 +18,8 @@ use std::fmt::Write as _;
 pub struct TraceLayout {
     /// Column names, in order.
     pub header: Vec<String>,
+    /// Unit of each column (SI; empty for counts, flags and generations).
+    pub units: Vec<String>,
     /// For each signal column: (index of the recorder's input, index in the producer's
     /// frame).
     cells: Vec<(usize, usize)>,
@@ -24,7 +31,17 @@ impl TraceLayout {
     /// The layout of recorder `info` in `graph`.
     pub fn new(graph: &Graph, info: &NodeInfo) -> TraceLayout {
         let mut header = vec!["cycle".to_string(), "t".to_string()];
+        let mut units = vec![String::new(), "s".to_string()];
         let mut cells: Vec<(usize, usize)> = Vec::new();
+        let unit_of = |k: usize, j: usize| {
+            let s = info.inputs[k].source.as_ref().expect("connected");
+            graph.nodes[s.node]
+                .outputs
+                .iter()
+                .find(|o| o.name == s.port)
+                .and_then(|o| o.units.get(s.map[j]).cloned())
+                .unwrap_or_default()
+        };
         let frame_index = |k: usize, j: usize| {
             info.inputs[k]
                 .source
@@ -40,6 +57,7 @@ impl TraceLayout {
                 .expect("checked");
             for (j, s) in info.inputs[k].signals.iter().enumerate() {
                 header.push(format!("{p}.{s}"));
+                units.push(unit_of(k, j));
                 cells.push((k, frame_index(k, j)));
             }
         }
@@ -56,6 +74,7 @@ impl TraceLayout {
                 .position(|s| s == signal)
                 .expect("checked");
             header.push(alias.clone());
+            units.push(unit_of(k, j));
             cells.push((k, frame_index(k, j)));
         }
         header.push("flags.miss".into());
@@ -69,11 +88,49 @@ impl TraceLayout {
         for &g in &gen_nodes {
             header.push(format!("gen.{}", graph.nodes[g].name));
         }
+        units.resize(header.len(), String::new());
         TraceLayout {
             header,
+            units,
             cells,
             gen_nodes,
         }
+    }
+
+    /// The sidecar of the trace (`<trace>.meta.json`): every column with its unit and what
+    /// it is, and the run that wrote it.
+    pub fn meta(&self, graph: &Graph, instance: &str) -> String {
+        let what = |name: &str| -> String {
+            match name {
+                "cycle" => "cycle number k".into(),
+                "t" => "model time k·T".into(),
+                "flags.miss" => "1 when a node missed the deadline in this cycle".into(),
+                "flags.fallback" => "1 when a driver applied the fallback in this cycle".into(),
+                n if n.starts_with("gen.") => format!(
+                    "active generation (process) of node `{}`: rises by one at a swap or a restart",
+                    &n[4..]
+                ),
+                n => match graph.spec.record.columns.get(n) {
+                    Some(target) => format!("named column, = {target}"),
+                    None => "recorded signal node.port.signal".into(),
+                },
+            }
+        };
+        let columns: Vec<serde_json::Value> = self
+            .header
+            .iter()
+            .zip(&self.units)
+            .map(|(n, u)| serde_json::json!({"name": n, "unit": u, "what": what(n)}))
+            .collect();
+        let v = serde_json::json!({
+            "format": "hil trace 1",
+            "graph": graph.file.display().to_string(),
+            "instance": instance,
+            "rate_hz": graph.spec.rate_hz,
+            "mode": format!("{:?}", graph.spec.mode).to_lowercase(),
+            "columns": columns,
+        });
+        serde_json::to_string_pretty(&v).expect("JSON")
     }
 
     /// The header line (no newline).
@@ -85,18 +142,68 @@ impl TraceLayout {
     /// the frame of the recorder's input k for that cycle (`None`: written `NaN`).
     pub fn row(&self, r: &CycleReport, frames: &[Option<Frame>], line: &mut String) {
         line.clear();
-        let _ = write!(line, "{},{:?}", r.cycle, r.t_ns as f64 * 1e-9);
+        let _ = write!(line, "{},", r.cycle);
+        value(line, r.t_ns as f64 * 1e-9);
         for &(k, src) in &self.cells {
+            line.push(',');
             match &frames[k] {
-                Some(f) => {
-                    let _ = write!(line, ",{:?}", f.values[src]);
-                }
-                None => line.push_str(",NaN"),
+                Some(f) => value(line, f.values[src]),
+                None => line.push_str("NaN"),
             }
         }
         let _ = write!(line, ",{},{}", (r.miss_mask != 0) as u8, r.fallback);
         for &g in &self.gen_nodes {
             let _ = write!(line, ",{}", r.generations[g]);
         }
+    }
+}
+
+/// Writes `v` in the shortest form that reads back to the same `f64`: whole numbers
+/// without a decimal point (`106132`, `-0`), others as the shortest round trip.
+pub fn value(line: &mut String, v: f64) {
+    if v.fract() == 0.0 && v.abs() < 1e15 {
+        if v == 0.0 && v.is_sign_negative() {
+            line.push_str("-0");
+        } else {
+            let _ = write!(line, "{}", v as i64);
+        }
+    } else if v.is_nan() {
+        line.push_str("NaN");
+    } else {
+        let _ = write!(line, "{v:?}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::value;
+
+    #[test]
+    fn values_read_back_to_the_same_bits() {
+        for v in [
+            0.0,
+            -0.0,
+            1.0,
+            -106132.0,
+            0.1,
+            1.0 / 3.0,
+            -2.5e-17,
+            6.02e23,
+            1e15,
+            123456.75,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ] {
+            let mut s = String::new();
+            value(&mut s, v);
+            let back: f64 = s.parse().unwrap();
+            assert_eq!(back.to_bits(), v.to_bits(), "{v} written as {s}");
+        }
+        let mut s = String::new();
+        value(&mut s, 106132.0);
+        assert_eq!(s, "106132");
+        s.clear();
+        value(&mut s, f64::NAN);
+        assert_eq!(s, "NaN");
     }
 }

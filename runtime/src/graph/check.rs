@@ -66,6 +66,20 @@ fn settings(loc: &Locator, spec: &GraphSpec) -> Result<(), ParamError> {
         ));
     }
     let period = 1.0 / spec.rate_hz;
+    if spec.deadline.is_some() && spec.deadline_fraction.is_some() {
+        return Err(loc.at_key(
+            "deadline_fraction",
+            "give either `deadline` (s) or `deadline_fraction` (of the period), not both",
+        ));
+    }
+    if let Some(f) = spec.deadline_fraction
+        && !(f.is_finite() && f > 0.0 && f <= 1.0)
+    {
+        return Err(loc.at_key(
+            "deadline_fraction",
+            format!("`deadline_fraction` must be a fraction of the period in (0, 1], got {f}"),
+        ));
+    }
     if let Some(d) = spec.deadline
         && !(d.is_finite() && d > 0.0 && d <= period * (1.0 + 1e-9))
     {
@@ -295,6 +309,7 @@ fn nodes(
                 .map(|p| Output {
                     name: p.name,
                     signals: p.signals,
+                    units: p.units,
                     sampled: p.sampled,
                     consumers: vec![],
                 })

@@ -55,6 +55,9 @@ pub struct Output {
     pub name: String,
     /// Signal names, in frame order.
     pub signals: Vec<String>,
+    /// Unit of each signal (empty when unknown, or for a count or a flag).
+    #[serde(default)]
+    pub units: Vec<String>,
     /// Published at the cycle start (drivers) rather than after the inputs.
     pub sampled: bool,
     /// Nodes that consume this port (they are woken on publish).
@@ -170,9 +173,10 @@ impl Graph {
 
     /// Deadline D after the cycle start, ns.
     pub fn deadline_ns(&self) -> u64 {
-        match self.spec.deadline {
-            Some(d) => (d * 1e9).round() as u64,
-            None => self.period_ns(),
+        match (self.spec.deadline, self.spec.deadline_fraction) {
+            (Some(d), _) => (d * 1e9).round() as u64,
+            (None, Some(f)) => (f * self.period_ns() as f64).round() as u64,
+            (None, None) => self.period_ns(),
         }
     }
 
@@ -196,13 +200,15 @@ impl Graph {
     }
 }
 
-/// `path` made absolute against the current directory, `.` and `..` kept as written (a
-/// bare name `g.ron` lives in `.`).
+/// The graph file as an absolute path whose folder is the one relative paths in it mean:
+/// a bare name `g.ron` lives in `.`, and a symbolic link is followed to the real file.
 fn absolute(path: &Path) -> PathBuf {
     if path.as_os_str().is_empty() {
         return PathBuf::from(".");
     }
-    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+    std::fs::canonicalize(path)
+        .or_else(|_| std::path::absolute(path))
+        .unwrap_or_else(|_| path.to_path_buf())
 }
 
 /// The folder of a graph file (absolute when the file is).
@@ -213,6 +219,44 @@ fn folder(file: &Path) -> PathBuf {
     }
 }
 
+/// A deadline given on the command line: seconds, or a fraction of the period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Deadline {
+    /// After the cycle start, s.
+    Seconds(f64),
+    /// Of the period, (0, 1].
+    Fraction(f64),
+}
+
+impl std::str::FromStr for Deadline {
+    type Err = String;
+    /// `80%` (of the period), `0.8ms`, `800us`, `0.0008s` or `0.0008` (s).
+    fn from_str(s: &str) -> Result<Deadline, String> {
+        let t = s.trim();
+        let num = |x: &str| {
+            x.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite() && *v > 0.0)
+        };
+        let bad = || {
+            format!(
+                "{s:?} is not a deadline: give a fraction of the period as `80%`, or a time as `0.8ms`, `800us` or `0.0008` (s)"
+            )
+        };
+        let d = if let Some(p) = t.strip_suffix('%') {
+            Deadline::Fraction(num(p).ok_or_else(bad)? / 100.0)
+        } else if let Some(v) = t.strip_suffix("ms") {
+            Deadline::Seconds(num(v).ok_or_else(bad)? * 1e-3)
+        } else if let Some(v) = t.strip_suffix("us").or_else(|| t.strip_suffix("µs")) {
+            Deadline::Seconds(num(v).ok_or_else(bad)? * 1e-6)
+        } else {
+            Deadline::Seconds(num(t.strip_suffix('s').unwrap_or(t)).ok_or_else(bad)?)
+        };
+        Ok(d)
+    }
+}
+
 /// Command-line overrides of a graph's settings (`hil run` options).
 #[derive(Debug, Clone, Default)]
 pub struct Overrides {
@@ -220,10 +264,14 @@ pub struct Overrides {
     pub mode: Option<Mode>,
     /// `--rate-hz`.
     pub rate_hz: Option<f64>,
+    /// `--deadline`.
+    pub deadline: Option<Deadline>,
     /// `--cycles`.
     pub cycles: Option<u64>,
     /// `--duration`, s.
     pub duration: Option<f64>,
+    /// `--priority`: SCHED_FIFO priority of every process.
+    pub priority: Option<i32>,
     /// `--device-root`: the folder hardware drivers find their devices under.
     pub device_root: Option<PathBuf>,
 }
@@ -237,9 +285,46 @@ impl Overrides {
         if let Some(r) = self.rate_hz {
             spec.rate_hz = r;
         }
+        match self.deadline {
+            Some(Deadline::Seconds(d)) => {
+                spec.deadline = Some(d);
+                spec.deadline_fraction = None;
+            }
+            Some(Deadline::Fraction(f)) => {
+                spec.deadline = None;
+                spec.deadline_fraction = Some(f);
+            }
+            None => {}
+        }
         if self.cycles.is_some() || self.duration.is_some() {
             spec.cycles = self.cycles;
             spec.duration = self.duration;
         }
+        if let Some(p) = self.priority {
+            let rt = spec.realtime.get_or_insert(RealtimeSetup {
+                priority: p,
+                cpus: Vec::new(),
+                lock_memory: false,
+            });
+            rt.priority = p;
+        }
+    }
+
+    /// The flags in effect, as the user wrote them (for messages).
+    pub fn flags(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        if let Some(r) = self.rate_hz {
+            v.push(format!("--rate-hz {r}"));
+        }
+        if let Some(d) = self.deadline {
+            v.push(match d {
+                Deadline::Seconds(s) => format!("--deadline {s}s"),
+                Deadline::Fraction(f) => format!("--deadline {}%", f * 100.0),
+            });
+        }
+        if let Some(p) = self.priority {
+            v.push(format!("--priority {p}"));
+        }
+        v
     }
 }

@@ -14,6 +14,10 @@ pub struct GraphSpec {
     /// Deadline of the actuate step after the cycle start, s (≤ 1/rate; default 1/rate).
     #[serde(default)]
     pub deadline: Option<f64>,
+    /// The same as a fraction of the period (0 < f ≤ 1), so that it follows the rate;
+    /// exclusive with `deadline`.
+    #[serde(default)]
+    pub deadline_fraction: Option<f64>,
     /// Realtime (wall clock) or lockstep (as fast as possible).
     #[serde(default)]
     pub mode: Mode,

@@ -1,0 +1,158 @@
+//! `hil run`: checks a graph with the command line's overrides, runs it, prints the summary.
+
+use crate::load;
+use hil_runtime::graph::{Deadline, Mode, Overrides};
+use hil_runtime::supervisor::{RunOptions, run as supervise};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// `hil run`.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Graph file (RON).
+    graph: PathBuf,
+    /// Override the graph's mode.
+    #[arg(long, value_parser = ["realtime", "lockstep"])]
+    mode: Option<String>,
+    /// Run this many cycles (≥ 1).
+    #[arg(long, conflicts_with = "duration", allow_hyphen_values = true, value_parser = cycles)]
+    cycles: Option<u64>,
+    /// Run this long (s of model time).
+    #[arg(long, allow_hyphen_values = true)]
+    duration: Option<f64>,
+    /// Override the cycle rate, Hz.
+    #[arg(long, allow_hyphen_values = true)]
+    rate_hz: Option<f64>,
+    /// Override the deadline: `80%` of the period, or a time (`0.8ms`, `800us`, `0.0008`).
+    #[arg(long, allow_hyphen_values = true)]
+    deadline: Option<Deadline>,
+    /// Run every process under SCHED_FIFO with this priority (1–99), where permitted.
+    #[arg(long, allow_hyphen_values = true)]
+    priority: Option<i32>,
+    /// Write the trace here instead of the recorder's path (relative to this folder).
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Instance name; runs with distinct names never see each other.
+    #[arg(long, default_value = "hil")]
+    instance: String,
+    /// Write the summary as JSON here.
+    #[arg(long)]
+    summary_json: Option<PathBuf>,
+    /// Replay the swaps of this log at the cycles it names (lockstep).
+    #[arg(long)]
+    swaps: Option<PathBuf>,
+    /// Prefix every device path of hardware drivers with this folder (a fake sysfs tree).
+    #[arg(long)]
+    device_root: Option<PathBuf>,
+}
+
+fn cycles(s: &str) -> Result<u64, String> {
+    match s.trim().parse::<i64>() {
+        Ok(n) if n >= 1 => Ok(n as u64),
+        _ => Err(format!(
+            "must be a whole number of cycles, at least 1, got {s}"
+        )),
+    }
+}
+
+fn bad(msg: String) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(2)
+}
+
+/// Runs `hil run`.
+pub fn run(a: RunArgs) -> ExitCode {
+    if !hil_runtime::bus::valid_instance(&a.instance) {
+        return bad(format!(
+            "--instance {:?} is invalid: use 1 to 32 of A-Z a-z 0-9 _ -",
+            a.instance
+        ));
+    }
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return bad(format!(
+            "--duration must be a positive number of seconds, got {d}"
+        ));
+    }
+    if let Some(r) = a.rate_hz
+        && !(r.is_finite() && r > 0.0 && r <= 100_000.0)
+    {
+        return bad(format!(
+            "--rate-hz must be a rate in Hz between 0 and 100000, got {r}"
+        ));
+    }
+    if let Some(Deadline::Fraction(f)) = a.deadline
+        && f > 1.0
+    {
+        return bad(format!(
+            "--deadline {}% is longer than the period; give at most 100%",
+            f * 100.0
+        ));
+    }
+    if let Some(p) = a.priority
+        && !(1..=99).contains(&p)
+    {
+        return bad(format!(
+            "--priority must be a SCHED_FIFO priority 1 to 99, got {p}"
+        ));
+    }
+    let o = Overrides {
+        mode: a.mode.as_deref().map(|m| {
+            if m == "lockstep" {
+                Mode::Lockstep
+            } else {
+                Mode::Realtime
+            }
+        }),
+        rate_hz: a.rate_hz,
+        deadline: a.deadline,
+        cycles: a.cycles,
+        duration: a.duration,
+        priority: a.priority,
+        device_root: a.device_root.clone(),
+    };
+    let graph = match load(&a.graph, &o) {
+        Ok(g) => g,
+        Err(code) => return code,
+    };
+    let mut opts = RunOptions::new(&a.instance);
+    opts.trace = a.trace;
+    opts.status = true;
+    if let Some(log) = &a.swaps {
+        if graph.spec.mode != Mode::Lockstep {
+            return bad("--swaps replays a swap log in lockstep; add `--mode lockstep`".into());
+        }
+        match hil_runtime::swaplog::read(log) {
+            Ok(entries) => opts.replay = entries,
+            Err(e) => return bad(e.to_string()),
+        }
+    }
+    let (summary, code) = match supervise(&graph, &opts) {
+        Ok(s) => {
+            // An interrupted run is not a completed one: 128 + the signal.
+            let code = match s.ended.as_str() {
+                "SIGINT" => ExitCode::from(130),
+                "SIGTERM" => ExitCode::from(143),
+                _ => ExitCode::SUCCESS,
+            };
+            (Some(s), code)
+        }
+        Err(f) => {
+            eprintln!("error: {f}");
+            let code = if f.input { 2 } else { 1 };
+            (f.summary.map(|s| *s), ExitCode::from(code))
+        }
+    };
+    if let Some(s) = summary {
+        println!("{s}");
+        if let Some(p) = a.summary_json {
+            let json = serde_json::to_string_pretty(&s).expect("summary serialises");
+            if let Err(e) = std::fs::write(&p, json) {
+                eprintln!("error: cannot write {}: {e}", p.display());
+                return ExitCode::from(1);
+            }
+        }
+    }
+    code
+}
