@@ -37,3 +37,15 @@ pub fn apply(setup: &RealtimeSetup) -> Vec<String> {
     }
     warnings
 }
+
+/// What `setup` asks for, in words: "SCHED_FIFO priority 50, CPUs [1], memory locked".
+pub fn describe(setup: &RealtimeSetup) -> String {
+    let mut s = format!("SCHED_FIFO priority {}", setup.priority);
+    if !setup.cpus.is_empty() {
+        s += &format!(", CPUs {:?}", setup.cpus);
+    }
+    if setup.lock_memory {
+        s += ", memory locked";
+    }
+    s + " (applied to every process of the run)"
+}

@@ -204,8 +204,12 @@ fn run_inner(
 ) -> Result<Summary, RunFailure> {
     let e = |e: anyhow::Error| fail(format!("{e:#}"), None);
     if let Some(rt) = &graph.spec.realtime {
-        for w in crate::rt::apply(rt) {
+        let warnings = crate::rt::apply(rt);
+        for w in &warnings {
             eprintln!("warning: real-time setup not permitted here ({w}); running without it");
+        }
+        if warnings.is_empty() {
+            eprintln!("note: real-time: {}", crate::rt::describe(rt));
         }
     }
     let bus = Bus::attach(&opts.instance, "supervisor").map_err(e)?;
