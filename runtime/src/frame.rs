@@ -1,4 +1,6 @@
-//! The wire formats that travel over iceoryx2.
+//! The wire formats that travel over iceoryx2. Their layout (offsets, types) and their
+//! iceoryx2 type names (`hil::Frame`, ...) are stable: foreign readers (Python, C) rely on
+//! them, and the tests below pin them (docs/architecture.md lists them).
 //!
 //! Every data port carries one universal [`Frame`]: a header (cycle, time stamp, generation,
 //! flags) and a fixed array of `f64` signals whose names come from the port's schema in the
@@ -18,6 +20,7 @@ pub const MAX_PORTS: usize = 64;
 /// One sample of one port for one cycle.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::Frame")]
 pub struct Frame {
     /// Cycle number k this frame belongs to.
     pub cycle: u64,
@@ -60,6 +63,7 @@ impl Frame {
 /// Start of a cycle, published by the supervisor to every node.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::Tick")]
 pub struct Tick {
     /// Cycle number k.
     pub cycle: u64,
@@ -84,6 +88,7 @@ pub struct Tick {
 /// the current one's over cycles `since..since + N`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::Generations")]
 pub struct Generations {
     /// Generation active from `since` on, by node index.
     pub current: [u32; MAX_NODES],
@@ -151,6 +156,7 @@ impl Tick {
 /// A node's report to the supervisor.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::Done")]
 pub struct Done {
     /// Index of the node in the graph.
     pub node: u32,
@@ -194,6 +200,7 @@ impl Done {
 /// The supervisor's verdict on a closed cycle, for the recorder.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::CycleReport")]
 pub struct CycleReport {
     /// Cycle number k.
     pub cycle: u64,
@@ -207,4 +214,83 @@ pub struct CycleReport {
     pub reserved: u32,
     /// Active generation of each node, by node index.
     pub generations: [u32; MAX_NODES],
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{offset_of, size_of};
+
+    #[test]
+    fn the_wire_layout_is_what_the_docs_say() {
+        assert_eq!(size_of::<Frame>(), 288);
+        assert_eq!(
+            [
+                offset_of!(Frame, cycle),
+                offset_of!(Frame, stamp_ns),
+                offset_of!(Frame, generation),
+                offset_of!(Frame, flags),
+                offset_of!(Frame, len),
+                offset_of!(Frame, values)
+            ],
+            [0, 8, 16, 20, 24, 32]
+        );
+        assert_eq!(size_of::<Generations>(), 640);
+        assert_eq!(size_of::<Tick>(), 680);
+        assert_eq!(
+            [
+                offset_of!(Tick, cycle),
+                offset_of!(Tick, t_ns),
+                offset_of!(Tick, deadline_ns),
+                offset_of!(Tick, period_ns),
+                offset_of!(Tick, command),
+                offset_of!(Tick, generations)
+            ],
+            [0, 8, 16, 24, 32, 40]
+        );
+        assert_eq!(
+            [
+                offset_of!(Generations, current),
+                offset_of!(Generations, previous),
+                offset_of!(Generations, since),
+                offset_of!(Generations, blend)
+            ],
+            [0, 128, 256, 512]
+        );
+        assert_eq!(size_of::<Done>(), 40);
+        assert_eq!(
+            [
+                offset_of!(Done, node),
+                offset_of!(Done, generation),
+                offset_of!(Done, cycle),
+                offset_of!(Done, stamp_ns),
+                offset_of!(Done, fallback_mask),
+                offset_of!(Done, flags)
+            ],
+            [0, 4, 8, 16, 24, 32]
+        );
+        assert_eq!(size_of::<CycleReport>(), 160);
+        assert_eq!(offset_of!(CycleReport, generations), 32);
+        // SAFETY: type_name only returns the name given with the derive.
+        unsafe {
+            use iceoryx2::prelude::ZeroCopySend;
+            assert_eq!(Frame::type_name(), "hil::Frame");
+            assert_eq!(Tick::type_name(), "hil::Tick");
+        }
+    }
+
+    #[test]
+    fn generations_switch_at_the_announced_cycle() {
+        let mut g = Generations::first();
+        assert_eq!(g.active(2, 0), 1);
+        g.switch(2, 5, 100, 4);
+        assert_eq!((g.active(2, 99), g.active(2, 100)), (1, 5));
+        assert_eq!(g.blend_weight(2, 99), None);
+        assert_eq!(g.blend_weight(2, 100), Some(0.2));
+        assert_eq!(g.blend_weight(2, 103), Some(0.8));
+        assert_eq!(g.blend_weight(2, 104), None);
+        assert_eq!(g.resolved(99)[2], 1);
+        assert_eq!(g.resolved(100)[2], 5);
+        assert_eq!(g.active(3, 100), 1, "other nodes keep theirs");
+    }
 }
