@@ -218,11 +218,22 @@ pub struct Waker {
 
 impl Waker {
     /// Blocks until notified or `timeout` passes; drains all pending notifications.
+    /// Returns true when a notification came (or was pending), false on the timeout.
     ///
     /// iceoryx2's own `timed_wait` sets SO_RCVTIMEO on its socket, which Linux rounds up to
     /// whole jiffies (4 ms at HZ=250): far too coarse for a deadline. The listener's file
     /// descriptor is waited on with `ppoll` instead, whose timeout is a high-resolution timer.
-    pub fn wait(&self, timeout: Duration) {
+    ///
+    /// No wake-up may be lost on the way: iceoryx2's notifier skips the socket send while
+    /// the listener's state says NOTIFIED, and only the listener's own wait calls reset that
+    /// state. A notification that lands while the listener drains can leave the state
+    /// NOTIFIED with an empty socket, so a bare `ppoll` would sleep through every later
+    /// notification. The listener is therefore drained first, which resets a stale state
+    /// (and returns at once when something was pending), and only then polled.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        if self.listener.try_wait(|_| {}).unwrap_or(0) > 0 {
+            return true;
+        }
         // SAFETY: the descriptor stays owned by the listener, which outlives this call.
         let fd = unsafe { self.listener.file_descriptor().native_handle() };
         let mut pfd = libc::pollfd {
@@ -235,8 +246,9 @@ impl Waker {
             tv_nsec: timeout.subsec_nanos() as libc::c_long,
         };
         // SAFETY: one valid pollfd, a valid timespec, no signal mask.
-        unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        let n = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
         let _ = self.listener.try_wait(|_| {});
+        n > 0
     }
 }
 
@@ -292,4 +304,105 @@ fn purge_dir(dir: &Path, prefix: &str, recurse: bool) -> usize {
         }
     }
     n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicU64, Ordering};
+
+    /// A listener woken by two partners at once, as a driver is by the tick and by the
+    /// commands of its producers: each partner notifies it, waits for its answer, and
+    /// notifies again, so notifications land at every point of the listener's waits and
+    /// drains. Every wait that ends by its timeout while a partner's notification was
+    /// pending is a lost wake-up; over a million wake-ups there must be none.
+    #[test]
+    fn no_wake_up_is_lost() {
+        let inst = format!("wake-{}", std::process::id());
+        let rounds: u64 = std::env::var("HIL_WAKE_ROUNDS")
+            .ok()
+            .and_then(|r| r.parse().ok())
+            .unwrap_or(300_000);
+        let timeout = Duration::from_millis(50);
+        // sent[p]: notifications partner p has sent; seen[p]: those the listener answered.
+        let sent = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+        let seen = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+        let partner = |p: usize| {
+            let (sent, seen, inst) = (sent.clone(), seen.clone(), inst.clone());
+            std::thread::spawn(move || -> u64 {
+                let mut woken = 0u64;
+                let bus = Bus::attach(&inst, &format!("partner{p}")).unwrap();
+                let waker = bus.waker(&format!("partner{p}")).unwrap();
+                let listener = bus.notifier("listener").unwrap();
+                std::thread::sleep(Duration::from_millis(200));
+                // Two notifications a round, the second after a pause of 0 to ~3 µs, so
+                // that it lands anywhere in the listener's handling of the first.
+                let mut rng = 0x9E37_79B9_7F4A_7C15u64 ^ p as u64;
+                for k in 1..=rounds {
+                    sent[p].store(2 * k - 1, Ordering::SeqCst);
+                    wake(&listener);
+                    rng ^= rng << 13;
+                    rng ^= rng >> 7;
+                    rng ^= rng << 17;
+                    let pause = std::time::Instant::now() + Duration::from_nanos(rng % 3000);
+                    while std::time::Instant::now() < pause {
+                        std::hint::spin_loop();
+                    }
+                    sent[p].store(2 * k, Ordering::SeqCst);
+                    wake(&listener);
+                    while seen[p].load(Ordering::SeqCst) < 2 * k {
+                        woken += waker.wait(Duration::from_millis(20)) as u64;
+                    }
+                }
+                woken
+            })
+        };
+        let listener = {
+            let (sent, seen, inst) = (sent.clone(), seen.clone(), inst.clone());
+            std::thread::spawn(move || -> (u64, u64) {
+                let bus = Bus::attach(&inst, "listener").unwrap();
+                let waker = bus.waker("listener").unwrap();
+                let partners = [
+                    bus.notifier("partner0").unwrap(),
+                    bus.notifier("partner1").unwrap(),
+                ];
+                let (mut lost, mut woken) = (0u64, 0u64);
+                while seen.iter().any(|s| s.load(Ordering::SeqCst) < 2 * rounds) {
+                    let mut answered = false;
+                    for p in 0..2 {
+                        let s = sent[p].load(Ordering::SeqCst);
+                        if s > seen[p].load(Ordering::SeqCst) {
+                            seen[p].store(s, Ordering::SeqCst);
+                            wake(&partners[p]);
+                            answered = true;
+                        }
+                    }
+                    if answered {
+                        continue;
+                    }
+                    if waker.wait(timeout) {
+                        woken += 1;
+                    } else if (0..2)
+                        .any(|p| sent[p].load(Ordering::SeqCst) > seen[p].load(Ordering::SeqCst))
+                    {
+                        // Slept through the whole timeout with a notification sent.
+                        lost += 1;
+                    }
+                }
+                (lost, woken)
+            })
+        };
+        let (a, b) = (partner(0), partner(1));
+        let partners_woken = a.join().unwrap() + b.join().unwrap();
+        let (lost, listener_woken) = listener.join().unwrap();
+        purge(&inst);
+        let woken = partners_woken + listener_woken;
+        eprintln!(
+            "{} notifications, {woken} wake-ups ({listener_woken} of the listener), {lost} waits ended by the timeout while a notification was pending",
+            4 * rounds
+        );
+        assert!(woken >= 1_000_000 || std::env::var("HIL_WAKE_ROUNDS").is_ok());
+        assert_eq!(lost, 0, "lost wake-ups");
+    }
 }

@@ -62,7 +62,7 @@ impl WaitStrategy {
             if let Some(u) = until_ns {
                 slice = slice.min(Duration::from_nanos(u - now));
             }
-            waker.wait(slice);
+            let _ = waker.wait(slice);
         }
     }
 }
