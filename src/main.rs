@@ -1,5 +1,6 @@
 //! `hil`: the command line of the hil runtime. Thin: every subcommand calls a crate.
 
+mod bench;
 mod live;
 mod run;
 
@@ -34,7 +35,10 @@ enum Cmd {
         device_root: Option<PathBuf>,
     },
     /// Benchmark a graph: lockstep cycles per second and realtime tick-to-actuate latency.
-    Bench(BenchArgs),
+    Bench(bench::BenchArgs),
+    /// One process of the raw iceoryx2 chain of `hil bench` (started by it, not by hand).
+    #[command(hide = true)]
+    BenchRaw(bench::RawArgs),
     /// The nodes of a running instance: generation, state, restarts, misses, latency.
     Status(live::StatusArgs),
     /// End a running instance as planned (exit 0, trace complete).
@@ -60,30 +64,14 @@ enum Cmd {
     },
 }
 
-#[derive(clap::Args)]
-struct BenchArgs {
-    /// Graph file (RON); its recorder is left out.
-    graph: PathBuf,
-    /// Cycles per measurement.
-    #[arg(long, default_value_t = 10_000)]
-    cycles: u64,
-    /// Rate of the realtime measurement, Hz.
-    #[arg(long, default_value_t = 1000.0)]
-    rate_hz: f64,
-    /// Instance name.
-    #[arg(long, default_value = "hil-bench")]
-    instance: String,
-    /// Write the figures as JSON here.
-    #[arg(long)]
-    json: Option<PathBuf>,
-}
-
 /// The node kinds this binary runs: the generic ones of the runtime and the domain ones.
 fn kinds() -> Registry {
     Registry::new()
         .with::<hil_drivers::sim_rig::SimRigKind>()
         .with::<hil_nodes::stimulus::StimulusKind>()
         .with::<hil_nodes::load_model::LoadModelKind>()
+        .with::<hil_nodes::pass::PassKind>()
+        .with::<hil_drivers::loopback::LoopbackKind>()
 }
 
 /// Loads and checks a graph with the command line's overrides; a bad graph is exit 2 with
@@ -130,7 +118,8 @@ fn main() -> ExitCode {
             Err(code) => code,
         },
         Cmd::Run(a) => run::run(a),
-        Cmd::Bench(a) => bench(&a),
+        Cmd::Bench(a) => bench::bench(&a, &kinds()),
+        Cmd::BenchRaw(a) => bench::raw(&a),
         Cmd::Status(a) => live::status(&a),
         Cmd::Stop(a) => live::stop(&a),
         Cmd::List => live::list(),
@@ -162,31 +151,6 @@ fn run_node(name: &str) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
-}
-
-/// `hil bench`: lockstep throughput and realtime latency of a graph.
-fn bench(a: &BenchArgs) -> ExitCode {
-    let graph = match load(&a.graph, &Overrides::default()) {
-        Ok(g) => g,
-        Err(code) => return code,
-    };
-    match hil_runtime::bench::bench(&graph, &kinds(), a.cycles, a.rate_hz, &a.instance) {
-        Ok(report) => {
-            println!("{report}");
-            if let Some(p) = &a.json {
-                let json = serde_json::to_string_pretty(&report).expect("report serialises");
-                if let Err(e) = std::fs::write(p, json) {
-                    eprintln!("error: cannot write {}: {e}", p.display());
-                    return ExitCode::from(1);
-                }
-            }
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: {e}");
             ExitCode::from(1)
         }
     }

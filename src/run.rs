@@ -111,6 +111,7 @@ pub fn run(a: RunArgs) -> ExitCode {
         duration: a.duration,
         priority: a.priority,
         device_root: a.device_root.clone(),
+        ..Overrides::default()
     };
     let graph = match load(&a.graph, &o) {
         Ok(g) => g,

@@ -5,8 +5,10 @@
 //! - [`sim_rig`]: the simulated rig (plant physics of `hil_models::rig`);
 //! - [`pa228`]: the hardware layer of a real rig (PA228 amplifiers, IIO DACs and ADCs,
 //!   Linux counters);
-//! - [`rig_ports`]: the ports every rig driver has.
+//! - [`rig_ports`]: the ports every rig driver has;
+//! - [`loopback`]: a driver without hardware or plant, for benchmarks.
 
+pub mod loopback;
 pub mod pa228;
 pub mod rig_ports;
 pub mod sim_rig;

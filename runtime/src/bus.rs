@@ -41,7 +41,7 @@ pub fn valid_instance(name: &str) -> bool {
 }
 
 /// The iceoryx2 configuration of an instance: its own file prefix.
-fn config(instance: &str) -> Result<Config> {
+pub(crate) fn config(instance: &str) -> Result<Config> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(format!("iox2_{instance}_").as_bytes())
         .map_err(|e| anyhow!("instance name {instance:?} is not usable as a file prefix: {e:?}"))?;

@@ -84,11 +84,15 @@ pub(crate) struct Cycles<'a> {
     overruns: Overruns,
     names: Vec<String>,
     hist: hdrhistogram::Histogram<u64>,
+    /// Per node: wake-up after the cycle start and compute time, ns.
+    node_hists: Vec<(hdrhistogram::Histogram<u64>, hdrhistogram::Histogram<u64>)>,
     warned: u32,
     t_start: u64,
     last_cycle: u64,
     /// What the run has done so far.
     pub summary: Summary,
+    /// No warning per missed deadline.
+    pub quiet: bool,
 }
 
 impl<'a> Cycles<'a> {
@@ -129,8 +133,12 @@ impl<'a> Cycles<'a> {
             rules: Rules::new(graph),
             overruns: Overruns::new(graph),
             names: graph.nodes.iter().map(|n| n.name.clone()).collect(),
-            hist: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
-                .expect("valid histogram bounds"),
+            hist: histogram(),
+            node_hists: graph
+                .nodes
+                .iter()
+                .map(|_| (histogram(), histogram()))
+                .collect(),
             warned: 0,
             t_start: now_ns(),
             last_cycle: 0,
@@ -145,6 +153,7 @@ impl<'a> Cycles<'a> {
                     .collect(),
                 ..Summary::default()
             },
+            quiet: false,
         }
     }
 
@@ -255,6 +264,18 @@ impl<'a> Cycles<'a> {
         s.wall_s = wall;
         s.rate_hz = s.cycles as f64 / wall.max(1e-9);
         s.latency = Latency::of(&self.hist);
+        s.latency_bins = crate::summary::bins(&self.hist);
+        for (i, (wake, busy)) in self.node_hists.iter().enumerate() {
+            if !wake.is_empty() {
+                s.nodes.insert(
+                    self.names[i].clone(),
+                    crate::summary::NodeTimes {
+                        wake: Latency::of(wake),
+                        compute: Latency::of(busy),
+                    },
+                );
+            }
+        }
         let signal = self.stops.signal.load(Ordering::Relaxed) as i32;
         s.ended = match (&failure, signal) {
             (Some(f), _) => f.clone(),
@@ -332,6 +353,7 @@ impl<'a> Cycles<'a> {
         let life = &mut self.life;
         let (dones, waker) = (self.ports.dones, self.ports.waker);
         let (recorder, stops, lockstep) = (&self.recorder, &self.stops, self.lockstep);
+        let node_hists = &mut self.node_hists;
         let complete = self.graph.spec.wait.wait(waker, Some(limit), || {
             let _ = bus::drain(dones, |d| {
                 let i = d.node as usize;
@@ -359,6 +381,11 @@ impl<'a> Cycles<'a> {
                 if let Some(o) = target {
                     o.done_at[i] = d.stamp_ns.max(1);
                     o.mask[i] = d.fallback_mask;
+                    if d.woke_ns != 0 {
+                        let (wake, busy) = &mut node_hists[i];
+                        wake.saturating_record(d.woke_ns.saturating_sub(o.t_k).max(1));
+                        busy.saturating_record(d.busy_ns.max(1));
+                    }
                 }
             });
             if let Some((i, cycle)) = failed.take() {
@@ -479,7 +506,7 @@ impl<'a> Cycles<'a> {
                 counted &= !(1 << i);
                 continue;
             }
-            if grace || self.warned >= 10 {
+            if grace || self.quiet || self.warned >= 10 {
                 continue;
             }
             self.warned += 1;
@@ -529,4 +556,8 @@ impl<'a> Cycles<'a> {
 
 fn life_name(life: &Lifecycle, i: usize) -> String {
     life.name(i).to_string()
+}
+
+fn histogram() -> hdrhistogram::Histogram<u64> {
+    hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
 }

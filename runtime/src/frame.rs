@@ -173,6 +173,10 @@ pub struct Done {
     pub flags: u32,
     /// Padding, always zero.
     pub reserved: u32,
+    /// CLOCK_MONOTONIC time at which the node woke for this cycle's tick, ns (0: unknown).
+    pub woke_ns: u64,
+    /// Time the node spent in its own code this cycle (sample and cycle), ns.
+    pub busy_ns: u64,
 }
 
 impl Done {
@@ -186,6 +190,8 @@ impl Done {
             fallback_mask: 0,
             flags,
             reserved: 0,
+            woke_ns: 0,
+            busy_ns: 0,
         }
     }
 
@@ -257,7 +263,7 @@ mod tests {
             ],
             [0, 128, 256, 512]
         );
-        assert_eq!(size_of::<Done>(), 40);
+        assert_eq!(size_of::<Done>(), 56);
         assert_eq!(
             [
                 offset_of!(Done, node),
@@ -265,9 +271,11 @@ mod tests {
                 offset_of!(Done, cycle),
                 offset_of!(Done, stamp_ns),
                 offset_of!(Done, fallback_mask),
-                offset_of!(Done, flags)
+                offset_of!(Done, flags),
+                offset_of!(Done, woke_ns),
+                offset_of!(Done, busy_ns)
             ],
-            [0, 4, 8, 16, 24, 32]
+            [0, 4, 8, 16, 24, 32, 40, 48]
         );
         assert_eq!(size_of::<CycleReport>(), 160);
         assert_eq!(offset_of!(CycleReport, generations), 32);

@@ -206,31 +206,54 @@ fn read_input(
 }
 
 /// A node's reports to the supervisor: the `done` publisher and the supervisor's waker.
+///
+/// In realtime the supervisor is not woken by a cycle's reports: it reads them when the
+/// cycle's time is up, so that its bookkeeping never competes with the nodes of the cycle
+/// for a core. In lockstep it is woken, since the next cycle waits for it.
 pub(crate) struct Reporter {
     done: Pub<Done>,
     wake: Notifier<ipc::Service>,
     node: usize,
     generation: u32,
+    wake_on_cycle: bool,
 }
 
 impl Reporter {
     /// Reports of node `node` (index) in `generation`.
-    pub(crate) fn new(bus: &Bus, node: usize, generation: u32) -> Result<Reporter> {
+    pub(crate) fn new(bus: &Bus, node: usize, generation: u32, lockstep: bool) -> Result<Reporter> {
         Ok(Reporter {
             done: bus.publisher::<Done>("done")?,
             wake: bus.notifier("supervisor")?,
             node,
             generation,
+            wake_on_cycle: lockstep,
         })
     }
 
     /// Sends a report on `cycle` stamped `stamp` (ns) with the inputs that fell back
     /// (`mask`) and `flags`, and wakes the supervisor.
     pub(crate) fn send(&self, cycle: u64, stamp: u64, mask: u64, flags: u32) -> Result<()> {
+        self.send_timed(cycle, stamp, mask, flags, 0, 0)
+    }
+
+    /// [`Reporter::send`] with when the node woke (ns) and how long it was busy (ns).
+    pub(crate) fn send_timed(
+        &self,
+        cycle: u64,
+        stamp: u64,
+        mask: u64,
+        flags: u32,
+        woke: u64,
+        busy: u64,
+    ) -> Result<()> {
         let mut d = Done::new(self.node, self.generation, cycle, stamp, flags);
         d.fallback_mask = mask;
+        d.woke_ns = woke;
+        d.busy_ns = busy;
         bus::send(&self.done, d)?;
-        bus::wake(&self.wake);
+        if flags != 0 || self.wake_on_cycle {
+            bus::wake(&self.wake);
+        }
         Ok(())
     }
 
@@ -327,7 +350,8 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
     };
     let ticks = bus.subscriber::<Tick>("tick")?;
     let waker = bus.waker(&env.name)?;
-    let reporter = Reporter::new(&bus, info.index, env.generation)?;
+    let lockstep = graph.spec.mode == crate::graph::Mode::Lockstep;
+    let reporter = Reporter::new(&bus, info.index, env.generation, lockstep)?;
     let report =
         |cycle: u64, stamp: u64, mask: u64, flags: u32| reporter.send(cycle, stamp, mask, flags);
 
@@ -450,6 +474,7 @@ fn cycles<N: Node>(
             continue;
         }
         last_tick_ns = now_ns();
+        let woke = last_tick_ns;
         safe = false;
         *last_cycle = Some(tick.cycle);
         io.cycle = tick.cycle;
@@ -458,7 +483,9 @@ fn cycles<N: Node>(
             p.fell_back = false;
         }
         // Sample (drivers), publish the sampled outputs at once.
+        let t0 = now_ns();
         guarded("sample", || node.sample(io))?;
+        let mut busy = now_ns() - t0;
         outputs.publish(io, info, true, tick.cycle, now_ns(), 0)?;
         // Await the inputs of this cycle; drivers only until the deadline.
         let until = (is_driver && tick.deadline_ns != 0).then_some(tick.deadline_ns);
@@ -527,10 +554,11 @@ fn cycles<N: Node>(
             inject(graph, env, tick.cycle)?;
             node.cycle(io)
         })?;
+        busy += now_ns() - actuated;
         let stamp = if is_driver { actuated } else { now_ns() };
         let flags = if mask != 0 { Frame::FALLBACK } else { 0 };
         outputs.publish(io, info, false, tick.cycle, stamp, flags)?;
-        reporter.send(tick.cycle, stamp, mask, 0)?;
+        reporter.send_timed(tick.cycle, stamp, mask, 0, woke, busy)?;
     }
 }
 

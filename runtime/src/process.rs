@@ -142,3 +142,21 @@ pub fn stop_all(children: &mut [ChildProc], grace: Duration) {
         }
     }
 }
+
+/// Waits up to `grace` for plain children to exit, then kills the rest; reaps all.
+pub fn reap(children: &mut [Child], grace: Duration) {
+    let until = Instant::now() + grace;
+    while Instant::now() < until
+        && children
+            .iter_mut()
+            .any(|c| c.try_wait().ok().flatten().is_none())
+    {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for c in children.iter_mut() {
+        if c.try_wait().ok().flatten().is_none() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}

@@ -97,7 +97,12 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     }
     let reports = bus.subscriber::<CycleReport>("cycle")?;
     let ticks = bus.subscriber::<Tick>("tick")?;
-    let reporter = Reporter::new(&bus, info.index, env.generation)?;
+    let reporter = Reporter::new(
+        &bus,
+        info.index,
+        env.generation,
+        graph.spec.mode == Mode::Lockstep,
+    )?;
     let waker = bus.waker(&env.name)?;
 
     let layout = TraceLayout::new(graph, info);

@@ -4,15 +4,23 @@
 use serde::Serialize;
 use std::collections::BTreeMap;
 
-/// Latency figures of a run, µs.
+/// Figures of a distribution of times, µs.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Latency {
     /// Median, µs.
     pub p50_us: f64,
+    /// 90th percentile, µs.
+    pub p90_us: f64,
     /// 99th percentile, µs.
     pub p99_us: f64,
+    /// 99.9th percentile, µs.
+    pub p999_us: f64,
     /// Maximum, µs.
     pub max_us: f64,
+    /// Mean, µs.
+    pub mean_us: f64,
+    /// Standard deviation (jitter), µs.
+    pub stddev_us: f64,
     /// Number of samples.
     pub samples: u64,
 }
@@ -23,13 +31,43 @@ impl Latency {
         if h.is_empty() {
             return Latency::default();
         }
+        let q = |x: f64| h.value_at_quantile(x) as f64 / 1e3;
         Latency {
-            p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
-            p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
+            p50_us: q(0.5),
+            p90_us: q(0.9),
+            p99_us: q(0.99),
+            p999_us: q(0.999),
             max_us: h.max() as f64 / 1e3,
+            mean_us: h.mean() / 1e3,
+            stddev_us: h.stdev() / 1e3,
             samples: h.len(),
         }
     }
+}
+
+/// The log bins of a histogram of nanoseconds: (upper edge, µs; count), empty bins left out.
+pub fn bins(h: &hdrhistogram::Histogram<u64>) -> Vec<(f64, u64)> {
+    if h.is_empty() {
+        return Vec::new();
+    }
+    h.iter_log(1000, 1.25)
+        .map(|v| {
+            (
+                v.value_iterated_to() as f64 / 1e3,
+                v.count_since_last_iteration(),
+            )
+        })
+        .filter(|(_, c)| *c > 0)
+        .collect()
+}
+
+/// Where a node's time went in a run.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct NodeTimes {
+    /// From the cycle start to the node waking for its tick.
+    pub wake: Latency,
+    /// In the node's own code per cycle (sample and cycle).
+    pub compute: Latency,
 }
 
 /// Summary of a run.
@@ -58,6 +96,11 @@ pub struct Summary {
     pub rate_hz: f64,
     /// Tick-to-actuate latency of the drivers (realtime: from the scheduled cycle start).
     pub latency: Latency,
+    /// Wake-up and compute times of each node.
+    pub nodes: BTreeMap<String, NodeTimes>,
+    /// The tick-to-actuate histogram's log bins (`hil bench` plots them).
+    #[serde(skip)]
+    pub latency_bins: Vec<(f64, u64)>,
     /// How the run ended: `completed`, `signal`, or the failure.
     pub ended: String,
     /// Start-up: from spawning the processes until every node had attached and connected, s.

@@ -40,6 +40,8 @@ pub struct RunOptions {
     pub replay: Vec<SwapEntry>,
     /// Serve the control plane (`hil status`, `hil stop`, `hil swap`).
     pub control: bool,
+    /// Print no warning per missed deadline (the summary still counts them).
+    pub quiet: bool,
 }
 
 impl RunOptions {
@@ -52,6 +54,7 @@ impl RunOptions {
             node_program: None,
             replay: Vec::new(),
             control: true,
+            quiet: false,
         }
     }
 }
@@ -319,6 +322,7 @@ fn run_inner(
     let mut cycles =
         crate::cycles::Cycles::new(graph, ports, stops, control.as_ref(), life, &opts.instance);
     cycles.summary.startup_s = startup_s;
+    cycles.quiet = opts.quiet;
     let (failure, k) = cycles.run(opts.status);
     let mut summary = cycles.summary;
     summary.trace = trace_path(graph, opts).map(|t| {

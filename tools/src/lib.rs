@@ -4,6 +4,7 @@
 //! - [`compare`]: `hil compare A.csv B.csv`, real (A) against emulated (B) runs.
 //! - [`impedance`]: the emulated impedance seen by the actuator, from a multisine run.
 //! - [`plot`]: `hil plot` and the drawing helpers shared by the other tools.
+//! - [`latency`]: latency histograms of `hil bench`.
 //! - [`error`]: [`ToolError`], with exit codes 2 (input) and 1 (runtime).
 //!
 //! Wiring into the `hil` binary (each subcommand is an args struct and a `run`):
@@ -31,6 +32,7 @@
 pub mod compare;
 pub mod error;
 pub mod impedance;
+pub mod latency;
 pub mod plot;
 pub mod trace;
 

@@ -272,6 +272,10 @@ pub struct Overrides {
     pub duration: Option<f64>,
     /// `--priority`: SCHED_FIFO priority of every process.
     pub priority: Option<i32>,
+    /// The whole real-time setup (`hil bench`): replaces the graph's.
+    pub realtime: Option<RealtimeSetup>,
+    /// The wait strategy of every process.
+    pub wait: Option<crate::wait::WaitStrategy>,
     /// `--device-root`: the folder hardware drivers find their devices under.
     pub device_root: Option<PathBuf>,
 }
@@ -299,6 +303,12 @@ impl Overrides {
         if self.cycles.is_some() || self.duration.is_some() {
             spec.cycles = self.cycles;
             spec.duration = self.duration;
+        }
+        if let Some(w) = self.wait {
+            spec.wait = w;
+        }
+        if let Some(rt) = &self.realtime {
+            spec.realtime = Some(rt.clone());
         }
         if let Some(p) = self.priority {
             let rt = spec.realtime.get_or_insert(RealtimeSetup {

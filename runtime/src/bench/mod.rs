@@ -1,0 +1,537 @@
+//! `hil bench`: how fast a graph can cycle on this PC without missing deadlines, and what
+//! the runtime costs over raw shared memory.
+//!
+//! For every wait strategy and rate, in rotation so that the machine's state is shared:
+//! - **hil**: the graph (without its recorder) in realtime — tick-to-actuate latency from
+//!   the scheduled cycle start, misses, and per node the wake-up and compute times;
+//! - **raw_iceoryx2**: a chain of the same hops on plain iceoryx2 ([`raw`]);
+//! - **timer**: the timer alone ([`timer`]): a miss there is the machine's, not ours.
+//!
+//! Then lockstep throughput of hil and of the raw chain per strategy. Without a graph the
+//! benchmark graph is a driver → model → driver loop ([`bench_graph`]) with `nodes` extra
+//! pass-through nodes. Real-time setup (SCHED_FIFO, CPU affinity, locked memory) is applied
+//! where permitted to every process, and reported either way.
+
+pub mod raw;
+pub mod timer;
+
+use crate::graph::{Graph, Mode, Overrides, RealtimeSetup};
+use crate::kind::Registry;
+use crate::summary::{Latency, NodeTimes};
+use crate::supervisor::{RunOptions, run};
+use crate::wait::WaitStrategy;
+use anyhow::{Result, anyhow};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A wait strategy by its name on the command line.
+pub fn strategy(name: &str) -> Option<WaitStrategy> {
+    match name {
+        "block" => Some(WaitStrategy::Block),
+        "spin" => Some(WaitStrategy::Spin),
+        "hybrid" => Some(WaitStrategy::Hybrid { spin: 50e-6 }),
+        _ => None,
+    }
+}
+
+/// The name of a wait strategy.
+pub fn strategy_name(w: &WaitStrategy) -> &'static str {
+    match w {
+        WaitStrategy::Block => "block",
+        WaitStrategy::Spin => "spin",
+        WaitStrategy::Hybrid { .. } => "hybrid",
+    }
+}
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// The graph; `None`: the benchmark graph ([`bench_graph`]).
+    pub graph: Option<PathBuf>,
+    /// Extra pass-through nodes of the benchmark graph.
+    pub nodes: usize,
+    /// Rates, Hz.
+    pub rates: Vec<f64>,
+    /// Wait strategies.
+    pub strategies: Vec<WaitStrategy>,
+    /// Cycles per realtime measurement.
+    pub cycles: u64,
+    /// Cycles per lockstep measurement.
+    pub lockstep_cycles: u64,
+    /// Real-time setup of every process, if asked.
+    pub realtime: Option<RealtimeSetup>,
+    /// Instance name prefix (each measurement runs under its own).
+    pub instance: String,
+    /// Where the graph of a run without one is written.
+    pub scratch: PathBuf,
+}
+
+/// One row of results.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchResult {
+    /// `hil`, `raw_iceoryx2` or `timer`.
+    pub kind: String,
+    /// `block`, `spin` or `hybrid`.
+    pub strategy: String,
+    /// Rate, Hz.
+    pub rate_hz: f64,
+    /// Cycles measured.
+    pub cycles: u64,
+    /// Cycles that missed the deadline (timer: wake-ups later than the deadline).
+    pub misses: u64,
+    /// Median latency, µs (hil and raw: tick to actuate; timer: wake-up).
+    pub p50_us: f64,
+    /// 90th percentile, µs.
+    pub p90_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// 99.9th percentile, µs.
+    pub p999_us: f64,
+    /// Maximum, µs.
+    pub max_us: f64,
+    /// Standard deviation, µs.
+    pub jitter_us: f64,
+    /// hil only: p50 over the raw chain's p50 (same strategy and rate).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub overhead_p50: Option<f64>,
+    /// hil only: p99 over the raw chain's p99.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub overhead_p99: Option<f64>,
+    /// hil only: per node, wake-up after the cycle start and compute time.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nodes: Option<BTreeMap<String, NodeTimes>>,
+    /// The latency histogram: (upper edge of a log bin, µs; count).
+    pub histogram: Vec<(f64, u64)>,
+}
+
+/// Lockstep throughput.
+#[derive(Debug, Clone, Serialize)]
+pub struct LockstepResult {
+    /// `hil` or `raw_iceoryx2`.
+    pub kind: String,
+    /// Wait strategy.
+    pub strategy: String,
+    /// Cycles measured.
+    pub cycles: u64,
+    /// Cycles per second.
+    pub cycles_per_s: f64,
+}
+
+/// The whole report, as `--json` writes it.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// What ran: the graph file, or `benchmark graph (N pass-through nodes)`.
+    pub graph: String,
+    /// The machine: CPU model, cores, kernel.
+    pub machine: String,
+    /// Deadline after the cycle start, as a fraction of the period.
+    pub deadline_fraction: f64,
+    /// The real-time setup asked for and what came of it.
+    pub realtime: String,
+    /// Realtime results, one per (kind, strategy, rate).
+    pub results: Vec<BenchResult>,
+    /// Lockstep throughput, one per (kind, strategy).
+    pub lockstep: Vec<LockstepResult>,
+    /// Per strategy, the highest rate at which hil missed no more than twice as often as
+    /// the timer alone (`null`: none of the rates).
+    pub highest_rate: BTreeMap<String, Option<f64>>,
+}
+
+/// The benchmark graph: a driver, `nodes` pass-through nodes and a model in a loop back to
+/// the driver, at 1 kHz with the deadline at 95 % of the period.
+pub fn bench_graph(nodes: usize) -> String {
+    let mut n = String::from("        \"driver\": Loopback(),\n        \"model\": Pass(),\n");
+    let mut c = String::new();
+    let mut from = "driver.out".to_string();
+    for k in 1..=nodes {
+        n += &format!("        \"pass{k}\": Pass(),\n");
+        c += &format!("        (from: \"{from}\", to: \"pass{k}.in\"),\n");
+        from = format!("pass{k}.out");
+    }
+    c += &format!("        (from: \"{from}\", to: \"model.in\"),\n");
+    c += "        (from: \"model.out\", to: \"driver.in\"),\n";
+    format!(
+        "// The benchmark graph of `hil bench`: driver → {nodes} pass-through node(s) → model → driver.\nGraph(\n    rate_hz: 1000.0,\n    deadline_fraction: 0.95,\n    mode: Realtime,\n    overrun: (policy: Warn, grace_cycles: 0),\n    nodes: {{\n{n}    }},\n    connections: [\n{c}    ],\n)\n"
+    )
+}
+
+fn result(
+    kind: &str,
+    strategy: &WaitStrategy,
+    rate: f64,
+    cycles: u64,
+    misses: u64,
+    l: &Latency,
+    h: Option<&hdrhistogram::Histogram<u64>>,
+) -> BenchResult {
+    BenchResult {
+        kind: kind.into(),
+        strategy: strategy_name(strategy).into(),
+        rate_hz: rate,
+        cycles,
+        misses,
+        p50_us: l.p50_us,
+        p90_us: l.p90_us,
+        p99_us: l.p99_us,
+        p999_us: l.p999_us,
+        max_us: l.max_us,
+        jitter_us: l.stddev_us,
+        overhead_p50: None,
+        overhead_p99: None,
+        nodes: None,
+        histogram: h.map(crate::summary::bins).unwrap_or_default(),
+    }
+}
+
+fn machine() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default();
+    format!("{model}, {cores} CPUs, Linux {kernel}")
+}
+
+/// Runs the benchmark; `progress(label, done, total)` is called before each measurement;
+/// `raw_program` runs the raw chain's processes (`hil bench-raw ...`).
+pub fn bench(
+    opts: &BenchOptions,
+    registry: &Registry,
+    raw_program: &Path,
+    progress: &mut dyn FnMut(&str, usize, usize),
+) -> Result<BenchReport> {
+    let (file, what) = match &opts.graph {
+        Some(g) => (g.clone(), g.display().to_string()),
+        None => {
+            std::fs::create_dir_all(&opts.scratch)?;
+            let p = opts.scratch.join(format!("{}-graph.ron", opts.instance));
+            std::fs::write(&p, bench_graph(opts.nodes))?;
+            (
+                p,
+                format!("benchmark graph ({} pass-through nodes)", opts.nodes),
+            )
+        }
+    };
+    let base = Graph::load(&file, registry).map_err(|e| anyhow!("{e}"))?;
+    let base = without_recorder(&base);
+    let hops = base
+        .nodes
+        .iter()
+        .filter(|n| !n.is_driver() && !n.is_recorder())
+        .count()
+        .max(1);
+    let deadline_fraction = base.deadline_ns() as f64 / base.period_ns() as f64;
+    let realtime = match &opts.realtime {
+        None => "none asked (SCHED_OTHER, no pinning, memory not locked)".to_string(),
+        Some(rt) => {
+            let w = crate::rt::apply(rt);
+            if w.is_empty() {
+                format!("{}: applied", crate::rt::describe(rt))
+            } else {
+                format!(
+                    "{}: not permitted here ({})",
+                    crate::rt::describe(rt),
+                    w.join("; ")
+                )
+            }
+        }
+    };
+    let total = opts.strategies.len() * (opts.rates.len() * 3 + 2);
+    let mut step = 0usize;
+    let mut results = Vec::new();
+    let mut lockstep = Vec::new();
+    let mut highest = BTreeMap::new();
+    let mut n = 0u32;
+    let mut inst = || {
+        n += 1;
+        format!("{}-{n}", opts.instance)
+    };
+    for w in &opts.strategies {
+        let sname = strategy_name(w);
+        let mut best: Option<f64> = None;
+        for &rate in &opts.rates {
+            let period_ns = (1e9 / rate).round() as u64;
+            let deadline_ns = (deadline_fraction * period_ns as f64).round() as u64;
+            // hil.
+            step += 1;
+            progress(&format!("hil, {sname}, {rate} Hz"), step, total);
+            let o = Overrides {
+                mode: Some(Mode::Realtime),
+                rate_hz: Some(rate),
+                cycles: Some(opts.cycles),
+                wait: Some(*w),
+                realtime: opts.realtime.clone(),
+                ..Overrides::default()
+            };
+            let g = base
+                .clone()
+                .with_overrides(&o, registry)
+                .map_err(|e| anyhow!("{e}"))?;
+            let mut ro = RunOptions::new(&inst());
+            ro.control = false;
+            ro.quiet = true;
+            let s = run(&g, &ro).map_err(|f| anyhow!("{f}"))?;
+            let mut hil = result("hil", w, rate, s.cycles, s.missed_cycles, &s.latency, None);
+            hil.histogram = s.latency_bins.clone();
+            hil.nodes = Some(s.nodes.clone());
+            // The raw chain, same hops.
+            step += 1;
+            progress(&format!("raw iceoryx2, {sname}, {rate} Hz"), step, total);
+            let raw_inst = inst();
+            let r = raw::run(
+                &raw_inst,
+                hops,
+                *w,
+                rate,
+                opts.cycles,
+                deadline_ns,
+                |role| {
+                    spawn_raw(
+                        raw_program,
+                        &raw_inst,
+                        role,
+                        hops,
+                        w,
+                        opts.realtime.as_ref(),
+                    )
+                },
+            );
+            crate::bus::purge(&raw_inst);
+            let r = r?;
+            let raw_l = Latency::of(&r.latency);
+            let raw = result(
+                "raw_iceoryx2",
+                w,
+                rate,
+                opts.cycles,
+                r.misses,
+                &raw_l,
+                Some(&r.latency),
+            );
+            // The timer alone.
+            step += 1;
+            progress(&format!("timer, {sname}, {rate} Hz"), step, total);
+            let spin_ns = match w {
+                WaitStrategy::Block => 0,
+                WaitStrategy::Spin => 200_000,
+                WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
+            };
+            let t = timer::run(rate, opts.cycles, deadline_ns, spin_ns);
+            let timer = result(
+                "timer",
+                w,
+                rate,
+                opts.cycles,
+                t.misses,
+                &Latency::of(&t.latency),
+                Some(&t.latency),
+            );
+            if raw.p50_us > 0.0 {
+                hil.overhead_p50 = Some(hil.p50_us / raw.p50_us);
+                hil.overhead_p99 = Some(hil.p99_us / raw.p99_us);
+            }
+            if hil.misses <= 2 * timer.misses {
+                best = Some(best.map_or(rate, |b: f64| b.max(rate)));
+            }
+            results.extend([hil, raw, timer]);
+        }
+        highest.insert(sname.to_string(), best);
+        // Lockstep throughput.
+        step += 1;
+        progress(&format!("hil lockstep, {sname}"), step, total);
+        let o = Overrides {
+            mode: Some(Mode::Lockstep),
+            cycles: Some(opts.lockstep_cycles),
+            wait: Some(*w),
+            realtime: opts.realtime.clone(),
+            ..Overrides::default()
+        };
+        let g = base
+            .clone()
+            .with_overrides(&o, registry)
+            .map_err(|e| anyhow!("{e}"))?;
+        let mut ro = RunOptions::new(&inst());
+        ro.control = false;
+        ro.quiet = true;
+        let s = run(&g, &ro).map_err(|f| anyhow!("{f}"))?;
+        lockstep.push(LockstepResult {
+            kind: "hil".into(),
+            strategy: sname.into(),
+            cycles: s.cycles,
+            cycles_per_s: s.rate_hz,
+        });
+        step += 1;
+        progress(&format!("raw iceoryx2 lockstep, {sname}"), step, total);
+        let raw_inst = inst();
+        let r = raw::run(&raw_inst, hops, *w, 0.0, opts.lockstep_cycles, 0, |role| {
+            spawn_raw(
+                raw_program,
+                &raw_inst,
+                role,
+                hops,
+                w,
+                opts.realtime.as_ref(),
+            )
+        });
+        crate::bus::purge(&raw_inst);
+        lockstep.push(LockstepResult {
+            kind: "raw_iceoryx2".into(),
+            strategy: sname.into(),
+            cycles: opts.lockstep_cycles,
+            cycles_per_s: r?.rate,
+        });
+    }
+    Ok(BenchReport {
+        graph: what,
+        machine: machine(),
+        deadline_fraction,
+        realtime,
+        results,
+        lockstep,
+        highest_rate: highest,
+    })
+}
+
+fn spawn_raw(
+    program: &Path,
+    instance: &str,
+    role: raw::Role,
+    hops: usize,
+    w: &WaitStrategy,
+    rt: Option<&RealtimeSetup>,
+) -> Result<std::process::Child> {
+    use std::os::unix::process::CommandExt;
+    let mut c = std::process::Command::new(program);
+    c.arg("bench-raw")
+        .arg("--instance")
+        .arg(instance)
+        .arg("--hops")
+        .arg(hops.to_string())
+        .arg("--wait")
+        .arg(strategy_name(w));
+    match role {
+        raw::Role::Driver => c.arg("driver"),
+        raw::Role::Hop(k) => c.arg(format!("hop{k}")),
+    };
+    if let Some(rt) = rt {
+        c.arg("--priority").arg(rt.priority.to_string());
+        if !rt.cpus.is_empty() {
+            let cpus: Vec<String> = rt.cpus.iter().map(|c| c.to_string()).collect();
+            c.arg("--cpus").arg(cpus.join(","));
+        }
+        if rt.lock_memory {
+            c.arg("--lock-memory");
+        }
+    }
+    // SAFETY: the pre-exec hook only calls async-signal-safe prctl.
+    unsafe {
+        c.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    c.stdin(std::process::Stdio::null())
+        .spawn()
+        .map_err(|e| anyhow!("cannot start the raw chain: {e}"))
+}
+
+fn without_recorder(graph: &Graph) -> Graph {
+    let mut g = graph.clone();
+    let recorders: Vec<String> = g
+        .nodes
+        .iter()
+        .filter(|n| n.is_recorder())
+        .map(|n| n.name.clone())
+        .collect();
+    g.spec.nodes.retain(|name, _| !recorders.contains(name));
+    g.spec.record = Default::default();
+    g
+}
+
+impl std::fmt::Display for BenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "bench of {} on {}", self.graph, self.machine)?;
+        writeln!(
+            f,
+            "deadline {:.0} % of the period; real-time setup: {}",
+            self.deadline_fraction * 100.0,
+            self.realtime
+        )?;
+        let mut strategy = "";
+        for r in &self.results {
+            if r.strategy != strategy {
+                strategy = &r.strategy;
+                writeln!(
+                    f,
+                    "\nwait strategy {strategy}, {} cycles a measurement",
+                    r.cycles
+                )?;
+                writeln!(
+                    f,
+                    "  {:>8} {:<13} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7}  overhead p50/p99",
+                    "rate",
+                    "kind",
+                    "p50 µs",
+                    "p90 µs",
+                    "p99 µs",
+                    "p99.9",
+                    "max µs",
+                    "jitter",
+                    "misses"
+                )?;
+            }
+            let rate = if r.kind == "hil" {
+                format!("{} Hz", r.rate_hz)
+            } else {
+                String::new()
+            };
+            let over = match (r.overhead_p50, r.overhead_p99) {
+                (Some(a), Some(b)) => format!("  {a:.2} / {b:.2}"),
+                _ => String::new(),
+            };
+            writeln!(
+                f,
+                "  {:>8} {:<13} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>7.1} {:>7}{over}",
+                rate,
+                r.kind,
+                r.p50_us,
+                r.p90_us,
+                r.p99_us,
+                r.p999_us,
+                r.max_us,
+                r.jitter_us,
+                r.misses
+            )?;
+        }
+        writeln!(f, "\nlockstep throughput")?;
+        for l in &self.lockstep {
+            writeln!(
+                f,
+                "  {:<6} {:<13} {:>10.0} cycles/s ({} cycles)",
+                l.strategy, l.kind, l.cycles_per_s, l.cycles
+            )?;
+        }
+        for (s, r) in &self.highest_rate {
+            match r {
+                Some(r) => writeln!(
+                    f,
+                    "highest rate with no more than twice the timer's misses, {s}: {r} Hz"
+                )?,
+                None => writeln!(
+                    f,
+                    "highest rate with no more than twice the timer's misses, {s}: none of these"
+                )?,
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,226 @@
+//! `hil bench`: the runtime's deadlines against the machine's own limits — hil, a raw
+//! iceoryx2 chain of the same hops and the timer alone, per wait strategy and rate.
+
+use hil_runtime::bench::{BenchOptions, bench as measure, raw::Role, strategy};
+use hil_runtime::graph::RealtimeSetup;
+use hil_runtime::kind::Registry;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// `hil bench`.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Graph file (RON; its recorder is left out). Without it: driver → model → driver.
+    graph: Option<PathBuf>,
+    /// Rates, Hz, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1000.0, 2000.0, 5000.0, 10000.0])]
+    rate: Vec<f64>,
+    /// Cycles per realtime measurement.
+    #[arg(long)]
+    cycles: Option<u64>,
+    /// Wait strategies, comma-separated: block, spin, hybrid.
+    #[arg(long, value_delimiter = ',', default_values_t = ["block".to_string(), "spin".to_string(), "hybrid".to_string()])]
+    wait: Vec<String>,
+    /// Pass-through nodes between the benchmark graph's driver and model.
+    #[arg(long, default_value_t = 0)]
+    nodes: usize,
+    /// A short run (seconds): 1 kHz, block, 500 cycles.
+    #[arg(long)]
+    quick: bool,
+    /// SCHED_FIFO priority of every process (1–99), where permitted.
+    #[arg(long)]
+    priority: Option<i32>,
+    /// CPUs to pin every process to, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    cpus: Vec<usize>,
+    /// Lock every process's memory (mlockall).
+    #[arg(long)]
+    lock_memory: bool,
+    /// Instance name prefix.
+    #[arg(long, default_value = "hil-bench")]
+    instance: String,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Draw latency histograms here (PNG or SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+/// `hil bench-raw`: one process of the raw chain.
+#[derive(clap::Args)]
+pub struct RawArgs {
+    /// `driver` or `hopK`.
+    role: String,
+    #[arg(long)]
+    instance: String,
+    #[arg(long)]
+    hops: usize,
+    #[arg(long)]
+    wait: String,
+    #[arg(long)]
+    priority: Option<i32>,
+    #[arg(long, value_delimiter = ',')]
+    cpus: Vec<usize>,
+    #[arg(long)]
+    lock_memory: bool,
+}
+
+fn bad(msg: String) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(2)
+}
+
+/// Runs `hil bench`.
+pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
+    let mut strategies = Vec::new();
+    for w in if a.quick {
+        vec!["block".to_string()]
+    } else {
+        a.wait.clone()
+    } {
+        match strategy(&w) {
+            Some(s) => strategies.push(s),
+            None => {
+                return bad(format!(
+                    "--wait {w:?} is not a strategy; give block, spin or hybrid"
+                ));
+            }
+        }
+    }
+    let rates = if a.quick {
+        vec![1000.0]
+    } else {
+        a.rate.clone()
+    };
+    if let Some(r) = rates
+        .iter()
+        .find(|r| !(r.is_finite() && **r > 0.0 && **r <= 100_000.0))
+    {
+        return bad(format!(
+            "--rate {r} is not a rate in Hz between 0 and 100000"
+        ));
+    }
+    if let Some(p) = a.priority
+        && !(1..=99).contains(&p)
+    {
+        return bad(format!(
+            "--priority must be a SCHED_FIFO priority 1 to 99, got {p}"
+        ));
+    }
+    if let Some(g) = &a.graph
+        && let Err(code) = crate::load(g, &Default::default())
+    {
+        return code;
+    }
+    let realtime =
+        (a.priority.is_some() || !a.cpus.is_empty() || a.lock_memory).then(|| RealtimeSetup {
+            priority: a.priority.unwrap_or(1),
+            cpus: a.cpus.clone(),
+            lock_memory: a.lock_memory,
+        });
+    let cycles = a.cycles.unwrap_or(if a.quick { 500 } else { 5000 });
+    let opts = BenchOptions {
+        graph: a.graph.clone(),
+        nodes: a.nodes,
+        rates,
+        strategies,
+        cycles,
+        lockstep_cycles: if a.quick { 2000 } else { 20_000 },
+        realtime,
+        instance: a.instance.clone(),
+        scratch: std::env::temp_dir().join("hil-bench"),
+    };
+    let program = match std::env::current_exe() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let b = indicatif::ProgressBar::new(1);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
+                .expect("a valid template"),
+        );
+        b
+    });
+    let mut progress = |label: &str, done: usize, total: usize| {
+        if let Some(b) = &bar {
+            b.set_length(total as u64);
+            b.set_position(done as u64 - 1);
+            b.set_message(label.to_string());
+        }
+    };
+    let report = match measure(&opts, registry, &program, &mut progress) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(1);
+        }
+    };
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    print!("{report}");
+    if let Some(p) = &a.json {
+        let json = serde_json::to_string_pretty(&report).expect("the report serialises");
+        if let Err(e) = std::fs::write(p, json) {
+            eprintln!("error: cannot write {}: {e}", p.display());
+            return ExitCode::from(1);
+        }
+    }
+    if let Some(p) = &a.plot {
+        use hil_tools::latency::{Histogram, plot};
+        let mut panels: Vec<(String, Vec<Histogram>)> = Vec::new();
+        for r in &report.results {
+            let title = format!("{}, {} Hz", r.strategy, r.rate_hz);
+            if panels.last().is_none_or(|(t, _)| *t != title) {
+                panels.push((title.clone(), Vec::new()));
+            }
+            let label = format!("{} ({} misses)", r.kind, r.misses);
+            panels.last_mut().expect("pushed").1.push(Histogram {
+                label,
+                bins: r.histogram.clone(),
+            });
+        }
+        if let Err(e) = plot(p, &format!("hil bench: {}", report.graph), &panels) {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+        println!("wrote {}", p.display());
+    }
+    ExitCode::SUCCESS
+}
+
+/// Runs one process of the raw chain.
+pub fn raw(a: &RawArgs) -> ExitCode {
+    // Die with the bench that started it.
+    // SAFETY: prctl with PR_SET_PDEATHSIG has no memory effects.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) };
+    if let Some(p) = a.priority {
+        let _ = hil_runtime::rt::apply(&RealtimeSetup {
+            priority: p,
+            cpus: a.cpus.clone(),
+            lock_memory: a.lock_memory,
+        });
+    }
+    let role = match a.role.as_str() {
+        "driver" => Role::Driver,
+        r => match r.strip_prefix("hop").and_then(|k| k.parse().ok()) {
+            Some(k) => Role::Hop(k),
+            None => return bad(format!("role {r:?} is not `driver` or `hopK`")),
+        },
+    };
+    let Some(w) = strategy(&a.wait) else {
+        return bad(format!("--wait {:?} is not a strategy", a.wait));
+    };
+    match hil_runtime::bench::raw::serve(&a.instance, role, a.hops, w) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
