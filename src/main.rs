@@ -35,6 +35,8 @@ enum Cmd {
     Impedance(hil_tools::impedance::ImpedanceArgs),
     /// Plot signals of a trace to PNG or SVG.
     Plot(hil_tools::plot::PlotArgs),
+    /// Identify J, B, Coulomb friction (and shaft stiffness) of a load from a trace.
+    Identify(hil_tools::identify::IdentifyArgs),
     /// Run one built-in node (started by `hil run`, not by hand).
     #[command(hide = true)]
     Node {
@@ -177,6 +179,7 @@ fn main() -> ExitCode {
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
+        Cmd::Identify(a) => tool(hil_tools::identify::run(&a)),
         Cmd::Node { name, .. } => run_node(&name),
     }
 }

@@ -1,5 +1,6 @@
 //! The mathematics of the rig: motors, amplifier, encoder, coupling, loads, the rig plant,
-//! stimulus signals, transfer functions and parameter files. No IPC: everything here is
+//! stimulus signals, transfer functions, the identification speed loop and excitation, and
+//! parameter files. No IPC: everything here is
 //! plain, deterministic Rust that unit tests and the driver and model processes share.
 //! SI units throughout (rad, rad/s, N·m, A, V, kg·m², s).
 
@@ -8,12 +9,14 @@ pub mod coupling;
 pub mod emulation;
 pub mod encoder;
 pub mod estimate;
+pub mod identification;
 pub mod load;
 pub mod motor;
 pub mod params;
 pub mod random;
 pub mod rig;
 pub mod signal;
+pub mod speed_loop;
 pub mod table;
 pub mod tf;
 

@@ -1,5 +1,5 @@
 //! Stimulus signals: step, ramp, sine, square, chirp (linear and logarithmic), multisine,
-//! PRBS, band-limited noise, CSV table, sums. Values are functions of model time `t` (s);
+//! stepped sine, PRBS, band-limited noise, CSV table, a delayed (windowed) signal, sums. Values are functions of model time `t` (s);
 //! random ones are seeded and deterministic ([`crate::random`]),
 //! so the same spec gives the same bits whatever the call pattern.
 
@@ -123,6 +123,20 @@ pub enum SignalSpec {
         #[serde(default)]
         offset: f64,
     },
+    /// Stepped sine: `amplitude·sin(2π f_k (t − t_k))` for `dwell` s at each frequency of
+    /// `freqs_hz` in turn (`t_k = k·dwell`, each step starts at phase 0), `offset` after the
+    /// last step. For frequency-response measurement one line at a time.
+    SteppedSine {
+        /// Frequencies, Hz, in the order played.
+        freqs_hz: Vec<f64>,
+        /// Amplitude.
+        amplitude: f64,
+        /// Time spent at each frequency, s.
+        dwell: f64,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+    },
     /// Maximal-length pseudo-random binary sequence: `offset ± amplitude`, one bit per `bit_time`.
     Prbs {
         /// Seed of the initial register state.
@@ -157,6 +171,17 @@ pub enum SignalSpec {
         /// Repeat the table.
         #[serde(default)]
         periodic: bool,
+    },
+    /// `signal` started late: 0 before `start` (s), `signal(t − start)` from then on, and 0
+    /// again after `duration` (s) if given. Schedules an excitation after other phases.
+    Delayed {
+        /// Start time, s.
+        start: f64,
+        /// How long the signal plays, s (none = for ever).
+        #[serde(default)]
+        duration: Option<f64>,
+        /// The signal, with its own time starting at 0.
+        signal: Box<SignalSpec>,
     },
     /// Sum of signals.
     Sum(Vec<SignalSpec>),
@@ -203,6 +228,12 @@ enum Kind {
         amplitude: f64,
         offset: f64,
     },
+    SteppedSine {
+        w: Vec<f64>,
+        amplitude: f64,
+        dwell: f64,
+        offset: f64,
+    },
     Prbs {
         lfsr: Lfsr,
         index: u64,
@@ -218,6 +249,11 @@ enum Kind {
         offset: f64,
     },
     Table(Table),
+    Delayed {
+        start: f64,
+        end: f64,
+        signal: Box<Signal>,
+    },
     Sum(Vec<Signal>),
 }
 
@@ -298,6 +334,21 @@ impl Signal {
                             .map(|(w, p)| (w * t + p).sin())
                             .sum::<f64>()
             }
+            Kind::SteppedSine {
+                w,
+                amplitude,
+                dwell,
+                offset,
+            } => {
+                if t < 0.0 {
+                    return *offset;
+                }
+                let k = (t / *dwell).floor() as usize;
+                match w.get(k) {
+                    Some(wk) => *offset + *amplitude * (wk * (t - k as f64 * *dwell)).sin(),
+                    None => *offset,
+                }
+            }
             Kind::Prbs {
                 lfsr,
                 index,
@@ -337,6 +388,13 @@ impl Signal {
                 *offset + *std * (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
             }
             Kind::Table(tab) => tab.value(t),
+            Kind::Delayed { start, end, signal } => {
+                if t < *start || t >= *end {
+                    0.0
+                } else {
+                    signal.value(t - *start)
+                }
+            }
             Kind::Sum(v) => v.iter_mut().map(|s| s.value(t)).sum(),
         }
     }
@@ -437,6 +495,17 @@ impl SignalSpec {
                     offset: *offset,
                 }
             }
+            SignalSpec::SteppedSine {
+                freqs_hz,
+                amplitude,
+                dwell,
+                offset,
+            } => Kind::SteppedSine {
+                w: freqs_hz.iter().map(|f| 2.0 * PI * f).collect(),
+                amplitude: *amplitude,
+                dwell: *dwell,
+                offset: *offset,
+            },
             SignalSpec::Prbs {
                 seed,
                 amplitude,
@@ -465,6 +534,15 @@ impl SignalSpec {
             SignalSpec::Table { path, periodic } => {
                 Kind::Table(Table::from_csv(&resolve(base_dir, path), 1, *periodic)?)
             }
+            SignalSpec::Delayed {
+                start,
+                duration,
+                signal,
+            } => Kind::Delayed {
+                start: *start,
+                end: duration.map_or(f64::INFINITY, |d| start + d),
+                signal: Box::new(signal.build(base_dir)?),
+            },
             SignalSpec::Sum(v) => Kind::Sum(
                 v.iter()
                     .map(|s| s.build(base_dir))
@@ -572,6 +650,25 @@ impl Validate for SignalSpec {
                 finite("amplitude", *amplitude, "amplitude")?;
                 finite("offset", *offset, "offset")
             }
+            SignalSpec::SteppedSine {
+                freqs_hz,
+                amplitude,
+                dwell,
+                offset,
+            } => {
+                if freqs_hz.is_empty() {
+                    return Err(FieldError::new(
+                        "freqs_hz",
+                        "must list at least one frequency in Hz, got an empty list",
+                    ));
+                }
+                for (k, f) in freqs_hz.iter().enumerate() {
+                    positive(&format!("freqs_hz[{k}]"), *f, "frequency in Hz")?;
+                }
+                finite("amplitude", *amplitude, "amplitude")?;
+                positive("dwell", *dwell, "time per frequency in s")?;
+                finite("offset", *offset, "offset")
+            }
             SignalSpec::Prbs {
                 amplitude,
                 bit_time,
@@ -597,6 +694,17 @@ impl Validate for SignalSpec {
                 finite("offset", *offset, "offset")
             }
             SignalSpec::Table { .. } => Ok(()),
+            SignalSpec::Delayed {
+                start,
+                duration,
+                signal,
+            } => {
+                finite("start", *start, "start time in s")?;
+                if let Some(d) = duration {
+                    positive("duration", *d, "duration in s")?;
+                }
+                signal.validate().map_err(|e| e.within("signal"))
+            }
             SignalSpec::Sum(v) => {
                 for (k, s) in v.iter().enumerate() {
                     s.validate().map_err(|e| e.within(&format!("[{k}]")))?;

@@ -4,6 +4,7 @@
 //! - [`compare`]: `hil compare A.csv B.csv`, real (A) against emulated (B) runs.
 //! - [`impedance`]: the emulated impedance seen by the actuator, from a multisine run.
 //! - [`plot`]: `hil plot` and the drawing helpers shared by the other tools.
+//! - [`identify`]: `hil identify`, J, B, friction and shaft stiffness of an unknown load.
 //! - [`error`]: [`ToolError`], with exit codes 2 (input) and 1 (runtime).
 //!
 //! Wiring into the `hil` binary (each subcommand is an args struct and a `run`):
@@ -14,11 +15,13 @@
 //!     Compare(hil_tools::compare::CompareArgs),
 //!     Impedance(hil_tools::impedance::ImpedanceArgs),
 //!     Plot(hil_tools::plot::PlotArgs),
+//!     Identify(hil_tools::identify::IdentifyArgs),
 //! }
 //! let result = match cmd {
 //!     Cmd::Compare(a) => hil_tools::compare::run(&a),
 //!     Cmd::Impedance(a) => hil_tools::impedance::run(&a),
 //!     Cmd::Plot(a) => hil_tools::plot::run(&a),
+//!     Cmd::Identify(a) => hil_tools::identify::run(&a),
 //! };
 //! if let Err(e) = result {
 //!     eprintln!("error: {e}");
@@ -30,6 +33,7 @@
 
 pub mod compare;
 pub mod error;
+pub mod identify;
 pub mod impedance;
 pub mod plot;
 pub mod trace;
