@@ -223,13 +223,13 @@ pub struct IdentificationPlan {
 }
 
 impl IdentificationPlan {
-    /// The default run: plateaus at ±30, ±60, ±120, ±200 rad/s for 1 s each, then 12 s of
-    /// a 2–200 Hz multisine (20 lines, 0.05 A each, 1 s period) at 120 rad/s, under a 5 Hz
-    /// speed loop.
+    /// The default run: plateaus at ±40, ±80, ±160, ±320 rad/s for 1.5 s each, then 12 s
+    /// of a 2–200 Hz multisine (20 lines, 0.05 A each, 1 s period) at 120 rad/s, under a
+    /// 5 Hz speed loop (about 27 s in all).
     pub fn standard() -> IdentificationPlan {
         IdentificationPlan {
-            speeds: vec![30.0, 60.0, 120.0, 200.0],
-            hold: 1.0,
+            speeds: vec![40.0, 80.0, 160.0, 320.0],
+            hold: 1.5,
             accel: 2000.0,
             excitation_speed: 120.0,
             settle: 0.5,
@@ -392,8 +392,8 @@ mod tests {
         assert_eq!(lines.last(), Some(&200.0));
         assert!(lines.windows(2).all(|w| w[1] > w[0]));
         assert!(lines.iter().all(|f| (f - f.round()).abs() < 1e-9));
-        // Ramps 0 → 30 → −30 → 60 → … → −200 → 120 rad/s at 2000 rad/s².
-        let ramps = [30.0, 60.0, 90.0, 120.0, 180.0, 240.0, 320.0, 400.0, 320.0];
+        // Ramps 0 → 40 → −40 → 80 → … → −320 → 120 rad/s at 2000 rad/s².
+        let ramps = [40.0, 80.0, 120.0, 160.0, 240.0, 320.0, 480.0, 640.0, 440.0];
         let expect = 8.0 * p.hold + ramps.iter().sum::<f64>() / p.accel + p.settle;
         assert!((p.excitation_start() - expect).abs() < 1e-9);
         assert!((p.duration() - expect - 12.0).abs() < 1e-9);

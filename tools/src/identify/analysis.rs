@@ -20,7 +20,7 @@
 
 use super::asymptote::hf_inertia;
 use super::estimate::{Value, median};
-use super::frf::{difference_speed, h1};
+use super::frf::{difference_speed, h1, h1_lines, multisine_lines};
 use super::least_squares::{self, TimeFitError, TimeFitOptions};
 use super::plateaus;
 use super::prior::RigPrior;
@@ -159,9 +159,27 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
             o.current_name
         )));
     }
+    let lines = if sine.is_empty() {
+        multisine_lines(&rec.current, &usable, dt)
+    } else {
+        None
+    };
+    let at_lines = lines.as_ref().and_then(|l| {
+        let spacing = l.windows(2).map(|w| w[1] - w[0]).fold(l[0], f64::min);
+        let len = ((2.0 / spacing / dt).ceil() as usize).max(nseg);
+        h1_lines(&rec.current, &speed, &usable, dt, l, len)
+    });
     let (frf, frf_method) = if !sine.is_empty() {
         let k = sine.len();
         (sine, format!("sine fit per step of a stepped sine ({k} steps)"))
+    } else if let Some(h) = at_lines {
+        let m = format!(
+            "H1 with coherence at the {} lines of a multisine, joint sine fit over {} windows of {} samples",
+            h.points.len(),
+            h.windows,
+            h.nseg
+        );
+        (h.points, m)
     } else {
         match h1(&rec.current, &speed, &usable, dt, nseg) {
             Some(h) => {
@@ -528,7 +546,7 @@ pub fn model_response(id: &Identification, f_hz: f64, dt: f64, shift: f64) -> ru
             ks: t.ks.value,
             c: t.damping.value,
             b: id.total.b.value,
-            tau: t.delay.value,
+            tau: t.lag.value,
         }
         .response(kt, f_hz, dt, shift),
         None => super::asymptote::rigid_response(id.total.j.value, id.total.b.value, kt, 0.0, f_hz, dt, shift),

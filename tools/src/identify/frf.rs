@@ -9,6 +9,11 @@
 //! `√(1 − γ²) / (|γ| √(2 n_d))` (Bendat & Piersol). Only bins that the excitation reaches
 //! (input power within 30 dB of the strongest bin) are kept.
 //!
+//! **Multisine** ([`h1_lines`]): when the input is a few lines, Welch bins next to a line
+//! hold that line's leakage, so their H1 is the response at the line, not at the bin (a few
+//! % off at low frequency where the response falls as 1/f). The lines are then found
+//! ([`multisine_lines`]) and each window is fitted jointly at their exact frequencies.
+//!
 //! **Speed** here is the backward difference of the (unsmoothed) angle,
 //! `y_k = (θ_k − θ_{k−1})/T`, whose response `(1 − z⁻¹)/T` is part of the model.
 //!
@@ -159,6 +164,111 @@ pub fn h1(u: &[f64], y: &[f64], usable: &[bool], dt: f64, nseg: usize) -> Option
     })
 }
 
+/// The lines of a multisine in `u`: the excited lines of the longest stretch of usable
+/// samples ([`crate::impedance::excited_lines`]), when at most 60 lines hold at least
+/// half of that stretch's variance (else the input is broadband: `None`).
+pub fn multisine_lines(u: &[f64], usable: &[bool], dt: f64) -> Option<Vec<f64>> {
+    let (mut best, mut start) = ((0, 0), None);
+    for k in 0..=u.len().min(usable.len()) {
+        let ok = k < usable.len() && usable[k];
+        match (ok, start) {
+            (true, None) => start = Some(k),
+            (false, Some(s)) => {
+                if k - s > best.1 - best.0 {
+                    best = (s, k);
+                }
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    let seg = &u[best.0..best.1];
+    if (seg.len() as f64) * dt < 2.0 || spectral_peaks(seg, 0.05) > 60 {
+        return None;
+    }
+    let lines = crate::impedance::excited_lines(seg, dt, 0.05);
+    if lines.is_empty() || lines.len() > 60 {
+        return None;
+    }
+    let t: Vec<f64> = (0..seg.len()).map(|k| k as f64 * dt).collect();
+    let amps = &crate::impedance::line_amplitudes(&t, &[seg], &lines)[0];
+    let line_power: f64 = amps.iter().map(|c| 0.5 * c.norm_sqr()).sum();
+    let mean = seg.iter().sum::<f64>() / seg.len() as f64;
+    let var = seg.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / seg.len() as f64;
+    (line_power.is_finite() && line_power >= 0.5 * var).then_some(lines)
+}
+
+/// Local maxima of the Hann spectrum of `x` (4× zero-padded, above 2 native bins) that
+/// reach `rel` of the largest: a few for a multisine, hundreds for a broadband signal.
+fn spectral_peaks(x: &[f64], rel: f64) -> usize {
+    let n = x.len();
+    let m = (4 * n).next_power_of_two();
+    let mean = x.iter().sum::<f64>() / n as f64;
+    let mut buf: Vec<Complex<f64>> = x
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let w = 0.5 - 0.5 * (2.0 * PI * (i as f64 + 0.5) / n as f64).cos();
+            Complex::new((v - mean) * w, 0.0)
+        })
+        .collect();
+    buf.resize(m, Complex::new(0.0, 0.0));
+    FftPlanner::<f64>::new().plan_fft_forward(m).process(&mut buf);
+    let mag: Vec<f64> = buf[..m / 2].iter().map(|c| c.norm()).collect();
+    let lo = (2 * m / n).max(1);
+    let peak = mag[lo.min(mag.len())..].iter().copied().fold(0.0, f64::max);
+    (lo.max(1)..mag.len().saturating_sub(1))
+        .filter(|&i| mag[i] >= rel * peak && mag[i] > mag[i - 1] && mag[i] >= mag[i + 1])
+        .count()
+}
+
+/// H1 and coherence at the exact frequencies `lines` (Hz) of a multisine: every
+/// non-overlapping window of `len` usable samples is fitted jointly for all lines (with an
+/// offset and a drift, [`crate::impedance::line_amplitudes`]: no leakage between lines or
+/// into neighbouring bins), and the line amplitudes are averaged as in [`h1`]. `None` with
+/// fewer than 2 windows.
+pub fn h1_lines(u: &[f64], y: &[f64], usable: &[bool], dt: f64, lines: &[f64], len: usize) -> Option<H1> {
+    let n = u.len().min(y.len()).min(usable.len());
+    let m = lines.len();
+    let (mut suu, mut syy) = (vec![0.0; m], vec![0.0; m]);
+    let mut suy = vec![Complex::new(0.0, 0.0); m];
+    let t: Vec<f64> = (0..len).map(|k| k as f64 * dt).collect();
+    let mut windows = 0;
+    let mut s = 0;
+    while s + len <= n {
+        if !usable[s..s + len].iter().all(|&b| b) {
+            s += len / 4;
+            continue;
+        }
+        let a = crate::impedance::line_amplitudes(&t, &[&u[s..s + len], &y[s..s + len]], lines);
+        if a[0].iter().chain(&a[1]).all(|c| c.re.is_finite()) {
+            for k in 0..m {
+                suu[k] += a[0][k].norm_sqr();
+                syy[k] += a[1][k].norm_sqr();
+                suy[k] += a[0][k].conj() * a[1][k];
+            }
+            windows += 1;
+        }
+        s += len;
+    }
+    if windows < 2 {
+        return None;
+    }
+    let points = (0..m)
+        .filter(|&k| suu[k] > 0.0 && syy[k] > 0.0)
+        .map(|k| {
+            let h = suy[k] / suu[k];
+            let g2 = (suy[k].norm_sqr() / (suu[k] * syy[k])).min(1.0);
+            FrfPoint::new(lines[k], h, g2, h1_std_rel(g2, windows))
+        })
+        .collect();
+    Some(H1 {
+        points,
+        windows,
+        nseg: len,
+    })
+}
+
 /// The backward-difference speed of an angle record, rad/s (the first sample copies the
 /// second).
 pub fn difference_speed(theta: &[f64], dt: f64) -> Vec<f64> {
@@ -261,5 +371,21 @@ mod tests {
         assert_eq!(found, lines.len());
         // Bins between the lines' leakage carry no input power and are not kept.
         assert!(est.points.iter().all(|p| lines.iter().any(|f| (p.freq_hz - f).abs() <= 1.0)));
+        // At the exact lines: the lines are found, and the joint fit per window gives the
+        // response within the same uncertainty.
+        let usable = vec![true; n];
+        let found = multisine_lines(&u, &usable, dt).unwrap();
+        assert_eq!(found.len(), lines.len(), "{found:?}");
+        let at = h1_lines(&u, &y, &usable, dt, &found, 2000).unwrap();
+        assert_eq!(at.windows, 20);
+        for (p, f) in at.points.iter().zip(lines) {
+            assert!((p.freq_hz - f).abs() < 1e-3, "{p:?}");
+            let z = Complex::from_polar(1.0, 2.0 * PI * f * dt);
+            let expect = Complex::new(1.0 - a, 0.0) / (z - a);
+            let rel = ((p.h() - expect) / expect).norm();
+            assert!(rel < 5.0 * p.std_rel + 1e-6, "{f} Hz: {rel} vs σ {}", p.std_rel);
+        }
+        let noise: Vec<f64> = (0..n).map(|_| g.sample()).collect();
+        assert!(multisine_lines(&noise, &usable, dt).is_none());
     }
 }

@@ -7,7 +7,7 @@
 //! than 1 % + 0.3 rad/s over ±50 ms and the current carries no more high-frequency content
 //! (rms of current minus its 5 Hz smoothing over ±50 ms) than twice the record's floor
 //! (its 10th percentile: noise and loop chatter). A plateau is a run of steady samples of
-//! one sign lasting at least 0.3 s; its first 30 % (at least 0.1 s) is dropped so that the
+//! one sign lasting at least 0.3 s; its first 20 % (at least 0.1 s) is dropped so that the
 //! loop's integrator has settled. **Per plateau**: mean speed from the angle travelled
 //! (the quantisation error is q over the plateau's length), mean current with its standard
 //! error from 8 sub-blocks, mean acceleration from the speed at its ends (`J·ᾱ` is
@@ -105,7 +105,7 @@ pub fn find(theta: &[f64], current: &[f64], dt: f64, min_speed: f64) -> Vec<Plat
         if len < min_len {
             continue;
         }
-        let drop = ((0.3 * len as f64) as usize).max((0.1 / dt).ceil() as usize);
+        let drop = ((0.2 * len as f64) as usize).max((0.1 / dt).ceil() as usize);
         let (a, b) = (s0 + drop, k - 1);
         if b <= a + 16 {
             continue;

@@ -1,7 +1,7 @@
 //! Two-mass fit for a flexible shaft: the actuator (J₁) and the far side (J₂) joined by a
 //! spring K_s with damping c. From current to the actuator's angle,
 //!
-//! `Θ₁/I = Kt e^{−sτ} Z₂ / (Z₁ Z₂ − S²)`, `Z₁ = J₁s² + B s + S`, `Z₂ = J₂s² + S`, `S = c s + K_s`,
+//! `Θ₁/I = Kt/(1 + sτ) · Z₂ / (Z₁ Z₂ − S²)`, `Z₁ = J₁s² + B s + S`, `Z₂ = J₂s² + S`, `S = c s + K_s`,
 //!
 //! with an antiresonance at `ω_a = √(K_s/J₂)` (the far side swings against the spring and
 //! the actuator stands almost still) and a resonance at `ω_r = √(K_s (J₁+J₂)/(J₁J₂))`.
@@ -9,7 +9,7 @@
 //! **Detection**: the ratio of the measured response to the rigid one of the total inertia
 //! dips below ½ and then rises above 2 at a higher frequency. **Start values**: `J₂ =
 //! J (ω_a/ω_r)²`, `J₁ = J − J₂`, `K_s = J₂ ω_a²`. **Fit**: Levenberg–Marquardt on
-//! `ln J₁, ln J₂, ln K_s, ln c` and a delay τ (the current loop's lag), minimising
+//! `ln J₁, ln J₂, ln K_s, ln c` and the current loop's time constant τ, minimising
 //! `|ln(H_k / H_model,k)|² / σ_k²` over the points (log magnitude and phase, each with the
 //! point's relative σ from its coherence), the model sampled as the record was
 //! ([`super::frf::sampled`]). B is held at the value from friction (it barely shapes the
@@ -37,8 +37,8 @@ pub struct TwoMass {
     pub ks: Value,
     /// Shaft damping c, N·m·s/rad.
     pub damping: Value,
-    /// Delay of the torque behind the current, s.
-    pub delay: Value,
+    /// Time constant of the torque behind the measured current (current loop), s.
+    pub lag: Value,
     /// Antiresonance √(K_s/J₂)/2π, Hz.
     pub f_anti_hz: f64,
     /// Resonance √(K_s(J₁+J₂)/(J₁J₂))/2π, Hz.
@@ -64,7 +64,7 @@ pub struct TwoMassModel {
     pub c: f64,
     /// B on the actuator, N·m·s/rad.
     pub b: f64,
-    /// Delay, s.
+    /// Time constant of the torque's first-order lag behind the current, s.
     pub tau: f64,
 }
 
@@ -77,7 +77,7 @@ impl TwoMassModel {
             let sp = s * m.c + m.ks;
             let z1 = s * s * m.j1 + s * m.b + sp;
             let z2 = s * s * m.j2 + sp;
-            (-s * m.tau).exp() * kt * z2 / (z1 * z2 - sp * sp)
+            kt / (s * m.tau + 1.0) * z2 / (z1 * z2 - sp * sp)
         };
         sampled(&g, f_hz, dt, shift)
     }
@@ -179,7 +179,7 @@ pub fn fit(
         j_total: Value::new(m.j1 + m.j2, var_total.max(0.0).sqrt()),
         ks: Value::new(m.ks, m.ks * sd(2)),
         damping: Value::new(m.c, m.c * sd(3)),
-        delay: Value::new(m.tau, sd(4) * 1e-6),
+        lag: Value::new(m.tau, sd(4) * 1e-6),
         f_anti_hz: (m.ks / m.j2).sqrt() / (2.0 * PI),
         f_res_hz: (m.ks * (m.j1 + m.j2) / (m.j1 * m.j2)).sqrt() / (2.0 * PI),
         chi2_red: f.chi2 / f.dof.max(1) as f64,
@@ -224,7 +224,7 @@ mod tests {
             assert!((v.value / t - 1.0).abs() < 0.01, "{v:?} vs {t}");
             assert!((v.value - t).abs() < 4.0 * v.std, "{v:?} vs {t}");
         }
-        assert!((f.delay.value - 80e-6).abs() < 20e-6, "{:?}", f.delay);
+        assert!((f.lag.value - 80e-6).abs() < 20e-6, "{:?}", f.lag);
         // A rigid response is not taken for a flexible shaft.
         let rigid: Vec<FrfPoint> = (4..=400)
             .step_by(2)
