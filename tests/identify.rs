@@ -278,3 +278,350 @@ fn closed_loop_angle_only_trace() {
     check(&v, "coulomb", tc + m.coulomb, 0.10, what);
     assert!(v["identified"].as_str().unwrap().contains("whole drivetrain"));
 }
+
+/// The rigid rig of [`closed_loop_angle_only_trace`] with a stepped sine (sine fit per step)
+/// and with a logarithmic chirp (H1 per bin) instead of the multisine: the same bounds.
+#[test]
+fn stepped_sine_and_chirp_excitations() {
+    let dir = scratch("ident-exc");
+    let (j, b, tc) = (4.0e-6, 2.0e-6, 1.5e-3);
+    let rig = rig_file(
+        &dir,
+        "rig_rigid.ron",
+        "\"@ROOT@/params/shaft_steel_8mm.ron\"",
+        &format!("Sum([Inertia(j: {j:e}, b: {b:e}), Friction(coulomb: {tc:e})])"),
+        "pa228.ron",
+        33,
+    );
+    let cases = [
+        (
+            "stepped",
+            Excitation::SteppedSine {
+                freqs_hz: vec![6.0, 9.0, 14.0, 22.0, 34.0, 55.0, 89.0, 144.0],
+                amplitude: 0.1,
+                dwell: 2.0,
+            },
+            "stepped sine (8 steps)",
+        ),
+        (
+            "chirp",
+            Excitation::Chirp {
+                f0: 2.0,
+                f1: 200.0,
+                amplitude: 0.1,
+                log: true,
+            },
+            "Hann windows",
+        ),
+    ];
+    for (tag, excitation, method) in cases {
+        let plan = IdentificationPlan {
+            excitation,
+            ..IdentificationPlan::standard()
+        };
+        let trace = dir.join(format!("{tag}.csv"));
+        std::fs::write(&trace, speed_loop_trace(&rig, &plan)).unwrap();
+        let mut args = base_args(&trace, &dir, tag);
+        args.extend(["--rig".to_string(), rig.display().to_string()]);
+        let v = identify(&args, tag);
+        let m = v["estimates"]["frf_method"].as_str().unwrap();
+        assert!(m.contains(method), "{tag}: {m}");
+        check(&v, "j", j, 0.02, tag);
+        check(&v, "b", b, 0.10, tag);
+        check(&v, "coulomb", tc, 0.10, tag);
+    }
+}
+
+/// Voltage drive (the PA228 as a voltage amplifier), open loop: ±3, ±6, ±9 V plateaus,
+/// then a multisine on 6 V. The paper's route (second-order fit of speed over voltage, R,
+/// L, Kt, Ke from the rig file) gives the drivetrain's J within 3σ of its uncertainty
+/// (itself under 5 %); the current-based figures of the load stay within their bounds.
+#[test]
+fn voltage_drive_paper_route() {
+    let dir = scratch("ident-volt");
+    let (j, b, tc) = (6.0e-6, 2.5e-6, 1.0e-3);
+    let rig = rig_file(
+        &dir,
+        "rig_volt.ron",
+        "\"@ROOT@/params/shaft_steel_8mm.ron\"",
+        &format!("Sum([Inertia(j: {j:e}, b: {b:e}), Friction(coulomb: {tc:e})])"),
+        "pa228_voltage.ron",
+        34,
+    );
+    let mut steps = Vec::new();
+    let mut t = 0.0;
+    let mut last = 0.0;
+    for v in [3.0, -3.0, 6.0, -6.0, 9.0, -9.0, 6.0] {
+        steps.push(SignalSpec::Step {
+            time: t,
+            amplitude: v - last,
+            offset: 0.0,
+        });
+        last = v;
+        t += 1.5;
+    }
+    let lines: Vec<f64> = [
+        1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0, 20.0, 27.0, 36.0, 48.0, 64.0, 85.0, 113.0,
+        150.0, 200.0, 266.0, 354.0,
+    ]
+    .to_vec();
+    steps.push(SignalSpec::Delayed {
+        start: t,
+        duration: None,
+        signal: Box::new(SignalSpec::Multisine {
+            freqs_hz: lines,
+            amplitude: 0.4,
+            phases: hil_models::signal::MultisinePhases::Schroeder,
+            offset: 0.0,
+        }),
+    });
+    let mut u: Signal = SignalSpec::Sum(steps).build(Path::new(".")).unwrap();
+    let text = simulate(&rig, t + 12.0, |t, _| {
+        let v = u.value(t);
+        Cmd {
+            u1: v,
+            drive: v,
+            i: 0.0,
+            omega_ref: 0.0,
+            omega: 0.0,
+        }
+    });
+    let trace = dir.join("volt.csv");
+    std::fs::write(&trace, text).unwrap();
+    let mut args = base_args(&trace, &dir, "volt");
+    args.extend(
+        ["--rig", rig.to_str().unwrap(), "--voltage", "rig.applied.u1"].map(String::from),
+    );
+    let v = identify(&args, "voltage drive");
+    let vr = &v["estimates"]["voltage_route"];
+    let jv = vr["j"]["value"].as_f64().expect("the paper's route ran");
+    let total = j + hil_models::MotorParams::pittman_9232().j;
+    eprintln!(
+        "voltage drive: paper's route f_n = {:.3} Hz, ζ = {:.4}, J = {jv:.5e} ± {:.2e} (truth {total:.4e}, error {:+.2} %), B = {:.3e} ± {:.1e}",
+        vr["f_n_hz"]["value"].as_f64().unwrap(),
+        vr["zeta"]["value"].as_f64().unwrap(),
+        vr["j"]["std"].as_f64().unwrap(),
+        100.0 * (jv / total - 1.0),
+        vr["b"]["value"].as_f64().unwrap(),
+        vr["b"]["std"].as_f64().unwrap(),
+    );
+    // The route's J is as good as its fit: within 3σ of the truth, and σ under 5 %.
+    let sv = vr["j"]["std"].as_f64().unwrap();
+    assert!((jv - total).abs() <= 3.0 * sv, "paper's route J {jv} ± {sv} vs {total}");
+    assert!(sv / total < 0.05, "paper's route σ {sv}");
+    let what = "voltage drive";
+    check(&v, "j", j, 0.02, what);
+    check(&v, "b", b, 0.10, what);
+    check(&v, "coulomb", tc, 0.10, what);
+}
+
+/// Bad input: exit 2 and one sentence that says what is wrong.
+#[test]
+fn bad_input_exits_2_with_the_reason() {
+    let dir = scratch("ident-bad");
+    let rig = rig_file(
+        &dir,
+        "rig.ron",
+        "\"@ROOT@/params/shaft_steel_8mm.ron\"",
+        "Inertia(j: 4.0e-6, b: 2.0e-6)",
+        "pa228.ron",
+        35,
+    );
+    // At rest (no command): the shaft never moves, only the current noise varies.
+    let rest = simulate(&rig, 3.0, |_, _| Cmd {
+        u1: 0.0,
+        drive: 0.0,
+        i: 0.0,
+        omega_ref: 0.0,
+        omega: 0.0,
+    });
+    let rest_path = dir.join("rest.csv");
+    std::fs::write(&rest_path, &rest).unwrap();
+    // A short record: 0.5 s.
+    let short_path = dir.join("short.csv");
+    let short: String = rest.lines().take(501).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&short_path, short).unwrap();
+    // A NaN in the current (a value the realtime recorder lost).
+    let mut lines: Vec<String> = rest.lines().map(String::from).collect();
+    let mut cells: Vec<String> = lines[1200].split(',').map(String::from).collect();
+    cells[8] = "NaN".into();
+    lines[1200] = cells.join(",");
+    let nan_path = dir.join("nan.csv");
+    std::fs::write(&nan_path, lines.join("\n") + "\n").unwrap();
+    let rig_s = rig.display().to_string();
+    let run_bad = |trace: &Path, extra: &[&str], expect: &[&str]| {
+        let mut a = vec![
+            "identify".to_string(),
+            "--trace".into(),
+            trace.display().to_string(),
+            "--angle".into(),
+            "rig.sensors.count1".into(),
+        ];
+        if !extra.contains(&"--current") {
+            a.extend(["--current".to_string(), "rig.sensors.i1".into()]);
+        }
+        a.extend(extra.iter().map(|s| s.to_string()));
+        let o = run_owned(&a);
+        let e = stderr(&o);
+        eprintln!("hil {}\n  → {e}", a.join(" "));
+        assert_eq!(o.status.code(), Some(2), "{a:?}: {e}");
+        for x in expect {
+            assert!(e.contains(x), "{a:?}: expected {x:?} in {e}");
+        }
+    };
+    run_bad(&rest_path, &["--rig", &rig_s], &["no excitation"]);
+    run_bad(&short_path, &["--rig", &rig_s], &["at least 1000 rows", "short.csv:"]);
+    run_bad(&nan_path, &["--rig", &rig_s], &["nan.csv:1201:9:", "gap-free"]);
+    run_bad(
+        &rest_path,
+        &["--rig", &rig_s, "--current", "rig.sensors.current"],
+        &["no column `rig.sensors.current`", "rig.sensors.i1"],
+    );
+    run_bad(&rest_path, &[], &["--kt"]);
+    // Moving (0.3 A for 2.5 s): counts without a scale are refused.
+    let moving = simulate(&rig, 2.5, |_, _| Cmd {
+        u1: 0.3,
+        drive: 0.0,
+        i: 0.3,
+        omega_ref: 0.0,
+        omega: 0.0,
+    });
+    let moving_path = dir.join("moving.csv");
+    std::fs::write(&moving_path, &moving).unwrap();
+    run_bad(&moving_path, &["--kt", "0.0373"], &["--counts-per-rev", "rig.sensors.count1"]);
+    run_bad(&dir.join("missing.csv"), &["--kt", "0.0373"], &["cannot read"]);
+    run_bad(&rest_path, &["--rig", &dir.join("none.ron").display().to_string()], &["none.ron"]);
+    // Neither --angle nor --speed: clap's usage error, also exit 2.
+    let o = run(&["identify", "--trace", rest_path.to_str().unwrap(), "--current", "x"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+/// Poor fits say so: (a) a noisy current sensor (0.3 A rms) with a tiny excitation — low
+/// coherence and large uncertainties; (b) a fan (T = B₁ω + B₂ω|ω|), whose plateau currents
+/// do not lie on B·ω + T_c. Exit 0, the figures marked unreliable with their reasons, and
+/// the printed result says UNRELIABLE instead of a confident number.
+#[test]
+fn poor_fits_are_marked_unreliable() {
+    let dir = scratch("ident-poor");
+    let noisy = write_graph(
+        &dir,
+        "rig_noisy.ron",
+        r#"RigParams(
+    actuator: "@ROOT@/params/pittman_9232.ron",
+    actuator_amp: "@ROOT@/params/pa228.ron",
+    coupling: "@ROOT@/params/shaft_steel_8mm.ron",
+    load: Sum([Inertia(j: 4.0e-6, b: 2.0e-6), Friction(coulomb: 1.5e-3)]),
+    encoder: "@ROOT@/params/encoder_500cpr.ron",
+    noise: (current_std: 0.3, seed: 36),
+)"#,
+    );
+    let weak = IdentificationPlan {
+        excitation: Excitation::Multisine {
+            f_lo: 2.0,
+            f_hi: 200.0,
+            lines: 20,
+            amplitude: 0.004,
+            period: 1.0,
+        },
+        ..IdentificationPlan::standard()
+    };
+    let fan = rig_file(
+        &dir,
+        "rig_fan.ron",
+        "\"@ROOT@/params/shaft_steel_8mm.ron\"",
+        "Fan(j: 4.0e-6, b1: 1.0e-6, b2: 1.0e-7)",
+        "pa228.ron",
+        37,
+    );
+    for (tag, rig, plan, unreliable) in [
+        ("noisy", &noisy, &weak, &["j", "b"][..]),
+        ("fan", &fan, &IdentificationPlan::standard(), &["b", "coulomb"][..]),
+    ] {
+        let trace = dir.join(format!("{tag}.csv"));
+        std::fs::write(&trace, speed_loop_trace(rig, plan)).unwrap();
+        let mut args = base_args(&trace, &dir, tag);
+        args.extend(["--rig".to_string(), rig.display().to_string()]);
+        let o = run_owned(&args);
+        let (out, err) = (stdout(&o), stderr(&o));
+        eprintln!("--- {tag}\n{out}{err}");
+        assert!(o.status.success(), "{tag}: {err}");
+        assert!(out.contains("UNRELIABLE") && err.contains("unreliable"), "{tag}: {out}");
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{tag}.json"))).unwrap())
+                .unwrap();
+        assert_eq!(v["reliable"], false, "{tag}");
+        for name in unreliable {
+            assert_eq!(v[name]["reliable"], false, "{tag}: {name}: {}", v[name]);
+            assert!(!v[name]["reasons"].as_array().unwrap().is_empty());
+        }
+    }
+}
+
+/// The loop closes: the sim rig's real-load run of the Parker rotor (graphs/
+/// paper_real_load.ron) is identified, the emulated-load graph runs with the identified
+/// spec instead of loads/parker_rotor.ron, and its speed reproduces the real-load run
+/// within the emulation tests' bound (2 % RMS of the range, whole record and chirp part).
+#[test]
+fn identified_parker_rotor_reproduces_the_real_load_run() {
+    let dir = scratch("ident-loop");
+    let run_graph = |graph: &Path, tag: &str| -> PathBuf {
+        let inst = instance(tag);
+        let trace = dir.join(format!("{tag}.csv"));
+        let o = run(&[
+            "run",
+            graph.to_str().unwrap(),
+            "--mode",
+            "lockstep",
+            "--instance",
+            &inst,
+            "--trace",
+            trace.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{tag}: {}", stderr(&o));
+        assert_clean(&inst);
+        trace
+    };
+    let real = run_graph(&root().join("graphs/paper_real_load.ron"), "real");
+    let spec = dir.join("parker_identified.ron");
+    let mut args = base_args(&real, &dir, "parker");
+    args.extend(
+        [
+            "--rig",
+            root().join("params/rig_real_load_noisy.ron").to_str().unwrap(),
+            "--out",
+            spec.to_str().unwrap(),
+        ]
+        .map(String::from),
+    );
+    let v = identify(&args, "Parker rotor");
+    let (jl, bl) = (2.0e-6, 1.0e-6);
+    for (name, truth) in [("j", jl), ("b", bl)] {
+        let (x, s, _) = figure(&v, name);
+        eprintln!(
+            "Parker rotor: {name} = {x:.4e} ± {s:.1e} (loads/parker_rotor.ron: {truth:.1e}, {:+.1} %)",
+            100.0 * (x / truth - 1.0)
+        );
+    }
+    let (c, cs, _) = figure(&v, "coulomb");
+    eprintln!("Parker rotor: coulomb = {c:.3e} ± {cs:.1e} (loads/parker_rotor.ron: none)");
+    let src = std::fs::read_to_string(root().join("graphs/paper_emulated_load.ron"))
+        .unwrap()
+        .replace("\"../loads/parker_rotor.ron\"", &format!("{:?}", spec.display().to_string()))
+        .replace("\"../", "\"@ROOT@/");
+    let graph = write_graph(&dir, "emulated_identified.ron", &src);
+    let emu = run_graph(&graph, "emulated");
+    let (ta, tb) = (Trace::read(&real), Trace::read(&emu));
+    let whole = hil_tools::compare::compare_signals(&ta.values("Vdmf"), &tb.values("Vdmf"), DT);
+    let t = ta.values("t");
+    let pick = |v: Vec<f64>| -> Vec<f64> {
+        v.into_iter().zip(&t).filter(|(_, t)| **t < 6.0).map(|(x, _)| x).collect()
+    };
+    let chirp = hil_tools::compare::compare_signals(&pick(ta.values("Vdmf")), &pick(tb.values("Vdmf")), DT);
+    eprintln!(
+        "Parker rotor, emulated with the identified spec: Vdmf RMS error {:.3} % of {:.1} rad/s (chirp part {:.3} % of {:.1} rad/s)",
+        whole.rms_error_pct, whole.range, chirp.rms_error_pct, chirp.range
+    );
+    assert!(whole.range > 100.0, "{whole:?}");
+    assert!(whole.rms_error_pct <= 2.0, "{whole:?}");
+    assert!(chirp.rms_error_pct <= 2.0, "{chirp:?}");
+}

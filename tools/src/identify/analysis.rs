@@ -2,8 +2,9 @@
 //!
 //! 1. **Excitation check**: the shaft must turn faster than the minimum speed and the
 //!    current must vary; otherwise there is nothing to identify (an input error).
-//! 2. **Frequency response** from current to speed over the windows without a speed
-//!    reversal: stepped-sine fits when the record is a stepped sine, else H1 with coherence.
+//! 2. **Frequency response** from current to speed over the longest stretch without a
+//!    speed reversal: stepped-sine fits for a stepped sine, H1 at the lines of a multisine,
+//!    else H1 per bin, each with coherence.
 //! 3. **Time-domain least squares** over the band (rigid model).
 //! 4. **Flexible shaft?** The response is compared with the rigid one of the fitted
 //!    inertia; an antiresonance followed by a resonance means two masses. Then the least
@@ -20,7 +21,7 @@
 
 use super::asymptote::hf_inertia;
 use super::estimate::{Value, median};
-use super::frf::{difference_speed, h1, h1_lines, multisine_lines};
+use super::frf::{difference_speed, h1, h1_lines, longest_run, multisine_lines};
 use super::least_squares::{self, TimeFitError, TimeFitOptions};
 use super::plateaus;
 use super::prior::RigPrior;
@@ -105,6 +106,69 @@ fn choose_nseg(usable: &[bool]) -> usize {
     best.1
 }
 
+/// The samples the frequency response is measured over: the longest run of usable samples
+/// (no speed reversal), without its first 0.5 s (the transient of whatever came before).
+/// Windows elsewhere would hold the tails of steps and reversals, which a stationary
+/// estimate takes for response.
+fn excitation_stretch(usable: &[bool], dt: f64) -> Vec<bool> {
+    let best = longest_run(usable);
+    let from = (best.0 + (0.5 / dt).round() as usize).min(best.1);
+    (0..usable.len()).map(|k| k >= from && k < best.1).collect()
+}
+
+/// The frequency response from `input` to `speed` over the `usable` samples: sine fits per
+/// step of a stepped sine, H1 at the lines of a multisine, or H1 per bin; with the
+/// method's description. `None` only when `method` is `Sine` and there is no stepped sine.
+fn measure(
+    input: &[f64],
+    speed: &[f64],
+    usable: &[bool],
+    dt: f64,
+    nseg: usize,
+    method: FrfMethod,
+) -> Option<(Vec<super::frf::FrfPoint>, String)> {
+    let sine = match method {
+        FrfMethod::H1 => Vec::new(),
+        _ => stepped_sine(input, speed, usable, dt),
+    };
+    if !sine.is_empty() {
+        let k = sine.len();
+        return Some((sine, format!("sine fit per step of a stepped sine ({k} steps)")));
+    }
+    if method == FrfMethod::Sine {
+        return None;
+    }
+    let at_lines = multisine_lines(input, usable, dt).and_then(|l| {
+        let spacing = l.windows(2).map(|w| w[1] - w[0]).fold(l[0], f64::min);
+        let len = ((2.0 / spacing / dt).ceil() as usize).max(nseg);
+        h1_lines(input, speed, usable, dt, &l, len)
+    });
+    if let Some(h) = at_lines {
+        let m = format!(
+            "H1 with coherence at the {} lines of a multisine, joint sine fit over {} windows of {} samples",
+            h.points.len(),
+            h.windows,
+            h.nseg
+        );
+        return Some((h.points, m));
+    }
+    Some(match h1(input, speed, usable, dt, nseg) {
+        Some(h) => {
+            let m = format!(
+                "H1 with coherence, {} Hann windows of {} samples, {} excited bins",
+                h.windows,
+                h.nseg,
+                h.points.len()
+            );
+            (h.points, m)
+        }
+        None => (
+            Vec::new(),
+            "none: fewer than 2 windows without a speed reversal".into(),
+        ),
+    })
+}
+
 /// Runs the identification of `rec`.
 pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError> {
     let dt = rec.dt;
@@ -144,59 +208,25 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
     }
     let mut warnings = Vec::new();
     let shift = o.timing.shift();
-    let usable: Vec<bool> = kin.omega.iter().map(|w| w.abs() >= o.min_speed).collect();
+    // Usable for the response: fast enough, and not where the speed changes sign (a fast
+    // reversal can jump over the minimum speed between two samples).
+    let usable: Vec<bool> = (0..n)
+        .map(|k| {
+            let w = kin.omega[k];
+            w.abs() >= o.min_speed && (k == 0 || w.signum() == kin.omega[k - 1].signum())
+        })
+        .collect();
     let speed = difference_speed(&rec.theta, dt);
 
     // 2. Frequency response.
-    let nseg = choose_nseg(&usable);
-    let sine = match o.frf {
-        FrfMethod::H1 => Vec::new(),
-        _ => stepped_sine(&rec.current, &speed, &usable, dt),
-    };
-    if o.frf == FrfMethod::Sine && sine.is_empty() {
-        return Err(input(format!(
+    let stretch = excitation_stretch(&usable, dt);
+    let nseg = choose_nseg(&stretch);
+    let (frf, frf_method) = measure(&rec.current, &speed, &stretch, dt, nseg, o.frf).ok_or_else(|| {
+        input(format!(
             "{src}: --frf sine, but the current `{}` holds no stepped sine (three or more steps of one frequency each); use --frf h1.",
             o.current_name
-        )));
-    }
-    let lines = if sine.is_empty() {
-        multisine_lines(&rec.current, &usable, dt)
-    } else {
-        None
-    };
-    let at_lines = lines.as_ref().and_then(|l| {
-        let spacing = l.windows(2).map(|w| w[1] - w[0]).fold(l[0], f64::min);
-        let len = ((2.0 / spacing / dt).ceil() as usize).max(nseg);
-        h1_lines(&rec.current, &speed, &usable, dt, l, len)
-    });
-    let (frf, frf_method) = if !sine.is_empty() {
-        let k = sine.len();
-        (sine, format!("sine fit per step of a stepped sine ({k} steps)"))
-    } else if let Some(h) = at_lines {
-        let m = format!(
-            "H1 with coherence at the {} lines of a multisine, joint sine fit over {} windows of {} samples",
-            h.points.len(),
-            h.windows,
-            h.nseg
-        );
-        (h.points, m)
-    } else {
-        match h1(&rec.current, &speed, &usable, dt, nseg) {
-            Some(h) => {
-                let m = format!(
-                    "H1 with coherence, {} Hann windows of {} samples, {} excited bins",
-                    h.windows,
-                    h.nseg,
-                    h.points.len()
-                );
-                (h.points, m)
-            }
-            None => (
-                Vec::new(),
-                "none: fewer than 2 windows without a speed reversal".into(),
-            ),
-        }
-    };
+        ))
+    })?;
 
     // 3. Least squares, rigid.
     let ls_err = |e: TimeFitError| match e {
@@ -219,11 +249,26 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
 
     // 4. Flexible shaft.
     let mut two = None;
-    let flex = two_mass::detect(&frf, ls.j.value, ls.b.value, o.kt, dt, shift);
+    let flex = two_mass::detect(&frf, ls.j.value, ls.b.value, o.kt, dt, shift, o.min_coherence);
     if let Some((fa, fr)) = flex {
-        lso.band_hz = o.band_hz.min(fa / 4.0);
-        lso.compliance = true;
-        ls = least_squares::fit(&rec.theta, &cur, o.kt, dt, &[], &lso).map_err(ls_err)?;
+        // Below a quarter of the antiresonance, with the compliance term; the rigid fit
+        // stays when that band is too narrow for the record.
+        let low = TimeFitOptions {
+            band_hz: o.band_hz.min(fa / 4.0),
+            compliance: true,
+            ..lso
+        };
+        match least_squares::fit(&rec.theta, &cur, o.kt, dt, &[], &low) {
+            Ok(f) => {
+                lso = low;
+                ls = f;
+            }
+            Err(_) => warnings.push(format!(
+                "the least squares below a quarter of the antiresonance ({:.1} Hz) found too few rows; the rigid fit over {} Hz is kept",
+                fa / 4.0,
+                lso.band_hz
+            )),
+        }
         two = two_mass::fit(
             &frf,
             o.kt,
@@ -262,8 +307,10 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
         let u: Vec<f64> = v.iter().map(|x| x * gain).collect();
         match o.prior.as_ref().map(|p| p.motor) {
             Some(m) if m.l > 0.0 => {
-                if let Some(h) = h1(&u, &speed, &usable, dt, nseg) {
-                    voltage_frf = h.points;
+                if let Some((pts, _)) = measure(&u, &speed, &stretch, dt, nseg, FrfMethod::Auto)
+                    && !pts.is_empty()
+                {
+                    voltage_frf = pts;
                     vroute = voltage_route::fit(
                         &voltage_frf,
                         &m,
@@ -291,14 +338,16 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
         crate::plot::sig(ls.band_hz, 4),
         ls.rows
     );
-    let frf_coh = {
-        let c: Vec<f64> = frf
-            .iter()
-            .filter(|p| p.freq_hz >= 2.0 && p.freq_hz <= 0.4 / dt)
-            .map(|p| p.coherence)
-            .collect();
-        median(&c)
-    };
+    // The response supports the model where enough points are coherent: at least 5 and a
+    // fifth of them (a chirp, say, is coherent at low frequency only, and that is enough).
+    let band: Vec<f64> = frf
+        .iter()
+        .filter(|p| p.freq_hz >= 2.0 && p.freq_hz <= 0.4 / dt)
+        .map(|p| p.coherence)
+        .collect();
+    let frf_coh = median(&band);
+    let coherent = band.iter().filter(|&&c| c >= o.min_coherence).count();
+    let frf_ok = coherent >= 5 && 5 * coherent >= band.len();
     let (j_total, j_method) = match &two {
         Some(t) => (
             t.j_total,
@@ -403,13 +452,27 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
             coulomb.distrust(r);
         }
     }
+    let low_coherence = format!(
+        "the coherence of the frequency response is low ({coherent} of {} points reach {}, median {frf_coh:.2}): the current does not explain the motion",
+        band.len(),
+        o.min_coherence
+    );
     if frf.is_empty() {
-        j.distrust("no frequency response could be measured (no window without a speed reversal)");
-    } else if !(frf_coh >= o.min_coherence) {
-        j.distrust(format!(
-            "the coherence of the frequency response is low (median {frf_coh:.2} < {}): the current does not explain the motion",
-            o.min_coherence
-        ));
+        warnings.push(
+            "no frequency response could be measured (no stretch without a speed reversal): J rests on the time-domain fit alone; add an excitation at a constant mean speed".into(),
+        );
+    } else if !frf_ok {
+        // Low coherence counts against J when the response backs it (two-mass fit) or was
+        // measured on a designed excitation (multisine, stepped sine, or bins of which at
+        // least 5 are coherent); over a stretch without excitation it only says that no
+        // cross-check could be made.
+        let designed = !frf_method.starts_with("H1 with coherence, ")
+            || frf.iter().filter(|p| p.coherence >= 0.5).count() >= 5;
+        if two.is_some() || designed {
+            j.distrust(low_coherence.clone());
+        } else {
+            warnings.push(format!("{low_coherence}; J rests on the time-domain fit"));
+        }
     }
     if let Some(a) = &hf
         && !ls.j.agrees(&a.j, 3.0, 0.03)

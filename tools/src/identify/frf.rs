@@ -164,14 +164,11 @@ pub fn h1(u: &[f64], y: &[f64], usable: &[bool], dt: f64, nseg: usize) -> Option
     })
 }
 
-/// The lines of a multisine in `u`: the excited lines of the longest stretch of usable
-/// samples ([`crate::impedance::excited_lines`]), when at most 60 lines hold at least
-/// half of that stretch's variance (else the input is broadband: `None`).
-pub fn multisine_lines(u: &[f64], usable: &[bool], dt: f64) -> Option<Vec<f64>> {
+/// The longest run of `true` in `mask`, as a half-open range `(from, to)`.
+pub fn longest_run(mask: &[bool]) -> (usize, usize) {
     let (mut best, mut start) = ((0, 0), None);
-    for k in 0..=u.len().min(usable.len()) {
-        let ok = k < usable.len() && usable[k];
-        match (ok, start) {
+    for k in 0..=mask.len() {
+        match (k < mask.len() && mask[k], start) {
             (true, None) => start = Some(k),
             (false, Some(s)) => {
                 if k - s > best.1 - best.0 {
@@ -182,6 +179,14 @@ pub fn multisine_lines(u: &[f64], usable: &[bool], dt: f64) -> Option<Vec<f64>> 
             _ => {}
         }
     }
+    best
+}
+
+/// The lines of a multisine in `u`: the excited lines of the longest stretch of usable
+/// samples ([`crate::impedance::excited_lines`]), when at most 60 lines hold at least
+/// half of that stretch's variance (else the input is broadband: `None`).
+pub fn multisine_lines(u: &[f64], usable: &[bool], dt: f64) -> Option<Vec<f64>> {
+    let best = longest_run(&usable[..u.len().min(usable.len())]);
     let seg = &u[best.0..best.1];
     if (seg.len() as f64) * dt < 2.0 || spectral_peaks(seg, 0.05) > 60 {
         return None;

@@ -3,25 +3,24 @@
 //! **Detection**: the current is cut into windows of 0.5 s (hop 0.25 s); a window is a tone
 //! when one spectral line (±1 bin of an 8× zero-padded Hann spectrum) holds ≥ 60 % of its
 //! power. Consecutive tone windows within `max(1/(2W), 3 %)` of each other form a step, and a
-//! step is kept when the fitted sine explains ≥ 80 % of the current's variance in it (a
-//! chirp sweeps away from any one frequency and fails that). Three steps or more make a
-//! stepped sine.
+//! step is kept when the fitted sine explains ≥ 80 % of the current's variance in it and the
+//! least-squares frequencies of its two halves agree within a tenth of their resolution (a
+//! chirp sweeps on and fails that). Three steps or more make a stepped sine.
 //!
 //! **Per step** (first 20 % dropped as transient): the frequency is refined by a
 //! golden-section search for the least residual of the current's sine fit (within the main
 //! lobe, ±0.8/length), then the current and the speed
 //! are fitted jointly with an offset and a drift ([`crate::impedance::line_amplitudes`],
-//! exact for a steady sinusoid whatever the length). H = C_speed / C_current. The
-//! uncertainty comes from the spread of the same fit over 4 sub-blocks (standard error of
-//! the mean), and the "coherence" is the share of the speed's variance the fitted line
-//! explains.
+//! exact for a steady sinusoid whatever the length). H = C_speed / C_current. Coherence
+//! and uncertainty are those of H1 over the step's sub-blocks (2 to 8, each of at least
+//! 3 periods), with the line amplitudes of each sub-block in place of DFT bins.
 
 use std::f64::consts::PI;
 
 use rustfft::FftPlanner;
 use rustfft::num_complex::Complex;
 
-use super::frf::FrfPoint;
+use super::frf::{FrfPoint, h1_std_rel};
 use crate::impedance::line_amplitudes;
 
 /// One detected step: sample range and rough frequency (Hz).
@@ -167,9 +166,19 @@ fn steps(u: &[f64], usable: &[bool], dt: f64) -> Vec<Step> {
     }
     let t: Vec<f64> = (0..n).map(|k| k as f64 * dt).collect();
     out.retain(|st| {
-        let span = 0.8 / ((st.to - st.from) as f64 * dt);
-        let f = refine(&t[st.from..st.to], &u[st.from..st.to], st.freq_hz, span);
-        explained(&t[st.from..st.to], &u[st.from..st.to], f) >= 0.8
+        let (a, b) = (st.from, st.to);
+        let span = 0.8 / ((b - a) as f64 * dt);
+        let f = refine(&t[a..b], &u[a..b], st.freq_hz, span);
+        if explained(&t[a..b], &u[a..b], f) < 0.8 {
+            return false;
+        }
+        // One frequency throughout: the halves agree within a tenth of their resolution
+        // (a sweep moves on).
+        let m = (a + b) / 2;
+        let half = (m - a) as f64 * dt;
+        let f1 = refine(&t[a..m], &u[a..m], f, 1.6 / half);
+        let f2 = refine(&t[m..b], &u[m..b], f, 1.6 / half);
+        (f1 - f2).abs() <= (0.1 / half).max(0.002 * f)
     });
     if out.len() >= 3 { out } else { Vec::new() }
 }
@@ -189,24 +198,26 @@ pub fn stepped_sine(u: &[f64], y: &[f64], usable: &[bool], dt: f64) -> Vec<FrfPo
         if !h.re.is_finite() {
             continue;
         }
-        let blocks = 4;
+        // Coherence and uncertainty as for H1, over sub-blocks of at least 3 periods.
+        let blocks = ((tt.len() as f64 * dt * f / 3.0).floor() as usize).clamp(2, 8);
         let len = tt.len() / blocks;
-        let hs: Vec<Complex<f64>> = (0..blocks)
-            .map(|b| {
-                let r = b * len..(b + 1) * len;
-                let (cu, cy) = fit_one(&tt[r.clone()], &uu[r.clone()], &yy[r], f);
-                cy / cu
-            })
-            .filter(|h| h.re.is_finite())
-            .collect();
-        let spread = if hs.len() >= 2 {
-            (hs.iter().map(|b| (b - h).norm_sqr()).sum::<f64>() / (hs.len() - 1) as f64).sqrt()
-                / (hs.len() as f64).sqrt()
+        let (mut suu, mut syy) = (0.0, 0.0);
+        let mut suy = Complex::new(0.0, 0.0);
+        for b in 0..blocks {
+            let r = b * len..(b + 1) * len;
+            let (cu, cy) = fit_one(&tt[r.clone()], &uu[r.clone()], &yy[r], f);
+            if cu.re.is_finite() && cy.re.is_finite() {
+                suu += cu.norm_sqr();
+                syy += cy.norm_sqr();
+                suy += cu.conj() * cy;
+            }
+        }
+        let g2 = if suu > 0.0 && syy > 0.0 {
+            (suy.norm_sqr() / (suu * syy)).min(1.0)
         } else {
-            f64::INFINITY
+            0.0
         };
-        let std_rel = (spread / h.norm()).max(1e-4);
-        out.push(FrfPoint::new(f, h, explained(tt, yy, f), std_rel));
+        out.push(FrfPoint::new(f, h, g2, h1_std_rel(g2, blocks).max(1e-4)));
     }
     out.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
     out

@@ -85,7 +85,8 @@ impl TwoMassModel {
 
 /// Antiresonance and resonance frequencies (Hz) if the points show a flexible shaft: the
 /// ratio to the rigid response of `j_total` dips below ½ and later exceeds 2 (points with
-/// coherence ≥ 0.3 only).
+/// coherence ≥ 0.3; the resonance itself, where the actuator moves most, must have
+/// coherence ≥ `min_coherence`, so that noise is not taken for a mode).
 pub fn detect(
     points: &[FrfPoint],
     j_total: f64,
@@ -93,23 +94,24 @@ pub fn detect(
     kt: f64,
     dt: f64,
     shift: f64,
+    min_coherence: f64,
 ) -> Option<(f64, f64)> {
-    let ratio: Vec<(f64, f64)> = points
+    let ratio: Vec<(f64, f64, f64)> = points
         .iter()
         .filter(|p| p.coherence >= 0.3)
         .map(|p| {
             let r = rigid_response(j_total, b, kt, 0.0, p.freq_hz, dt, shift).norm();
-            (p.freq_hz, p.magnitude / r)
+            (p.freq_hz, p.magnitude / r, p.coherence)
         })
         .collect();
-    let (ir, &(f_r, peak)) = ratio
+    let (ir, &(f_r, peak, coh)) = ratio
         .iter()
         .enumerate()
         .max_by(|a, b| a.1.1.total_cmp(&b.1.1))?;
-    if peak < 2.0 {
+    if peak < 2.0 || coh < min_coherence {
         return None;
     }
-    let &(f_a, dip) = ratio[..ir].iter().min_by(|a, b| a.1.total_cmp(&b.1))?;
+    let &(f_a, dip, _) = ratio[..ir].iter().min_by(|a, b| a.1.total_cmp(&b.1))?;
     (dip <= 0.5).then_some((f_a, f_r))
 }
 
@@ -217,7 +219,7 @@ mod tests {
                 FrfPoint::new(f, h, 0.99, 0.01)
             })
             .collect();
-        let (da, dr) = detect(&pts, truth.j1 + truth.j2, b, kt, dt, 1.0).unwrap();
+        let (da, dr) = detect(&pts, truth.j1 + truth.j2, b, kt, dt, 1.0, 0.8).unwrap();
         assert!((da - fa).abs() < 4.0 && (dr - fr).abs() < 4.0, "{da} {dr} vs {fa} {fr}");
         let f = fit(&pts, kt, b, dt, 1.0, truth.j1 + truth.j2, (da, dr), 0.5, 2.0).unwrap();
         for (v, t) in [(f.j1, truth.j1), (f.j2, truth.j2), (f.ks, truth.ks)] {
@@ -230,6 +232,6 @@ mod tests {
             .step_by(2)
             .map(|f| FrfPoint::new(f as f64, rigid_response(8.2e-6, b, kt, 0.0, f as f64, dt, 1.0), 0.99, 0.01))
             .collect();
-        assert_eq!(detect(&rigid, 8.2e-6, b, kt, dt, 1.0), None);
+        assert_eq!(detect(&rigid, 8.2e-6, b, kt, dt, 1.0, 0.8), None);
     }
 }

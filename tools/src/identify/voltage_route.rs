@@ -4,17 +4,19 @@
 //! `Ω/U = Kt / ((L s + R)(J s + B) + Kt Ke) = g ω_n² / (s² + 2ζ ω_n s + ω_n²)`,
 //!
 //! with `ω_n² = (R B + Kt Ke)/(L J)`, `2ζω_n = R/L + B/J` and the DC gain
-//! `g = Kt/(R B + Kt Ke)`. Fitting `g, ω_n, ζ` (and a delay) to the measured response and
-//! taking R, L, Kt, Ke from the rig file gives
+//! `g = Kt/(R B + Kt Ke)`. The fit gives `g, ω_n, ζ` (and a delay); with R, L, Kt, Ke from
+//! the rig file, the two real poles `p_m < p_e` of `s² + 2ζω_n s + ω_n²` (mechanical and
+//! electrical; `ζ > 1` on this rig) give
 //!
-//! `J = Kt / (L g ω_n²)` (the high-frequency asymptote `g ω_n²/s² = Kt/(L J s²)`),
-//! `B = (Kt/g − Kt Ke)/R`.
+//! `J = Kt / (g p_m (R − L p_m + L B/J))`, `B = (Kt/g − Kt Ke)/R`,
 //!
-//! J is as good as the inductance L of the rig file. B is the small difference of two
-//! large numbers (on the paper's rig `R·B` is under 2 % of `Kt·Ke`); its uncertainty,
-//! propagated from the fit's covariance, says how little the Bode plot tells of it. (The
-//! form through ζ, `B = J(2ζω_n − R/L)`, is worse still: `B/J` is a fraction of a hertz
-//! against `R/L` of a few hundred.)
+//! (from `p_m p_e = ω_n²` and `p_m + p_e = R/L + B/J`; the `L B/J` term is a 10⁻⁴
+//! correction, taken by one iteration). This uses the slow pole and the DC gain, which the
+//! Bode plot pins down, and the inductance only in the small `L p_m` term: the fast pole,
+//! near the Nyquist frequency and shaped by delays, would carry its error straight into J
+//! (`J = Kt/(L g p_m p_e)`). B is the small difference of two large numbers (on the
+//! paper's rig `R·B` is under 2 % of `Kt·Ke`); its uncertainty, propagated from the fit's
+//! covariance, says how little the Bode plot tells of it.
 
 use rustfft::num_complex::Complex;
 use serde::Serialize;
@@ -64,8 +66,14 @@ pub fn response(gain: f64, wn: f64, zeta: f64, tau: f64, f_hz: f64, dt: f64, shi
     sampled(&g, f_hz, dt, shift)
 }
 
-fn j_b(g: f64, wn: f64, m: &MotorConstants) -> (f64, f64) {
-    (m.kt / (m.l * g * wn * wn), (m.kt / g - m.kt * m.ke) / m.r)
+/// J and B from the fitted gain, natural frequency and damping ratio.
+fn j_b(g: f64, wn: f64, zeta: f64, m: &MotorConstants) -> (f64, f64) {
+    let root = (zeta * zeta - 1.0).max(0.0).sqrt();
+    let p_m = wn * (zeta - root);
+    let b = (m.kt / g - m.kt * m.ke) / m.r;
+    let j0 = m.kt / (g * p_m * (m.r - m.l * p_m));
+    let j = m.kt / (g * p_m * (m.r - m.l * p_m + m.l * b / j0));
+    (j, b)
 }
 
 /// Fits the second-order model to `points` (speed per volt, coherence ≥ `min_coherence`)
@@ -102,18 +110,27 @@ pub fn fit(
     };
     let f = super::fit::levenberg_marquardt(residuals, &[g0.ln(), wn0.ln(), zeta0.ln(), 0.0], 300)?;
     let (g, wn, z) = (f.p[0].exp(), f.p[1].exp(), f.p[2].exp());
-    let (j, b) = j_b(g, wn, motor);
+    let (j, b) = j_b(g, wn, z, motor);
     if !(j.is_finite() && j > 0.0) {
         return None;
     }
-    // Propagate (ln g, ln ω_n) to (J, B) by finite differences.
+    // Propagate (ln g, ln ω_n, ln ζ) to (J, B) by finite differences.
     let h = 1e-6;
-    let (jg, bg) = j_b(g * (1.0 + h), wn, motor);
-    let (jw, bw) = j_b(g, wn * (1.0 + h), motor);
-    let dj = [(jg - j) / h, (jw - j) / h];
-    let db = [(bg - b) / h, (bw - b) / h];
-    let var = |d: [f64; 2]| {
-        d[0] * d[0] * f.cov[(0, 0)] + d[1] * d[1] * f.cov[(1, 1)] + 2.0 * d[0] * d[1] * f.cov[(0, 1)]
+    let shifted = [
+        j_b(g * (1.0 + h), wn, z, motor),
+        j_b(g, wn * (1.0 + h), z, motor),
+        j_b(g, wn, z * (1.0 + h), motor),
+    ];
+    let dj: Vec<f64> = shifted.iter().map(|s| (s.0 - j) / h).collect();
+    let db: Vec<f64> = shifted.iter().map(|s| (s.1 - b) / h).collect();
+    let var = |d: &[f64]| {
+        let mut v = 0.0;
+        for r in 0..3 {
+            for c in 0..3 {
+                v += d[r] * d[c] * f.cov[(r, c)];
+            }
+        }
+        v
     };
     let sd = |i: usize| f.cov[(i, i)].max(0.0).sqrt();
     let coh: Vec<f64> = used.iter().map(|p| p.coherence).collect();
@@ -121,8 +138,8 @@ pub fn fit(
         f_n_hz: Value::new(wn / (2.0 * std::f64::consts::PI), wn * sd(1) / (2.0 * std::f64::consts::PI)),
         zeta: Value::new(z, z * sd(2)),
         gain: Value::new(g, g * sd(0)),
-        j: Value::new(j, var(dj).max(0.0).sqrt()),
-        b: Value::new(b, var(db).max(0.0).sqrt()),
+        j: Value::new(j, var(&dj).max(0.0).sqrt()),
+        b: Value::new(b, var(&db).max(0.0).sqrt()),
         chi2_red: f.chi2 / f.dof.max(1) as f64,
         points: used.len(),
         median_coherence: median(&coh),
