@@ -49,7 +49,11 @@ struct Cmd {
 
 /// Steps the rig for `duration` s as the driver does (sample at t_k, command, integrate
 /// over the cycle with the command held) and returns the trace text.
-fn simulate(rig_path: &Path, duration: f64, mut control: impl FnMut(f64, &RigSensors) -> Cmd) -> String {
+fn simulate(
+    rig_path: &Path,
+    duration: f64,
+    mut control: impl FnMut(f64, &RigSensors) -> Cmd,
+) -> String {
     let p = RigParams::load(rig_path).unwrap();
     let mut rig = Rig::new(&p, rig_path.parent().unwrap()).unwrap();
     let u1_max = p.actuator_amp.i_limit / p.actuator_amp.gain;
@@ -120,6 +124,20 @@ fn speed_loop_trace(rig_path: &Path, plan: &IdentificationPlan) -> String {
     })
 }
 
+/// A trace of the rig driven open loop by `u1(t)` (V at the actuator amplifier input).
+fn open_loop(rig_path: &Path, duration: f64, mut u1: impl FnMut(f64) -> f64) -> String {
+    simulate(rig_path, duration, |t, _| {
+        let v = u1(t);
+        Cmd {
+            u1: v,
+            drive: v,
+            i: 0.0,
+            omega_ref: 0.0,
+            omega: 0.0,
+        }
+    })
+}
+
 /// Keeps only the named columns of a trace text.
 fn keep_columns(text: &str, names: &[&str]) -> String {
     let mut lines = text.lines();
@@ -140,7 +158,12 @@ fn keep_columns(text: &str, names: &[&str]) -> String {
 /// Runs `hil identify` with `args`, asserts success, returns the JSON report.
 fn identify(args: &[String], tag: &str) -> serde_json::Value {
     let o = run_owned(args);
-    eprintln!("--- {tag}: hil {}\n{}{}", args.join(" "), stdout(&o), stderr(&o));
+    eprintln!(
+        "--- {tag}: hil {}\n{}{}",
+        args.join(" "),
+        stdout(&o),
+        stderr(&o)
+    );
     assert!(o.status.success(), "{tag}: {}", stderr(&o));
     let json = args
         .iter()
@@ -168,8 +191,20 @@ fn check(v: &serde_json::Value, name: &str, truth: f64, tol: f64, what: &str) {
         100.0 * err,
         100.0 * s / truth.abs()
     );
-    assert!(err.abs() <= tol, "{what}: {name} = {x} vs {truth}: {:.2} % > {} %", 100.0 * err, 100.0 * tol);
+    assert!(
+        err.abs() <= tol,
+        "{what}: {name} = {x} vs {truth}: {:.2} % > {} %",
+        100.0 * err,
+        100.0 * tol
+    );
     assert!(reliable, "{what}: {name} is marked unreliable: {}", v[name]);
+}
+
+/// J within 2 %, B and Coulomb friction within 10 % (the bounds).
+fn check_load(v: &serde_json::Value, (j, b, tc): (f64, f64, f64), what: &str) {
+    check(v, "j", j, 0.02, what);
+    check(v, "b", b, 0.10, what);
+    check(v, "coulomb", tc, 0.10, what);
 }
 
 fn base_args(trace: &Path, dir: &Path, tag: &str) -> Vec<String> {
@@ -205,7 +240,11 @@ fn flexible_shaft_load_within_bounds() {
         31,
     );
     let trace = dir.join("flex.csv");
-    std::fs::write(&trace, speed_loop_trace(&rig, &IdentificationPlan::standard())).unwrap();
+    std::fs::write(
+        &trace,
+        speed_loop_trace(&rig, &IdentificationPlan::standard()),
+    )
+    .unwrap();
     let mut args = base_args(&trace, &dir, "flex");
     let (spec, png) = (dir.join("flex_load.ron"), dir.join("flex.png"));
     args.extend(
@@ -221,16 +260,18 @@ fn flexible_shaft_load_within_bounds() {
     );
     let v = identify(&args, "flexible shaft");
     let what = "flexible shaft";
-    check(&v, "j", j, 0.02, what);
-    check(&v, "b", b, 0.10, what);
-    check(&v, "coulomb", tc, 0.10, what);
+    check_load(&v, (j, b, tc), what);
     check(&v, "ks", ks, 0.05, what);
     assert_eq!(v["reliable"], true);
     assert!(v["identified"].as_str().unwrap().contains("load alone"));
     assert!(v["method"].as_str().unwrap().contains("two-mass"));
     let loaded = hil_models::load_spec_file(&spec).unwrap();
     assert!((loaded.inertia() / j - 1.0).abs() <= 0.02, "{loaded:?}");
-    assert!(std::fs::read_to_string(&spec).unwrap().contains("Flexible(ks:"));
+    assert!(
+        std::fs::read_to_string(&spec)
+            .unwrap()
+            .contains("Flexible(ks:")
+    );
     let png = std::fs::read(&png).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 }
@@ -262,21 +303,29 @@ fn closed_loop_angle_only_trace() {
     args.extend(["--rig".to_string(), rig.display().to_string()]);
     let v = identify(&args, "rigid shaft, load alone");
     let what = "closed loop, angle only";
-    check(&v, "j", j, 0.02, what);
-    check(&v, "b", b, 0.10, what);
-    check(&v, "coulomb", tc, 0.10, what);
-    assert!(v.get("ks").is_none(), "no shaft stiffness on a rigid shaft: {v}");
-    assert!(v["estimates"]["hf_asymptote"]["j"]["value"].as_f64().is_some());
+    check_load(&v, (j, b, tc), what);
+    assert!(
+        v.get("ks").is_none(),
+        "no shaft stiffness on a rigid shaft: {v}"
+    );
+    assert!(
+        v["estimates"]["hf_asymptote"]["j"]["value"]
+            .as_f64()
+            .is_some()
+    );
     // Without the rig file: the whole drivetrain, with Kt and the encoder given.
     let mut args = base_args(&trace, &dir, "total");
     args.extend(["--kt", "0.0373", "--counts-per-rev", "2000"].map(String::from));
     let v = identify(&args, "rigid shaft, whole drivetrain");
     let m = hil_models::MotorParams::pittman_9232();
     let what = "closed loop, angle only, whole drivetrain";
-    check(&v, "j", j + m.j, 0.02, what);
-    check(&v, "b", b + m.b, 0.10, what);
-    check(&v, "coulomb", tc + m.coulomb, 0.10, what);
-    assert!(v["identified"].as_str().unwrap().contains("whole drivetrain"));
+    check_load(&v, (j + m.j, b + m.b, tc + m.coulomb), what);
+    assert!(
+        v["identified"]
+            .as_str()
+            .unwrap()
+            .contains("whole drivetrain")
+    );
 }
 
 /// The rigid rig of [`closed_loop_angle_only_trace`] with a stepped sine (sine fit per step)
@@ -326,9 +375,7 @@ fn stepped_sine_and_chirp_excitations() {
         let v = identify(&args, tag);
         let m = v["estimates"]["frf_method"].as_str().unwrap();
         assert!(m.contains(method), "{tag}: {m}");
-        check(&v, "j", j, 0.02, tag);
-        check(&v, "b", b, 0.10, tag);
-        check(&v, "coulomb", tc, 0.10, tag);
+        check_load(&v, (j, b, tc), tag);
     }
 }
 
@@ -361,8 +408,8 @@ fn voltage_drive_paper_route() {
         t += 1.5;
     }
     let lines: Vec<f64> = [
-        1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0, 20.0, 27.0, 36.0, 48.0, 64.0, 85.0, 113.0,
-        150.0, 200.0, 266.0, 354.0,
+        1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0, 20.0, 27.0, 36.0, 48.0, 64.0, 85.0, 113.0, 150.0,
+        200.0, 266.0, 354.0,
     ]
     .to_vec();
     steps.push(SignalSpec::Delayed {
@@ -376,21 +423,18 @@ fn voltage_drive_paper_route() {
         }),
     });
     let mut u: Signal = SignalSpec::Sum(steps).build(Path::new(".")).unwrap();
-    let text = simulate(&rig, t + 12.0, |t, _| {
-        let v = u.value(t);
-        Cmd {
-            u1: v,
-            drive: v,
-            i: 0.0,
-            omega_ref: 0.0,
-            omega: 0.0,
-        }
-    });
+    let text = open_loop(&rig, t + 12.0, |t| u.value(t));
     let trace = dir.join("volt.csv");
     std::fs::write(&trace, text).unwrap();
     let mut args = base_args(&trace, &dir, "volt");
     args.extend(
-        ["--rig", rig.to_str().unwrap(), "--voltage", "rig.applied.u1"].map(String::from),
+        [
+            "--rig",
+            rig.to_str().unwrap(),
+            "--voltage",
+            "rig.applied.u1",
+        ]
+        .map(String::from),
     );
     let v = identify(&args, "voltage drive");
     let vr = &v["estimates"]["voltage_route"];
@@ -407,12 +451,13 @@ fn voltage_drive_paper_route() {
     );
     // The route's J is as good as its fit: within 3σ of the truth, and σ under 5 %.
     let sv = vr["j"]["std"].as_f64().unwrap();
-    assert!((jv - total).abs() <= 3.0 * sv, "paper's route J {jv} ± {sv} vs {total}");
+    assert!(
+        (jv - total).abs() <= 3.0 * sv,
+        "paper's route J {jv} ± {sv} vs {total}"
+    );
     assert!(sv / total < 0.05, "paper's route σ {sv}");
     let what = "voltage drive";
-    check(&v, "j", j, 0.02, what);
-    check(&v, "b", b, 0.10, what);
-    check(&v, "coulomb", tc, 0.10, what);
+    check_load(&v, (j, b, tc), what);
 }
 
 /// Bad input: exit 2 and one sentence that says what is wrong.
@@ -428,13 +473,7 @@ fn bad_input_exits_2_with_the_reason() {
         35,
     );
     // At rest (no command): the shaft never moves, only the current noise varies.
-    let rest = simulate(&rig, 3.0, |_, _| Cmd {
-        u1: 0.0,
-        drive: 0.0,
-        i: 0.0,
-        omega_ref: 0.0,
-        omega: 0.0,
-    });
+    let rest = open_loop(&rig, 3.0, |_| 0.0);
     let rest_path = dir.join("rest.csv");
     std::fs::write(&rest_path, &rest).unwrap();
     // A short record: 0.5 s.
@@ -470,8 +509,16 @@ fn bad_input_exits_2_with_the_reason() {
         }
     };
     run_bad(&rest_path, &["--rig", &rig_s], &["no excitation"]);
-    run_bad(&short_path, &["--rig", &rig_s], &["at least 1000 rows", "short.csv:"]);
-    run_bad(&nan_path, &["--rig", &rig_s], &["nan.csv:1201:9:", "gap-free"]);
+    run_bad(
+        &short_path,
+        &["--rig", &rig_s],
+        &["at least 1000 rows", "short.csv:"],
+    );
+    run_bad(
+        &nan_path,
+        &["--rig", &rig_s],
+        &["nan.csv:1201:9:", "gap-free"],
+    );
     run_bad(
         &rest_path,
         &["--rig", &rig_s, "--current", "rig.sensors.current"],
@@ -479,20 +526,32 @@ fn bad_input_exits_2_with_the_reason() {
     );
     run_bad(&rest_path, &[], &["--kt"]);
     // Moving (0.3 A for 2.5 s): counts without a scale are refused.
-    let moving = simulate(&rig, 2.5, |_, _| Cmd {
-        u1: 0.3,
-        drive: 0.0,
-        i: 0.3,
-        omega_ref: 0.0,
-        omega: 0.0,
-    });
+    let moving = open_loop(&rig, 2.5, |_| 0.3);
     let moving_path = dir.join("moving.csv");
     std::fs::write(&moving_path, &moving).unwrap();
-    run_bad(&moving_path, &["--kt", "0.0373"], &["--counts-per-rev", "rig.sensors.count1"]);
-    run_bad(&dir.join("missing.csv"), &["--kt", "0.0373"], &["cannot read"]);
-    run_bad(&rest_path, &["--rig", &dir.join("none.ron").display().to_string()], &["none.ron"]);
+    run_bad(
+        &moving_path,
+        &["--kt", "0.0373"],
+        &["--counts-per-rev", "rig.sensors.count1"],
+    );
+    run_bad(
+        &dir.join("missing.csv"),
+        &["--kt", "0.0373"],
+        &["cannot read"],
+    );
+    run_bad(
+        &rest_path,
+        &["--rig", &dir.join("none.ron").display().to_string()],
+        &["none.ron"],
+    );
     // Neither --angle nor --speed: clap's usage error, also exit 2.
-    let o = run(&["identify", "--trace", rest_path.to_str().unwrap(), "--current", "x"]);
+    let o = run(&[
+        "identify",
+        "--trace",
+        rest_path.to_str().unwrap(),
+        "--current",
+        "x",
+    ]);
     assert_eq!(o.status.code(), Some(2));
 }
 
@@ -535,7 +594,12 @@ fn poor_fits_are_marked_unreliable() {
     );
     for (tag, rig, plan, unreliable) in [
         ("noisy", &noisy, &weak, &["j", "b"][..]),
-        ("fan", &fan, &IdentificationPlan::standard(), &["b", "coulomb"][..]),
+        (
+            "fan",
+            &fan,
+            &IdentificationPlan::standard(),
+            &["b", "coulomb"][..],
+        ),
     ] {
         let trace = dir.join(format!("{tag}.csv"));
         std::fs::write(&trace, speed_loop_trace(rig, plan)).unwrap();
@@ -545,10 +609,14 @@ fn poor_fits_are_marked_unreliable() {
         let (out, err) = (stdout(&o), stderr(&o));
         eprintln!("--- {tag}\n{out}{err}");
         assert!(o.status.success(), "{tag}: {err}");
-        assert!(out.contains("UNRELIABLE") && err.contains("unreliable"), "{tag}: {out}");
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{tag}.json"))).unwrap())
-                .unwrap();
+        assert!(
+            out.contains("UNRELIABLE") && err.contains("unreliable"),
+            "{tag}: {out}"
+        );
+        let v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("{tag}.json"))).unwrap(),
+        )
+        .unwrap();
         assert_eq!(v["reliable"], false, "{tag}");
         for name in unreliable {
             assert_eq!(v[name]["reliable"], false, "{tag}: {name}: {}", v[name]);
@@ -587,7 +655,10 @@ fn identified_parker_rotor_reproduces_the_real_load_run() {
     args.extend(
         [
             "--rig",
-            root().join("params/rig_real_load_noisy.ron").to_str().unwrap(),
+            root()
+                .join("params/rig_real_load_noisy.ron")
+                .to_str()
+                .unwrap(),
             "--out",
             spec.to_str().unwrap(),
         ]
@@ -606,7 +677,10 @@ fn identified_parker_rotor_reproduces_the_real_load_run() {
     eprintln!("Parker rotor: coulomb = {c:.3e} ± {cs:.1e} (loads/parker_rotor.ron: none)");
     let src = std::fs::read_to_string(root().join("graphs/paper_emulated_load.ron"))
         .unwrap()
-        .replace("\"../loads/parker_rotor.ron\"", &format!("{:?}", spec.display().to_string()))
+        .replace(
+            "\"../loads/parker_rotor.ron\"",
+            &format!("{:?}", spec.display().to_string()),
+        )
         .replace("\"../", "\"@ROOT@/");
     let graph = write_graph(&dir, "emulated_identified.ron", &src);
     let emu = run_graph(&graph, "emulated");
@@ -614,9 +688,14 @@ fn identified_parker_rotor_reproduces_the_real_load_run() {
     let whole = hil_tools::compare::compare_signals(&ta.values("Vdmf"), &tb.values("Vdmf"), DT);
     let t = ta.values("t");
     let pick = |v: Vec<f64>| -> Vec<f64> {
-        v.into_iter().zip(&t).filter(|(_, t)| **t < 6.0).map(|(x, _)| x).collect()
+        v.into_iter()
+            .zip(&t)
+            .filter(|(_, t)| **t < 6.0)
+            .map(|(x, _)| x)
+            .collect()
     };
-    let chirp = hil_tools::compare::compare_signals(&pick(ta.values("Vdmf")), &pick(tb.values("Vdmf")), DT);
+    let chirp =
+        hil_tools::compare::compare_signals(&pick(ta.values("Vdmf")), &pick(tb.values("Vdmf")), DT);
     eprintln!(
         "Parker rotor, emulated with the identified spec: Vdmf RMS error {:.3} % of {:.1} rad/s (chirp part {:.3} % of {:.1} rad/s)",
         whole.rms_error_pct, whole.range, chirp.rms_error_pct, chirp.range

@@ -68,9 +68,7 @@ impl Excitation {
     pub fn signal(&self, time: f64) -> (SignalSpec, f64) {
         match self {
             Excitation::Multisine {
-                amplitude,
-                period,
-                ..
+                amplitude, period, ..
             } => (
                 SignalSpec::Multisine {
                     freqs_hz: self.lines_hz(),
@@ -177,22 +175,9 @@ impl Validate for Excitation {
                 positive("f1", *f1, "end frequency in Hz")?;
                 positive("amplitude", *amplitude, "current in A")
             }
-            Excitation::SteppedSine {
-                freqs_hz,
-                amplitude,
-                dwell,
-            } => {
-                if freqs_hz.is_empty() {
-                    return Err(FieldError::new(
-                        "freqs_hz",
-                        "must list at least one frequency in Hz, got an empty list",
-                    ));
-                }
-                for (k, f) in freqs_hz.iter().enumerate() {
-                    positive(&format!("freqs_hz[{k}]"), *f, "frequency in Hz")?;
-                }
+            Excitation::SteppedSine { amplitude, .. } => {
                 positive("amplitude", *amplitude, "current in A")?;
-                positive("dwell", *dwell, "time per frequency in s")
+                self.signal(1.0).0.validate()
             }
         }
     }
@@ -306,7 +291,9 @@ impl IdentificationPlan {
         };
         let h = dt / 10.0;
         let n = (duration / h).ceil() as usize;
-        (0..n).map(|k| s.value(k as f64 * h).abs()).fold(0.0, f64::max)
+        (0..n)
+            .map(|k| s.value(k as f64 * h).abs())
+            .fold(0.0, f64::max)
     }
 
     /// Checks the plan against a rig: the excitation's peak current and the ramps' current
@@ -401,7 +388,9 @@ mod tests {
         let mut s = p.stimulus().build(std::path::Path::new(".")).unwrap();
         assert_eq!(s.value(expect - 1e-6), 0.0);
         let h = 1e-4;
-        let v: Vec<f64> = (0..10_000).map(|k| s.value(expect + k as f64 * h)).collect();
+        let v: Vec<f64> = (0..10_000)
+            .map(|k| s.value(expect + k as f64 * h))
+            .collect();
         // Line at 2 Hz over one whole period: amplitude 0.05 A.
         let (mut c, mut q) = (0.0, 0.0);
         for (k, x) in v.iter().enumerate() {
@@ -427,14 +416,24 @@ mod tests {
         // Peak of a Schroeder multisine is a few times the line amplitude, far below 2.5 A.
         let peak = p.peak_current(1e-3);
         assert!(peak > 0.05 && peak < 0.05 * 20.0, "{peak}");
-        assert!(p.check(&plant, 150.0).unwrap_err().to_string().contains("speeds"));
+        assert!(
+            p.check(&plant, 150.0)
+                .unwrap_err()
+                .to_string()
+                .contains("speeds")
+        );
         p.excitation = Excitation::Chirp {
             f0: 1.0,
             f1: 100.0,
             amplitude: 3.0,
             log: true,
         };
-        assert!(p.check(&plant, 500.0).unwrap_err().to_string().contains("excitation"));
+        assert!(
+            p.check(&plant, 500.0)
+                .unwrap_err()
+                .to_string()
+                .contains("excitation")
+        );
         p.excitation = Excitation::SteppedSine {
             freqs_hz: vec![5.0, 10.0],
             amplitude: 0.1,
@@ -442,6 +441,11 @@ mod tests {
         };
         assert!((p.excitation_duration() - 4.0).abs() < 1e-12);
         p.accel = 1e6;
-        assert!(p.check(&plant, 500.0).unwrap_err().to_string().contains("accel"));
+        assert!(
+            p.check(&plant, 500.0)
+                .unwrap_err()
+                .to_string()
+                .contains("accel")
+        );
     }
 }

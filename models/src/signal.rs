@@ -553,6 +553,26 @@ impl SignalSpec {
     }
 }
 
+/// Checks a list of frequencies (Hz): not empty, each finite and positive (or ≥ 0 with
+/// `zero_ok`); errors name `field[k]`.
+pub fn frequencies(field: &str, freqs: &[f64], zero_ok: bool) -> Result<(), FieldError> {
+    if freqs.is_empty() {
+        return Err(FieldError::new(
+            field,
+            "must list at least one frequency in Hz, got an empty list",
+        ));
+    }
+    for (k, f) in freqs.iter().enumerate() {
+        let name = format!("{field}[{k}]");
+        if zero_ok {
+            non_negative(&name, *f, "frequency in Hz")?;
+        } else {
+            positive(&name, *f, "frequency in Hz")?;
+        }
+    }
+    Ok(())
+}
+
 impl Validate for SignalSpec {
     fn validate(&self) -> Result<(), FieldError> {
         match self {
@@ -638,15 +658,7 @@ impl Validate for SignalSpec {
                 offset,
                 ..
             } => {
-                if freqs_hz.is_empty() {
-                    return Err(FieldError::new(
-                        "freqs_hz",
-                        "must list at least one frequency in Hz, got an empty list",
-                    ));
-                }
-                for (k, f) in freqs_hz.iter().enumerate() {
-                    non_negative(&format!("freqs_hz[{k}]"), *f, "frequency in Hz")?;
-                }
+                frequencies("freqs_hz", freqs_hz, true)?;
                 finite("amplitude", *amplitude, "amplitude")?;
                 finite("offset", *offset, "offset")
             }
@@ -656,15 +668,7 @@ impl Validate for SignalSpec {
                 dwell,
                 offset,
             } => {
-                if freqs_hz.is_empty() {
-                    return Err(FieldError::new(
-                        "freqs_hz",
-                        "must list at least one frequency in Hz, got an empty list",
-                    ));
-                }
-                for (k, f) in freqs_hz.iter().enumerate() {
-                    positive(&format!("freqs_hz[{k}]"), *f, "frequency in Hz")?;
-                }
+                frequencies("freqs_hz", freqs_hz, false)?;
                 finite("amplitude", *amplitude, "amplitude")?;
                 positive("dwell", *dwell, "time per frequency in s")?;
                 finite("offset", *offset, "offset")

@@ -353,7 +353,11 @@ mod tests {
         // After 4 s (many integral time constants) the error is below 0.1 rad/s and the
         // current is B ω / Kt within 1 %.
         assert!((w - 50.0).abs() < 0.1, "ω = {w}");
-        assert!((out.i / (b * 50.0 / kt) - 1.0).abs() < 0.01, "i = {}", out.i);
+        assert!(
+            (out.i / (b * 50.0 / kt) - 1.0).abs() < 0.01,
+            "i = {}",
+            out.i
+        );
     }
 
     #[test]
@@ -412,6 +416,11 @@ mod tests {
         );
         spec.profile[0].hold = 1.0;
         spec.estimator = EstimatorSpec::Period { cutoff_hz: 100.0 };
-        assert!(spec.validate().unwrap_err().to_string().contains("estimator"));
+        assert!(
+            spec.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("estimator")
+        );
     }
 }

@@ -133,7 +133,10 @@ fn measure(
     };
     if !sine.is_empty() {
         let k = sine.len();
-        return Some((sine, format!("sine fit per step of a stepped sine ({k} steps)")));
+        return Some((
+            sine,
+            format!("sine fit per step of a stepped sine ({k} steps)"),
+        ));
     }
     if method == FrfMethod::Sine {
         return None;
@@ -249,7 +252,15 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
 
     // 4. Flexible shaft.
     let mut two = None;
-    let flex = two_mass::detect(&frf, ls.j.value, ls.b.value, o.kt, dt, shift, o.min_coherence);
+    let flex = two_mass::detect(
+        &frf,
+        ls.j.value,
+        ls.b.value,
+        o.kt,
+        dt,
+        shift,
+        o.min_coherence,
+    );
     if let Some((fa, fr)) = flex {
         // Below a quarter of the antiresonance, with the compliance term; the rigid fit
         // stays when that band is too narrow for the record.
@@ -294,7 +305,14 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
 
     // 6. High-frequency asymptote (rigid only).
     let hf = if flex.is_none() {
-        hf_inertia(&frf, o.kt, dt, shift, (10.0, 0.4 / dt), o.min_coherence.min(0.5))
+        hf_inertia(
+            &frf,
+            o.kt,
+            dt,
+            shift,
+            (10.0, 0.4 / dt),
+            o.min_coherence.min(0.5),
+        )
     } else {
         None
     };
@@ -351,7 +369,10 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
     let (j_total, j_method) = match &two {
         Some(t) => (
             t.j_total,
-            format!("two-mass fit of the frequency response ({} points)", t.points),
+            format!(
+                "two-mass fit of the frequency response ({} points)",
+                t.points
+            ),
         ),
         None => (ls.j, ls_method.clone()),
     };
@@ -504,7 +525,12 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
         coulomb: c_total,
     };
     rel_check(&mut b, MAX_REL, total.b.value, "B");
-    rel_check(&mut coulomb, MAX_REL, total.coulomb.value, "Coulomb friction");
+    rel_check(
+        &mut coulomb,
+        MAX_REL,
+        total.coulomb.value,
+        "Coulomb friction",
+    );
     if let Some(p) = &pfit
         && p.chi2_red > MAX_CHI2
     {
@@ -561,10 +587,8 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
     if let Some(k) = &ks {
         method += &format!("; K_s: {}", k.method);
     }
-    let reliable = j.reliable
-        && b.reliable
-        && coulomb.reliable
-        && ks.as_ref().is_none_or(|k| k.reliable);
+    let reliable =
+        j.reliable && b.reliable && coulomb.reliable && ks.as_ref().is_none_or(|k| k.reliable);
     Ok(Identification {
         source: Source {
             trace: src.clone(),
@@ -600,7 +624,12 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
 }
 
 /// The model drawn over the measured response: rigid `(J, B)` or the two-mass fit.
-pub fn model_response(id: &Identification, f_hz: f64, dt: f64, shift: f64) -> rustfft::num_complex::Complex<f64> {
+pub fn model_response(
+    id: &Identification,
+    f_hz: f64,
+    dt: f64,
+    shift: f64,
+) -> rustfft::num_complex::Complex<f64> {
     let kt = id.source.kt;
     match &id.estimates.two_mass {
         Some(t) => two_mass::TwoMassModel {
@@ -612,6 +641,14 @@ pub fn model_response(id: &Identification, f_hz: f64, dt: f64, shift: f64) -> ru
             tau: t.lag.value,
         }
         .response(kt, f_hz, dt, shift),
-        None => super::asymptote::rigid_response(id.total.j.value, id.total.b.value, kt, 0.0, f_hz, dt, shift),
+        None => super::asymptote::rigid_response(
+            id.total.j.value,
+            id.total.b.value,
+            kt,
+            0.0,
+            f_hz,
+            dt,
+            shift,
+        ),
     }
 }

@@ -45,7 +45,11 @@ pub fn hf_inertia(
         .filter(|p| p.freq_hz >= band.0 && p.freq_hz <= band.1 && p.coherence >= min_coherence)
         .map(|p| {
             let m = sampled(&unit, p.freq_hz, dt, shift).norm();
-            ((kt * m / p.magnitude).ln(), p.std_rel.max(1e-6), p.coherence)
+            (
+                (kt * m / p.magnitude).ln(),
+                p.std_rel.max(1e-6),
+                p.coherence,
+            )
         })
         .collect();
     if used.len() < 3 {
@@ -69,7 +73,15 @@ pub fn hf_inertia(
 
 /// The rigid model's measured-speed response (rad/s per A) at `f_hz`: plant
 /// `Kt e^{−sτ}/(s(J s + B))` as sampled (see [`super::frf::sampled`]).
-pub fn rigid_response(j: f64, b: f64, kt: f64, tau: f64, f_hz: f64, dt: f64, shift: f64) -> Complex<f64> {
+pub fn rigid_response(
+    j: f64,
+    b: f64,
+    kt: f64,
+    tau: f64,
+    f_hz: f64,
+    dt: f64,
+    shift: f64,
+) -> Complex<f64> {
     let g = |s: Complex<f64>| (-s * tau).exp() * kt / (s * (s * j + b));
     sampled(&g, f_hz, dt, shift)
 }
@@ -84,7 +96,9 @@ mod tests {
         for shift in [0.0, 1.0] {
             let pts: Vec<FrfPoint> = [10.0, 20.0, 50.0, 100.0, 200.0, 350.0]
                 .iter()
-                .map(|&f| FrfPoint::new(f, rigid_response(j, b, kt, 0.0, f, dt, shift), 0.999, 0.01))
+                .map(|&f| {
+                    FrfPoint::new(f, rigid_response(j, b, kt, 0.0, f, dt, shift), 0.999, 0.01)
+                })
                 .collect();
             let a = hf_inertia(&pts, kt, dt, shift, (10.0, 400.0), 0.8).unwrap();
             // B/(J ω) ≤ 0.012 at 10 Hz changes |H| by < 1e-4: J within 1e-4.

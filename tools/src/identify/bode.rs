@@ -39,7 +39,11 @@ fn bode_panels(
             x_label: "f (Hz)".into(),
             y_label: format!("|H| ({unit})"),
             series: vec![
-                Series::line(label, grid, &model.iter().map(|h| h.norm()).collect::<Vec<_>>()),
+                Series::line(
+                    label,
+                    grid,
+                    &model.iter().map(|h| h.norm()).collect::<Vec<_>>(),
+                ),
                 Series::points("measured", &f, &mag),
             ],
             log_x: true,
@@ -54,13 +58,16 @@ fn bode_panels(
                 Series::line(
                     label,
                     grid,
-                    &model.iter().map(|h| h.arg().to_degrees()).collect::<Vec<_>>(),
+                    &model
+                        .iter()
+                        .map(|h| h.arg().to_degrees())
+                        .collect::<Vec<_>>(),
                 ),
                 Series::points("measured", &f, &ph),
             ],
             log_x: true,
             log_y: false,
-            legend: Legend::LowerLeft,
+            legend: Legend::UpperLeft,
         },
     ]
 }
@@ -75,7 +82,10 @@ pub fn plot(path: &Path, id: &Identification, dt: f64, shift: f64) -> Result<(),
         )));
     }
     let g = grid(&id.frf, dt);
-    let model: Vec<_> = g.iter().map(|&f| model_response(id, f, dt, shift)).collect();
+    let model: Vec<_> = g
+        .iter()
+        .map(|&f| model_response(id, f, dt, shift))
+        .collect();
     let label = match &id.estimates.two_mass {
         Some(t) => format!(
             "two-mass fit (J₁ {}, J₂ {}, K_s {})",
@@ -130,14 +140,18 @@ pub fn plot(path: &Path, id: &Identification, dt: f64, shift: f64) -> Result<(),
             &label,
         ));
     }
+    let name = Path::new(&id.source.trace)
+        .file_name()
+        .map_or(id.source.trace.clone(), |n| {
+            n.to_string_lossy().into_owned()
+        });
     let title = format!(
-        "{}: J = {} ± {} kg·m², B = {} ± {}, Coulomb = {} ± {} N·m{}",
-        id.source.trace,
-        sig(id.j.value, 4),
+        "{name}: J = {} ± {} kg·m², B = {} ± {}, T_c = {} ± {} N·m{}",
+        sig(id.j.value, 3),
         sig(id.j.std, 2),
-        sig(id.b.value, 4),
+        sig(id.b.value, 3),
         sig(id.b.std, 2),
-        sig(id.coulomb.value, 4),
+        sig(id.coulomb.value, 3),
         sig(id.coulomb.std, 2),
         if id.reliable { "" } else { " (UNRELIABLE)" }
     );

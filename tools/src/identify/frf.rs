@@ -70,6 +70,20 @@ impl FrfPoint {
     }
 }
 
+/// Residuals of a model fit to measured points, for Levenberg–Marquardt: per point the
+/// log-magnitude and the phase of `H / model(f)`, each divided by the point's relative σ
+/// (floored at 10⁻⁴), so that every decade of a Bode plot weighs by its coherence.
+pub fn log_residuals(points: &[&FrfPoint], model: impl Fn(f64) -> Complex<f64>) -> Vec<f64> {
+    let mut r = Vec::with_capacity(2 * points.len());
+    for q in points {
+        let l = (q.h() / model(q.freq_hz)).ln();
+        let s = q.std_rel.max(1e-4);
+        r.push(l.re / s);
+        r.push(l.im / s);
+    }
+    r
+}
+
 /// Relative standard deviation of an H1 magnitude from `windows` averages at coherence `g2`.
 pub fn h1_std_rel(g2: f64, windows: usize) -> f64 {
     let g2 = g2.clamp(1e-12, 1.0);
@@ -203,11 +217,11 @@ pub fn multisine_lines(u: &[f64], usable: &[bool], dt: f64) -> Option<Vec<f64>> 
     (line_power.is_finite() && line_power >= 0.5 * var).then_some(lines)
 }
 
-/// Local maxima of the Hann spectrum of `x` (4× zero-padded, above 2 native bins) that
-/// reach `rel` of the largest: a few for a multisine, hundreds for a broadband signal.
-fn spectral_peaks(x: &[f64], rel: f64) -> usize {
+/// Magnitudes of the Hann-windowed, mean-removed spectrum of `x` zero-padded to the power
+/// of two at or above `pad·len` (bins `0..m/2` of `m` points).
+pub fn hann_spectrum(x: &[f64], pad: usize) -> Vec<f64> {
     let n = x.len();
-    let m = (4 * n).next_power_of_two();
+    let m = (pad * n).next_power_of_two();
     let mean = x.iter().sum::<f64>() / n as f64;
     let mut buf: Vec<Complex<f64>> = x
         .iter()
@@ -218,11 +232,19 @@ fn spectral_peaks(x: &[f64], rel: f64) -> usize {
         })
         .collect();
     buf.resize(m, Complex::new(0.0, 0.0));
-    FftPlanner::<f64>::new().plan_fft_forward(m).process(&mut buf);
-    let mag: Vec<f64> = buf[..m / 2].iter().map(|c| c.norm()).collect();
-    let lo = (2 * m / n).max(1);
+    FftPlanner::<f64>::new()
+        .plan_fft_forward(m)
+        .process(&mut buf);
+    buf[..m / 2].iter().map(|c| c.norm()).collect()
+}
+
+/// Local maxima of the Hann spectrum of `x` (4× zero-padded, above 2 native bins) that
+/// reach `rel` of the largest: a few for a multisine, hundreds for a broadband signal.
+fn spectral_peaks(x: &[f64], rel: f64) -> usize {
+    let mag = hann_spectrum(x, 4);
+    let lo = (4 * mag.len() / x.len()).max(1);
     let peak = mag[lo.min(mag.len())..].iter().copied().fold(0.0, f64::max);
-    (lo.max(1)..mag.len().saturating_sub(1))
+    (lo..mag.len().saturating_sub(1))
         .filter(|&i| mag[i] >= rel * peak && mag[i] > mag[i - 1] && mag[i] >= mag[i + 1])
         .count()
 }
@@ -232,7 +254,14 @@ fn spectral_peaks(x: &[f64], rel: f64) -> usize {
 /// offset and a drift, [`crate::impedance::line_amplitudes`]: no leakage between lines or
 /// into neighbouring bins), and the line amplitudes are averaged as in [`h1`]. `None` with
 /// fewer than 2 windows.
-pub fn h1_lines(u: &[f64], y: &[f64], usable: &[bool], dt: f64, lines: &[f64], len: usize) -> Option<H1> {
+pub fn h1_lines(
+    u: &[f64],
+    y: &[f64],
+    usable: &[bool],
+    dt: f64,
+    lines: &[f64],
+    len: usize,
+) -> Option<H1> {
     let n = u.len().min(y.len()).min(usable.len());
     let m = lines.len();
     let (mut suu, mut syy) = (vec![0.0; m], vec![0.0; m]);
@@ -295,7 +324,12 @@ pub fn difference_speed(theta: &[f64], dt: f64) -> Vec<f64> {
 /// The measured-speed response (rad/s per A) that a continuous plant `g` from current to
 /// angle (rad/A, a function of `s` in rad/s) shows at `f_hz` in records sampled every `dt`
 /// with timing shift `shift` (samples; see the module doc).
-pub fn sampled(g: &dyn Fn(Complex<f64>) -> Complex<f64>, f_hz: f64, dt: f64, shift: f64) -> Complex<f64> {
+pub fn sampled(
+    g: &dyn Fn(Complex<f64>) -> Complex<f64>,
+    f_hz: f64,
+    dt: f64,
+    shift: f64,
+) -> Complex<f64> {
     let w = 2.0 * PI * f_hz;
     let ws = 2.0 * PI / dt;
     let one = Complex::new(1.0, 0.0);
@@ -329,7 +363,10 @@ mod tests {
             let one = Complex::new(1.0, 0.0);
             let gd = (z + one) / ((z - one) * (z - one)) * (k * dt * dt / 2.0);
             let expect = gd * (one - one / z) / dt;
-            assert!(((got - expect) / expect).norm() < 1e-5, "{f} Hz: {got} vs {expect}");
+            assert!(
+                ((got - expect) / expect).norm() < 1e-5,
+                "{f} Hz: {got} vs {expect}"
+            );
         }
     }
 
@@ -370,12 +407,21 @@ mod tests {
                 found += 1;
                 assert!(p.coherence > 0.99, "{p:?}");
                 let rel = ((p.h() - expect) / expect).norm();
-                assert!(rel < 5.0 * p.std_rel + 1e-6, "{} Hz: {rel} vs σ {}", p.freq_hz, p.std_rel);
+                assert!(
+                    rel < 5.0 * p.std_rel + 1e-6,
+                    "{} Hz: {rel} vs σ {}",
+                    p.freq_hz,
+                    p.std_rel
+                );
             }
         }
         assert_eq!(found, lines.len());
         // Bins between the lines' leakage carry no input power and are not kept.
-        assert!(est.points.iter().all(|p| lines.iter().any(|f| (p.freq_hz - f).abs() <= 1.0)));
+        assert!(
+            est.points
+                .iter()
+                .all(|p| lines.iter().any(|f| (p.freq_hz - f).abs() <= 1.0))
+        );
         // At the exact lines: the lines are found, and the joint fit per window gives the
         // response within the same uncertainty.
         let usable = vec![true; n];
@@ -388,7 +434,11 @@ mod tests {
             let z = Complex::from_polar(1.0, 2.0 * PI * f * dt);
             let expect = Complex::new(1.0 - a, 0.0) / (z - a);
             let rel = ((p.h() - expect) / expect).norm();
-            assert!(rel < 5.0 * p.std_rel + 1e-6, "{f} Hz: {rel} vs σ {}", p.std_rel);
+            assert!(
+                rel < 5.0 * p.std_rel + 1e-6,
+                "{f} Hz: {rel} vs σ {}",
+                p.std_rel
+            );
         }
         let noise: Vec<f64> = (0..n).map(|_| g.sample()).collect();
         assert!(multisine_lines(&noise, &usable, dt).is_none());

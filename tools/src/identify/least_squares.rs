@@ -239,7 +239,10 @@ mod tests {
         assert!((f.b.value / b - 1.0).abs() < 0.05, "{f:?}");
         assert!((f.coulomb.value / tc - 1.0).abs() < 0.05, "{f:?}");
         for (v, truth) in [(f.j, j), (f.b, b), (f.coulomb, tc)] {
-            assert!((v.value - truth).abs() < 4.0 * v.std + 0.002 * truth, "{v:?} vs {truth}");
+            assert!(
+                (v.value - truth).abs() < 4.0 * v.std + 0.002 * truth,
+                "{v:?} vs {truth}"
+            );
         }
         assert!(f.residual_ratio < 0.1, "{f:?}");
         // Nothing moves: the fit refuses.

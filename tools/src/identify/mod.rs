@@ -181,9 +181,8 @@ pub fn run_on(trace: &Path, args: &IdentifyArgs) -> Result<Identification, ToolE
         println!("wrote {}", p.display());
     }
     if let Some(p) = &args.out {
-        let (_, text) = spec_out::load_spec(&id).map_err(|e| {
-            ToolError::Runtime(format!("{}: not written: {e}.", p.display()))
-        })?;
+        let (_, text) = spec_out::load_spec(&id)
+            .map_err(|e| ToolError::Runtime(format!("{}: not written: {e}.", p.display())))?;
         write(p, &text, "load spec")?;
     }
     if !id.reliable {

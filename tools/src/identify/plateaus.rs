@@ -205,13 +205,19 @@ mod tests {
         }
         let f = fit(&found, kt, Some(j)).unwrap();
         assert!((f.b.value - b).abs() < 3.0 * f.b.std + 1e-9, "{f:?}");
-        assert!((f.coulomb.value - tc).abs() < 3.0 * f.coulomb.std + 1e-9, "{f:?}");
+        assert!(
+            (f.coulomb.value - tc).abs() < 3.0 * f.coulomb.std + 1e-9,
+            "{f:?}"
+        );
         // σ_B ≈ Kt·σ_i/√(samples per plateau)/Δω ≈ 3e-7 here.
         assert!(f.b.std / b < 0.1 && f.coulomb.std / tc < 0.02, "{f:?}");
         assert!(f.offset.unwrap().value.abs() < 3.0 * f.offset.unwrap().std + 1e-9);
         // One direction only: no offset term; a single speed is not enough.
         assert!(fit(&found[..1], kt, None).is_none());
         let pos: Vec<Plateau> = found.iter().filter(|p| p.speed > 0.0).copied().collect();
-        assert!(fit(&pos, kt, None).is_none(), "two plateaus cannot give 2 parameters with a dof");
+        assert!(
+            fit(&pos, kt, None).is_none(),
+            "two plateaus cannot give 2 parameters with a dof"
+        );
     }
 }

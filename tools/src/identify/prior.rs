@@ -128,7 +128,9 @@ mod tests {
 
     #[test]
     fn reads_the_paper_rig_files() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("params");
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join("params");
         let p = RigPrior::load(&root.join("rig_real_load.ron")).unwrap();
         assert_eq!(p.actuator.j, 3.2e-6);
         assert_eq!(p.kt, 0.0373);

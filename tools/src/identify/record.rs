@@ -158,7 +158,9 @@ impl Record {
                     ),
                     (None, Some(n)) if integer => (
                         v.iter().map(|x| x * 2.0 * PI / n).collect(),
-                        format!("angle `{a}` in encoder counts, {n} per revolution (the rig file's encoder)"),
+                        format!(
+                            "angle `{a}` in encoder counts, {n} per revolution (the rig file's encoder)"
+                        ),
                     ),
                     (None, None) if integer && v.iter().any(|x| x.abs() > 100.0) => {
                         return Err(ToolError::Input(format!(
@@ -227,7 +229,11 @@ mod tests {
     }
 
     fn csv(rows: usize, with_t: bool) -> String {
-        let mut s = String::from(if with_t { "t,i,count,w\n" } else { "i,count,w\n" });
+        let mut s = String::from(if with_t {
+            "t,i,count,w\n"
+        } else {
+            "i,count,w\n"
+        });
         for k in 0..rows {
             let t = k as f64 * 1e-3;
             if with_t {
@@ -256,20 +262,49 @@ mod tests {
         assert!((r.dt - 1e-3).abs() < 1e-12);
         assert!((r.theta[2000] - 6000.0 * 2.0 * PI / 2000.0).abs() < 1e-9);
         // Counts without a scale: refused, naming the column and the fix.
-        let e = Record::from_trace(&tr, &Columns { counts_per_rev: None, ..cols() }).unwrap_err();
+        let e = Record::from_trace(
+            &tr,
+            &Columns {
+                counts_per_rev: None,
+                ..cols()
+            },
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("--counts-per-rev"), "{e}");
         assert_eq!(e.exit_code(), 2);
         // Speed integrated: 10 rad/s for 1 s is 10 rad.
-        let r = Record::from_trace(&tr, &Columns { angle: None, speed: Some("w".into()), ..cols() }).unwrap();
+        let r = Record::from_trace(
+            &tr,
+            &Columns {
+                angle: None,
+                speed: Some("w".into()),
+                ..cols()
+            },
+        )
+        .unwrap();
         assert!((r.theta[1000] - 10.0).abs() < 1e-9);
         // No `t`: --rate-hz is required, then used.
         let (_g, tr2) = trace(&csv(2500, false));
         let e = Record::from_trace(&tr2, &cols()).unwrap_err();
         assert!(e.to_string().contains("--rate-hz"), "{e}");
-        let r = Record::from_trace(&tr2, &Columns { rate_hz: Some(1000.0), ..cols() }).unwrap();
+        let r = Record::from_trace(
+            &tr2,
+            &Columns {
+                rate_hz: Some(1000.0),
+                ..cols()
+            },
+        )
+        .unwrap();
         assert!((r.dt - 1e-3).abs() < 1e-15);
         // A rate that contradicts `t`.
-        let e = Record::from_trace(&tr, &Columns { rate_hz: Some(500.0), ..cols() }).unwrap_err();
+        let e = Record::from_trace(
+            &tr,
+            &Columns {
+                rate_hz: Some(500.0),
+                ..cols()
+            },
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("disagrees"), "{e}");
     }
 
@@ -279,14 +314,31 @@ mod tests {
         let e = Record::from_trace(&tr, &cols()).unwrap_err();
         assert!(e.to_string().contains("at least 1000 rows"), "{e}");
         let (_g, tr) = trace(&csv(2500, true));
-        let e = Record::from_trace(&tr, &Columns { current: "rig.sensors.i1".into(), ..cols() }).unwrap_err();
+        let e = Record::from_trace(
+            &tr,
+            &Columns {
+                current: "rig.sensors.i1".into(),
+                ..cols()
+            },
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("no column `rig.sensors.i1`"), "{e}");
-        let e = Record::from_trace(&tr, &Columns { skip: 1.0, ..cols() }).unwrap_err();
+        let e = Record::from_trace(
+            &tr,
+            &Columns {
+                skip: 1.0,
+                ..cols()
+            },
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("after --skip"), "{e}");
         let mut rows: Vec<String> = csv(2500, true).lines().map(String::from).collect();
         rows[100] = "0.099,NaN,297,10".into();
         let (_h, tr) = trace(&(rows.join("\n") + "\n"));
         let e = Record::from_trace(&tr, &cols()).unwrap_err();
-        assert!(e.to_string().contains(":101:2:") && e.to_string().contains("gap-free"), "{e}");
+        assert!(
+            e.to_string().contains(":101:2:") && e.to_string().contains("gap-free"),
+            "{e}"
+        );
     }
 }

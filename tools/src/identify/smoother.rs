@@ -68,7 +68,7 @@ impl Biquad {
 /// copy of `x` when the cut-off is at or above 0.45 of the sampling rate (nothing to do).
 pub fn zero_phase_lowpass(x: &[f64], cutoff_hz: f64, dt: f64) -> Vec<f64> {
     let n = x.len();
-    if n < 3 || !(cutoff_hz > 0.0) || cutoff_hz * dt >= 0.45 {
+    if n < 3 || cutoff_hz.is_nan() || cutoff_hz <= 0.0 || cutoff_hz * dt >= 0.45 {
         return x.to_vec();
     }
     // Forward-backward squares the magnitude: |H|² = 1/(1 + (f/f_d)⁴) is −3 dB where
@@ -140,7 +140,9 @@ mod tests {
         let dt = 1e-3;
         let n = 20_000;
         for (f, expect) in [(2.0, 1.0), (40.0, std::f64::consts::FRAC_1_SQRT_2)] {
-            let x: Vec<f64> = (0..n).map(|k| (2.0 * PI * f * k as f64 * dt).sin()).collect();
+            let x: Vec<f64> = (0..n)
+                .map(|k| (2.0 * PI * f * k as f64 * dt).sin())
+                .collect();
             let y = zero_phase_lowpass(&x, 40.0, dt);
             // Middle part: in phase (correlation with the input) with gain `expect`.
             let m = n / 4..3 * n / 4;
@@ -168,7 +170,9 @@ mod tests {
         // θ = ½ a t²: second difference is exact; the filter leaves a quadratic alone far
         // from the ends (within its 2/fc start-up at each end).
         let a = 300.0;
-        let th: Vec<f64> = (0..3000).map(|k| 0.5 * a * (k as f64 * dt).powi(2)).collect();
+        let th: Vec<f64> = (0..3000)
+            .map(|k| 0.5 * a * (k as f64 * dt).powi(2))
+            .collect();
         let k = kinematics(&th, dt, 20.0);
         let e = edge_samples(20.0, dt);
         for i in e..th.len() - e {

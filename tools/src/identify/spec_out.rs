@@ -22,21 +22,16 @@ pub fn load_spec(id: &Identification) -> Result<(LoadSpec, String), String> {
         ));
     }
     let mut notes = Vec::new();
-    let bv = if b.value < 0.0 {
-        notes.push(format!("B = {:.3e} was negative and is written as 0", b.value));
-        0.0
-    } else {
-        b.value
+    let mut non_negative = |name: &str, v: f64| {
+        if v < 0.0 {
+            notes.push(format!("{name} = {v:.3e} was negative and is written as 0"));
+            0.0
+        } else {
+            v
+        }
     };
-    let cv = if c.value < 0.0 {
-        notes.push(format!(
-            "Coulomb = {:.3e} was negative and is written as 0",
-            c.value
-        ));
-        0.0
-    } else {
-        c.value
-    };
+    let bv = non_negative("B", b.value);
+    let cv = non_negative("Coulomb", c.value);
     let mut text = format!(
         "// Identified by `hil identify` from {}.\n// What it describes: {}.\n",
         id.source.trace, id.identified

@@ -17,10 +17,9 @@
 
 use std::f64::consts::PI;
 
-use rustfft::FftPlanner;
 use rustfft::num_complex::Complex;
 
-use super::frf::{FrfPoint, h1_std_rel};
+use super::frf::{FrfPoint, h1_std_rel, hann_spectrum};
 use crate::impedance::line_amplitudes;
 
 /// One detected step: sample range and rough frequency (Hz).
@@ -31,21 +30,11 @@ struct Step {
     freq_hz: f64,
 }
 
+/// The frequency (Hz) of `x` if one line (±1 native bin) holds ≥ 60 % of its power.
 fn tone(x: &[f64], dt: f64) -> Option<f64> {
     let n = x.len();
-    let m = (8 * n).next_power_of_two();
-    let mean = x.iter().sum::<f64>() / n as f64;
-    let mut buf: Vec<Complex<f64>> = x
-        .iter()
-        .enumerate()
-        .map(|(i, v)| {
-            let w = 0.5 - 0.5 * (2.0 * PI * (i as f64 + 0.5) / n as f64).cos();
-            Complex::new((v - mean) * w, 0.0)
-        })
-        .collect();
-    buf.resize(m, Complex::new(0.0, 0.0));
-    FftPlanner::<f64>::new().plan_fft_forward(m).process(&mut buf);
-    let p: Vec<f64> = buf[..m / 2].iter().map(|c| c.norm_sqr()).collect();
+    let p: Vec<f64> = hann_spectrum(x, 8).iter().map(|m| m * m).collect();
+    let m = 2 * p.len();
     let lo = (2.0 * m as f64 / n as f64).ceil() as usize; // above 2 native bins
     let total: f64 = p[lo.min(p.len())..].iter().sum();
     if total <= 0.0 {
@@ -57,7 +46,9 @@ fn tone(x: &[f64], dt: f64) -> Option<f64> {
         .skip(lo)
         .max_by(|a, b| a.1.total_cmp(b.1))?;
     let half = m / n; // ±1 native bin in padded bins
-    let line: f64 = p[k.saturating_sub(half)..(k + half + 1).min(p.len())].iter().sum();
+    let line: f64 = p[k.saturating_sub(half)..(k + half + 1).min(p.len())]
+        .iter()
+        .sum();
     (line >= 0.6 * total).then_some(k as f64 / (m as f64 * dt))
 }
 
@@ -151,7 +142,10 @@ fn steps(u: &[f64], usable: &[bool], dt: f64) -> Vec<Step> {
     while i < tones.len() {
         let (s0, f0) = tones[i];
         let mut j = i + 1;
-        while j < tones.len() && tones[j].0 == tones[j - 1].0 + hop && (tones[j].1 - f0).abs() <= tol(f0) {
+        while j < tones.len()
+            && tones[j].0 == tones[j - 1].0 + hop
+            && (tones[j].1 - f0).abs() <= tol(f0)
+        {
             j += 1;
         }
         if j - i >= 2 {

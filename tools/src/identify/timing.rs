@@ -83,7 +83,9 @@ mod tests {
             w += a * dt;
         }
         let (_, alpha) = differences(&th, dt);
-        let measured: Vec<f64> = (0..n).map(|k| if k == 0 { 0.0 } else { u[k - 1] }).collect();
+        let measured: Vec<f64> = (0..n)
+            .map(|k| if k == 0 { 0.0 } else { u[k - 1] })
+            .collect();
         let am = CurrentTiming::Measured.align(&measured);
         let ac = CurrentTiming::Command.align(&u);
         for k in 1..n - 2 {

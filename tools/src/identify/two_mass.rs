@@ -22,7 +22,7 @@ use serde::Serialize;
 
 use super::asymptote::rigid_response;
 use super::estimate::{Value, median};
-use super::frf::{FrfPoint, sampled};
+use super::frf::{FrfPoint, log_residuals, sampled};
 
 /// A two-mass fit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -150,23 +150,14 @@ pub fn fit(
         b,
         tau: p[4] * 1e-6,
     };
-    let residuals = |p: &[f64]| -> Vec<f64> {
+    let residuals = |p: &[f64]| {
         let m = model(p);
-        let mut r = Vec::with_capacity(2 * used.len());
-        for q in &used {
-            let h = m.response(kt, q.freq_hz, dt, shift);
-            let l = (q.h() / h).ln();
-            let s = q.std_rel.max(1e-4);
-            r.push(l.re / s);
-            r.push(l.im / s);
-        }
-        r
+        log_residuals(&used, |f| m.response(kt, f, dt, shift))
     };
     let p0 = [j1.ln(), j2.ln(), ks.ln(), c.ln(), 0.0];
     let f = super::fit::levenberg_marquardt(residuals, &p0, 200)?;
     let m = model(&f.p);
-    if !(m.j1 > 0.0 && m.j2 > 0.0 && m.ks > 0.0) || m.j1 > 10.0 * j_total || m.j2 > 10.0 * j_total
-    {
+    if !(m.j1 > 0.0 && m.j2 > 0.0 && m.ks > 0.0) || m.j1 > 10.0 * j_total || m.j2 > 10.0 * j_total {
         return None;
     }
     let sd = |i: usize| f.cov[(i, i)].max(0.0).sqrt();
@@ -220,8 +211,22 @@ mod tests {
             })
             .collect();
         let (da, dr) = detect(&pts, truth.j1 + truth.j2, b, kt, dt, 1.0, 0.8).unwrap();
-        assert!((da - fa).abs() < 4.0 && (dr - fr).abs() < 4.0, "{da} {dr} vs {fa} {fr}");
-        let f = fit(&pts, kt, b, dt, 1.0, truth.j1 + truth.j2, (da, dr), 0.5, 2.0).unwrap();
+        assert!(
+            (da - fa).abs() < 4.0 && (dr - fr).abs() < 4.0,
+            "{da} {dr} vs {fa} {fr}"
+        );
+        let f = fit(
+            &pts,
+            kt,
+            b,
+            dt,
+            1.0,
+            truth.j1 + truth.j2,
+            (da, dr),
+            0.5,
+            2.0,
+        )
+        .unwrap();
         for (v, t) in [(f.j1, truth.j1), (f.j2, truth.j2), (f.ks, truth.ks)] {
             assert!((v.value / t - 1.0).abs() < 0.01, "{v:?} vs {t}");
             assert!((v.value - t).abs() < 4.0 * v.std, "{v:?} vs {t}");
@@ -230,7 +235,14 @@ mod tests {
         // A rigid response is not taken for a flexible shaft.
         let rigid: Vec<FrfPoint> = (4..=400)
             .step_by(2)
-            .map(|f| FrfPoint::new(f as f64, rigid_response(8.2e-6, b, kt, 0.0, f as f64, dt, 1.0), 0.99, 0.01))
+            .map(|f| {
+                FrfPoint::new(
+                    f as f64,
+                    rigid_response(8.2e-6, b, kt, 0.0, f as f64, dt, 1.0),
+                    0.99,
+                    0.01,
+                )
+            })
             .collect();
         assert_eq!(detect(&rigid, 8.2e-6, b, kt, dt, 1.0, 0.8), None);
     }

@@ -22,7 +22,7 @@ use rustfft::num_complex::Complex;
 use serde::Serialize;
 
 use super::estimate::{Value, median};
-use super::frf::{FrfPoint, sampled};
+use super::frf::{FrfPoint, log_residuals, sampled};
 
 /// Motor constants the route needs (from the rig file).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -59,7 +59,15 @@ pub struct VoltageRoute {
 }
 
 /// The second-order model's measured-speed response (rad/s per V) at `f_hz`.
-pub fn response(gain: f64, wn: f64, zeta: f64, tau: f64, f_hz: f64, dt: f64, shift: f64) -> Complex<f64> {
+pub fn response(
+    gain: f64,
+    wn: f64,
+    zeta: f64,
+    tau: f64,
+    f_hz: f64,
+    dt: f64,
+    shift: f64,
+) -> Complex<f64> {
     let g = move |s: Complex<f64>| {
         (-s * tau).exp() * gain * wn * wn / (s * (s * s + s * (2.0 * zeta * wn) + wn * wn))
     };
@@ -97,16 +105,9 @@ pub fn fit(
     let g0 = used[0].magnitude.max(1e-9);
     let wn0 = (motor.kt * motor.ke / (motor.l * 1e-5)).sqrt();
     let zeta0 = (motor.r / motor.l) / (2.0 * wn0);
-    let residuals = |p: &[f64]| -> Vec<f64> {
+    let residuals = |p: &[f64]| {
         let (g, wn, z, tau) = (p[0].exp(), p[1].exp(), p[2].exp(), p[3] * 1e-6);
-        let mut r = Vec::with_capacity(2 * used.len());
-        for q in &used {
-            let l = (q.h() / response(g, wn, z, tau, q.freq_hz, dt, shift)).ln();
-            let s = q.std_rel.max(1e-4);
-            r.push(l.re / s);
-            r.push(l.im / s);
-        }
-        r
+        log_residuals(&used, |f| response(g, wn, z, tau, f, dt, shift))
     };
     let f = super::fit::levenberg_marquardt(residuals, &[g0.ln(), wn0.ln(), zeta0.ln(), 0.0], 300)?;
     let (g, wn, z) = (f.p[0].exp(), f.p[1].exp(), f.p[2].exp());
@@ -135,7 +136,10 @@ pub fn fit(
     let sd = |i: usize| f.cov[(i, i)].max(0.0).sqrt();
     let coh: Vec<f64> = used.iter().map(|p| p.coherence).collect();
     Some(VoltageRoute {
-        f_n_hz: Value::new(wn / (2.0 * std::f64::consts::PI), wn * sd(1) / (2.0 * std::f64::consts::PI)),
+        f_n_hz: Value::new(
+            wn / (2.0 * std::f64::consts::PI),
+            wn * sd(1) / (2.0 * std::f64::consts::PI),
+        ),
         zeta: Value::new(z, z * sd(2)),
         gain: Value::new(g, g * sd(0)),
         j: Value::new(j, var(&dj).max(0.0).sqrt()),
@@ -163,13 +167,16 @@ mod tests {
         let (j, b, dt) = (8e-6, 6e-6, 1e-3);
         let g = move |s: Complex<f64>| m.kt / (s * ((s * m.l + m.r) * (s * j + b) + m.kt * m.ke));
         let mut rng = hil_models::random::Gaussian::new(2);
-        let pts: Vec<FrfPoint> = [1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0, 30.0, 50.0, 80.0, 120.0, 200.0]
-            .iter()
-            .map(|&f| {
-                let h = sampled(&g, f, dt, 0.0) * Complex::new(1.0 + 0.002 * rng.sample(), 0.002 * rng.sample());
-                FrfPoint::new(f, h, 0.999, 0.002)
-            })
-            .collect();
+        let pts: Vec<FrfPoint> = [
+            1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0, 30.0, 50.0, 80.0, 120.0, 200.0,
+        ]
+        .iter()
+        .map(|&f| {
+            let h = sampled(&g, f, dt, 0.0)
+                * Complex::new(1.0 + 0.002 * rng.sample(), 0.002 * rng.sample());
+            FrfPoint::new(f, h, 0.999, 0.002)
+        })
+        .collect();
         let r = fit(&pts, &m, dt, 0.0, 0.8).unwrap();
         assert!((r.j.value / j - 1.0).abs() < 0.005, "{r:?}");
         assert!((r.j.value - j).abs() < 4.0 * r.j.std, "{r:?}");
