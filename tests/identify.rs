@@ -664,15 +664,14 @@ fn identified_parker_rotor_reproduces_the_real_load_run() {
         ]
         .map(String::from),
     );
+    let png = dir.join("parker.png");
+    args.extend(["--plot".to_string(), png.display().to_string()]);
     let v = identify(&args, "Parker rotor");
-    let (jl, bl) = (2.0e-6, 1.0e-6);
-    for (name, truth) in [("j", jl), ("b", bl)] {
-        let (x, s, _) = figure(&v, name);
-        eprintln!(
-            "Parker rotor: {name} = {x:.4e} ± {s:.1e} (loads/parker_rotor.ron: {truth:.1e}, {:+.1} %)",
-            100.0 * (x / truth - 1.0)
-        );
-    }
+    // The chirp about zero speed reverses the shaft all the time: the response comes from
+    // the whole record with Coulomb friction taken off, and the Bode plot is drawn.
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    check(&v, "j", 2.0e-6, 0.02, "Parker rotor");
+    check(&v, "b", 1.0e-6, 0.10, "Parker rotor");
     let (c, cs, _) = figure(&v, "coulomb");
     eprintln!("Parker rotor: coulomb = {c:.3e} ± {cs:.1e} (loads/parker_rotor.ron: none)");
     let src = std::fs::read_to_string(root().join("graphs/paper_emulated_load.ron"))

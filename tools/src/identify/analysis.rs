@@ -4,7 +4,8 @@
 //!    current must vary; otherwise there is nothing to identify (an input error).
 //! 2. **Frequency response** from current to speed over the longest stretch without a
 //!    speed reversal: stepped-sine fits for a stepped sine, H1 at the lines of a multisine,
-//!    else H1 per bin, each with coherence.
+//!    else H1 per bin, each with coherence. When there is no such stretch, H1 over the whole
+//!    record with the fitted Coulomb friction taken off the current (after step 3).
 //! 3. **Time-domain least squares** over the band (rigid model).
 //! 4. **Flexible shaft?** The response is compared with the rigid one of the fitted
 //!    inertia; an antiresonance followed by a resonance means two masses. Then the least
@@ -212,11 +213,14 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
     let mut warnings = Vec::new();
     let shift = o.timing.shift();
     // Usable for the response: fast enough, and not where the speed changes sign (a fast
-    // reversal can jump over the minimum speed between two samples).
+    // reversal can jump over the minimum speed between two samples). The speed for that is
+    // smoothed at 100 Hz only, so that a small oscillation about zero still shows its
+    // reversals.
+    let fast = kinematics(&rec.theta, dt, (100.0f64).min(0.4 / dt)).omega;
     let usable: Vec<bool> = (0..n)
         .map(|k| {
-            let w = kin.omega[k];
-            w.abs() >= o.min_speed && (k == 0 || w.signum() == kin.omega[k - 1].signum())
+            let w = fast[k];
+            w.abs() >= o.min_speed && (k == 0 || w.signum() == fast[k - 1].signum())
         })
         .collect();
     let speed = difference_speed(&rec.theta, dt);
@@ -249,6 +253,28 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
         resamples: 400,
     };
     let mut ls = least_squares::fit(&rec.theta, &cur, o.kt, dt, &[], &lso).map_err(ls_err)?;
+
+    // No stretch without a reversal (e.g. a chirp about zero speed): the response is
+    // measured over the whole record with the fitted Coulomb friction taken off the
+    // current, which leaves the linear plant J s + B.
+    let (frf, frf_method) = if frf.is_empty() && o.frf != FrfMethod::Sine {
+        let tc = ls.coulomb.value / o.kt;
+        let net: Vec<f64> = (0..n)
+            .map(|k| rec.current[k] - tc * fast[k].signum())
+            .collect();
+        let all = vec![true; n];
+        match measure(&net, &speed, &all, dt, choose_nseg(&all), FrfMethod::H1) {
+            Some((pts, m)) if !pts.is_empty() => (
+                pts,
+                format!(
+                    "{m}, over the whole record (speed reversals included) with the fitted Coulomb friction taken off the current"
+                ),
+            ),
+            _ => (frf, frf_method),
+        }
+    } else {
+        (frf, frf_method)
+    };
 
     // 4. Flexible shaft.
     let mut two = None;
@@ -305,14 +331,7 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
 
     // 6. High-frequency asymptote (rigid only).
     let hf = if flex.is_none() {
-        hf_inertia(
-            &frf,
-            o.kt,
-            dt,
-            shift,
-            (10.0, 0.4 / dt),
-            o.min_coherence.min(0.5),
-        )
+        hf_inertia(&frf, o.kt, dt, shift, (10.0, 0.4 / dt), o.min_coherence)
     } else {
         None
     };

@@ -3,7 +3,8 @@
 //! here) is `Kt/(J s²)`. Each measured point then gives `J_k = Kt·|m_k| / |H_k|`, with `m_k`
 //! the sampled response of a unit inertia (zero-order hold, timing and speed difference
 //! included, [`super::frf::sampled`]); the magnitude is used because it is insensitive to a
-//! small unmodelled delay. The points are averaged in `ln J` with weights `1/σ_k²` from
+//! small unmodelled delay; points whose phase is more than 20° from an inertia's are left
+//! out (a resonance, or bins the excitation does not reach). The points are averaged in `ln J` with weights `1/σ_k²` from
 //! their coherence; the uncertainty is the weighted mean's, scaled up by √χ²_red when the
 //! points scatter more than their coherence says (model error).
 
@@ -12,6 +13,11 @@ use serde::Serialize;
 
 use super::estimate::{Value, median};
 use super::frf::{FrfPoint, sampled};
+
+/// Largest phase difference (rad) between a point and a pure inertia for the point to be
+/// used: 20°, several times the phase of B or of a delay of the current loop below 100 Hz,
+/// far less than a resonance or an input that does not drive the shaft.
+pub const MAX_PHASE_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
 
 /// The inertia from the high-frequency asymptote.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -43,13 +49,16 @@ pub fn hf_inertia(
     let used: Vec<(f64, f64, f64)> = frf
         .iter()
         .filter(|p| p.freq_hz >= band.0 && p.freq_hz <= band.1 && p.coherence >= min_coherence)
-        .map(|p| {
-            let m = sampled(&unit, p.freq_hz, dt, shift).norm();
-            (
-                (kt * m / p.magnitude).ln(),
-                p.std_rel.max(1e-6),
-                p.coherence,
-            )
+        .filter_map(|p| {
+            let m = sampled(&unit, p.freq_hz, dt, shift);
+            // Only points in the inertia's regime: phase within 20° of a pure inertia.
+            ((p.h() / m).arg().abs() <= MAX_PHASE_RAD).then(|| {
+                (
+                    (kt * m.norm() / p.magnitude).ln(),
+                    p.std_rel.max(1e-6),
+                    p.coherence,
+                )
+            })
         })
         .collect();
     if used.len() < 3 {

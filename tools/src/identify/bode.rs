@@ -22,6 +22,26 @@ fn grid(points: &[FrfPoint], dt: f64) -> Vec<f64> {
         .collect()
 }
 
+/// The measured points as two series: coherent (γ² ≥ `min_coherence`) and the rest.
+fn measured(
+    points: &[FrfPoint],
+    min_coherence: f64,
+    value: impl Fn(&FrfPoint) -> f64,
+) -> [Series; 2] {
+    let split = |good: bool| -> (Vec<f64>, Vec<f64>) {
+        points
+            .iter()
+            .filter(|p| (p.coherence >= min_coherence) == good)
+            .map(|p| (p.freq_hz, value(p)))
+            .unzip()
+    };
+    let ((fg, vg), (fb, vb)) = (split(true), split(false));
+    [
+        Series::points(format!("measured, γ² ≥ {min_coherence}"), &fg, &vg),
+        Series::points(format!("measured, γ² < {min_coherence}"), &fb, &vb),
+    ]
+}
+
 fn bode_panels(
     what: &str,
     unit: &str,
@@ -29,23 +49,21 @@ fn bode_panels(
     grid: &[f64],
     model: &[rustfft::num_complex::Complex<f64>],
     label: &str,
+    min_coherence: f64,
 ) -> [Panel; 2] {
-    let f: Vec<f64> = points.iter().map(|p| p.freq_hz).collect();
-    let mag: Vec<f64> = points.iter().map(|p| p.magnitude).collect();
-    let ph: Vec<f64> = points.iter().map(|p| p.phase_deg).collect();
+    let line = |v: &dyn Fn(&rustfft::num_complex::Complex<f64>) -> f64| {
+        Series::line(label, grid, &model.iter().map(v).collect::<Vec<_>>())
+    };
+    let mut mag = vec![line(&|h| h.norm())];
+    mag.extend(measured(points, min_coherence, |p| p.magnitude));
+    let mut ph = vec![line(&|h| h.arg().to_degrees())];
+    ph.extend(measured(points, min_coherence, |p| p.phase_deg));
     [
         Panel {
             title: format!("{what}: magnitude"),
             x_label: "f (Hz)".into(),
             y_label: format!("|H| ({unit})"),
-            series: vec![
-                Series::line(
-                    label,
-                    grid,
-                    &model.iter().map(|h| h.norm()).collect::<Vec<_>>(),
-                ),
-                Series::points("measured", &f, &mag),
-            ],
+            series: mag,
             log_x: true,
             log_y: true,
             legend: Legend::UpperRight,
@@ -54,17 +72,7 @@ fn bode_panels(
             title: format!("{what}: phase"),
             x_label: "f (Hz)".into(),
             y_label: "∠H (°)".into(),
-            series: vec![
-                Series::line(
-                    label,
-                    grid,
-                    &model
-                        .iter()
-                        .map(|h| h.arg().to_degrees())
-                        .collect::<Vec<_>>(),
-                ),
-                Series::points("measured", &f, &ph),
-            ],
+            series: ph,
             log_x: true,
             log_y: false,
             legend: Legend::UpperLeft,
@@ -73,8 +81,14 @@ fn bode_panels(
 }
 
 /// Draws the plot of `id` (sample period `dt`, current timing shift `shift`) into `path`
-/// (.png or .svg).
-pub fn plot(path: &Path, id: &Identification, dt: f64, shift: f64) -> Result<(), ToolError> {
+/// (.png or .svg); points below `min_coherence` are drawn apart.
+pub fn plot(
+    path: &Path,
+    id: &Identification,
+    dt: f64,
+    shift: f64,
+    min_coherence: f64,
+) -> Result<(), ToolError> {
     if id.frf.is_empty() {
         return Err(ToolError::Runtime(format!(
             "{}: no frequency response was measured, so there is no Bode plot to draw.",
@@ -106,15 +120,17 @@ pub fn plot(path: &Path, id: &Identification, dt: f64, shift: f64) -> Result<(),
         &g,
         &model,
         &label,
+        min_coherence,
     )
     .into();
-    let f: Vec<f64> = id.frf.iter().map(|p| p.freq_hz).collect();
-    let coh: Vec<f64> = id.frf.iter().map(|p| p.coherence).collect();
     panels.push(Panel {
         title: "coherence".into(),
         x_label: "f (Hz)".into(),
         y_label: "γ²".into(),
-        series: vec![Series::points("measured", &f, &coh)],
+        // An empty first series keeps the points' colours those of the Bode panels.
+        series: std::iter::once(Series::line("", &[], &[]))
+            .chain(measured(&id.frf, min_coherence, |p| p.coherence))
+            .collect(),
         log_x: true,
         log_y: false,
         legend: Legend::LowerLeft,
@@ -138,6 +154,7 @@ pub fn plot(path: &Path, id: &Identification, dt: f64, shift: f64) -> Result<(),
             &gv,
             &m,
             &label,
+            min_coherence,
         ));
     }
     let name = Path::new(&id.source.trace)

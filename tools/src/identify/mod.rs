@@ -177,7 +177,13 @@ pub fn run_on(trace: &Path, args: &IdentifyArgs) -> Result<Identification, ToolE
         write(p, &(text + "\n"), "JSON report")?;
     }
     if let Some(p) = &args.plot {
-        bode::plot(p, &id, 1.0 / id.source.rate_hz, args.current_timing.shift())?;
+        bode::plot(
+            p,
+            &id,
+            1.0 / id.source.rate_hz,
+            args.current_timing.shift(),
+            args.min_coherence,
+        )?;
         println!("wrote {}", p.display());
     }
     if let Some(p) = &args.out {
