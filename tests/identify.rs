@@ -313,9 +313,26 @@ fn closed_loop_angle_only_trace() {
             .as_f64()
             .is_some()
     );
-    // Without the rig file: the whole drivetrain, with Kt and the encoder given.
-    let mut args = base_args(&trace, &dir, "total");
-    args.extend(["--kt", "0.0373", "--counts-per-rev", "2000"].map(String::from));
+    // Without the rig file: the whole drivetrain, with Kt and the encoder given, and no
+    // time column (the sampling from --rate-hz).
+    let untimed = dir.join("untimed.csv");
+    std::fs::write(
+        &untimed,
+        keep_columns(&full, &["rig.sensors.i1", "rig.sensors.count1"]),
+    )
+    .unwrap();
+    let mut args = base_args(&untimed, &dir, "total");
+    args.extend(
+        [
+            "--kt",
+            "0.0373",
+            "--counts-per-rev",
+            "2000",
+            "--rate-hz",
+            "1000",
+        ]
+        .map(String::from),
+    );
     let v = identify(&args, "rigid shaft, whole drivetrain");
     let m = hil_models::MotorParams::pittman_9232();
     let what = "closed loop, angle only, whole drivetrain";
@@ -326,6 +343,16 @@ fn closed_loop_angle_only_trace() {
             .unwrap()
             .contains("whole drivetrain")
     );
+    // A speed column instead of the angle (here the rig's true speed, integrated).
+    let with_speed = dir.join("speed.csv");
+    std::fs::write(&with_speed, &full).unwrap();
+    let mut args = base_args(&with_speed, &dir, "speed");
+    let k = args.iter().position(|a| a == "--angle").unwrap();
+    args[k] = "--speed".into();
+    args[k + 1] = "rig.sensors.omega1".into();
+    args.extend(["--rig".to_string(), rig.display().to_string()]);
+    let v = identify(&args, "rigid shaft, speed column");
+    check_load(&v, (j, b, tc), "closed loop, speed column");
 }
 
 /// The rigid rig of [`closed_loop_angle_only_trace`] with a stepped sine (sine fit per step)
