@@ -66,7 +66,7 @@ fn bode_panels(
             series: mag,
             log_x: true,
             log_y: true,
-            legend: Legend::UpperRight,
+            legend: Legend::LowerLeft,
         },
         Panel {
             title: format!("{what}: phase"),
