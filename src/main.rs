@@ -1,5 +1,6 @@
 //! `hil`: the command line of the hil runtime. Thin: every subcommand calls a crate.
 
+mod calibrate;
 mod live;
 
 use clap::{Parser, Subcommand};
@@ -49,6 +50,8 @@ enum Cmd {
     Impedance(hil_tools::impedance::ImpedanceArgs),
     /// Plot signals of a trace to PNG or SVG.
     Plot(hil_tools::plot::PlotArgs),
+    /// Calibrate a PA228 rig: zero-current DAC offsets, encoder directions, polarity.
+    Calibrate(calibrate::CalibrateArgs),
     /// Run one built-in node (started by `hil run`, not by hand).
     #[command(hide = true)]
     Node {
@@ -115,6 +118,7 @@ struct BenchArgs {
 fn kinds() -> Registry {
     Registry::new()
         .with::<hil_drivers::sim_rig::SimRigKind>()
+        .with::<hil_drivers::pa228_rig::Pa228RigKind>()
         .with::<hil_nodes::stimulus::StimulusKind>()
         .with::<hil_nodes::load_model::LoadModelKind>()
 }
@@ -236,6 +240,7 @@ fn main() -> ExitCode {
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
+        Cmd::Calibrate(a) => calibrate::run(&a),
         Cmd::Node { name, .. } => run_node(&name),
     }
 }

@@ -5,8 +5,10 @@
 //! - [`sim_rig`]: the simulated rig (plant physics of `hil_models::rig`);
 //! - [`pa228`]: the hardware layer of a real rig (PA228 amplifiers, IIO DACs and ADCs,
 //!   Linux counters);
+//! - [`pa228_rig`]: the hardware rig (`Pa228Rig`), the ports of `SimRig` on [`pa228`];
 //! - [`rig_ports`]: the ports every rig driver has.
 
 pub mod pa228;
+pub mod pa228_rig;
 pub mod rig_ports;
 pub mod sim_rig;

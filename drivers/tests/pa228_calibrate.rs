@@ -4,70 +4,12 @@
 //! must make positive current turn the shaft forward.
 
 mod common;
+use common::fake_rig::{APV, FakeRig, MID_V};
 use common::*;
 use hil_drivers::pa228::config::{CurrentSenseConfig, DeviceSpec, Direction, Polarity};
-use hil_drivers::pa228::{
-    CalibrationPlan, Pa228Config, Pa228Error, Pa228Io, Wait, calibrate, write_back,
-};
-use hil_models::rig::{Rig, RigInput, RigParams};
+use hil_drivers::pa228::{CalibrationPlan, Pa228Config, Pa228Io, Wait, calibrate, write_back};
 
 const DT: f64 = 1e-3;
-const ADC0: &str = "sys/bus/iio/devices/iio:device2/in_voltage0_raw";
-const ADC1: &str = "sys/bus/iio/devices/iio:device2/in_voltage1_raw";
-/// Current-sense monitor: 1 A/V around 1.65 V on a 12-bit 3.3 V ADC (0.8 mA per code).
-const APV: f64 = 1.0;
-const MID_V: f64 = 1.65;
-
-/// The hardware behind the files: the rig plant driven by what the DAC files hold.
-struct FakeRig<'a> {
-    t: &'a Tree,
-    rig: Rig,
-    /// True DAC output for zero current, V.
-    z: [f64; 2],
-    /// True sign of the amplifier wiring.
-    pol: [f64; 2],
-    /// True sign of the counters (count = dir·floor(θ/q) + start).
-    dir: [i64; 2],
-    start: [i64; 2],
-    modulus: [i64; 2],
-}
-
-impl FakeRig<'_> {
-    fn dac_volts(&self, rel: &str) -> f64 {
-        let scale: f64 = DAC_SCALE.parse().unwrap();
-        let offset: f64 = DAC_OFFSET.parse().unwrap();
-        (self.t.int(rel) as f64 + offset) * scale * 1e-3
-    }
-
-    /// The true amplifier input of each motor for the codes in the DAC files, V.
-    fn inputs(&self) -> [f64; 2] {
-        [
-            self.pol[0] * (self.dac_volts(DAC0) - self.z[0]),
-            self.pol[1] * (self.dac_volts(DAC1) - self.z[1]),
-        ]
-    }
-
-    /// Writes the counts and the current monitors as the hardware would show them.
-    fn publish(&mut self) {
-        let s = self.rig.sense();
-        let scale: f64 = ADC_SCALE.parse().unwrap();
-        for (k, (count, i)) in [(s.count1, s.i1), (s.count2, s.i2)].into_iter().enumerate() {
-            let raw = (self.dir[k] * count + self.start[k]).rem_euclid(self.modulus[k]);
-            self.t.set([COUNT0, COUNT1][k], &format!("{raw}\n"));
-            let code = ((i / APV + MID_V) * 1e3 / scale).round().clamp(0.0, 4095.0);
-            self.t.set([ADC0, ADC1][k], &format!("{code}\n"));
-        }
-    }
-}
-
-impl Wait for FakeRig<'_> {
-    fn wait(&mut self, _io: &mut Pa228Io, seconds: f64) -> Result<(), Pa228Error> {
-        let [u1, u2] = self.inputs();
-        self.rig.step(&RigInput { u1, u2 }, seconds);
-        self.publish();
-        Ok(())
-    }
-}
 
 /// The example with current senses on `adc0` channels 0 and 1 and a one-revolution ceiling
 /// on the actuator counter.
@@ -86,21 +28,10 @@ fn config() -> Pa228Config {
     c
 }
 
-fn rig_at_rest<'a>(t: &'a Tree) -> FakeRig<'a> {
-    hardware_example(t, "0");
-    iio_adc(t, "iio:device2", "adc0", 2, "2048");
-    let p = RigParams::load(&repo().join("params/rig_emulated_load.ron")).unwrap();
-    let mut f = FakeRig {
-        t,
-        rig: Rig::new(&p, &repo().join("params")).unwrap(),
-        z: [0.0237, -0.0151],
-        pol: [1.0, -1.0],
-        dir: [-1, 1],
-        start: [1950, 100],
-        modulus: [2000, 1 << 32],
-    };
-    f.publish();
-    f
+/// The rig of [`common::fake_rig::rig_at_rest`] with the actuator count wrapping at the
+/// configured ceiling 1999.
+fn rig_at_rest(t: &Tree) -> FakeRig<'_> {
+    common::fake_rig::rig_at_rest(t, [2000, 1 << 32])
 }
 
 #[test]

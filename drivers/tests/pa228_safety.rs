@@ -32,18 +32,6 @@ fn log(t: &Tree, mode: &str) -> String {
     std::fs::read_to_string(t.path(&format!("{mode}.log"))).unwrap_or_default()
 }
 
-/// Waits until `cond` holds, up to `secs`; true when it did.
-fn wait_for(secs: f64, mut cond: impl FnMut() -> bool) -> bool {
-    let end = Instant::now() + Duration::from_secs_f64(secs);
-    while Instant::now() < end {
-        if cond() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    cond()
-}
-
 /// Waits for the child to exit (killing it after `secs`); its exit code.
 fn reap(mut ch: Child, secs: f64) -> Option<i32> {
     let end = Instant::now() + Duration::from_secs_f64(secs);

@@ -90,6 +90,29 @@ pub fn check(cfg: &Pa228Config, device_root: &Path, dt: f64) -> Vec<Pa228Error> 
     problems
 }
 
+/// The problems found by [`check`] under `device_root` as one message: how many, then one
+/// line per problem, each naming its file.
+pub fn describe(problems: &[Pa228Error], device_root: &Path) -> String {
+    let hint = if device_root == Path::new("/") {
+        " (the real devices; `--device-root DIR` takes them from a fake tree)"
+    } else {
+        ""
+    };
+    let what = match problems.len() {
+        1 => "a problem".to_string(),
+        n => format!("{n} problems"),
+    };
+    let mut s = format!(
+        "{what} with the PA228 devices under {}{hint}:",
+        device_root.display()
+    );
+    for p in problems {
+        s.push_str("\n  ");
+        s.push_str(&p.to_string());
+    }
+    s
+}
+
 /// The count of `dev` can tell the direction of the largest change per sample.
 fn check_ceiling(
     dev: &Path,

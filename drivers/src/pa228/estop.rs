@@ -86,6 +86,11 @@ impl EStop {
     pub fn latched(&self) -> bool {
         self.latched
     }
+
+    /// What the input is, for messages: its value file (and device).
+    pub fn label(&self) -> &str {
+        &self.label
+    }
 }
 
 fn iio_label(dev: &Path, spec: &DeviceSpec, ch: u32) -> String {

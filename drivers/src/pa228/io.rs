@@ -388,6 +388,11 @@ impl Pa228Io {
         self.sample.estop
     }
 
+    /// The e-stop input (its value file, for messages), if one is configured.
+    pub fn estop_input(&self) -> Option<&str> {
+        self.estop.as_ref().map(EStop::label)
+    }
+
     /// The fault that stopped the outputs, if any.
     pub fn fault(&self) -> Option<&str> {
         self.fault.as_deref()

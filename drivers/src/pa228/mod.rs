@@ -30,7 +30,7 @@ pub mod safety;
 pub mod sysfs;
 
 pub use calibrate::{Calibration, CalibrationPlan, Wait, WallClock, calibrate, write_back};
-pub use check::check;
+pub use check::{check, describe};
 pub use config::Pa228Config;
 pub use error::Pa228Error;
 pub use frame::{Applied, AxisSample, Sample};

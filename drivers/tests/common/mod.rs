@@ -5,6 +5,8 @@
 //! writable attributes, 0444 for read-only ones.
 #![allow(dead_code)]
 
+pub mod fake_rig;
+
 use hil_drivers::pa228::Pa228Config;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
@@ -71,6 +73,26 @@ impl Tree {
             let mode = std::fs::metadata(&p).unwrap().permissions().mode();
             self.file(rel, text, mode & 0o777);
         }
+    }
+
+    /// Writes `text` (a value and its newline) over the start of the existing file `rel`
+    /// without truncating it, keeping its mode: one `pwrite` at offset 0, so that a driver
+    /// reading the file at the same time never sees it empty (only the first line counts).
+    pub fn poke(&self, rel: &str, text: &str) {
+        use std::os::unix::fs::FileExt;
+        let p = self.path(rel);
+        let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+        let open = || std::fs::OpenOptions::new().write(true).open(&p);
+        let f = open().or_else(|_| {
+            // A read-only attribute (an ADC value): writable for a moment, as hardware
+            // would change it.
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o644)).unwrap();
+            let f = open();
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+            f
+        });
+        let f = f.unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert_eq!(f.write_at(text.as_bytes(), 0).unwrap(), text.len());
     }
 
     /// The first line of `rel` (a value file's value).
@@ -227,12 +249,27 @@ pub fn zero_code(z: f64) -> i64 {
     (1000.0 * z / scale - offset).round() as i64
 }
 
-/// The repository root.
+/// Waits until `cond` holds, up to `secs`; true when it did.
+pub fn wait_for(secs: f64, mut cond: impl FnMut() -> bool) -> bool {
+    let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(secs);
+    while std::time::Instant::now() < end {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    cond()
+}
+
+/// The repository root (these helpers serve the tests of `drivers/` and of the root
+/// package).
 pub fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    if manifest.join("params").is_dir() {
+        manifest.to_path_buf()
+    } else {
+        manifest.parent().unwrap().to_path_buf()
+    }
 }
 
 /// Text of the example configuration.
