@@ -1,6 +1,7 @@
 //! `hil`: the command line of the hil runtime. Thin: every subcommand calls a crate.
 
 mod bench;
+mod calibrate;
 mod live;
 mod run;
 
@@ -55,6 +56,8 @@ enum Cmd {
     Plot(hil_tools::plot::PlotArgs),
     /// Identify J, B, Coulomb friction (and shaft stiffness) of a load from a trace.
     Identify(hil_tools::identify::IdentifyArgs),
+    /// Calibrate a PA228 rig: zero-current DAC offsets, encoder directions, polarity.
+    Calibrate(calibrate::CalibrateArgs),
     /// Run one built-in node (started by `hil run`, not by hand).
     #[command(hide = true)]
     Node {
@@ -70,6 +73,7 @@ enum Cmd {
 fn kinds() -> Registry {
     Registry::new()
         .with::<hil_drivers::sim_rig::SimRigKind>()
+        .with::<hil_drivers::pa228_rig::Pa228RigKind>()
         .with::<hil_nodes::stimulus::StimulusKind>()
         .with::<hil_nodes::load_model::LoadModelKind>()
         .with::<hil_nodes::pass::PassKind>()
@@ -130,6 +134,7 @@ fn main() -> ExitCode {
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
         Cmd::Identify(a) => tool(hil_tools::identify::run(&a)),
+        Cmd::Calibrate(a) => calibrate::run(&a),
         Cmd::Node { name, .. } => run_node(&name),
     }
 }
