@@ -122,11 +122,20 @@ fn guarded<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
 }
 
 /// Strikes the faults the graph injects into this node in `cycle`.
-fn inject(graph: &Graph, env: &NodeEnv, cycle: u64) -> Result<()> {
-    for f in &graph.spec.faults {
-        if f.node != env.name || f.cycle != cycle || f.generation != env.generation {
+///
+/// A fault strikes once, in the first cycle at or after the one it names that this process
+/// runs (a late process may skip cycles to catch up; the fault is not lost with them).
+/// `struck` holds a bit per fault of the graph.
+fn inject(graph: &Graph, env: &NodeEnv, cycle: u64, struck: &mut u64) -> Result<()> {
+    for (n, f) in graph.spec.faults.iter().enumerate().take(64) {
+        if f.node != env.name
+            || cycle < f.cycle
+            || f.generation != env.generation
+            || *struck & (1 << n) != 0
+        {
             continue;
         }
+        *struck |= 1 << n;
         match f.fault {
             FaultKind::Panic => panic!("injected fault in cycle {cycle}"),
             FaultKind::Error => return Err(anyhow!("injected fault in cycle {cycle}")),
@@ -428,6 +437,7 @@ fn cycles<N: Node>(
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
     let mut pending: Option<Tick> = None;
+    let mut struck = 0u64;
     let mut last_tick_ns = now_ns();
     let mut safe = true;
     loop {
@@ -551,7 +561,7 @@ fn cycles<N: Node>(
         // its outputs are computed.
         let actuated = now_ns();
         guarded("cycle", || {
-            inject(graph, env, tick.cycle)?;
+            inject(graph, env, tick.cycle, &mut struck)?;
             node.cycle(io)
         })?;
         busy += now_ns() - actuated;

@@ -166,6 +166,16 @@ impl StartUp<'_> {
                 || stopped()
                 || children.iter_mut().any(|c| c.poll().is_some())
         });
+        // A node that failed and exited at once: its report may still be on its way when
+        // the exit is seen.
+        if failed.is_none() {
+            let _ = bus::drain(self.dones, |d| {
+                let i = d.node as usize;
+                if i < n && d.flags & Done::FAILED != 0 {
+                    failed = Some(self.graph.nodes[i].name.clone());
+                }
+            });
+        }
         if let Some(name) = failed {
             let cause = crate::process::failure_cause(self.instance, &name, 1);
             return Err(fail(

@@ -184,6 +184,12 @@ fn restarts(loc: &Locator, spec: &GraphSpec, nodes: &[NodeInfo]) -> Result<(), P
 
 /// Every injected fault names a node of the graph and a sensible duration.
 fn faults(loc: &Locator, spec: &GraphSpec) -> Result<(), ParamError> {
+    if spec.faults.len() > 64 {
+        return Err(loc.at_key(
+            "faults",
+            format!("at most 64 faults, got {}", spec.faults.len()),
+        ));
+    }
     for (n, f) in spec.faults.iter().enumerate() {
         if !spec.nodes.contains_key(&f.node) {
             let names: Vec<_> = spec.nodes.keys().map(|k| format!("`{k}`")).collect();

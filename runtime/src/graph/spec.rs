@@ -67,7 +67,7 @@ pub struct GraphSpec {
 pub struct Fault {
     /// Node name.
     pub node: String,
-    /// Cycle in which it strikes.
+    /// Cycle in which it strikes (the first one at or after it that the process runs).
     pub cycle: u64,
     /// What happens.
     pub fault: FaultKind,
