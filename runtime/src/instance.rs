@@ -3,7 +3,8 @@
 //! `$XDG_RUNTIME_DIR/hil` (where set) or `/tmp/hil-<uid>` holds one folder per running
 //! instance, mode 0700, with:
 //! - `lock`: held (flock) by the supervisor for the whole run, so a name runs once;
-//! - `graph.ron`: the resolved graph the children read;
+//! - `graph.ron`: the resolved graph the children read (`graph.json`: the same for peers
+//!   in other languages);
 //! - `failure.NODE.GEN`: the cause a failing node leaves for the supervisor to report.
 //!
 //! The supervisor removes the folder when the run ends.
@@ -83,9 +84,12 @@ pub struct InstanceDir {
 
 impl InstanceDir {
     /// Takes instance `name`: creates its folder and locks it; an error when it runs.
+    /// Folders that runs killed with SIGKILL left behind (nobody holds their lock) are
+    /// removed on the way, with their iceoryx2 files.
     pub fn take(name: &str) -> Result<InstanceDir> {
         use std::os::fd::AsRawFd;
         private_dir(&base_dir())?;
+        sweep(name);
         let dir = dir_of(name);
         private_dir(&dir)?;
         let lock = File::create(dir.join("lock"))
@@ -154,6 +158,29 @@ impl InstanceDir {
 impl Drop for InstanceDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Removes the folders (and iceoryx2 files) of instances that no supervisor holds, but for
+/// `except` and folders younger than a few seconds (a run that is just starting).
+fn sweep(except: &str) {
+    let Ok(rd) = std::fs::read_dir(base_dir()) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let Ok(name) = e.file_name().into_string() else {
+            continue;
+        };
+        let lock = e.path().join("lock");
+        let old = std::fs::metadata(&lock)
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age > std::time::Duration::from_secs(5));
+        if name != except && old && !is_running(&name) {
+            let _ = std::fs::remove_dir_all(e.path());
+            crate::bus::purge(&name);
+        }
     }
 }
 

@@ -262,6 +262,9 @@ fn run_inner(
     };
     let graph_file = dir.graph_file();
     graph.write_resolved(&graph_file).map_err(|x| e(x.into()))?;
+    graph
+        .write_json(&dir.dir.join("graph.json"))
+        .map_err(|x| e(x.into()))?;
     let spawner = Spawner {
         hil: match &opts.node_program {
             Some(p) => p.clone(),

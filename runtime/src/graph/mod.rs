@@ -152,6 +152,24 @@ impl Graph {
         std::fs::write(path, text)
     }
 
+    /// Writes the resolved graph as JSON too (`graph.json`), for peers in other languages:
+    /// the nodes with their indices, roles, ports, signal names and units, and where each
+    /// input comes from.
+    pub fn write_json(&self, path: &Path) -> std::io::Result<()> {
+        let v = serde_json::json!({
+            "file": self.file,
+            "rate_hz": self.spec.rate_hz,
+            "period_ns": self.period_ns(),
+            "deadline_ns": self.deadline_ns(),
+            "mode": format!("{:?}", self.spec.mode).to_lowercase(),
+            "nodes": self.nodes,
+        });
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&v).map_err(std::io::Error::other)?,
+        )
+    }
+
     /// Reads the resolved graph a supervisor wrote ([`Graph::write_resolved`]).
     pub fn load_resolved(path: &Path) -> anyhow::Result<Graph> {
         let src = std::fs::read_to_string(path)
