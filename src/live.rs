@@ -54,6 +54,35 @@ pub struct SwapArgs {
     json: bool,
 }
 
+/// `hil set`.
+#[derive(clap::Args)]
+pub struct SetArgs {
+    /// `NODE.PARAM`, e.g. `emulator.j`.
+    target: String,
+    /// The new value (SI).
+    #[arg(allow_hyphen_values = true)]
+    value: f64,
+    /// Instance name.
+    #[arg(long, default_value = "hil")]
+    instance: String,
+    /// Print the result as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `hil get`.
+#[derive(clap::Args)]
+pub struct GetArgs {
+    /// `NODE` or `NODE.PARAM`; none: every node's parameters.
+    target: Option<String>,
+    /// Instance name.
+    #[arg(long, default_value = "hil")]
+    instance: String,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
 fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {msg}");
     ExitCode::from(code)
@@ -195,4 +224,126 @@ pub fn swap(a: &SwapArgs, registry: &Registry) -> ExitCode {
         },
         Err(e) => fail(1, format!("{e:#}")),
     }
+}
+
+/// `hil set NODE.PARAM VALUE`: changes a tunable parameter of a running node at an
+/// announced cycle; an unknown name or an invalid value changes nothing (exit 2).
+pub fn set(a: &SetArgs, registry: &Registry) -> ExitCode {
+    let Some((node, param)) = a.target.split_once('.') else {
+        return fail(
+            2,
+            format!(
+                "{:?} must name a parameter as NODE.PARAM, e.g. emulator.j",
+                a.target
+            ),
+        );
+    };
+    let graph = match running_graph(&a.instance) {
+        Ok(g) => g,
+        Err(e) => return fail(1, e),
+    };
+    // The values as they stand now (the resolved graph has those of the start).
+    let current = match status_of(&a.instance) {
+        Ok(s) => s,
+        Err(e) => return fail(1, e),
+    };
+    let Some(mut info) = graph.node(node).cloned() else {
+        let names: Vec<_> = graph
+            .nodes
+            .iter()
+            .map(|n| format!("`{}`", n.name))
+            .collect();
+        return fail(
+            2,
+            format!(
+                "the running graph has no node `{node}`; its nodes are {}",
+                names.join(", ")
+            ),
+        );
+    };
+    if let Some(n) = current
+        .nodes
+        .iter()
+        .find(|n| n.name == node && n.state != "shadow")
+    {
+        info.tunables = n.params.clone();
+    }
+    let index = match hil_runtime::kind::check_set(registry, &graph, &info, param, a.value) {
+        Ok(i) => i,
+        Err(e) => return fail(2, e),
+    };
+    let req = control::SetRequest {
+        node: node.to_string(),
+        param: index,
+        value: a.value,
+    };
+    match control::request(&a.instance, &Request::Set(req)) {
+        Ok(r) => match (r.ok, r.set) {
+            (true, Some(d)) => {
+                if a.json {
+                    println!("{}", serde_json::to_string(&d).expect("serialises"));
+                } else {
+                    println!(
+                        "{}.{} = {} from cycle {}",
+                        d.node, d.param, d.value, d.cycle
+                    );
+                }
+                ExitCode::SUCCESS
+            }
+            _ => fail(1, r.error.unwrap_or_else(|| "the change failed".into())),
+        },
+        Err(e) => fail(1, format!("{e:#}")),
+    }
+}
+
+/// `hil get [NODE[.PARAM]]`: the tunable parameters of a running instance.
+pub fn get(a: &GetArgs) -> ExitCode {
+    let s = match status_of(&a.instance) {
+        Ok(s) => s,
+        Err(e) => return fail(1, e),
+    };
+    let (node, param) = match &a.target {
+        None => (None, None),
+        Some(t) => match t.split_once('.') {
+            Some((n, p)) => (Some(n), Some(p)),
+            None => (Some(t.as_str()), None),
+        },
+    };
+    let mut rows = Vec::new();
+    for n in s.nodes.iter().filter(|n| n.state != "shadow") {
+        if node.is_some_and(|x| x != n.name) {
+            continue;
+        }
+        for t in &n.params {
+            if param.is_some_and(|p| p != t.name) {
+                continue;
+            }
+            rows.push((n.name.clone(), t.clone()));
+        }
+    }
+    if rows.is_empty() {
+        let what = a.target.clone().unwrap_or_else(|| "this instance".into());
+        return fail(
+            2,
+            format!(
+                "{what} has no parameter that can be set while it runs (see `hil get --instance {}`)",
+                a.instance
+            ),
+        );
+    }
+    if a.json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|(n, t)| serde_json::json!({"node": n, "param": t.name, "value": t.value, "min": t.min, "max": t.max, "unit": t.unit}))
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&v).expect("serialises"));
+    } else {
+        for (n, t) in rows {
+            println!(
+                "{n}.{} = {} {} (valid {} to {})",
+                t.name, t.value, t.unit, t.min, t.max
+            );
+        }
+    }
+    ExitCode::SUCCESS
 }

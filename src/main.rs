@@ -48,6 +48,10 @@ enum Cmd {
     List,
     /// Replace a node's process on a running rig: shadow, warm-up, switch at one cycle.
     Swap(live::SwapArgs),
+    /// Change a parameter of a running node at an announced cycle (`hil set emulator.j 4.5e-6`).
+    Set(live::SetArgs),
+    /// The parameters of a running instance that `hil set` may change.
+    Get(live::GetArgs),
     /// Compare a real (reference) and an emulated trace: RMS/max error, correlation, delay.
     Compare(hil_tools::compare::CompareArgs),
     /// The impedance an emulated load presents to the actuator, from a multisine trace.
@@ -130,6 +134,8 @@ fn main() -> ExitCode {
         Cmd::Stop(a) => live::stop(&a),
         Cmd::List => live::list(),
         Cmd::Swap(a) => live::swap(&a, &kinds()),
+        Cmd::Set(a) => live::set(&a, &kinds()),
+        Cmd::Get(a) => live::get(&a),
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),

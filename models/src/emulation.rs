@@ -280,6 +280,15 @@ impl Emulator {
         a.kt * i1 + m.kt * self.last_i - (a.b + m.b) * w - (a.coulomb + m.coulomb) * s
     }
 
+    /// Emulates `load` from the next step on (a parameter changed while running); the
+    /// estimator and the speed loop keep their state.
+    pub fn set_load(&mut self, load: Box<dyn Load + Send>) {
+        if let Some(r) = &mut self.reference {
+            r.j = self.rig.actuator.j + load.inertia();
+        }
+        self.load = load;
+    }
+
     /// One step: the current command for the inputs of this cycle, clamped to the limit.
     pub fn step(&mut self, input: &EmulationInput) -> EmulationOutput {
         let m = Measurement {

@@ -461,6 +461,78 @@ impl LoadSpec {
     }
 }
 
+impl LoadSpec {
+    /// The numeric fields of the spec by name, as `hil set` names them: a variant's own
+    /// fields (`j`, `b1`, ...); inside `Sum`, `k.field` for the k-th part (0-based).
+    pub fn fields(&self) -> Vec<(String, f64)> {
+        fn walk(v: &serde_json::Value, prefix: &str, out: &mut Vec<(String, f64)>) {
+            // A variant is `{"Name": {fields}}`; a sum `{"Sum": [parts]}`.
+            if let Some((_, body)) = v.as_object().and_then(|o| o.iter().next()) {
+                match body {
+                    serde_json::Value::Object(fields) => {
+                        for (k, x) in fields {
+                            if let Some(f) = x.as_f64() {
+                                out.push((format!("{prefix}{k}"), f));
+                            }
+                        }
+                    }
+                    serde_json::Value::Array(parts) => {
+                        for (i, p) in parts.iter().enumerate() {
+                            walk(p, &format!("{prefix}{i}."), out);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let mut out = Vec::new();
+        if let Ok(v) = serde_json::to_value(self) {
+            walk(&v, "", &mut out);
+        }
+        out
+    }
+
+    /// The spec with field `name` (as [`LoadSpec::fields`] names it) set to `value`, checked;
+    /// else what is wrong, with the valid names.
+    pub fn with_field(&self, name: &str, value: f64) -> Result<LoadSpec, String> {
+        fn set(v: &mut serde_json::Value, path: &[&str], value: f64) -> bool {
+            let Some(body) = v.as_object_mut().and_then(|o| o.values_mut().next()) else {
+                return false;
+            };
+            match path {
+                [field] => match body.as_object_mut().and_then(|o| o.get_mut(*field)) {
+                    Some(f) if f.is_number() => {
+                        *f = serde_json::json!(value);
+                        true
+                    }
+                    _ => false,
+                },
+                [index, rest @ ..] => match (index.parse::<usize>(), body.as_array_mut()) {
+                    (Ok(i), Some(parts)) => parts.get_mut(i).is_some_and(|p| set(p, rest, value)),
+                    _ => false,
+                },
+                [] => false,
+            }
+        }
+        let mut v = serde_json::to_value(self).map_err(|e| e.to_string())?;
+        let path: Vec<&str> = name.split('.').collect();
+        if !set(&mut v, &path, value) {
+            let names: Vec<_> = self
+                .fields()
+                .into_iter()
+                .map(|(n, _)| format!("`{n}`"))
+                .collect();
+            return Err(format!(
+                "the load has no field `{name}`; its fields are {}",
+                names.join(", ")
+            ));
+        }
+        let spec: LoadSpec = serde_json::from_value(v).map_err(|e| e.to_string())?;
+        spec.validate().map_err(|e| e.to_string())?;
+        Ok(spec)
+    }
+}
+
 impl Validate for LoadSpec {
     fn validate(&self) -> Result<(), FieldError> {
         match self {
@@ -565,4 +637,31 @@ impl Validate for LoadSpec {
 /// Loads a file that holds one [`LoadSpec`] (validated).
 pub fn load_spec_file(path: &Path) -> Result<LoadSpec, ParamError> {
     load_validated(path)
+}
+
+#[cfg(test)]
+mod field_tests {
+    use super::*;
+
+    #[test]
+    fn fields_are_named_and_set_by_the_specs_own_names() {
+        let fan = LoadSpec::Fan {
+            j: 3e-6,
+            b1: 1e-6,
+            b2: 2e-6,
+        };
+        let names: Vec<String> = fan.fields().into_iter().map(|(n, _)| n).collect();
+        assert_eq!(names, vec!["b1", "b2", "j"]);
+        let f = fan.with_field("j", 4.5e-6).unwrap();
+        assert_eq!(f.inertia(), 4.5e-6);
+        assert!(fan.with_field("j", -1.0).unwrap_err().contains("positive"));
+        assert!(
+            fan.with_field("k", 1.0)
+                .unwrap_err()
+                .contains("`b1`, `b2`, `j`")
+        );
+        let sum = LoadSpec::Sum(vec![fan.clone(), LoadSpec::Inertia { j: 1e-6, b: 0.0 }]);
+        assert!(sum.fields().iter().any(|(n, v)| n == "1.j" && *v == 1e-6));
+        assert!((sum.with_field("1.j", 2e-6).unwrap().inertia() - 5e-6).abs() < 1e-18);
+    }
 }

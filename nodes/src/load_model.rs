@@ -14,7 +14,7 @@ use hil_config::ParamError;
 use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig, LawSpec, stability};
 use hil_models::load::load_spec_file;
 use hil_models::rig::RigParams;
-use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role, SwapWith};
+use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role, SwapWith, Tunable};
 use hil_runtime::node::{Input, Io, Node, Output, Setup};
 use hil_runtime::signals::Ports;
 use serde::{Deserialize, Serialize};
@@ -95,38 +95,45 @@ impl BuiltIn for LoadModelKind {
         let load_path = ctx.file(&c.load, "load file")?;
         let mut spec = load_spec_file(&load_path)?;
         spec.rebase(load_path.parent().unwrap_or(Path::new(".")));
-        // Stability guard: the law and estimator must give a stable loop on this rig.
-        let law = &c.law;
-        let at_law = |msg: String| ctx.at_key("law", msg);
-        law.validate(ctx.period)
-            .map_err(|e| at_law(format!("law of load model `{name}`: {e}")))?;
-        let s = stability(law, &spec, &er)
-            .map_err(|e| at_law(format!("law of load model `{name}`: {e}")))?;
-        let raw_id =
-            law.estimator().is_raw_difference() && matches!(law, LawSpec::InverseDynamics { .. });
-        if !s.stable {
-            let why = if raw_id {
-                format!(
-                    "inverse dynamics with raw differencing is stable only for −1 < k < 2 (rule of thumb |k| < 1), k = (J_L − J₂)/(J₁ + J₂); here k = {:.3}",
-                    s.k
-                )
-            } else {
-                format!(
-                    "the closed loop of this law and estimator on the linearised rig diverges (k = (J_L − J₂)/(J₁ + J₂) = {:.3})",
-                    s.k
-                )
-            };
-            return Err(at_law(format!(
-                "law of load model `{name}` is unstable: {why}; use ModelFollowing, a filtered estimator (e.g. `Observer(bandwidth_hz: 40.0)`), or a load closer to the load motor's own inertia"
-            )));
-        }
-        if raw_id && s.k.abs() >= 1.0 {
-            ctx.warn(format!(
-                "inverse dynamics with raw differencing at k = (J_L − J₂)/(J₁ + J₂) = {:.3}: outside the |k| < 1 rule; with this timing the loop is stable only for −1 < k < 2, so the margin is small",
-                s.k
-            ));
-        }
+        guard(&c.law, &spec, &er, ctx)
+            .map_err(|(msg, at_law)| {
+                if at_law {
+                    ctx.at_key("law", msg)
+                } else {
+                    ctx.error(msg)
+                }
+            })?
+            .into_iter()
+            .for_each(|w| ctx.warn(w));
         Ok(())
+    }
+
+    fn tunables(c: &LoadModelConfig, dir: &Path) -> Vec<Tunable> {
+        let path = hil_config::resolve(dir, Path::new(&c.load));
+        let Ok(spec) = load_spec_file(&path) else {
+            return Vec::new();
+        };
+        spec.fields()
+            .into_iter()
+            .map(|(name, value)| Tunable::new(&name, value, 0.0, f64::MAX, unit_of(&name)))
+            .collect()
+    }
+
+    fn check_set(
+        c: &LoadModelConfig,
+        ctx: &mut CheckContext,
+        name: &str,
+        value: f64,
+    ) -> Result<(), String> {
+        let load_path = ctx.path(&c.load);
+        let mut spec = load_spec_file(&load_path).map_err(|e| e.to_string())?;
+        spec.rebase(load_path.parent().unwrap_or(Path::new(".")));
+        let spec = spec.with_field(name, value)?;
+        let rp = RigParams::load(&ctx.path(&c.rig)).map_err(|e| e.to_string())?;
+        let er = EmulatorRig::from_rig(&rp, ctx.period).ok_or("the rig file has no load motor")?;
+        guard(&c.law, &spec, &er, ctx)
+            .map(|_| ())
+            .map_err(|(m, _)| m)
     }
 
     fn swap(mut c: LoadModelConfig, with: &SwapWith) -> Result<LoadModelConfig, String> {
@@ -164,20 +171,97 @@ impl BuiltIn for LoadModelKind {
         let load = spec.build(dir).map_err(|e| anyhow!("{e}"))?;
         Ok(LoadModel {
             emulator: Emulator::new(&c.law, load, er),
+            spec,
+            dir: dir.to_path_buf(),
             sensors: setup.input("sensors")?,
             cmd: setup.output("cmd")?,
         })
     }
 }
 
+/// The unit of a load spec's field, by the field's name.
+fn unit_of(field: &str) -> &'static str {
+    let f = field.rsplit('.').next().unwrap_or(field);
+    match f {
+        "j" | "j_wheel" => "kg·m²",
+        "b" | "b1" | "viscous" => "N·m·s/rad",
+        "b2" => "N·m·s²/rad²",
+        "coulomb" | "stribeck" => "N·m",
+        "stribeck_speed" | "smooth_speed" => "rad/s",
+        "radius" => "m",
+        "mass" => "kg",
+        "cd_a" => "m²",
+        _ => "",
+    }
+}
+
+/// The stability guard: the law and its estimator must give a stable loop on this rig with
+/// this load. `Ok` holds warnings; an error says why, and whether it is about the law.
+fn guard(
+    law: &LawSpec,
+    spec: &hil_models::load::LoadSpec,
+    er: &EmulatorRig,
+    ctx: &CheckContext,
+) -> Result<Vec<String>, (String, bool)> {
+    let name = ctx.name;
+    law.validate(ctx.period)
+        .map_err(|e| (format!("law of load model `{name}`: {e}"), true))?;
+    let s =
+        stability(law, spec, er).map_err(|e| (format!("law of load model `{name}`: {e}"), true))?;
+    let raw_id =
+        law.estimator().is_raw_difference() && matches!(law, LawSpec::InverseDynamics { .. });
+    if !s.stable {
+        let why = if raw_id {
+            format!(
+                "inverse dynamics with raw differencing is stable only for −1 < k < 2 (rule of thumb |k| < 1), k = (J_L − J₂)/(J₁ + J₂); here k = {:.3}",
+                s.k
+            )
+        } else {
+            format!(
+                "the closed loop of this law and estimator on the linearised rig diverges (k = (J_L − J₂)/(J₁ + J₂) = {:.3})",
+                s.k
+            )
+        };
+        return Err((
+            format!(
+                "law of load model `{name}` is unstable: {why}; use ModelFollowing, a filtered estimator (e.g. `Observer(bandwidth_hz: 40.0)`), or a load closer to the load motor's own inertia"
+            ),
+            true,
+        ));
+    }
+    let mut warnings = Vec::new();
+    if raw_id && s.k.abs() >= 1.0 {
+        warnings.push(format!(
+            "inverse dynamics with raw differencing at k = (J_L − J₂)/(J₁ + J₂) = {:.3}: outside the |k| < 1 rule; with this timing the loop is stable only for −1 < k < 2, so the margin is small",
+            s.k
+        ));
+    }
+    Ok(warnings)
+}
+
 /// Publishes `cmd` (current `i`, A, and the estimates it used).
 pub struct LoadModel {
     emulator: Emulator,
+    /// The load as it stands (`hil set` changes its fields).
+    spec: hil_models::load::LoadSpec,
+    /// Folder the load's relative paths resolve against.
+    dir: std::path::PathBuf,
     sensors: Input<Sensors>,
     cmd: Output<Command>,
 }
 
 impl Node for LoadModel {
+    fn set_param(&mut self, name: &str, value: f64) -> Result<()> {
+        let spec = self
+            .spec
+            .with_field(name, value)
+            .map_err(|e| anyhow!("{e}"))?;
+        let load = spec.build(&self.dir).map_err(|e| anyhow!("{e}"))?;
+        self.emulator.set_load(load);
+        self.spec = spec;
+        Ok(())
+    }
+
     fn cycle(&mut self, io: &mut Io) -> Result<()> {
         let s = io.read(self.sensors);
         let out = self.emulator.step(&EmulationInput {

@@ -7,7 +7,7 @@
 use anyhow::{Result, anyhow};
 use hil_config::{ParamError, Validate};
 use hil_models::signal::{Signal, SignalSpec};
-use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
+use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role, Tunable};
 use hil_runtime::node::{Io, Node, Output, Setup};
 use hil_runtime::signals::Ports;
 use serde::{Deserialize, Serialize};
@@ -26,7 +26,17 @@ hil_runtime::signals! {
 pub struct StimulusConfig {
     /// The signal (V at the actuator amplifier input).
     pub signal: SignalSpec,
+    /// Gain applied to the signal (default 1); `hil set NODE.gain` changes it while it runs.
+    #[serde(default = "one")]
+    pub gain: f64,
 }
+
+fn one() -> f64 {
+    1.0
+}
+
+/// Largest |gain| `hil set` accepts.
+const MAX_GAIN: f64 = 100.0;
 
 /// The `Stimulus` kind.
 pub struct StimulusKind;
@@ -40,7 +50,20 @@ impl BuiltIn for StimulusKind {
         Declared::new(Role::Compute, Ports::new().output::<Out>("out"))
     }
 
+    fn tunables(c: &StimulusConfig, _dir: &std::path::Path) -> Vec<Tunable> {
+        vec![Tunable::new("gain", c.gain, -MAX_GAIN, MAX_GAIN, "")]
+    }
+
     fn check(c: &StimulusConfig, ctx: &mut CheckContext) -> Result<(), ParamError> {
+        if !(c.gain.is_finite() && c.gain.abs() <= MAX_GAIN) {
+            return Err(ctx.at_key(
+                "gain",
+                format!(
+                    "`gain` must be a number between -{MAX_GAIN} and {MAX_GAIN}, got {}",
+                    c.gain
+                ),
+            ));
+        }
         c.signal
             .validate()
             .map_err(|e| ctx.at_key("signal", format!("signal of node `{}`: {e}", ctx.name)))?;
@@ -54,6 +77,7 @@ impl BuiltIn for StimulusKind {
                 .signal
                 .build(&setup.graph.dir)
                 .map_err(|e| anyhow!("{e}"))?,
+            gain: c.gain,
             out: setup.output("out")?,
         })
     }
@@ -62,12 +86,23 @@ impl BuiltIn for StimulusKind {
 /// Publishes `out.u` from a signal of `hil_models::signal`.
 pub struct Stimulus {
     signal: Signal,
+    gain: f64,
     out: Output<Out>,
 }
 
 impl Node for Stimulus {
+    fn set_param(&mut self, name: &str, value: f64) -> Result<()> {
+        match name {
+            "gain" => {
+                self.gain = value;
+                Ok(())
+            }
+            _ => Err(anyhow!("a stimulus has no parameter `{name}`")),
+        }
+    }
+
     fn cycle(&mut self, io: &mut Io) -> Result<()> {
-        let u = self.signal.value(io.t());
+        let u = self.gain * self.signal.value(io.t());
         io.write(self.out, &Out { u });
         Ok(())
     }

@@ -31,6 +31,32 @@ pub enum Request {
     Stop,
     /// Replace a node's process by a new generation.
     Swap(SwapRequest),
+    /// Change a tunable parameter of a running node at an announced cycle.
+    Set(SetRequest),
+}
+
+/// What `hil set` asks (checked by the client).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SetRequest {
+    /// Node name.
+    pub node: String,
+    /// Index of the parameter among the node's tunables.
+    pub param: usize,
+    /// The new value.
+    pub value: f64,
+}
+
+/// A change made by `hil set`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SetDone {
+    /// Node name.
+    pub node: String,
+    /// Parameter name.
+    pub param: String,
+    /// The new value.
+    pub value: f64,
+    /// The first cycle with it.
+    pub cycle: u64,
 }
 
 /// What `hil swap` asks: the node, its new entry (checked by the client) and the protocol's
@@ -51,6 +77,9 @@ pub struct SwapRequest {
     pub warmup: u64,
     /// Cycles over which consumers ramp from the old output to the new (0: switch at once).
     pub blend: u32,
+    /// The new entry's tunable parameters (its own start values).
+    #[serde(default)]
+    pub tunables: Vec<crate::kind::Tunable>,
 }
 
 /// A finished swap.
@@ -82,6 +111,9 @@ pub struct Reply {
     /// The result, for [`Request::Swap`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub swap: Option<SwapDone>,
+    /// The result, for [`Request::Set`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub set: Option<SetDone>,
 }
 
 impl Reply {
@@ -92,6 +124,7 @@ impl Reply {
             error: None,
             status: None,
             swap: None,
+            set: None,
         }
     }
     /// Not done, because of `why`.
@@ -101,6 +134,7 @@ impl Reply {
             error: Some(why.into()),
             status: None,
             swap: None,
+            set: None,
         }
     }
 }
@@ -154,6 +188,9 @@ pub struct NodeStatus {
     /// The last restart: from the crash to the new generation's activation, ms.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_restart_ms: Option<f64>,
+    /// Parameters `hil set` may change, with their values now.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub params: Vec<crate::kind::Tunable>,
 }
 
 /// Where the control socket of `instance` is.

@@ -11,7 +11,7 @@ use crate::accounting::{Open, Overruns, Rules};
 use crate::bus::{self, Pub, Sub, Waker};
 use crate::clock::{now_ns, wait_until_ns};
 use crate::control::{Request, Server, Status};
-use crate::frame::{CycleReport, Done, Tick};
+use crate::frame::{CycleReport, Done, ParamSet, Tick};
 use crate::graph::{Graph, Mode};
 use crate::lifecycle::{Lifecycle, Report};
 use crate::summary::{Latency, Summary};
@@ -93,6 +93,10 @@ pub(crate) struct Cycles<'a> {
     pub summary: Summary,
     /// No warning per missed deadline.
     pub quiet: bool,
+    /// Parameter changes to replay (`--swaps`), in the order of their cycles.
+    pub replay_sets: std::collections::VecDeque<crate::swaplog::SetEntry>,
+    /// Publishers of parameter changes, by node index (made when first needed).
+    params: Vec<Option<Pub<ParamSet>>>,
 }
 
 impl<'a> Cycles<'a> {
@@ -154,6 +158,8 @@ impl<'a> Cycles<'a> {
                 ..Summary::default()
             },
             quiet: false,
+            replay_sets: Default::default(),
+            params: graph.nodes.iter().map(|_| None).collect(),
         }
     }
 
@@ -179,11 +185,31 @@ impl<'a> Cycles<'a> {
                 while let Ok((req, reply)) = c.requests.try_recv() {
                     match req {
                         Request::Swap(r) => self.life.request_swap(r, reply, k),
+                        Request::Set(r) => {
+                            // The change takes effect in a cycle every node sees it before:
+                            // lockstep publishes it before the next tick; realtime leaves a
+                            // period on top of the one under way.
+                            let at = if self.lockstep { k } else { k + 2 };
+                            let _ = reply.send(self.set(&r.node, r.param, r.value, at));
+                        }
                         _ => {
                             let _ = reply.send(crate::control::Reply::error("not for the loop"));
                         }
                     }
                 }
+            }
+            while self.replay_sets.front().is_some_and(|e| e.cycle <= k) {
+                let e = self.replay_sets.pop_front().expect("checked");
+                let r = self.set(&e.node, e.index, e.value, e.cycle);
+                if let Some(why) = r.error {
+                    failure = Some(format!(
+                        "replaying {}.{} = {}: {why}",
+                        e.node, e.param, e.value
+                    ));
+                }
+            }
+            if failure.is_some() {
+                break;
             }
             if let Some(f) = self.life.before_tick(k, self.ports.dones, self.ports.waker) {
                 failure = Some(f);
@@ -285,6 +311,62 @@ impl<'a> Cycles<'a> {
             (None, _) => "completed".into(),
         };
         (failure, k)
+    }
+
+    /// Announces that tunable `param` of node `node` takes `value` from cycle `at` on: tells
+    /// the node, records the value and logs the change.
+    fn set(&mut self, node: &str, param: usize, value: f64, at: u64) -> crate::control::Reply {
+        use crate::control::{Reply, SetDone};
+        let Some(i) = self.life.index(node) else {
+            return Reply::error(format!("no node `{node}` in this run"));
+        };
+        if self.params[i].is_none() {
+            match self
+                .ports
+                .bus
+                .publisher::<ParamSet>(&format!("param/{node}"))
+            {
+                Ok(p) => {
+                    bus::connect(&p);
+                    self.params[i] = Some(p);
+                }
+                Err(e) => return Reply::error(format!("{e:#}")),
+            }
+        }
+        let Some(name) = self.life.set_param(i, param, value) else {
+            return Reply::error(format!("node `{node}` has no parameter #{param}"));
+        };
+        let msg = ParamSet {
+            at_cycle: at,
+            value,
+            param: param as u32,
+            reserved: 0,
+        };
+        if let Err(e) = bus::send(self.params[i].as_ref().expect("made above"), msg) {
+            return Reply::error(format!("{e:#}"));
+        }
+        if let Some(log) = self.life.log() {
+            let entry = crate::swaplog::LogEntry::Set(crate::swaplog::SetEntry {
+                node: node.to_string(),
+                param: name.clone(),
+                index: param,
+                value,
+                cycle: at,
+            });
+            if let Err(e) = crate::swaplog::append(log, &entry) {
+                eprintln!("warning: {e:#}");
+            }
+        }
+        // `hil get` reads the status: let it see the new value at once.
+        self.snapshot();
+        let mut r = Reply::ok();
+        r.set = Some(SetDone {
+            node: node.to_string(),
+            param: name,
+            value,
+            cycle: at,
+        });
+        r
     }
 
     /// Writes the status the control plane serves.

@@ -6,7 +6,7 @@
 //!              inputs: {"in": ["omega1"]}, outputs: {"out": ["y"]}),
 //! ```
 
-use crate::kind::{CheckContext, Declared, Kind, Launch, Role, SwapWith};
+use crate::kind::{CheckContext, Declared, Kind, Launch, Role, SwapWith, Tunable};
 use crate::node_loop::NodeEnv;
 use crate::signals::Ports;
 use hil_config::ParamError;
@@ -40,6 +40,20 @@ pub struct ExecConfig {
     /// deadline.
     #[serde(default)]
     pub driver: bool,
+    /// The `params` that `hil set` may change while the node runs, with their valid
+    /// ranges; the program takes a change in `Node::set_param`.
+    #[serde(default)]
+    pub tunable: BTreeMap<String, Range>,
+}
+
+/// A closed range of valid values.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Range {
+    /// Smallest valid value.
+    pub min: f64,
+    /// Largest valid value.
+    pub max: f64,
 }
 
 /// Where the program of an `Exec` node was looked for, and what was found.
@@ -128,6 +142,22 @@ impl Kind for ExecKind {
                 ));
             }
         };
+        let mut tunables = Vec::new();
+        for (name, r) in &c.tunable {
+            let Some(&value) = c.params.get(name) else {
+                return Err(ctx.at_literal(
+                    name,
+                    format!("tunable `{name}` of node `{}` is not one of its `params`; give it a value there", ctx.name),
+                ));
+            };
+            if !(r.min.is_finite() && r.max.is_finite() && r.min <= value && value <= r.max) {
+                return Err(ctx.at_literal(
+                    name,
+                    format!("tunable `{name}` of node `{}` needs finite min ≤ max around its value {value}, got {} to {}", ctx.name, r.min, r.max),
+                ));
+            }
+            tunables.push(Tunable::new(name, value, r.min, r.max, ""));
+        }
         let mut ports = Ports::new();
         for (name, signals) in &c.inputs {
             ports = ports.input_named(name, signals.clone());
@@ -144,6 +174,7 @@ impl Kind for ExecKind {
             ports,
             params: c.params,
             launch: Launch::Program { path, args: c.args },
+            tunables,
         })
     }
 

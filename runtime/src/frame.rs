@@ -203,6 +203,22 @@ impl Done {
     pub const CONNECTED: u32 = 4;
 }
 
+/// A change of a node's tunable parameter (`hil set`), supervisor → the node: parameter
+/// `param` (its index among the node's tunables) takes `value` from cycle `at_cycle` on.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("hil::ParamSet")]
+pub struct ParamSet {
+    /// First cycle with the new value.
+    pub at_cycle: u64,
+    /// The new value (SI).
+    pub value: f64,
+    /// Index of the parameter among the node's tunables.
+    pub param: u32,
+    /// Padding, always zero.
+    pub reserved: u32,
+}
+
 /// The supervisor's verdict on a closed cycle, for the recorder.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]

@@ -54,6 +54,8 @@ pub struct Declared {
     pub params: BTreeMap<String, f64>,
     /// How to start it.
     pub launch: Launch,
+    /// Parameters `hil set` may change while it runs.
+    pub tunables: Vec<Tunable>,
 }
 
 impl Declared {
@@ -64,7 +66,53 @@ impl Declared {
             ports,
             params: BTreeMap::new(),
             launch: Launch::BuiltIn,
+            tunables: Vec::new(),
         }
+    }
+}
+
+/// A parameter of a running node that `hil set` may change at an announced cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tunable {
+    /// Name, as in `hil set NODE.NAME VALUE` (a load model: the load spec's own field).
+    pub name: String,
+    /// Its value at start-up (SI).
+    pub value: f64,
+    /// Smallest valid value.
+    pub min: f64,
+    /// Largest valid value.
+    pub max: f64,
+    /// Unit (SI), or empty.
+    pub unit: String,
+}
+
+impl Tunable {
+    /// `name` at `value` (unit `unit`), valid in `min..=max`.
+    pub fn new(name: &str, value: f64, min: f64, max: f64, unit: &str) -> Tunable {
+        Tunable {
+            name: name.into(),
+            value,
+            min,
+            max,
+            unit: unit.into(),
+        }
+    }
+
+    /// `name` in [min, max] with its unit, for messages.
+    pub fn describe(&self) -> String {
+        // Bounds beyond ±1e300 (f64::MAX stands for none: JSON has no infinity).
+        let range = match (self.min > -1e300, self.max < 1e300) {
+            (true, true) => format!("{} to {}", self.min, self.max),
+            (true, false) => format!("at least {}", self.min),
+            (false, true) => format!("at most {}", self.max),
+            (false, false) => "any finite number".into(),
+        };
+        let unit = if self.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {}", self.unit)
+        };
+        format!("`{}` ({range}{unit}, now {})", self.name, self.value)
     }
 }
 
@@ -194,6 +242,11 @@ pub trait Kind: Send + Sync {
     fn swap(&self, _entry: &str, _with: &SwapWith) -> Result<String, String> {
         Err(format!("nodes of kind `{}` cannot be swapped", self.name()))
     }
+    /// Checks `hil set NODE.name value` beyond the tunable's range (e.g. that the emulation
+    /// stays stable): `Ok` or why not. The range was checked before.
+    fn check_set(&self, _ctx: &mut CheckContext, _name: &str, _value: f64) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// A node kind with a typed config and a [`Node`]: the way to add one.
@@ -213,6 +266,20 @@ pub trait BuiltIn: Send + Sync + 'static {
     }
     /// Builds the node in its process; `setup` resolves port handles.
     fn build(config: Self::Config, setup: &Setup) -> anyhow::Result<Self::Node>;
+    /// The parameters `hil set` may change, with their start-up values (default: none);
+    /// `dir` resolves the config's relative paths.
+    fn tunables(_config: &Self::Config, _dir: &Path) -> Vec<Tunable> {
+        Vec::new()
+    }
+    /// Checks a new value of a tunable beyond its range (default: the range is enough).
+    fn check_set(
+        _config: &Self::Config,
+        _ctx: &mut CheckContext,
+        _name: &str,
+        _value: f64,
+    ) -> Result<(), String> {
+        Ok(())
+    }
     /// The config after `hil swap` with `with`, or why it cannot be (default: the kind is
     /// not swappable).
     fn swap(_config: Self::Config, _with: &SwapWith) -> Result<Self::Config, String> {
@@ -230,7 +297,14 @@ impl<K: BuiltIn> Kind for Typed<K> {
     fn check(&self, ctx: &mut CheckContext) -> Result<Declared, ParamError> {
         let config: K::Config = ctx.entry.parse()?;
         K::check(&config, ctx)?;
-        Ok(K::declare(&config))
+        let mut d = K::declare(&config);
+        d.tunables = K::tunables(&config, ctx.dir);
+        Ok(d)
+    }
+
+    fn check_set(&self, ctx: &mut CheckContext, name: &str, value: f64) -> Result<(), String> {
+        let config: K::Config = ctx.entry.parse().map_err(|e| e.to_string())?;
+        K::check_set(&config, ctx, name, value)
     }
 
     fn run(&self, env: &NodeEnv, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
@@ -246,6 +320,63 @@ impl<K: BuiltIn> Kind for Typed<K> {
         ron::ser::to_string_pretty(&new, ron::ser::PrettyConfig::new().struct_names(true))
             .map_err(|e| format!("cannot write the new entry: {e}"))
     }
+}
+
+/// Checks `hil set` of `name` to `value` on node `info` of `graph`: the tunable exists, the
+/// value is in its range, and the kind accepts it; else why not, with the valid ones.
+pub fn check_set(
+    registry: &Registry,
+    graph: &crate::graph::Graph,
+    info: &NodeInfo,
+    name: &str,
+    value: f64,
+) -> Result<usize, String> {
+    let node = &info.name;
+    if info.tunables.is_empty() {
+        return Err(format!(
+            "node `{node}` ({}) has no parameter that can be set while it runs",
+            info.kind
+        ));
+    }
+    let list = || {
+        info.tunables
+            .iter()
+            .map(|t| t.describe())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let Some(i) = info.tunables.iter().position(|t| t.name == name) else {
+        return Err(format!(
+            "node `{node}` has no parameter `{name}`; its parameters are {}",
+            list()
+        ));
+    };
+    let t = &info.tunables[i];
+    if !(value.is_finite() && value >= t.min && value <= t.max) {
+        return Err(format!(
+            "{value} is not a valid value of {node}.{}",
+            t.describe()
+        ));
+    }
+    let kind = registry
+        .get(&info.kind)
+        .ok_or_else(|| format!("node `{node}` has the unknown kind `{}`", info.kind))?;
+    let what = PathBuf::from(format!("<hil set {node}.{name}>"));
+    let locator = Locator::new(&what, &info.config);
+    let fragment = Fragment::new(&what, &info.config, &info.config, 0);
+    let mut warnings = Vec::new();
+    let mut ctx = CheckContext::new(
+        node,
+        fragment,
+        &graph.dir,
+        graph.period(),
+        &locator,
+        &mut warnings,
+    );
+    ctx.device_root = graph.device_root.as_deref();
+    kind.check_set(&mut ctx, name, value)
+        .map_err(|e| format!("{node}.{name} = {value} is refused: {e}"))?;
+    Ok(i)
 }
 
 /// Checks the entry `text` of node `name` on its own (a swap's new entry): relative paths

@@ -25,7 +25,7 @@ use crate::frame::{Done, Generations};
 use crate::graph::{Graph, Mode, NodeInfo, RestartPolicy};
 use crate::kind::Launch;
 use crate::process::{ChildProc, env};
-use crate::swaplog::{self, SwapEntry};
+use crate::swaplog::{self, LogEntry, SwapEntry};
 use crate::wait::WaitStrategy;
 use anyhow::{Result, anyhow};
 use std::collections::VecDeque;
@@ -229,6 +229,24 @@ impl Lifecycle {
         Ok(())
     }
 
+    /// The swap log (swaps and parameter changes), if the run writes one.
+    pub fn log(&self) -> Option<&std::path::Path> {
+        self.swap_log.as_deref()
+    }
+
+    /// Records `value` as the value of tunable `param` of node `i` (a `hil set`): what
+    /// `hil get` reports and what a restarted process starts from. Returns its name.
+    pub fn set_param(&mut self, i: usize, param: usize, value: f64) -> Option<String> {
+        let t = self.slots[i].info.tunables.get_mut(param)?;
+        t.value = value;
+        Some(t.name.clone())
+    }
+
+    /// The index of node `name`.
+    pub fn index(&self, name: &str) -> Option<usize> {
+        self.slots.iter().position(|s| s.info.name == name)
+    }
+
     /// Name of node `i`.
     pub fn name(&self, i: usize) -> &str {
         &self.slots[i].info.name
@@ -376,6 +394,7 @@ impl Lifecycle {
         info.config = req.config.clone();
         info.launch = req.launch.clone();
         info.params = req.params.clone();
+        info.tunables = req.tunables.clone();
         let first = (self.lockstep || forced.is_some()).then_some(k);
         slot.swap = Some(Swap {
             request: req,
@@ -562,8 +581,9 @@ impl Lifecycle {
                     config: s.info.config.clone(),
                     launch: s.info.launch.clone(),
                     params: s.info.params.clone(),
+                    tunables: s.info.tunables.clone(),
                 };
-                if let Err(e) = swaplog::append(log, &entry) {
+                if let Err(e) = swaplog::append(log, &LogEntry::Swap(entry)) {
                     eprintln!("warning: {e:#}");
                 }
             }
@@ -759,6 +779,7 @@ impl Lifecycle {
                 worst_latency_us: s.worst_latency_ns as f64 / 1e3,
                 uptime_s: s.activated.elapsed().as_secs_f64(),
                 last_restart_ms: s.last_restart_ms,
+                params: s.info.tunables.clone(),
             });
             if let Some(w) = &s.swap
                 && w.switched.is_none()
@@ -774,6 +795,7 @@ impl Lifecycle {
                     worst_latency_us: 0.0,
                     uptime_s: w.started.elapsed().as_secs_f64(),
                     last_restart_ms: None,
+                    params: w.info.tunables.clone(),
                 });
             }
         }

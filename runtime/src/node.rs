@@ -50,6 +50,11 @@ pub trait Node {
     /// [`crate::frame::Frame::SAFE`]. Called at start, on stop, on error or panic, on
     /// watchdog expiry and on SIGINT/SIGTERM.
     fn safe_state(&mut self, _io: &mut Io) {}
+    /// Takes a new value of tunable parameter `name` (`hil set`), before the cycle it is
+    /// announced for; the range was checked. An error ends the node like a failed cycle.
+    fn set_param(&mut self, name: &str, _value: f64) -> Result<()> {
+        Err(anyhow!("this node cannot change `{name}` while it runs"))
+    }
 }
 
 /// What a node learns at start-up, and where it resolves its port handles.

@@ -6,7 +6,7 @@
 
 use crate::bus::{self, Bus, Pub, Sub};
 use crate::clock::now_ns;
-use crate::frame::{Done, Frame, Generations, Tick};
+use crate::frame::{Done, Frame, Generations, ParamSet, Tick};
 use crate::graph::{Fallback, FaultKind, Graph, NodeInfo};
 use crate::node::{Io, Node, Setup, exit_code};
 use crate::process::env;
@@ -358,6 +358,7 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
         generation: env.generation,
     };
     let ticks = bus.subscriber::<Tick>("tick")?;
+    let params = bus.subscriber::<ParamSet>(&format!("param/{}", env.name))?;
     let waker = bus.waker(&env.name)?;
     let lockstep = graph.spec.mode == crate::graph::Mode::Lockstep;
     let reporter = Reporter::new(&bus, info.index, env.generation, lockstep)?;
@@ -372,6 +373,15 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
     };
     let made = guarded("start-up", || make(&setup))
         .with_context(|| format!("node `{}` could not start", env.name));
+    // A process started for a restart or a swap takes the parameters as they stand now.
+    let made = made.and_then(|mut n| {
+        if std::env::var_os(env::NODE_INFO).is_some() {
+            for t in &info.tunables {
+                guarded("set_param", || n.set_param(&t.name, t.value))?;
+            }
+        }
+        Ok(n)
+    });
     let mut node = match made {
         Ok(n) => n,
         Err(e) => {
@@ -393,6 +403,7 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             &mut ins,
             &outputs,
             &ticks,
+            &params,
             &waker,
             &reporter,
             &mut last_cycle,
@@ -419,6 +430,7 @@ fn cycles<N: Node>(
     ins: &mut [InState],
     outputs: &Outputs,
     ticks: &Sub<Tick>,
+    params: &Sub<ParamSet>,
     waker: &bus::Waker,
     reporter: &Reporter,
     last_cycle: &mut Option<u64>,
@@ -438,6 +450,7 @@ fn cycles<N: Node>(
         .unwrap_or(0);
     let mut pending: Option<Tick> = None;
     let mut struck = 0u64;
+    let mut changes: Vec<ParamSet> = Vec::new();
     let mut last_tick_ns = now_ns();
     let mut safe = true;
     loop {
@@ -491,6 +504,19 @@ fn cycles<N: Node>(
         io.t = tick.t_ns as f64 * 1e-9;
         for p in &mut io.inputs {
             p.fell_back = false;
+        }
+        // Parameter changes announced for this cycle, in the order they were made.
+        let _ = bus::drain(params, |p| changes.push(p));
+        if !changes.is_empty() {
+            for c in changes.iter().filter(|c| c.at_cycle <= tick.cycle) {
+                let name = info
+                    .tunables
+                    .get(c.param as usize)
+                    .map(|t| t.name.as_str())
+                    .ok_or_else(|| anyhow!("no tunable parameter #{}", c.param))?;
+                guarded("set_param", || node.set_param(name, c.value))?;
+            }
+            changes.retain(|c| c.at_cycle > tick.cycle);
         }
         // Sample (drivers), publish the sampled outputs at once.
         let t0 = now_ns();

@@ -17,7 +17,7 @@ use crate::instance::InstanceDir;
 use crate::lifecycle::{Lifecycle, Spawner};
 use crate::process::{ChildProc, stop_all};
 use crate::summary::Summary;
-use crate::swaplog::SwapEntry;
+use crate::swaplog::LogEntry;
 use crate::wait::WaitStrategy;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
@@ -36,8 +36,9 @@ pub struct RunOptions {
     pub status: bool,
     /// The program that runs built-in nodes (`hil node`); default: the current executable.
     pub node_program: Option<PathBuf>,
-    /// Swaps to replay at the cycles they name (`hil run --swaps LOG`).
-    pub replay: Vec<SwapEntry>,
+    /// Swaps and parameter changes to replay at the cycles they name (`hil run --swaps
+    /// LOG`).
+    pub replay: Vec<LogEntry>,
     /// Serve the control plane (`hil status`, `hil stop`, `hil swap`).
     pub control: bool,
     /// Print no warning per missed deadline (the summary still counts them).
@@ -281,7 +282,26 @@ fn run_inner(
     {
         let _ = std::fs::remove_file(l);
     }
-    let mut life = Lifecycle::new(graph, spawner, swap_log, opts.replay.clone());
+    let (swaps, sets): (Vec<LogEntry>, Vec<LogEntry>) = opts
+        .replay
+        .iter()
+        .cloned()
+        .partition(|e| matches!(e, LogEntry::Swap(_)));
+    let swaps = swaps
+        .into_iter()
+        .filter_map(|e| match e {
+            LogEntry::Swap(s) => Some(s),
+            LogEntry::Set(_) => None,
+        })
+        .collect();
+    let sets = sets
+        .into_iter()
+        .filter_map(|e| match e {
+            LogEntry::Set(s) => Some(s),
+            LogEntry::Swap(_) => None,
+        })
+        .collect();
+    let mut life = Lifecycle::new(graph, spawner, swap_log, swaps);
     let t_spawn = now_ns();
     let started = life.start_all();
     // Whatever happens next, the processes are stopped by `run`.
@@ -334,6 +354,7 @@ fn run_inner(
     let startup_s = (now_ns() - t_spawn) as f64 * 1e-9;
     let mut cycles =
         crate::cycles::Cycles::new(graph, ports, stops, control.as_ref(), life, &opts.instance);
+    cycles.replay_sets = sets;
     cycles.summary.startup_s = startup_s;
     cycles.quiet = opts.quiet;
     let (failure, k) = cycles.run(opts.status);

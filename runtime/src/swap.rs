@@ -121,5 +121,6 @@ pub fn prepare(
         spec,
         warmup,
         blend,
+        tunables: declared.tunables,
     })
 }

@@ -1,12 +1,48 @@
-//! The swap log: every swap of a run, one JSON object a line, next to the trace
-//! (`<trace>.swaps.jsonl`). `hil run GRAPH --mode lockstep --swaps LOG` replays them at the
-//! same cycles, so that a run with swaps is as reproducible as one without.
+//! The swap log: every swap and every parameter change of a run, one JSON object a line,
+//! next to the trace (`<trace>.swaps.jsonl`). `hil run GRAPH --mode lockstep --swaps LOG`
+//! replays them at the same cycles, so that a run with swaps and changes is as reproducible
+//! as one without.
 
 use crate::control::SwapRequest;
 use anyhow::{Result, anyhow};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+/// One line of the log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum LogEntry {
+    /// A swap.
+    Swap(SwapEntry),
+    /// A parameter change.
+    Set(SetEntry),
+}
+
+impl LogEntry {
+    /// The cycle from which it acts (a swap: its warm-up start).
+    pub fn cycle(&self) -> u64 {
+        match self {
+            LogEntry::Swap(s) => s.warmup_start,
+            LogEntry::Set(s) => s.cycle,
+        }
+    }
+}
+
+/// A parameter change as it happened.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SetEntry {
+    /// Node name.
+    pub node: String,
+    /// Parameter name.
+    pub param: String,
+    /// Its index among the node's tunables.
+    pub index: usize,
+    /// The new value.
+    pub value: f64,
+    /// The first cycle with it.
+    pub cycle: u64,
+}
 
 /// One swap as it happened.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -31,6 +67,9 @@ pub struct SwapEntry {
     /// Its numeric parameters.
     #[serde(default)]
     pub params: std::collections::BTreeMap<String, f64>,
+    /// Its tunable parameters.
+    #[serde(default)]
+    pub tunables: Vec<crate::kind::Tunable>,
 }
 
 impl SwapEntry {
@@ -44,6 +83,7 @@ impl SwapEntry {
             spec: self.spec.clone(),
             warmup: self.cycle.saturating_sub(self.warmup_start),
             blend: self.blend,
+            tunables: self.tunables.clone(),
         }
     }
 }
@@ -56,7 +96,7 @@ pub fn path_for(trace: &Path) -> PathBuf {
 }
 
 /// Appends `entry` to the log at `path`.
-pub fn append(path: &Path, entry: &SwapEntry) -> Result<()> {
+pub fn append(path: &Path, entry: &LogEntry) -> Result<()> {
     let mut f = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -67,33 +107,34 @@ pub fn append(path: &Path, entry: &SwapEntry) -> Result<()> {
 }
 
 /// Reads a swap log; errors name the file and the line.
-pub fn read(path: &Path) -> Result<Vec<SwapEntry>, hil_config::ParamError> {
+pub fn read(path: &Path) -> Result<Vec<LogEntry>, hil_config::ParamError> {
     let text = std::fs::read_to_string(path).map_err(|e| {
         hil_config::ParamError::new(path, 1, 1, format!("cannot read the swap log ({e}); give the `.swaps.jsonl` file a run wrote next to its trace"))
     })?;
-    let mut out: Vec<SwapEntry> = Vec::new();
+    let mut out: Vec<LogEntry> = Vec::new();
     for (n, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
         }
-        let e: SwapEntry = serde_json::from_str(line).map_err(|e| {
+        let e: LogEntry = serde_json::from_str(line).map_err(|e| {
             hil_config::ParamError::new(
                 path,
                 n + 1,
                 e.column().max(1),
-                format!("not a swap entry ({e}); each line is a JSON object a run wrote"),
+                format!("not a swap log entry ({e}); each line is a JSON object a run wrote"),
             )
         })?;
         if let Some(prev) = out.last()
-            && e.warmup_start < prev.cycle
+            && e.cycle() < prev.cycle()
         {
             return Err(hil_config::ParamError::new(
                 path,
                 n + 1,
                 1,
                 format!(
-                    "swap entries must be in order: this one starts at cycle {} before the previous switch at {}",
-                    e.warmup_start, prev.cycle
+                    "log entries must be in order of their cycles: this one acts at cycle {} before the previous one at {}",
+                    e.cycle(),
+                    prev.cycle()
                 ),
             ));
         }

@@ -298,6 +298,7 @@ fn nodes(
             role: declared.role,
             launch: declared.launch,
             params: declared.params,
+            tunables: declared.tunables,
             inputs: declared
                 .ports
                 .inputs

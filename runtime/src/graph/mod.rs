@@ -81,6 +81,9 @@ pub struct NodeInfo {
     pub launch: Launch,
     /// Numeric parameters the node reads at start-up.
     pub params: BTreeMap<String, f64>,
+    /// Parameters `hil set` may change while it runs (values as the run started).
+    #[serde(default)]
+    pub tunables: Vec<crate::kind::Tunable>,
     /// Input ports.
     pub inputs: Vec<Input>,
     /// Output ports.
