@@ -23,6 +23,9 @@ pub use encoder::{Encoder, EncoderParams, QuadratureDecoder};
 pub use load::{ActiveTorque, Load, LoadSpec, load_spec_file};
 pub use motor::MotorParams;
 pub use params::{FieldError, ParamError, Validate, load_ron, load_validated, locate, parse_ron};
-pub use rig::{IntegratorParams, NoiseParams, Rig, RigInput, RigParams, RigSensors, RigState};
+pub use rig::{
+    IntegratorMethod, IntegratorParams, IntegratorStats, NoiseParams, Rig, RigInput, RigParams,
+    RigSensors, RigState,
+};
 pub use signal::{Signal, SignalSpec};
 pub use tf::{Complex, DiscreteTransferFunction, TransferFunction, zoh_discretize};

@@ -55,6 +55,13 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+mod amp_regime;
+mod exponential;
+mod rk4;
+
+pub use exponential::IntegratorStats;
+use exponential::Exponential;
+
 /// Current-sensor noise.
 #[derive(Deserialize, Serialize, Clone, Debug, Default, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -73,28 +80,52 @@ fn default_h_omega() -> f64 {
 fn default_h_decay() -> f64 {
     0.5
 }
+fn default_tolerance() -> f64 {
+    1e-10
+}
+
+/// How [`Rig::step`] integrates the plant (see the module documentation).
+#[derive(Deserialize, Serialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum IntegratorMethod {
+    /// Exponential integrator (default): the linear part of each regime exactly (matrix
+    /// exponential, cached per parameter set and step length), the nonlinear torques by
+    /// collocation on adaptive substeps with a local error bound of `tolerance`.
+    #[default]
+    Exponential,
+    /// Classical RK4 on equal substeps (`substeps`, `h_omega`, `h_decay`): the reference.
+    Rk4,
+}
 
 /// Integration settings.
 #[derive(Deserialize, Serialize, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct IntegratorParams {
-    /// Fixed number of RK4 substeps per `step` (none = automatic).
+    /// Integration method (default `Exponential`).
+    #[serde(default)]
+    pub method: IntegratorMethod,
+    /// Fixed number of RK4 substeps per `step` (none = automatic); `Rk4` only.
     #[serde(default)]
     pub substeps: Option<u32>,
-    /// Largest h·ω for the fastest oscillatory mode (default 0.04).
+    /// Largest h·ω for the fastest oscillatory mode (default 0.04); `Rk4` only.
     #[serde(default = "default_h_omega")]
     pub h_omega: f64,
-    /// Largest h·λ for the fastest real rate (default 0.5).
+    /// Largest h·λ for the fastest real rate (default 0.5); `Rk4` only.
     #[serde(default = "default_h_decay")]
     pub h_decay: f64,
+    /// Local error bound per substep of `Exponential`, as a fraction of full scale
+    /// (default 1e-10; see the module documentation for the scales).
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
 }
 
 impl Default for IntegratorParams {
     fn default() -> Self {
         IntegratorParams {
+            method: IntegratorMethod::default(),
             substeps: None,
             h_omega: default_h_omega(),
             h_decay: default_h_decay(),
+            tolerance: default_tolerance(),
         }
     }
 }
@@ -309,6 +340,19 @@ impl Validate for RigParams {
             self.integrator.h_decay,
             "h·λ bound (e.g. 0.5)",
         )?;
+        let tol = self.integrator.tolerance;
+        if !(tol.is_finite() && tol > 0.0 && tol < 1e-2) {
+            return Err(FieldError::new(
+                "integrator.tolerance",
+                format!("must be a fraction of full scale in (0, 0.01), e.g. 1e-10, got {tol}"),
+            ));
+        }
+        if self.integrator.substeps.is_some() && self.integrator.method != IntegratorMethod::Rk4 {
+            return Err(FieldError::new(
+                "integrator.substeps",
+                "applies to `method: Rk4` only; add `method: Rk4` or remove `substeps`",
+            ));
+        }
         if self.integrator.substeps == Some(0) {
             return Err(FieldError::new(
                 "integrator.substeps",
@@ -385,10 +429,16 @@ pub struct RigState {
     pub i2: f64,
 }
 
-type X = [f64; 6];
+pub(crate) type X = [f64; 6];
 
 /// Torque-producing current and di/dt for one motor + amplifier.
-fn electrical(m: &MotorParams, a: &AmplifierParams, u: f64, i: f64, omega: f64) -> (f64, f64) {
+pub(crate) fn electrical(
+    m: &MotorParams,
+    a: &AmplifierParams,
+    u: f64,
+    i: f64,
+    omega: f64,
+) -> (f64, f64) {
     let v = a.supply_v.min(m.u_max);
     let lim = a.i_limit.min(m.i_max);
     match a.mode {
@@ -420,136 +470,21 @@ fn electrical(m: &MotorParams, a: &AmplifierParams, u: f64, i: f64, omega: f64) 
     }
 }
 
-/// The simulated rig.
-pub struct Rig {
-    params: RigParams,
-    encoder: Encoder,
-    load: Option<Box<dyn Load + Send>>,
-    j1: f64,
-    j_far: f64,
-    ks: Option<f64>,
-    c: f64,
-    h_static: f64,
-    x: X,
-    t: f64,
-    input: RigInput,
-    edge_time1: f64,
-    edge_time2: f64,
-    noise: Gaussian,
+/// The continuous model: parameters, the built load and the inputs held over the cycle;
+/// [`Plant::deriv`] is the right-hand side both integrators integrate.
+pub(crate) struct Plant {
+    pub(crate) params: RigParams,
+    pub(crate) load: Option<Box<dyn Load + Send>>,
+    pub(crate) j1: f64,
+    pub(crate) j_far: f64,
+    pub(crate) ks: Option<f64>,
+    pub(crate) c: f64,
+    pub(crate) input: RigInput,
 }
 
-impl std::fmt::Debug for Rig {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Rig")
-            .field("t", &self.t)
-            .field("state", &self.state())
-            .finish_non_exhaustive()
-    }
-}
-
-impl Rig {
-    /// Builds the rig at rest at t = 0; `base_dir` resolves relative CSV paths of loads.
-    pub fn new(params: &RigParams, base_dir: &Path) -> Result<Rig, ParamError> {
-        params
-            .validate()
-            .map_err(|e| ParamError::new(Path::new("<rig parameters>"), 1, 1, e.to_string()))?;
-        let load = params
-            .load
-            .as_ref()
-            .map(|l| l.build(base_dir))
-            .transpose()?;
-        let ks = params.coupling.stiffness();
-        let c = params.coupling.damping();
-        let j1 = params.actuator.j;
-        let j_far = params.far_inertia();
-        let mut rig = Rig {
-            params: params.clone(),
-            encoder: Encoder::new(&params.encoder),
-            load,
-            j1,
-            j_far,
-            ks,
-            c,
-            h_static: 0.0,
-            x: [0.0; 6],
-            t: 0.0,
-            input: RigInput::default(),
-            edge_time1: 0.0,
-            edge_time2: 0.0,
-            noise: Gaussian::new(params.noise.seed),
-        };
-        rig.h_static = rig.static_step();
-        Ok(rig)
-    }
-
-    /// Largest substep (s) allowed by the linear and friction rates of the parameters.
-    fn static_step(&self) -> f64 {
-        let p = &self.params;
-        let ig = &p.integrator;
-        let (mut osc, mut dec) = (0.0f64, 0.0f64);
-        let rigid = self.ks.is_none();
-        let j_side1 = if rigid { self.j1 + self.j_far } else { self.j1 };
-        let j_side2 = if rigid {
-            self.j1 + self.j_far
-        } else {
-            self.j_far
-        };
-        let mut motor = |m: &MotorParams, a: &AmplifierParams, j: f64| {
-            if m.l > 0.0 {
-                dec = dec.max(m.r / m.l);
-                osc = osc.max((m.kt * m.ke / (m.l * j)).sqrt());
-            } else {
-                dec = dec.max(m.kt * m.ke / (m.r * j));
-            }
-            if a.mode == AmplifierMode::Transconductance {
-                dec = dec.max(a.omega_c());
-            }
-            dec = dec.max(m.friction_slope() / j);
-        };
-        motor(&p.actuator, &p.actuator_amp, j_side1);
-        if let (Some(m), Some(a)) = (&p.load_motor, &p.load_motor_amp) {
-            motor(m, a, j_side2);
-        }
-        if let Some(ks) = self.ks {
-            let inv = 1.0 / self.j1 + 1.0 / self.j_far;
-            osc = osc.max((ks * inv).sqrt());
-            dec = dec.max(self.c * inv);
-        }
-        let mut h = f64::INFINITY;
-        if osc > 0.0 {
-            h = h.min(ig.h_omega / osc);
-        }
-        if dec > 0.0 {
-            h = h.min(ig.h_decay / dec);
-        }
-        h
-    }
-
-    /// Number of RK4 substeps that `step(.., dt)` uses from the current state.
-    pub fn substeps(&self, dt: f64) -> u32 {
-        if let Some(n) = self.params.integrator.substeps {
-            return n;
-        }
-        let mut h = self.h_static;
-        if let Some(l) = &self.load {
-            let jl = if self.ks.is_none() {
-                self.j1 + self.j_far
-            } else {
-                self.j_far
-            };
-            let rate = l.damping(self.x[3]) / jl;
-            if rate > 0.0 {
-                h = h.min(self.params.integrator.h_decay / rate);
-            }
-        }
-        if !h.is_finite() {
-            return 1;
-        }
-        ((dt / h).ceil() as u32).clamp(1, 1_000_000)
-    }
-
+impl Plant {
     /// Derivative of the state and the shaft torque (N·m) at time `t`.
-    fn deriv(&mut self, t: f64, x: &X) -> (X, f64) {
+    pub(crate) fn deriv(&mut self, t: f64, x: &X) -> (X, f64) {
         let p = &self.params;
         let (i1, di1) = electrical(&p.actuator, &p.actuator_amp, self.input.u1, x[4], x[1]);
         let t1 = p.actuator.kt * i1 - p.actuator.friction(x[1]);
@@ -586,46 +521,115 @@ impl Rig {
             }
         }
     }
+}
+
+/// The simulated rig.
+pub struct Rig {
+    plant: Plant,
+    encoder: Encoder,
+    h_static: f64,
+    x: X,
+    t: f64,
+    edge_time: [f64; 2],
+    noise: Gaussian,
+    exponential: Option<Box<Exponential>>,
+}
+
+impl std::fmt::Debug for Rig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Rig")
+            .field("t", &self.t)
+            .field("state", &self.state())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Rig {
+    /// Builds the rig at rest at t = 0; `base_dir` resolves relative CSV paths of loads.
+    pub fn new(params: &RigParams, base_dir: &Path) -> Result<Rig, ParamError> {
+        params
+            .validate()
+            .map_err(|e| ParamError::new(Path::new("<rig parameters>"), 1, 1, e.to_string()))?;
+        let load = params
+            .load
+            .as_ref()
+            .map(|l| l.build(base_dir))
+            .transpose()?;
+        let plant = Plant {
+            params: params.clone(),
+            load,
+            j1: params.actuator.j,
+            j_far: params.far_inertia(),
+            ks: params.coupling.stiffness(),
+            c: params.coupling.damping(),
+            input: RigInput::default(),
+        };
+        let exponential = match params.integrator.method {
+            IntegratorMethod::Exponential => Some(Box::new(Exponential::new(&plant))),
+            IntegratorMethod::Rk4 => None,
+        };
+        Ok(Rig {
+            h_static: rk4::static_step(&plant),
+            plant,
+            encoder: Encoder::new(&params.encoder),
+            x: [0.0; 6],
+            t: 0.0,
+            edge_time: [0.0; 2],
+            noise: Gaussian::new(params.noise.seed),
+            exponential,
+        })
+    }
+
+    /// The integration method in use.
+    pub fn method(&self) -> IntegratorMethod {
+        self.plant.params.integrator.method
+    }
+
+    /// Number of substeps RK4 uses for `step(.., dt)` from the current state (what
+    /// `method: Rk4` does; the exponential method chooses its own, see [`Rig::stats`]).
+    pub fn substeps(&self, dt: f64) -> u32 {
+        rk4::substeps(&self.plant, self.h_static, &self.x, dt)
+    }
+
+    /// Work counters of the exponential method since the rig was built (zero with RK4).
+    pub fn stats(&self) -> IntegratorStats {
+        self.exponential
+            .as_ref()
+            .map_or_else(IntegratorStats::default, |e| e.stats)
+    }
 
     /// Advances by `dt` (s) with `input` held (ZOH); deterministic.
     pub fn step(&mut self, input: &RigInput, dt: f64) {
-        self.input = *input;
+        self.plant.input = *input;
         if dt <= 0.0 {
             return;
         }
-        let n = self.substeps(dt);
-        let h = dt / n as f64;
         let t0 = self.t;
-        for k in 0..n {
-            let t = t0 + k as f64 * h;
-            let x = self.x;
-            let add = |a: &X, b: &X, s: f64| -> X {
-                let mut o = *a;
-                for q in 0..6 {
-                    o[q] += s * b[q];
-                }
-                o
-            };
-            let (k1, _) = self.deriv(t, &x);
-            let (k2, _) = self.deriv(t + 0.5 * h, &add(&x, &k1, 0.5 * h));
-            let (k3, _) = self.deriv(t + 0.5 * h, &add(&x, &k2, 0.5 * h));
-            let (k4, _) = self.deriv(t + h, &add(&x, &k3, h));
-            let mut nx = x;
-            for q in 0..6 {
-                nx[q] += h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q]);
+        match &mut self.exponential {
+            Some(e) => e.step(
+                &mut self.plant,
+                &self.encoder,
+                &mut self.x,
+                t0,
+                dt,
+                &mut self.edge_time,
+            ),
+            None => {
+                let n = self.substeps(dt);
+                rk4::step(
+                    &mut self.plant,
+                    &self.encoder,
+                    &mut self.x,
+                    t0,
+                    dt,
+                    n,
+                    &mut self.edge_time,
+                );
             }
-            let t_next = t0 + (k + 1) as f64 * h;
-            if let Some(te) = self.encoder.edge_time(x[0], t, nx[0], t_next) {
-                self.edge_time1 = te;
-            }
-            if let Some(te) = self.encoder.edge_time(x[2], t, nx[2], t_next) {
-                self.edge_time2 = te;
-            }
-            self.x = nx;
         }
         self.t = t0 + dt;
         // L = 0 in voltage mode: keep the algebraic current in the state for sensing.
-        let p = &self.params;
+        let p = &self.plant.params;
         self.x[4] = electrical(&p.actuator, &p.actuator_amp, input.u1, self.x[4], self.x[1]).0;
         if let (Some(m), Some(a)) = (&p.load_motor, &p.load_motor_amp) {
             self.x[5] = electrical(m, a, input.u2, self.x[5], self.x[3]).0;
@@ -635,11 +639,12 @@ impl Rig {
     /// Samples the sensors at the current time (noise drawn from the seeded generator).
     pub fn sense(&mut self) -> RigSensors {
         let x = self.x;
-        let (_, ts) = self.deriv(self.t, &x);
-        let p = &self.params;
-        let i1 = electrical(&p.actuator, &p.actuator_amp, self.input.u1, x[4], x[1]).0;
+        let (_, ts) = self.plant.deriv(self.t, &x);
+        let p = &self.plant.params;
+        let input = self.plant.input;
+        let i1 = electrical(&p.actuator, &p.actuator_amp, input.u1, x[4], x[1]).0;
         let (i2, kt2) = match (&p.load_motor, &p.load_motor_amp) {
-            (Some(m), Some(a)) => (electrical(m, a, self.input.u2, x[5], x[3]).0, m.kt),
+            (Some(m), Some(a)) => (electrical(m, a, input.u2, x[5], x[3]).0, m.kt),
             _ => (0.0, 0.0),
         };
         let std = p.noise.current_std;
@@ -662,8 +667,8 @@ impl Rig {
             torque1: p.actuator.kt * i1,
             torque2: kt2 * i2,
             shaft_torque: ts,
-            edge_time1: self.edge_time1,
-            edge_time2: self.edge_time2,
+            edge_time1: self.edge_time[0],
+            edge_time2: self.edge_time[1],
         }
     }
 
@@ -674,7 +679,7 @@ impl Rig {
 
     /// The parameters.
     pub fn params(&self) -> &RigParams {
-        &self.params
+        &self.plant.params
     }
 
     /// The encoder model (both motors).
@@ -698,32 +703,34 @@ impl Rig {
     /// Sets the state (with a rigid coupling θ2/ω2 are forced equal to θ1/ω1).
     pub fn set_state(&mut self, s: RigState) {
         self.x = [s.theta1, s.omega1, s.theta2, s.omega2, s.i1, s.i2];
-        if self.ks.is_none() {
+        if self.plant.ks.is_none() {
             self.x[2] = s.theta1;
             self.x[3] = s.omega1;
+        }
+        if let Some(e) = &mut self.exponential {
+            e.reset();
         }
     }
 
     /// Inertia of the actuator side, kg·m².
     pub fn actuator_inertia(&self) -> f64 {
-        self.j1
+        self.plant.j1
     }
 
     /// Inertia of the far side (load motor + load), kg·m².
     pub fn far_inertia(&self) -> f64 {
-        self.j_far
+        self.plant.j_far
     }
 
     /// Mechanical energy ½J1ω1² + ½J_far ω2² + ½K_s(θ1−θ2)², J.
     pub fn energy(&self) -> f64 {
         let x = self.x;
-        match self.ks {
+        let (j1, j_far) = (self.plant.j1, self.plant.j_far);
+        match self.plant.ks {
             Some(ks) => {
-                0.5 * self.j1 * x[1] * x[1]
-                    + 0.5 * self.j_far * x[3] * x[3]
-                    + 0.5 * ks * (x[0] - x[2]).powi(2)
+                0.5 * j1 * x[1] * x[1] + 0.5 * j_far * x[3] * x[3] + 0.5 * ks * (x[0] - x[2]).powi(2)
             }
-            None => 0.5 * (self.j1 + self.j_far) * x[1] * x[1],
+            None => 0.5 * (j1 + j_far) * x[1] * x[1],
         }
     }
 }
