@@ -46,7 +46,7 @@ pub struct MotorParams {
 }
 
 impl MotorParams {
-    /// Priors for the Pittman 9232S001 (from the 9233S013 datasheet, DESIGN.md §1).
+    /// Priors for the Pittman 9232S001 (from the 9233S013 datasheet, the nearest found).
     pub fn pittman_9232() -> Self {
         MotorParams {
             r: 3.97,

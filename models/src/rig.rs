@@ -1,12 +1,78 @@
 //! The rig plant the simulated-rig driver runs: actuator + amplifier, coupling, and a far
 //! side holding a real load, a load motor with its amplifier, or both.
 //!
-//! # Integration method
+//! # Integration methods
 //!
-//! [`Rig::step`] holds the inputs over the cycle (zero-order hold) and integrates the
-//! state `(θ1, ω1, θ2, ω2, i1, i2)` with classical fourth-order Runge–Kutta on `n` equal
-//! substeps. `n` is chosen automatically from the parameters (unless
-//! [`IntegratorParams::substeps`] fixes it) so that
+//! [`Rig::step`] holds the inputs over the cycle (zero-order hold) and integrates the state
+//! `x = (θ1, ω1, θ2, ω2, i1, i2)` (right-hand side: `Plant::deriv`) with one of two
+//! methods ([`IntegratorParams::method`]).
+//!
+//! ## `Exponential` (default)
+//!
+//! Each motor + amplifier is piecewise affine (`rig/amp_regime.rs`: linear, current limit,
+//! supply compliance), so within a regime `r` the plant is `ẋ = M x + w + U g(x, t)`:
+//! `M` holds every linear term (shaft stiffness and damping, viscous friction, the load's
+//! viscous part, the electrical and back-EMF terms, the current loop), `w` the held input,
+//! and `g ∈ R²` the remaining accelerations of the two inertias — regularised Coulomb
+//! friction `T_c tanh(ω/ω_c)` and whatever the load adds beyond its viscous part (fan
+//! `B2 ω|ω|`, user loads).
+//!
+//! 1. **Linear part exact.** Over a substep of length h, with g replaced by a quartic p(t),
+//!    the solution is the exponential of an 18×18 augmented matrix (state, inputs,
+//!    polynomial coefficients), computed by balanced Padé scaling-and-squaring (nalgebra)
+//!    once per (regime, slope level, h) and cached (`rig/exponential.rs`). The 3 kHz shaft
+//!    mode, the 2 kHz current loop and the electrical pole cost nothing and carry no phase
+//!    or amplitude error (an undamped shaft keeps its energy to 6·10⁻¹⁰ over 10 s: rounding).
+//!    Angles are propagated relative to θ1 at the substep start, so rounding scales with the
+//!    shaft twist, not with the angle turned.
+//! 2. **Stiff friction.** Near zero speed the slope of the Coulomb term reaches
+//!    `T_c/ω_c` (a rate of 1.3·10⁵ s⁻¹ on the Pittman rotor). The local slope σ of the
+//!    nonlinear torques on each inertia J at the substep start goes into M, rounded to a grid
+//!    uniform in ζ = ln(1 + hσ/J) with spacing 0.25 (slopes with hσ/J < 0.28 stay out), and g
+//!    carries only the remainder. The fixed-point iteration below then contracts by
+//!    ρ ≤ 0.29 at the substep start even when hσ/J ≫ 1, so a motor held by friction is
+//!    integrated with long substeps instead of thousands of short ones.
+//! 3. **Nonlinear part by collocation.** p interpolates g at the nodes 0, h/4, h/2, 3h/4,
+//!    h; the node values come from the exact propagation of the current p (fixed-point
+//!    sweeps started from the last substep's Taylor expansion), until a sweep changes the
+//!    end state by less than half the bound.
+//! 4. **Error bound.** The local error of a substep is `∫₀ʰ e^{M(h−s)} U (g − p)(s) ds`
+//!    plus what is left of the iteration. For g smooth along the solution,
+//!    `|g − p| ≤ 2.96·10⁻⁵ h⁵ max|g⁽⁵⁾|` and the end-state error is at most
+//!    `1.29·10⁻⁵ h⁶ max|g⁽⁵⁾| · max_{s≤h}‖e^{Ms}U‖`; the iteration leaves at most
+//!    `ρ/(1−ρ)` ≤ 0.4 of its last change. The method does not rely on derivatives of g: it
+//!    estimates the error a posteriori as the end-state difference between the quartic and
+//!    the cubic through 0, h/4, 3h/4, h (the cubic's error, an upper estimate of the
+//!    quartic's for small h) and accepts a substep only if, in every component, that
+//!    difference is below `tolerance` (default 1e-10) times full scale: angles ω_fs·dt,
+//!    speeds ω_fs = V/Ke, currents i_lim, shaft twist K_t i_lim/K_s (i.e. shaft torque
+//!    K_t i_lim). Otherwise the substep is shortened (substeps are dt/2^k, k ≤ 20, and
+//!    double again once the estimate is below 1/64 of the bound).
+//! 5. **Amplifier limits.** The regime of both amplifiers is checked at the nodes; a change
+//!    shortens the substep until the switching instant is inside a substep of dt/2^20
+//!    (≈ 1 ns at 1 kHz). Every switch except one is continuous in the derivative, so that
+//!    leaves an error of order (dt/2^20)²; the exception, the current of a voltage-mode
+//!    amplifier reaching its limit, is put on the limit (what the model does).
+//! 6. **Encoder edges.** 8 dense-output points per substep (exact under p); the last interval
+//!    with a count change, then the root of the quintic Hermite interpolant (θ, ω, α at both
+//!    ends) at the edge angle.
+//!
+//! Not covered by the estimate: a regime excursion between two nodes (shorter than h/4)
+//! and content of g faster than the node spacing that aliases onto a polynomial (the
+//! estimate samples g at the nodes only). Neither shows in the tests: on every rig file in
+//! `params/`, the method agrees with RK4 at 2000–16000 substeps per cycle to ≤ 6·10⁻⁸ of
+//! each signal's range (chirps, steps, load-current reversals, saturating commands), with
+//! identical encoder counts (`tests/integrator_accuracy.rs`). Cost: the paper's rig takes
+//! 1–3 substeps per cycle while it turns, ≈ 100 short ones in a cycle where a shaft end
+//! passes through zero speed (the friction flips within ~20 µs), and the fan rig 10–40
+//! while the shaft rings, since its residual ω|ω| then carries the 3 kHz mode. Propagators
+//! are computed on first use (≈ 20 µs each) or ahead of it ([`Rig::prepare`]).
+//!
+//! ## `Rk4` (the reference)
+//!
+//! Classical fourth-order Runge–Kutta on `n` equal substeps (`rig/rk4.rs`). `n` is chosen
+//! automatically from the parameters (unless [`IntegratorParams::substeps`] fixes it) so
+//! that
 //!
 //! * `h·ω ≤ h_omega` (default 0.04) for the fastest oscillatory mode — the torsional mode
 //!   `ω_n = √(K_s (1/J1 + 1/J_far))` (≈ 18 600 rad/s, 3 kHz, for the paper's 8 mm × 75 mm
@@ -15,18 +81,15 @@
 //!   bandwidth 2π f_c, the slope of the regularised Coulomb friction `coulomb/(coulomb_speed·J)`,
 //!   the shaft damping `c (1/J1 + 1/J_far)`, and the local slope of the load torque.
 //!
-//! For the paper's rig at 1 kHz that is ≈ 470 substeps per cycle. RK4 is used rather than an
-//! exact matrix exponential because the amplifier compliance, current limits, Coulomb/fan
-//! terms and user loads are nonlinear and are then simply evaluated at every stage.
-//!
-//! **Error left**: RK4 on an oscillatory mode with `x = h·ω` has a per-step amplitude factor
-//! `1 − x⁶/144` and a relative frequency error ≈ `x⁴/120`: at x = 0.04 the energy of an
-//! undamped shaft decays by ≈ 6·10⁻¹¹ per substep (≈ 3·10⁻⁴ over 10 s at 3 kHz) and the
-//! resonance frequency is off by ≈ 2·10⁻⁸; decaying modes with `h·λ ≤ 0.5` are accurate to
-//! ≈ 3·10⁻⁴ per substep of the (already decayed) transient. The ZOH itself is exact: the
-//! sampled response equals the ZOH discretisation of the continuous model to these errors.
-//! The nonlinear regularisations (tanh of Coulomb friction) are model choices, not
-//! integration errors.
+//! For the paper's rig at 1 kHz that is ≈ 410–470 substeps per cycle. **Error left**: RK4
+//! on an oscillatory mode with `x = h·ω` has a per-step amplitude factor `1 − x⁶/144` and
+//! a relative frequency error ≈ `x⁴/120`: at x = 0.04 the energy of an undamped shaft
+//! decays by ≈ 6·10⁻¹¹ per substep (≈ 3·10⁻⁴ over 10 s at 3 kHz) and the resonance
+//! frequency is off by ≈ 2·10⁻⁸; decaying modes with `h·λ ≤ 0.5` are accurate to ≈ 3·10⁻⁴
+//! per substep of the (already decayed) transient. At the kinks of the amplifier limits RK4
+//! is only of low order (the error depends on where a kink falls in a substep). The ZOH
+//! itself is exact for both methods. The nonlinear regularisations (tanh of Coulomb
+//! friction) are model choices, not integration errors.
 //!
 //! # Rig files
 //!
@@ -36,7 +99,9 @@
 //! `actuator: "pittman_9232.ron"`. Errors in a referenced file name that file; errors in an
 //! inline part name the rig file with the line and column of the field. `load`,
 //! `load_motor` and `load_motor_amp` are optional (`implicit_some`: no `Some(..)` needed);
-//! `noise` and `integrator` have defaults. CSV paths inside a referenced load file are
+//! `noise` and `integrator` have defaults (`integrator: (method: Rk4)` selects the
+//! reference method; `substeps`, `h_omega`, `h_decay` are RK4's, `tolerance` the
+//! exponential method's). CSV paths inside a referenced load file are
 //! rewritten relative to the rig file's directory, which is the `base_dir` to pass to
 //! [`Rig::new`].
 
@@ -59,8 +124,8 @@ mod amp_regime;
 mod exponential;
 mod rk4;
 
-pub use exponential::IntegratorStats;
 use exponential::Exponential;
+pub use exponential::IntegratorStats;
 
 /// Current-sensor noise.
 #[derive(Deserialize, Serialize, Clone, Debug, Default, PartialEq)]
@@ -591,6 +656,16 @@ impl Rig {
         rk4::substeps(&self.plant, self.h_static, &self.x, dt)
     }
 
+    /// Computes now the propagators the exponential method would otherwise compute over its
+    /// first cycles of `dt` (s) (the linear and single-limit regimes at every substep level,
+    /// ≈ 20 µs each, about 2 ms in all); optional, for drivers that want no first-use cost
+    /// in the cycle loop. Does nothing with RK4.
+    pub fn prepare(&mut self, dt: f64) {
+        if let Some(e) = &mut self.exponential {
+            e.prepare(&self.plant, dt);
+        }
+    }
+
     /// Work counters of the exponential method since the rig was built (zero with RK4).
     pub fn stats(&self) -> IntegratorStats {
         self.exponential
@@ -728,7 +803,9 @@ impl Rig {
         let (j1, j_far) = (self.plant.j1, self.plant.j_far);
         match self.plant.ks {
             Some(ks) => {
-                0.5 * j1 * x[1] * x[1] + 0.5 * j_far * x[3] * x[3] + 0.5 * ks * (x[0] - x[2]).powi(2)
+                0.5 * j1 * x[1] * x[1]
+                    + 0.5 * j_far * x[3] * x[3]
+                    + 0.5 * ks * (x[0] - x[2]).powi(2)
             }
             None => 0.5 * (j1 + j_far) * x[1] * x[1],
         }

@@ -1,5 +1,6 @@
 //! Frequency response of the sampled voltage-drive plant against the ZOH discretisation of
-//! the transfer functions computed from the same parameters.
+//! the transfer functions computed from the same parameters, with both integration methods
+//! (the exponential default and the RK4 reference).
 
 use hil_models::tf::{fourth_order, paper_eq6, rigid};
 use hil_models::*;
@@ -34,8 +35,19 @@ fn plant(m: MotorParams, coupling: CouplingParams, load_j: f64, load_b: f64) -> 
 }
 
 /// Runs the rig with a multisine on integer-Hz bins over a 1 s period, after `settle` s,
-/// and returns the measured H(e^{jωT}) = Y/U at each bin.
-fn measure(p: &RigParams, bins: &[f64], settle: f64) -> Vec<Complex> {
+/// and returns the measured H(e^{jωT}) = Y/U at each bin, for each integration method.
+fn measure(p: &RigParams, bins: &[f64], settle: f64) -> Vec<(IntegratorMethod, Vec<Complex>)> {
+    [IntegratorMethod::Exponential, IntegratorMethod::Rk4]
+        .into_iter()
+        .map(|m| {
+            let mut p = p.clone();
+            p.integrator.method = m;
+            (m, measure_with(&p, bins, settle))
+        })
+        .collect()
+}
+
+fn measure_with(p: &RigParams, bins: &[f64], settle: f64) -> Vec<Complex> {
     let mut rig = Rig::new(p, Path::new(".")).unwrap();
     let mut sig = SignalSpec::Multisine {
         freqs_hz: bins.to_vec(),
@@ -82,7 +94,18 @@ fn settle_time(g: &TransferFunction) -> f64 {
     (14.0 / slowest).max(0.1)
 }
 
-fn compare(label: &str, h_sim: &[Complex], h: &DiscreteTransferFunction, bins: &[f64]) {
+fn compare(
+    label: &str,
+    runs: &[(IntegratorMethod, Vec<Complex>)],
+    h: &DiscreteTransferFunction,
+    bins: &[f64],
+) {
+    for (m, h_sim) in runs {
+        compare_one(&format!("{label} ({m:?})"), h_sim, h, bins);
+    }
+}
+
+fn compare_one(label: &str, h_sim: &[Complex], h: &DiscreteTransferFunction, bins: &[f64]) {
     let (mut wm, mut wp) = (0.0f64, 0.0f64);
     for (f, hs) in bins.iter().zip(h_sim) {
         let hm = h.response(*f);
@@ -229,7 +252,7 @@ fn eq6_is_the_l_to_zero_limit_of_the_fourth_order_function() {
         // Tolerance: coefficients equal to 1e-12 relative.
         assert!((a - b).abs() <= 1e-12 * a.abs().max(b.abs()), "{a} vs {b}");
     }
-    // With L: |ω/U| departs from eq. 6 at 200 Hz by ~19 % (DESIGN.md §1).
+    // With L: |ω/U| departs from eq. 6 at 200 Hz by ~19 % (ω L/R ≈ 0.8 at 200 Hz).
     let gl = fourth_order(&motor(2.6e-3), ks, 0.0, jl, bl);
     let ratio = gl.bode(200.0).0 / g6.bode(200.0).0;
     assert!((0.75..0.9).contains(&ratio), "ratio {ratio}");

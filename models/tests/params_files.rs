@@ -182,3 +182,52 @@ fn load_and_signal_specs_validate() {
     .unwrap();
     assert!(matches!(ok, SignalSpec::Sum(_)));
 }
+
+#[test]
+fn integrator_method_selection_in_rig_files() {
+    let d = params_dir();
+    let path = d.join("integrator_test.ron");
+    let base = r#"RigParams(
+    actuator: "pittman_9232.ron",
+    actuator_amp: "pa228.ron",
+    coupling: "shaft_steel_8mm.ron",
+    load: "../loads/parker_rotor.ron",
+    encoder: "encoder_500cpr.ron",
+    INTEGRATOR
+)"#;
+    let with = |s: &str| base.replace("INTEGRATOR", s);
+    // Default: the exponential method; RK4 settings keep their defaults.
+    let p = RigParams::parse(&with(""), &path).unwrap();
+    assert_eq!(p.integrator, IntegratorParams::default());
+    assert_eq!(p.integrator.method, IntegratorMethod::Exponential);
+    // `integrator: (method: Rk4)` selects RK4; its existing settings still apply.
+    let p = RigParams::parse(&with("integrator: (method: Rk4),"), &path).unwrap();
+    assert_eq!(p.integrator.method, IntegratorMethod::Rk4);
+    let p = RigParams::parse(
+        &with("integrator: (method: Rk4, substeps: Some(40), h_omega: 0.02),"),
+        &path,
+    )
+    .unwrap();
+    let rig = Rig::new(&p, &d).unwrap();
+    assert_eq!(
+        (rig.method(), rig.substeps(1e-3)),
+        (IntegratorMethod::Rk4, 40)
+    );
+    assert_eq!(p.integrator.h_omega, 0.02);
+    let p = RigParams::parse(&with("integrator: (tolerance: 1e-9),"), &path).unwrap();
+    assert_eq!(p.integrator.tolerance, 1e-9);
+    // `substeps` without `method: Rk4` is an error at the field, saying what to do.
+    let e = RigParams::parse(&with("integrator: (substeps: Some(40)),"), &path).unwrap_err();
+    assert_eq!((e.line, e.column), (7, 18), "{e}");
+    assert!(
+        e.message.contains("`integrator.substeps`") && e.message.contains("method: Rk4"),
+        "{e}"
+    );
+    let e = RigParams::parse(&with("integrator: (tolerance: 0.5),"), &path).unwrap_err();
+    assert!(e.message.contains("`integrator.tolerance`"), "{e}");
+    let e = RigParams::parse(&with("integrator: (method: Euler),"), &path).unwrap_err();
+    assert!(
+        e.message.contains("Euler") && e.message.contains("Exponential"),
+        "{e}"
+    );
+}

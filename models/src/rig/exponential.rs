@@ -28,7 +28,7 @@ const NP: usize = 5;
 /// Augmented dimension: state, two input rates, 2 × NP polynomial coefficients.
 const NA: usize = N + 2 + 2 * NP;
 /// Dense-output points of a cached substep (edges, event location).
-const NS: usize = 16;
+const NS: usize = 8;
 /// Finest substep: dt / 2^LMAX (≈ 1 ns at 1 kHz); amplifier regime changes are located
 /// to within it.
 const LMAX: u32 = 20;
@@ -42,8 +42,10 @@ const MAX_SWEEPS: usize = 8;
 const CONVERGED: f64 = 0.5;
 /// The substep doubles when the error estimate is below this fraction of the bound.
 const GROW: f64 = 1.0 / 64.0;
-/// Most cached propagators (≈ 14 KB each) before the cache is emptied.
-const CACHE_CAP: usize = 1024;
+/// Propagators of the warm-up list computed in a cycle that needed none (≈ 20 µs each).
+const WARMUP_PER_CYCLE: usize = 3;
+/// Most cached propagators (14 KB each) before the cache is emptied.
+const CACHE_CAP: usize = 256;
 
 type Mat = [[f64; N]; N];
 type Rows = [[f64; NA]; N];
@@ -309,6 +311,9 @@ pub(crate) struct Exponential {
     current: Option<(Key, usize)>,
     level: u32,
     last_regimes: [Regime; 2],
+    /// Propagators computed ahead of use, a few per cycle that computed none (the linear
+    /// regime and each single-limit regime at every level, for the last `dt`).
+    warmup: Vec<Key>,
     /// Time derivatives of the residual at the end of the last substep (the start of the
     /// next fixed-point iteration), valid at `t`.
     guess: Option<Guess>,
@@ -380,6 +385,7 @@ impl Exponential {
             current: None,
             level: 0,
             last_regimes: [Regime::Linear; 2],
+            warmup: Vec::new(),
             guess: None,
             stats: IntegratorStats::default(),
         }
@@ -403,14 +409,16 @@ impl Exponential {
     ) {
         if self.scales.dt != dt {
             self.scales = Scales::new(plant, self.cfg.tol, dt);
+            self.warmup = warmup_keys(&self.cfg.lin, plant, dt);
         }
         self.stats.cycles += 1;
+        let built = self.stats.exponentials;
         let span = |l: u32| 1u64 << (LMAX - l);
         let total = 1u64 << LMAX;
         let mut pos = 0u64;
         let mut lev = self.level;
         while pos < total {
-            while pos % span(lev) != 0 || pos + span(lev) > total {
+            while !pos.is_multiple_of(span(lev)) || pos + span(lev) > total {
                 lev += 1;
             }
             let ts = t0 + dt * (pos as f64 / total as f64);
@@ -439,14 +447,14 @@ impl Exponential {
                     &mut self.stats,
                 );
                 let ok = trial.converged && trial.err <= 1.0;
-                if lev < LMAX && !(ok && !trial.event) {
+                if lev < LMAX && (!ok || trial.event) {
                     // The estimate scales as h^5: jump to the level that should meet it; an
                     // amplifier event is approached by halving.
                     self.stats.rejected += 1;
                     let jump = if ok {
                         1
                     } else if trial.converged && trial.err.is_finite() {
-                        (trial.err.log2() / 5.0).ceil().clamp(1.0, 4.0) as u32
+                        (trial.err.log2() / 5.0).ceil().clamp(1.0, 8.0) as u32
                     } else {
                         2
                     };
@@ -476,7 +484,8 @@ impl Exponential {
                 pos += span(lev);
                 // Grow while the estimate allows and the position is aligned.
                 let mut e = trial.err;
-                while ok && !trial.event && e < GROW && lev > 0 && pos % span(lev - 1) == 0 {
+                while ok && !trial.event && e < GROW && lev > 0 && pos.is_multiple_of(span(lev - 1))
+                {
                     lev -= 1;
                     e *= 32.0;
                 }
@@ -484,6 +493,24 @@ impl Exponential {
             }
         }
         self.level = lev;
+        if self.stats.exponentials == built {
+            for _ in 0..WARMUP_PER_CYCLE {
+                if let Some(key) = self.warmup.pop() {
+                    self.prop_index(key, plant);
+                }
+            }
+        }
+    }
+
+    /// Computes every propagator of the warm-up list for cycles of `dt` (s) now.
+    pub(crate) fn prepare(&mut self, plant: &Plant, dt: f64) {
+        if self.scales.dt != dt {
+            self.scales = Scales::new(plant, self.cfg.tol, dt);
+            self.warmup = warmup_keys(&self.cfg.lin, plant, dt);
+        }
+        while let Some(key) = self.warmup.pop() {
+            self.prop_index(key, plant);
+        }
     }
 
     /// The cached propagator for `key` (computed on a miss).
@@ -497,6 +524,7 @@ impl Exponential {
             Some(&i) => i,
             None => {
                 if self.props.len() >= CACHE_CAP {
+                    self.current = None;
                     self.cache.clear();
                     self.props.clear();
                 }
@@ -513,7 +541,50 @@ impl Exponential {
         self.current = Some((key, i));
         i
     }
+}
 
+/// The keys computed ahead of use for cycles of `dt`, in reverse order of priority: the
+/// linear regime at every level with the friction slopes of a rig at rest (the start) and
+/// with zero slope (zero-speed crossings), then each amplifier at its upper and lower limit
+/// with the other linear (saturating commands).
+fn warmup_keys(lin: &Lin, plant: &Plant, dt: f64) -> Vec<Key> {
+    use Regime::{High, Linear, Low};
+    let p = &plant.params;
+    let rest = {
+        let s1 = coulomb_slope(&p.actuator, 0.0);
+        let s2 = p.load_motor.as_ref().map_or(0.0, |m| coulomb_slope(m, 0.0));
+        if lin.rigid {
+            [(s1 + s2) / lin.jt, 0.0]
+        } else {
+            [s1 / lin.j1, s2 / lin.jf]
+        }
+    };
+    let mut pairs = vec![[Linear, Linear], [High, Linear], [Low, Linear]];
+    if lin.has_m2 {
+        pairs.extend([[Linear, High], [Linear, Low]]);
+    }
+    let mut keys = Vec::new();
+    let h_of = |lev: u32| dt * ((1u64 << (LMAX - lev)) as f64 / (1u64 << LMAX) as f64);
+    for lev in 0..=LMAX {
+        let h = h_of(lev);
+        keys.push(Key {
+            h: h.to_bits(),
+            regimes: [Linear, Linear],
+            levels: [level_of(h, rest[0]), level_of(h, rest[1])],
+        });
+    }
+    for regimes in pairs {
+        for lev in 0..=LMAX {
+            keys.push(Key {
+                h: h_of(lev).to_bits(),
+                regimes,
+                levels: [0, 0],
+            });
+        }
+    }
+    keys.dedup();
+    keys.reverse();
+    keys
 }
 
 /// The amplifier regimes of both motors at state `x`.
@@ -632,7 +703,14 @@ fn unshift(mut x: X, shift: f64) -> X {
 /// `M` (Coulomb friction, the load beyond its viscous part, the constant part of the
 /// torque current) divided by the inertia, plus the slope `λ̃ ω` that `M` holds. Within the
 /// regime `aff` is for, `f(x) = M x + w + U g` (checked by the tests).
-fn residual(lin: &Lin, plant: &mut Plant, prop: &Prop, aff: &[Affine; 2], t: f64, x: &X) -> [f64; 2] {
+fn residual(
+    lin: &Lin,
+    plant: &mut Plant,
+    prop: &Prop,
+    aff: &[Affine; 2],
+    t: f64,
+    x: &X,
+) -> [f64; 2] {
     let p = &plant.params;
     let f1 = lin.kt1 * aff[0].tq_c - p.actuator.coulomb_friction(x[1]);
     let w2 = if lin.rigid { x[1] } else { x[3] };
@@ -909,7 +987,7 @@ fn edges(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::amplifier::{AmplifierMode, AmplifierParams};
+    use crate::amplifier::AmplifierMode;
     use crate::coupling::CouplingParams;
     use crate::random::Gaussian;
     use crate::rig::{RigInput, RigParams};
@@ -931,7 +1009,11 @@ mod tests {
     fn variants() -> Vec<RigParams> {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../params");
         let mut out = vec![];
-        for f in ["rig_emulated_load.ron", "rig_fan_real_load.ron", "rig_real_load.ron"] {
+        for f in [
+            "rig_emulated_load.ron",
+            "rig_fan_real_load.ron",
+            "rig_real_load.ron",
+        ] {
             let base = RigParams::load(&dir.join(f)).unwrap();
             for rigid in [false, true] {
                 for voltage in [false, true] {
@@ -940,16 +1022,15 @@ mod tests {
                         if rigid {
                             p.coupling = CouplingParams::Rigid;
                         }
-                        let amp = |a: &AmplifierParams| AmplifierParams {
-                            mode: if voltage {
-                                AmplifierMode::Voltage
-                            } else {
-                                AmplifierMode::Transconductance
-                            },
-                            ..a.clone()
+                        let mode = if voltage {
+                            AmplifierMode::Voltage
+                        } else {
+                            AmplifierMode::Transconductance
                         };
-                        p.actuator_amp = amp(&p.actuator_amp);
-                        p.load_motor_amp = p.load_motor_amp.as_ref().map(amp);
+                        p.actuator_amp.mode = mode;
+                        if let Some(a) = &mut p.load_motor_amp {
+                            a.mode = mode;
+                        }
                         p.actuator.l = l;
                         if let Some(m) = &mut p.load_motor {
                             m.l = l;
@@ -1019,11 +1100,7 @@ mod tests {
                 split[1] += g[0];
                 split[3] += g[1];
                 for q in 0..N {
-                    let scale: f64 = m[q]
-                        .iter()
-                        .zip(&x)
-                        .map(|(a, b)| (a * b).abs())
-                        .sum::<f64>()
+                    let scale: f64 = m[q].iter().zip(&x).map(|(a, b)| (a * b).abs()).sum::<f64>()
                         + f[q].abs()
                         + 1.0;
                     assert!(
