@@ -135,30 +135,28 @@ pub(crate) fn affine(m: &MotorParams, a: &AmplifierParams, u: f64, r: Regime) ->
                 di_c: wc * i_cmd,
                 ..current
             };
-            if m.l > 0.0 {
-                let sat = |vv: f64| Affine {
-                    di_i: -m.r / m.l,
-                    di_w: -m.ke / m.l,
-                    di_c: vv / m.l,
-                    ..current
-                };
-                match r {
-                    Regime::High | Regime::FreeHigh => sat(v),
-                    Regime::Low | Regime::FreeLow => sat(-v),
-                    Regime::Linear => loop_,
+            // At the supply limit ±V: the voltage sets di/dt (L > 0) or the current (L = 0).
+            let sat = |vv: f64| {
+                if m.l > 0.0 {
+                    Affine {
+                        di_i: -m.r / m.l,
+                        di_w: -m.ke / m.l,
+                        di_c: vv / m.l,
+                        ..current
+                    }
+                } else {
+                    Affine {
+                        tq_i: 0.0,
+                        tq_w: -m.ke / m.r,
+                        tq_c: vv / m.r,
+                        ..loop_
+                    }
                 }
-            } else {
-                let sat = |vv: f64| Affine {
-                    tq_i: 0.0,
-                    tq_w: -m.ke / m.r,
-                    tq_c: vv / m.r,
-                    ..loop_
-                };
-                match r {
-                    Regime::High | Regime::FreeHigh => sat(v),
-                    Regime::Low | Regime::FreeLow => sat(-v),
-                    Regime::Linear => loop_,
-                }
+            };
+            match r {
+                Regime::High | Regime::FreeHigh => sat(v),
+                Regime::Low | Regime::FreeLow => sat(-v),
+                Regime::Linear => loop_,
             }
         }
         AmplifierMode::Voltage => {

@@ -10,8 +10,10 @@
 //! `g ∈ R²` the remaining accelerations of the two inertias (Coulomb friction, load).
 //! Replacing g by the quartic `p(s) = Σ_k r_k (s/h)^k / k!` makes the system linear and
 //! autonomous in `y = (x, w, r_0..r_4)` (18 states: `r_k' = r_{k+1}/h`), so
-//! `x(s) = [exp(s Ã)]_x y0` exactly; the rows of `exp(j h/16 · Ã)`, j = 1..16, are computed
-//! once per (regime, slope level, h) and cached.
+//! `x(s) = [exp(s Ã)]_x y0` exactly; the state rows of `exp(j h/8 · Ã)`, j = 1..8 (nodes
+//! at j = 2, 4, 6, 8, the rest dense output for encoder edges), are computed once per
+//! (regime, slope level, h) and cached. Results do not depend on what is cached: a
+//! propagator is a function of its key only, so the method is deterministic bit for bit.
 
 use super::amp_regime::{Affine, Regime, affine, classify};
 use super::{Plant, X};
@@ -27,7 +29,8 @@ const N: usize = 6;
 const NP: usize = 5;
 /// Augmented dimension: state, two input rates, 2 × NP polynomial coefficients.
 const NA: usize = N + 2 + 2 * NP;
-/// Dense-output points of a cached substep (edges, event location).
+/// Dense-output points of a substep (the collocation nodes are every second one; the
+/// others serve the encoder edges).
 const NS: usize = 8;
 /// Finest substep: dt / 2^LMAX (≈ 1 ns at 1 kHz); amplifier regime changes are located
 /// to within it.
@@ -37,8 +40,9 @@ const LMAX: u32 = 20;
 const DZETA: f64 = 0.25;
 /// Most fixed-point sweeps per attempt.
 const MAX_SWEEPS: usize = 8;
-/// The fixed-point iteration has converged when its last change is below this fraction of
-/// the error bound (what is left is that change times the contraction factor, ≤ 0.2).
+/// The fixed-point iteration has converged when its last change of the node states is below
+/// this fraction of the error bound (what is left is that change times ρ/(1 − ρ), ρ ≤ 0.29
+/// the contraction factor at the substep start).
 const CONVERGED: f64 = 0.5;
 /// The substep doubles when the error estimate is below this fraction of the bound.
 const GROW: f64 = 1.0 / 64.0;
@@ -642,7 +646,7 @@ fn slopes(lin: &Lin, plant: &mut Plant, t: f64, x: &X) -> [f64; 2] {
     }
 }
 
-/// Grid level of rate `lam` (1/s) for substep `h`: round(ln(1 + h λ) / DZETA).
+/// Grid level of rate `lam` (1/s) for substep `h`: floor(ln(1 + h λ) / DZETA).
 fn level_of(h: f64, lam: f64) -> u16 {
     ((h * lam).ln_1p() / DZETA).floor().min(u16::MAX as f64) as u16
 }
@@ -768,7 +772,13 @@ fn fit(cfg: &Cfg, g: &[[f64; 2]; 5], y: &mut Aug) {
 
 /// End-state change caused by a change `dr` of the polynomial coefficients.
 fn end_effect(prop: &Prop, dr: &[f64; 2 * NP]) -> X {
-    let r = &prop.rows[prop.ns() - 1];
+    node_effect(prop, prop.ns(), dr)
+}
+
+/// Change of the state at dense-output point `j` (1..=ns) caused by a change `dr` of the
+/// polynomial coefficients.
+fn node_effect(prop: &Prop, j: usize, dr: &[f64; 2 * NP]) -> X {
+    let r = &prop.rows[j - 1];
     let mut d = [0.0; N];
     for (di, ri) in d.iter_mut().zip(r) {
         *di = dot(dr, &ri[8..]);
@@ -834,7 +844,10 @@ fn attempt(
                 dr[2 * k + c] = (1..5).map(|j| cfg.fit5[k][j] * (gn[j][c] - g[j][c])).sum();
             }
         }
-        let change = scales.norm(&end_effect(prop, &dr));
+        // The sweeps map the node states to themselves: measure the change at every node.
+        let change = (1..5)
+            .map(|j| scales.norm(&node_effect(prop, j * ns / 4, &dr)))
+            .fold(0.0, f64::max);
         g = gn;
         err = error_estimate(cfg, scales, prop, &g);
         if change <= CONVERGED {
