@@ -53,6 +53,9 @@ const CACHE_CAP: usize = 256;
 
 type Mat = [[f64; N]; N];
 type Rows = [[f64; NA]; N];
+/// The same block stored by columns (`cols[k][i]` = row i, column k), so that a state is a
+/// sum of columns with six independent lanes.
+type Cols = [[f64; N]; NA];
 type Aug = [f64; NA];
 
 /// Work counters of the exponential method (cumulative since the rig was built).
@@ -74,14 +77,14 @@ pub struct IntegratorStats {
     pub forced: u64,
 }
 
-/// The propagator of one (regime, slope level, h): `rows[j-1]` are the state rows of
-/// `exp(j h/ns · Ã)`.
+/// The propagator of one (regime, slope level, h): `cols[j-1]` holds the state rows of
+/// `exp(j h/ns · Ã)` (by columns).
 struct Prop {
     h: f64,
     m: Mat,
     /// Slope rates (1/s) in `m`, added back in the residual.
     lam: [f64; 2],
-    rows: Vec<Rows>,
+    cols: Vec<Cols>,
 }
 
 impl Prop {
@@ -129,17 +132,29 @@ impl Prop {
             }
             rows.push(next);
         }
+        let cols = rows
+            .iter()
+            .map(|r| {
+                let mut c: Cols = [[0.0; N]; NA];
+                for (i, row) in r.iter().enumerate() {
+                    for (k, v) in row.iter().enumerate() {
+                        c[k][i] = *v;
+                    }
+                }
+                c
+            })
+            .collect();
         Prop {
             h,
             m: *m,
             lam,
-            rows,
+            cols,
         }
     }
 
     /// Dense-output points.
     fn ns(&self) -> usize {
-        self.rows.len()
+        self.cols.len()
     }
 
     /// State at dense-output point `j` (0 = start, `ns` = end) from the augmented `y`.
@@ -149,10 +164,11 @@ impl Prop {
             x.copy_from_slice(&y[..N]);
             return x;
         }
-        let r = &self.rows[j - 1];
         let mut x = [0.0; N];
-        for (xi, ri) in x.iter_mut().zip(r) {
-            *xi = dot(ri, y);
+        for (col, yk) in self.cols[j - 1].iter().zip(y) {
+            for (xi, c) in x.iter_mut().zip(col) {
+                *xi += c * yk;
+            }
         }
         x
     }
@@ -186,28 +202,6 @@ fn poly(y: &Aug, c: usize, s: f64) -> f64 {
     v
 }
 
-/// d/ds of [`poly`].
-fn poly_ds(y: &Aug, c: usize, s: f64) -> f64 {
-    let mut v = 0.0;
-    let mut f = 1.0;
-    for k in 1..NP {
-        v += y[8 + 2 * k + c] * f;
-        f *= s / k as f64;
-    }
-    v
-}
-
-/// d²/ds² of [`poly`].
-fn poly_dss(y: &Aug, c: usize, s: f64) -> f64 {
-    let mut v = 0.0;
-    let mut f = 1.0;
-    for k in 2..NP {
-        v += y[8 + 2 * k + c] * f;
-        f *= s / (k - 1) as f64;
-    }
-    v
-}
-
 /// Cache key of a propagator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 struct Key {
@@ -216,10 +210,51 @@ struct Key {
     levels: [u16; 2],
 }
 
+/// Coulomb friction of one motor: torque `tc`, 1/ω_c and the slope at zero speed tc/ω_c.
+#[derive(Clone, Copy, Default)]
+struct Coulomb {
+    tc: f64,
+    inv_speed: f64,
+    slope0: f64,
+}
+
+impl Coulomb {
+    fn of(m: &MotorParams) -> Coulomb {
+        Coulomb {
+            tc: m.coulomb,
+            inv_speed: 1.0 / m.coulomb_speed,
+            slope0: m.coulomb / m.coulomb_speed,
+        }
+    }
+
+    /// Torque (N·m) at `omega`.
+    fn torque(&self, omega: f64) -> f64 {
+        if self.tc == 0.0 {
+            0.0
+        } else {
+            self.tc * tanh(omega * self.inv_speed)
+        }
+    }
+
+    /// Slope (N·m·s/rad) at `omega`.
+    fn slope(&self, omega: f64) -> f64 {
+        if self.tc == 0.0 {
+            0.0
+        } else {
+            let th = tanh(omega * self.inv_speed);
+            self.slope0 * (1.0 - th * th)
+        }
+    }
+}
+
 /// Linear parameters of the mechanics.
 struct Lin {
     rigid: bool,
     has_m2: bool,
+    /// Coulomb friction of the actuator and of the load motor (zero without one).
+    coulomb: [Coulomb; 2],
+    /// 1/J1, 1/J_far, 1/(J1 + J_far), 1/(kg·m²).
+    inv_j: [f64; 3],
     j1: f64,
     jf: f64,
     jt: f64,
@@ -288,8 +323,9 @@ struct Cfg {
     tol: f64,
     /// Quartic through the nodes 0, 1/4, …, 1: coefficients r = fit5 · g.
     fit5: [[f64; 5]; 5],
-    /// Cubic through 0, 1/4, 3/4, 1 (the error estimate).
-    fit4: [[f64; 4]; 4],
+    /// Quartic minus the cubic through 0, 1/4, 3/4, 1 (the error estimate): coefficients
+    /// = err5 · g.
+    err5: [[f64; 5]; 5],
 }
 
 /// The outcome of one attempted substep.
@@ -318,18 +354,25 @@ pub(crate) struct Exponential {
     /// Propagators computed ahead of use, a few per cycle that computed none (the linear
     /// regime and each single-limit regime at every level, for the last `dt`).
     warmup: Vec<Key>,
-    /// Time derivatives of the residual at the end of the last substep (the start of the
-    /// next fixed-point iteration), valid at `t`.
+    /// The last substep's polynomial (the start of the next fixed-point iteration), valid
+    /// for a substep starting at its end.
     guess: Option<Guess>,
     pub(crate) stats: IntegratorStats,
 }
 
-/// dg/dt and d²g/dt² at time `t`.
+/// The polynomial of the substep that ended at `t`, of length `h`.
 #[derive(Clone, Copy)]
 struct Guess {
     t: f64,
-    d1: [f64; 2],
-    d2: [f64; 2],
+    h: f64,
+    y: Aug,
+}
+
+impl Guess {
+    /// Change of the residual of component `c` from `t` to `t + tau`, extrapolated.
+    fn increment(&self, c: usize, tau: f64) -> f64 {
+        poly(&self.y, c, 1.0 + tau / self.h) - poly(&self.y, c, 1.0)
+    }
 }
 
 fn inverse<const K: usize>(v: [[f64; K]; K]) -> [[f64; K]; K] {
@@ -365,6 +408,21 @@ impl Exponential {
         let lin = Lin {
             rigid: plant.ks.is_none(),
             has_m2: p.load_motor.is_some(),
+            coulomb: [
+                Coulomb::of(&p.actuator),
+                p.load_motor
+                    .as_ref()
+                    .map_or_else(Coulomb::default, Coulomb::of),
+            ],
+            inv_j: [
+                1.0 / plant.j1,
+                if plant.j_far > 0.0 {
+                    1.0 / plant.j_far
+                } else {
+                    0.0
+                },
+                1.0 / (plant.j1 + plant.j_far),
+            ],
             j1: plant.j1,
             jf: plant.j_far,
             jt: plant.j1 + plant.j_far,
@@ -381,7 +439,17 @@ impl Exponential {
                 lin,
                 tol: p.integrator.tolerance,
                 fit5: inverse(vandermonde([0.0, 0.25, 0.5, 0.75, 1.0])),
-                fit4: inverse(vandermonde([0.0, 0.25, 0.75, 1.0])),
+                err5: {
+                    let fit5 = inverse(vandermonde([0.0, 0.25, 0.5, 0.75, 1.0]));
+                    let fit4 = inverse(vandermonde([0.0, 0.25, 0.75, 1.0]));
+                    let mut e = fit5;
+                    for (k, row) in fit4.iter().enumerate() {
+                        for (q, j) in [0, 1, 3, 4].into_iter().enumerate() {
+                            e[k][j] -= row[q];
+                        }
+                    }
+                    e
+                },
             },
             scales: Scales::default(),
             cache: HashMap::new(),
@@ -413,7 +481,7 @@ impl Exponential {
     ) {
         if self.scales.dt != dt {
             self.scales = Scales::new(plant, self.cfg.tol, dt);
-            self.warmup = warmup_keys(&self.cfg.lin, plant, dt);
+            self.warmup = warmup_keys(&self.cfg.lin, dt);
         }
         self.stats.cycles += 1;
         let built = self.stats.exponentials;
@@ -473,8 +541,8 @@ impl Exponential {
                 }
                 self.guess = Some(Guess {
                     t: ts + h,
-                    d1: [0, 1].map(|c| poly_ds(&trial.y, c, 1.0) / h),
-                    d2: [0, 1].map(|c| poly_dss(&trial.y, c, 1.0) / (h * h)),
+                    h,
+                    y: trial.y,
                 });
                 let rigid = self.cfg.lin.rigid;
                 edges(prop, &trial, x, ts, encoder, rigid, edge_time);
@@ -510,7 +578,7 @@ impl Exponential {
     pub(crate) fn prepare(&mut self, plant: &Plant, dt: f64) {
         if self.scales.dt != dt {
             self.scales = Scales::new(plant, self.cfg.tol, dt);
-            self.warmup = warmup_keys(&self.cfg.lin, plant, dt);
+            self.warmup = warmup_keys(&self.cfg.lin, dt);
         }
         while let Some(key) = self.warmup.pop() {
             self.prop_index(key, plant);
@@ -551,12 +619,11 @@ impl Exponential {
 /// linear regime at every level with the friction slopes of a rig at rest (the start) and
 /// with zero slope (zero-speed crossings), then each amplifier at its upper and lower limit
 /// with the other linear (saturating commands).
-fn warmup_keys(lin: &Lin, plant: &Plant, dt: f64) -> Vec<Key> {
+fn warmup_keys(lin: &Lin, dt: f64) -> Vec<Key> {
     use Regime::{High, Linear, Low};
-    let p = &plant.params;
     let rest = {
-        let s1 = coulomb_slope(&p.actuator, 0.0);
-        let s2 = p.load_motor.as_ref().map_or(0.0, |m| coulomb_slope(m, 0.0));
+        let s1 = lin.coulomb[0].slope0;
+        let s2 = lin.coulomb[1].slope0;
         if lin.rigid {
             [(s1 + s2) / lin.jt, 0.0]
         } else {
@@ -613,37 +680,53 @@ fn affines(plant: &Plant, regimes: [Regime; 2]) -> [Affine; 2] {
     [a1, a2]
 }
 
-/// Slope of the regularised Coulomb friction of `m` at `omega`, N·m·s/rad.
-fn coulomb_slope(m: &MotorParams, omega: f64) -> f64 {
-    if m.coulomb == 0.0 {
-        return 0.0;
+/// tanh through one `exp` (2–3 times faster than `f64::tanh`, which goes through `expm1`),
+/// to within 4.5e-16 absolute (the Coulomb torque to within 1e-18 N·m on the Pittman;
+/// relative precision near 0 is not needed there); exactly ±1 beyond 19.1, where tanh
+/// rounds to ±1. The residual evaluates the Coulomb friction several times per substep.
+fn tanh(x: f64) -> f64 {
+    let a = x.abs();
+    if a > 19.1 {
+        1.0f64.copysign(x)
+    } else {
+        (1.0 - 2.0 / ((2.0 * a).exp() + 1.0)).copysign(x)
     }
-    let th = (omega / m.coulomb_speed).tanh();
-    m.coulomb / m.coulomb_speed * (1.0 - th * th)
+}
+
+/// The nonlinear torques on the two inertias at `x` (N·m: what M does not hold, without
+/// the constant torque-current terms) and, with `rates`, the rates (1/s) of their local
+/// slopes: Coulomb friction analytically, the load beyond its viscous part by a central
+/// difference.
+fn nonlinear(lin: &Lin, plant: &mut Plant, t: f64, x: &X, rates: bool) -> ([f64; 2], [f64; 2]) {
+    let w2 = if lin.rigid { x[1] } else { x[3] };
+    let th2 = if lin.rigid { x[0] } else { x[2] };
+    let [c1, c2] = lin.coulomb;
+    let (mut tl, mut sl) = (0.0, 0.0);
+    if let Some(l) = &mut plant.load {
+        tl = l.torque(t, th2, w2) - lin.bl * w2;
+        if rates {
+            let d = 1e-6 * w2.abs().max(1.0);
+            let up = l.torque(t, th2, w2 + d);
+            let dn = l.torque(t, th2, w2 - d);
+            sl = ((up - dn) / (2.0 * d) - lin.bl).max(0.0);
+        }
+    }
+    let f = [-c1.torque(x[1]), -c2.torque(w2) - tl];
+    if !rates {
+        return (f, [0.0; 2]);
+    }
+    let (s1, s2) = (c1.slope(x[1]), c2.slope(w2));
+    let r = if lin.rigid {
+        [(s1 + s2 + sl) * lin.inv_j[2], 0.0]
+    } else {
+        [s1 * lin.inv_j[0], (s2 + sl) * lin.inv_j[1]]
+    };
+    (f, r)
 }
 
 /// Rates (1/s) of the nonlinear torques' local slopes on the two inertias at `x`.
 fn slopes(lin: &Lin, plant: &mut Plant, t: f64, x: &X) -> [f64; 2] {
-    let p = &plant.params;
-    let m2 = p.load_motor.as_ref();
-    let s1 = coulomb_slope(&p.actuator, x[1]);
-    let w = if lin.rigid { x[1] } else { x[3] };
-    let s2 = m2.map_or(0.0, |m| coulomb_slope(m, w));
-    let sl = match &mut plant.load {
-        Some(l) => {
-            let d = 1e-6 * w.abs().max(1.0);
-            let th = if lin.rigid { x[0] } else { x[2] };
-            let up = l.torque(t, th, w + d);
-            let dn = l.torque(t, th, w - d);
-            ((up - dn) / (2.0 * d) - lin.bl).max(0.0)
-        }
-        None => 0.0,
-    };
-    if lin.rigid {
-        [(s1 + s2 + sl) / lin.jt, 0.0]
-    } else {
-        [s1 / lin.j1, (s2 + sl) / lin.jf]
-    }
+    nonlinear(lin, plant, t, x, true).1
 }
 
 /// Grid level of rate `lam` (1/s) for substep `h`: floor(ln(1 + h λ) / DZETA).
@@ -715,24 +798,16 @@ fn residual(
     t: f64,
     x: &X,
 ) -> [f64; 2] {
-    let p = &plant.params;
-    let f1 = lin.kt1 * aff[0].tq_c - p.actuator.coulomb_friction(x[1]);
-    let w2 = if lin.rigid { x[1] } else { x[3] };
-    let th2 = if lin.rigid { x[0] } else { x[2] };
-    let mut f2 = match &p.load_motor {
-        Some(m) => lin.kt2 * aff[1].tq_c - m.coulomb_friction(w2),
-        None => 0.0,
-    };
-    if let Some(l) = &mut plant.load {
-        f2 -= l.torque(t, th2, w2) - lin.bl * w2;
-    }
+    let f = nonlinear(lin, plant, t, x, false).0;
+    let f1 = lin.kt1 * aff[0].tq_c + f[0];
+    let f2 = lin.kt2 * aff[1].tq_c + f[1];
     if lin.rigid {
-        let g = (f1 + f2) / lin.jt + prop.lam[0] * x[1];
+        let g = (f1 + f2) * lin.inv_j[2] + prop.lam[0] * x[1];
         [g, g]
     } else {
         [
-            f1 / lin.j1 + prop.lam[0] * x[1],
-            f2 / lin.jf + prop.lam[1] * x[3],
+            f1 * lin.inv_j[0] + prop.lam[0] * x[1],
+            f2 * lin.inv_j[1] + prop.lam[1] * x[3],
         ]
     }
 }
@@ -763,11 +838,19 @@ fn project_on_limit(plant: &Plant, x: &mut X, regimes: [Regime; 2], last: [Regim
 
 /// Fills the polynomial coefficients of `y` from node values `g[j]` at s = j/4.
 fn fit(cfg: &Cfg, g: &[[f64; 2]; 5], y: &mut Aug) {
-    for k in 0..NP {
-        for c in 0..2 {
-            y[8 + 2 * k + c] = (0..5).map(|j| cfg.fit5[k][j] * g[j][c]).sum();
+    y[8..].copy_from_slice(&combine(&cfg.fit5, g));
+}
+
+/// Polynomial coefficients `r[2k + c] = Σ_j mat[k][j] g[j][c]` (independent lanes).
+fn combine(mat: &[[f64; 5]; 5], g: &[[f64; 2]; 5]) -> [f64; 2 * NP] {
+    let mut r = [0.0; 2 * NP];
+    for (j, gj) in g.iter().enumerate() {
+        for k in 0..NP {
+            r[2 * k] += mat[k][j] * gj[0];
+            r[2 * k + 1] += mat[k][j] * gj[1];
         }
     }
+    r
 }
 
 /// End-state change caused by a change `dr` of the polynomial coefficients.
@@ -778,10 +861,11 @@ fn end_effect(prop: &Prop, dr: &[f64; 2 * NP]) -> X {
 /// Change of the state at dense-output point `j` (1..=ns) caused by a change `dr` of the
 /// polynomial coefficients.
 fn node_effect(prop: &Prop, j: usize, dr: &[f64; 2 * NP]) -> X {
-    let r = &prop.rows[j - 1];
     let mut d = [0.0; N];
-    for (di, ri) in d.iter_mut().zip(r) {
-        *di = dot(dr, &ri[8..]);
+    for (col, rk) in prop.cols[j - 1][8..].iter().zip(dr) {
+        for (di, c) in d.iter_mut().zip(col) {
+            *di += c * rk;
+        }
     }
     d
 }
@@ -816,50 +900,49 @@ fn attempt(
     let lin = &cfg.lin;
     let g0 = residual(lin, plant, prop, &aff, t0, x0);
     stats.evaluations += 1;
-    // Start from the Taylor expansion of the last substep's polynomial.
+    // Start from the last substep's polynomial continued (its increments, added to the
+    // exact g0, so that input steps and slope-level changes do not spoil the guess).
     let mut g = [[0.0; 2]; 5];
     for (j, gj) in g.iter_mut().enumerate() {
         let tau = h * j as f64 / 4.0;
         for c in 0..2 {
-            gj[c] = g0[c] + guess.map_or(0.0, |q| tau * (q.d1[c] + 0.5 * tau * q.d2[c]));
+            gj[c] = g0[c] + guess.map_or(0.0, |q| q.increment(c, tau));
         }
     }
     let mut nodes = [[0.0; N]; 5];
     nodes[0] = *x0;
     let mut converged = false;
     let mut last = f64::INFINITY;
-    let mut err = f64::INFINITY;
     for sweep in 0..MAX_SWEEPS {
         fit(cfg, &g, &mut y);
-        let mut gn = g;
+        // g at the nodes of the current trajectory; dg: the change of the node values.
+        let mut dg = [[0.0; 2]; 5];
         for j in 1..5 {
             let xj = unshift(prop.at(j * ns / 4, &y), shift);
-            gn[j] = residual(lin, plant, prop, &aff, t0 + h * j as f64 / 4.0, &xj);
+            let gj = residual(lin, plant, prop, &aff, t0 + h * j as f64 / 4.0, &xj);
             nodes[j] = xj;
-        }
-        stats.evaluations += 4;
-        let mut dr = [0.0; 2 * NP];
-        for k in 0..NP {
             for c in 0..2 {
-                dr[2 * k + c] = (1..5).map(|j| cfg.fit5[k][j] * (gn[j][c] - g[j][c])).sum();
+                dg[j][c] = gj[c] - g[j][c];
+                g[j][c] = gj[c];
             }
         }
+        stats.evaluations += 4;
         // The sweeps map the node states to themselves: measure the change at every node.
+        let dr = combine(&cfg.fit5, &dg);
         let change = (1..5)
             .map(|j| scales.norm(&node_effect(prop, j * ns / 4, &dr)))
             .fold(0.0, f64::max);
-        g = gn;
-        err = error_estimate(cfg, scales, prop, &g);
         if change <= CONVERGED {
             converged = true;
             break;
         }
         // Diverging, or hopeless for this substep length: give up early.
-        if change > last || (sweep >= 1 && err > 1e4) {
+        if change > last || (sweep >= 1 && error_estimate(cfg, scales, prop, &g) > 1e4) {
             break;
         }
         last = change;
     }
+    let err = error_estimate(cfg, scales, prop, &g);
     fit(cfg, &g, &mut y);
     let x_end = unshift(prop.at(ns, &y), shift);
     let event = (1..5).any(|j| regimes_at(plant, &nodes[j]) != regimes);
@@ -876,23 +959,7 @@ fn attempt(
 /// End-state difference between the quartic and the cubic through 0, h/4, 3h/4, h (the
 /// cubic's error, an upper estimate of the quartic's), in units of the bound.
 fn error_estimate(cfg: &Cfg, scales: &Scales, prop: &Prop, g: &[[f64; 2]; 5]) -> f64 {
-    let mut dr = [0.0; 2 * NP];
-    for k in 0..NP {
-        for c in 0..2 {
-            let quart: f64 = (0..5).map(|j| cfg.fit5[k][j] * g[j][c]).sum();
-            let cubic: f64 = if k < 4 {
-                [0, 1, 3, 4]
-                    .iter()
-                    .enumerate()
-                    .map(|(q, &j)| cfg.fit4[k][q] * g[j][c])
-                    .sum()
-            } else {
-                0.0
-            };
-            dr[2 * k + c] = quart - cubic;
-        }
-    }
-    scales.norm(&end_effect(prop, &dr))
+    scales.norm(&end_effect(prop, &combine(&cfg.err5, g)))
 }
 
 /// Records the last encoder edge of the substep for both encoders: the last dense-output
@@ -1056,6 +1123,23 @@ mod tests {
         out
     }
 
+    /// The fast tanh agrees with `f64::tanh` to 4.5e-16 absolute on [−25, 25] (dense
+    /// steps, and small arguments down to 1e-12), is odd, and is exact at 0 and beyond 19.1.
+    #[test]
+    fn fast_tanh_matches_std() {
+        let mut worst = 0.0f64;
+        let small = (0..120).map(|k| 1e-12 * 1.3f64.powi(k));
+        for x in (-2_500_000..=2_500_000)
+            .map(|k| k as f64 * 1e-5)
+            .chain(small)
+        {
+            worst = worst.max((tanh(x) - x.tanh()).abs());
+            assert_eq!(tanh(-x), -tanh(x));
+        }
+        assert!(worst <= 4.5e-16, "largest difference {worst:e}");
+        assert_eq!((tanh(0.0), tanh(30.0), tanh(-30.0)), (0.0, 1.0, -1.0));
+    }
+
     /// In every regime the classification finds, the right-hand side the exponential method
     /// integrates, M x + w + U g, equals the reference right-hand side `Plant::deriv` (the
     /// one RK4 integrates) to rounding (1e-9 of the largest term).
@@ -1097,7 +1181,7 @@ mod tests {
                     h: 1e-3,
                     m,
                     lam,
-                    rows: vec![],
+                    cols: vec![],
                 };
                 let aff = affines(&pl, regimes);
                 let g = residual(&lin, &mut pl, &prop, &aff, t, &x);
