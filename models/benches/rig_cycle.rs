@@ -2,15 +2,92 @@
 //! both integration methods: `Rk4` (the reference, ≈ 450 substeps) and `Exponential` (the
 //! default).
 //!
-//! Stimulus: ±0.5 V square wave on the actuator (period 100 cycles, so the shaft reverses
-//! through zero speed every 50 cycles) and −0.2 × that on the load-motor amplifier. Set
-//! `RIG_BENCH_STATS=1` to print the exponential method's work per cycle and the spread of
-//! single-cycle times of a fresh rig (first use of its propagators included).
+//! * `rig_cycle_1khz/<file>/…`: ±0.5 V square wave on the actuator (period 100 cycles, so
+//!   the shaft reverses through zero speed every 50 cycles) and −0.2 × that on the
+//!   load-motor amplifier.
+//! * `paper_graph_1khz/…`, `quickstart_graph_1khz/…`: the rig inputs of the experiments of
+//!   `graphs/paper_emulated_load.ron` and `graphs/quickstart.ron` (their stimulus on the
+//!   actuator, their load model driving the load motor, clamped as the sim-rig driver
+//!   does), recorded once in closed loop and replayed; only the rig's sense + step is timed.
+//!
+//! Set `RIG_BENCH_STATS=1` to print the exponential method's work per cycle and the spread
+//! of single-cycle times of a fresh rig (first use of its propagators included).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use hil_models::{IntegratorMethod, Rig, RigInput, RigParams};
+use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig, LawSpec};
+use hil_models::{IntegratorMethod, Rig, RigInput, RigParams, SignalSpec, load_spec_file};
 use std::hint::black_box;
 use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// An experiment of a graph file, copied from it (the bench cannot read graphs: models has
+/// no dependency on the runtime): rig file, actuator stimulus, load model.
+struct Graph {
+    name: &'static str,
+    rig: &'static str,
+    td: &'static str,
+    law: &'static str,
+    load: &'static str,
+    seconds: f64,
+}
+
+const GRAPHS: [Graph; 2] = [
+    Graph {
+        name: "paper_graph_1khz",
+        rig: "rig_emulated_load_noisy.ron",
+        td: "Sum([Chirp(f0: 0.5, f1: 20.0, duration: 6.0, amplitude: 0.2), \
+             Step(time: 6.0, amplitude: 0.25), Step(time: 6.5, amplitude: -0.5), \
+             Step(time: 7.0, amplitude: 0.25)])",
+        law: "ModelFollowing(estimator: Observer(bandwidth_hz: 40.0), bandwidth_hz: 40.0)",
+        load: "parker_rotor.ron",
+        seconds: 8.0,
+    },
+    Graph {
+        name: "quickstart_graph_1khz",
+        rig: "rig_emulated_load.ron",
+        td: "Chirp(f0: 0.5, f1: 20.0, duration: 10.0, amplitude: 1.0, offset: 0.5)",
+        law: "InverseDynamics(estimator: FilteredDifference(cutoff_hz: 80.0))",
+        load: "fan.ron",
+        seconds: 10.0,
+    },
+];
+
+/// The rig inputs of `g`'s closed loop, one per 1 ms cycle, as the sim-rig driver applies
+/// them (the load model's current command through the amplifier gain, both clamped to the
+/// amplifier limits).
+fn closed_loop_inputs(g: &Graph, dir: &Path) -> Vec<RigInput> {
+    let p = RigParams::load(&dir.join(g.rig)).unwrap();
+    let mut rig = Rig::new(&p, dir).unwrap();
+    let td: SignalSpec = ron::from_str(g.td).unwrap();
+    let mut td = td.build(dir).unwrap();
+    let law: LawSpec = ron::from_str(g.law).unwrap();
+    let load = load_spec_file(&dir.join("../loads").join(g.load)).unwrap();
+    let er = EmulatorRig::from_rig(&p, 1e-3).unwrap();
+    let mut emu = Emulator::new(&law, load.build(dir).unwrap(), er);
+    let (a1, a2) = (&p.actuator_amp, p.load_motor_amp.as_ref().unwrap());
+    let (u1_max, u2_max) = (a1.i_limit / a1.gain, a2.i_limit / a2.gain);
+    (0..(g.seconds * 1e3) as usize)
+        .map(|k| {
+            let t = k as f64 * 1e-3;
+            let s = rig.sense();
+            let i2 = emu
+                .step(&EmulationInput {
+                    t,
+                    count1: s.count1,
+                    count2: s.count2,
+                    i1: s.i1,
+                    edge_time2: s.edge_time2,
+                })
+                .i;
+            let input = RigInput {
+                u1: td.value(t).clamp(-u1_max, u1_max),
+                u2: (i2 / a2.gain).clamp(-u2_max, u2_max),
+            };
+            rig.step(&input, 1e-3);
+            input
+        })
+        .collect()
+}
 
 fn input(k: u64) -> RigInput {
     let u = if (k / 50).is_multiple_of(2) {
@@ -101,5 +178,65 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+/// The graphs' experiments replayed: a fresh (prepared) rig at the start of each pass over
+/// the recorded inputs; only the cycles are timed.
+fn bench_graphs(c: &mut Criterion) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../params");
+    for g in &GRAPHS {
+        let inputs = closed_loop_inputs(g, &dir);
+        for method in [IntegratorMethod::Rk4, IntegratorMethod::Exponential] {
+            let mut p = RigParams::load(&dir.join(g.rig)).unwrap();
+            p.integrator.method = method;
+            let fresh = || {
+                let mut r = Rig::new(&p, &dir).unwrap();
+                r.prepare(1e-3);
+                r
+            };
+            let mut rig = fresh();
+            let mut pos = 0usize;
+            let label = match method {
+                IntegratorMethod::Rk4 => "rk4",
+                IntegratorMethod::Exponential => "exponential",
+            };
+            c.bench_function(&format!("{}/{}/{label}", g.name, g.rig), |b| {
+                b.iter_custom(|iters| {
+                    let mut total = Duration::ZERO;
+                    let mut left = iters as usize;
+                    while left > 0 {
+                        if pos == inputs.len() {
+                            rig = fresh();
+                            pos = 0;
+                        }
+                        let n = left.min(inputs.len() - pos);
+                        let t0 = Instant::now();
+                        for input in &inputs[pos..pos + n] {
+                            black_box(rig.sense());
+                            rig.step(black_box(input), 1e-3);
+                        }
+                        total += t0.elapsed();
+                        pos += n;
+                        left -= n;
+                    }
+                    total
+                })
+            });
+            if std::env::var_os("RIG_BENCH_STATS").is_some() && method != IntegratorMethod::Rk4 {
+                let s = rig.stats();
+                let n = s.cycles as f64;
+                eprintln!(
+                    "{} {}: {:.2} substeps, {:.2} rejected, {:.1} evaluations per cycle; {} exponentials, {} events",
+                    g.name,
+                    g.rig,
+                    s.substeps as f64 / n,
+                    s.rejected as f64 / n,
+                    s.evaluations as f64 / n,
+                    s.exponentials,
+                    s.events
+                );
+            }
+        }
+    }
+}
+
+criterion_group!(benches, bench, bench_graphs);
 criterion_main!(benches);
