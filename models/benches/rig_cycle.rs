@@ -221,10 +221,16 @@ fn bench_graphs(c: &mut Criterion) {
                 })
             });
             if std::env::var_os("RIG_BENCH_STATS").is_some() && method != IntegratorMethod::Rk4 {
-                let s = rig.stats();
+                // One full pass of a fresh rig.
+                let mut r = fresh();
+                for input in &inputs {
+                    black_box(r.sense());
+                    r.step(input, 1e-3);
+                }
+                let s = r.stats();
                 let n = s.cycles as f64;
                 eprintln!(
-                    "{} {}: {:.2} substeps, {:.2} rejected, {:.1} evaluations per cycle; {} exponentials, {} events",
+                    "{} {}: {:.2} substeps, {:.2} rejected, {:.1} evaluations per cycle over the run; {} exponentials, {} events",
                     g.name,
                     g.rig,
                     s.substeps as f64 / n,

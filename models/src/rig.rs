@@ -34,8 +34,8 @@
 //!    integrated with long substeps instead of thousands of short ones.
 //! 3. **Nonlinear part by collocation.** p interpolates g at the nodes 0, h/4, h/2, 3h/4,
 //!    h; the node values come from the exact propagation of the current p (fixed-point
-//!    sweeps started from the last substep's Taylor expansion), until a sweep changes the
-//!    end state by less than half the bound.
+//!    sweeps, started from the last substep's polynomial continued), until a sweep changes
+//!    the state at every node by less than half the bound.
 //! 4. **Error bound.** The local error of a substep is `∫₀ʰ e^{M(h−s)} U (g − p)(s) ds`
 //!    plus what is left of the iteration. For g smooth along the solution,
 //!    `|g − p| ≤ 2.96·10⁻⁵ h⁵ max|g⁽⁵⁾|` and the end-state error is at most
@@ -64,9 +64,12 @@
 //! each signal's range (chirps, steps, load-current reversals, saturating commands), with
 //! identical encoder counts (`tests/integrator_accuracy.rs`). Cost: the paper's rig takes
 //! 1–3 substeps per cycle while it turns, ≈ 100 short ones in a cycle where a shaft end
-//! passes through zero speed (the friction flips within ~20 µs), and the fan rig 10–40
-//! while the shaft rings, since its residual ω|ω| then carries the 3 kHz mode. Propagators
-//! are computed on first use (≈ 20 µs each) or ahead of it ([`Rig::prepare`]).
+//! passes through zero speed (the friction flips within ~20 µs; about as long as one RK4
+//! cycle), ≈ 16 per cycle while friction holds it near zero speed and the load model's
+//! noisy command kicks it every cycle, and the fan rig 10–40 while the shaft rings (its
+//! residual ω|ω| then carries the 3 kHz mode). Figures in `docs/benchmarks.md`.
+//! Propagators are computed on first use (≈ 20 µs each), a few per cycle ahead of use, or
+//! all at once by [`Rig::prepare`].
 //!
 //! ## `Rk4` (the reference)
 //!
