@@ -8,17 +8,17 @@
 //! * `paper_graph_1khz/…`, `quickstart_graph_1khz/…`: the rig inputs of the experiments of
 //!   `graphs/paper_emulated_load.ron` and `graphs/quickstart.ron` (their stimulus on the
 //!   actuator, their load model driving the load motor, clamped as the sim-rig driver
-//!   does), recorded once in closed loop and replayed; only the rig's sense + step is timed.
+//!   does), recorded once in closed loop and replayed; an iteration is the whole run of
+//!   the rig's sense + step (8000 / 10 000 cycles): the time per cycle is 1/throughput.
 //!
 //! Set `RIG_BENCH_STATS=1` to print the exponential method's work per cycle and the spread
 //! of single-cycle times of a fresh rig (first use of its propagators included).
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig, LawSpec};
 use hil_models::{IntegratorMethod, Rig, RigInput, RigParams, SignalSpec, load_spec_file};
 use std::hint::black_box;
 use std::path::Path;
-use std::time::{Duration, Instant};
 
 /// An experiment of a graph file, copied from it (the bench cannot read graphs: models has
 /// no dependency on the runtime): rig file, actuator stimulus, load model.
@@ -161,7 +161,10 @@ fn bench(c: &mut Criterion) {
                     );
                 }
             }
-            if std::env::var_os("RIG_BENCH_STATS").is_some() && method != IntegratorMethod::Rk4 {
+            if std::env::var_os("RIG_BENCH_STATS").is_some()
+                && method != IntegratorMethod::Rk4
+                && rig.stats().cycles > 0
+            {
                 let s = rig.stats();
                 let n = s.cycles as f64;
                 eprintln!(
@@ -178,12 +181,16 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-/// The graphs' experiments replayed: a fresh (prepared) rig at the start of each pass over
-/// the recorded inputs; only the cycles are timed.
+/// The graphs' experiments replayed: one iteration is a whole run (8 s, 10 s of cycles) of a
+/// fresh, prepared rig (set up untimed); the throughput is in cycles, so that
+/// 1/throughput is the mean time of one cycle over the run.
 fn bench_graphs(c: &mut Criterion) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../params");
     for g in &GRAPHS {
         let inputs = closed_loop_inputs(g, &dir);
+        let mut group = c.benchmark_group(g.name);
+        group.sample_size(10);
+        group.throughput(Throughput::Elements(inputs.len() as u64));
         for method in [IntegratorMethod::Rk4, IntegratorMethod::Exponential] {
             let mut p = RigParams::load(&dir.join(g.rig)).unwrap();
             p.integrator.method = method;
@@ -192,42 +199,22 @@ fn bench_graphs(c: &mut Criterion) {
                 r.prepare(1e-3);
                 r
             };
-            let mut rig = fresh();
-            let mut pos = 0usize;
+            let run = |mut rig: Rig| {
+                for input in &inputs {
+                    black_box(rig.sense());
+                    rig.step(black_box(input), 1e-3);
+                }
+                rig
+            };
             let label = match method {
                 IntegratorMethod::Rk4 => "rk4",
                 IntegratorMethod::Exponential => "exponential",
             };
-            c.bench_function(&format!("{}/{}/{label}", g.name, g.rig), |b| {
-                b.iter_custom(|iters| {
-                    let mut total = Duration::ZERO;
-                    let mut left = iters as usize;
-                    while left > 0 {
-                        if pos == inputs.len() {
-                            rig = fresh();
-                            pos = 0;
-                        }
-                        let n = left.min(inputs.len() - pos);
-                        let t0 = Instant::now();
-                        for input in &inputs[pos..pos + n] {
-                            black_box(rig.sense());
-                            rig.step(black_box(input), 1e-3);
-                        }
-                        total += t0.elapsed();
-                        pos += n;
-                        left -= n;
-                    }
-                    total
-                })
+            group.bench_function(format!("{}/{label}", g.rig), |b| {
+                b.iter_batched(fresh, run, BatchSize::PerIteration)
             });
             if std::env::var_os("RIG_BENCH_STATS").is_some() && method != IntegratorMethod::Rk4 {
-                // One full pass of a fresh rig.
-                let mut r = fresh();
-                for input in &inputs {
-                    black_box(r.sense());
-                    r.step(input, 1e-3);
-                }
-                let s = r.stats();
+                let s = run(fresh()).stats();
                 let n = s.cycles as f64;
                 eprintln!(
                     "{} {}: {:.2} substeps, {:.2} rejected, {:.1} evaluations per cycle over the run; {} exponentials, {} events",
@@ -241,6 +228,7 @@ fn bench_graphs(c: &mut Criterion) {
                 );
             }
         }
+        group.finish();
     }
 }
 
