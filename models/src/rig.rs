@@ -661,8 +661,8 @@ impl Rig {
 
     /// Computes now the propagators the exponential method would otherwise compute over its
     /// first cycles of `dt` (s) (the linear and single-limit regimes at every substep level,
-    /// ≈ 20 µs each, about 2 ms in all); optional, for drivers that want no first-use cost
-    /// in the cycle loop. Does nothing with RK4.
+    /// and the rig at rest: ≈ 20 µs each, ≈ 2 ms in all for the paper's rig); optional, for
+    /// drivers that want no first-use cost in the cycle loop. Does nothing with RK4.
     pub fn prepare(&mut self, dt: f64) {
         if let Some(e) = &mut self.exponential {
             e.prepare(&self.plant, dt);
