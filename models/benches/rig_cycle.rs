@@ -11,12 +11,16 @@
 //!   does), recorded once in closed loop and replayed; an iteration is the whole run of
 //!   the rig's sense + step (8000 / 10 000 cycles): the time per cycle is 1/throughput.
 //!
-//! Set `RIG_BENCH_STATS=1` to print the exponential method's work per cycle and the spread
-//! of single-cycle times of a fresh rig (first use of its propagators included).
+//! Set `RIG_BENCH_STATS=1` to print the exponential method's work per cycle, the spread of
+//! single-cycle times of a fresh rig (first use of its propagators included) and, for the
+//! graphs, the mean cycle with each cycle timed as the minimum over 5 identical runs (what
+//! preemption by other processes adds to whole-run timings is then gone).
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig, LawSpec};
-use hil_models::{IntegratorMethod, Rig, RigInput, RigParams, SignalSpec, load_spec_file};
+use hil_models::{
+    IntegratorMethod, IntegratorStats, Rig, RigInput, RigParams, SignalSpec, load_spec_file,
+};
 use std::hint::black_box;
 use std::path::Path;
 
@@ -128,6 +132,20 @@ fn spread(p: &RigParams, dir: &Path, n: u64, prepare: bool) -> (f64, f64, f64) {
     (sorted[sorted.len() / 2], cold, warm)
 }
 
+/// Prints the exponential method's work per cycle.
+fn print_work(label: &str, s: &IntegratorStats) {
+    let n = s.cycles as f64;
+    eprintln!(
+        "{label}: {} cycles, {:.2} substeps, {:.2} rejected, {:.1} evaluations per cycle; {} exponentials, {} events",
+        s.cycles,
+        s.substeps as f64 / n,
+        s.rejected as f64 / n,
+        s.evaluations as f64 / n,
+        s.exponentials,
+        s.events
+    );
+}
+
 fn bench(c: &mut Criterion) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../params");
     for file in [
@@ -165,17 +183,7 @@ fn bench(c: &mut Criterion) {
                 && method != IntegratorMethod::Rk4
                 && rig.stats().cycles > 0
             {
-                let s = rig.stats();
-                let n = s.cycles as f64;
-                eprintln!(
-                    "{file}: {} cycles, {:.2} substeps, {:.2} rejected, {:.1} evaluations per cycle; {} exponentials, {} events",
-                    s.cycles,
-                    s.substeps as f64 / n,
-                    s.rejected as f64 / n,
-                    s.evaluations as f64 / n,
-                    s.exponentials,
-                    s.events
-                );
+                print_work(file, &rig.stats());
             }
         }
     }
@@ -213,19 +221,29 @@ fn bench_graphs(c: &mut Criterion) {
             group.bench_function(format!("{}/{label}", g.rig), |b| {
                 b.iter_batched(fresh, run, BatchSize::PerIteration)
             });
-            if std::env::var_os("RIG_BENCH_STATS").is_some() && method != IntegratorMethod::Rk4 {
-                let s = run(fresh()).stats();
-                let n = s.cycles as f64;
+            if std::env::var_os("RIG_BENCH_STATS").is_some() {
+                // Each cycle's time: the minimum over 5 identical runs (no preemption).
+                let mut best = vec![f64::INFINITY; inputs.len()];
+                let mut stats = None;
+                for _ in 0..5 {
+                    let mut rig = fresh();
+                    for (k, input) in inputs.iter().enumerate() {
+                        let t0 = std::time::Instant::now();
+                        black_box(rig.sense());
+                        rig.step(black_box(input), 1e-3);
+                        best[k] = best[k].min(t0.elapsed().as_secs_f64() * 1e6);
+                    }
+                    stats = Some(rig.stats());
+                }
+                let mean = best.iter().sum::<f64>() / best.len() as f64;
+                let max = best.iter().cloned().fold(0.0, f64::max);
                 eprintln!(
-                    "{} {}: {:.2} substeps, {:.2} rejected, {:.1} evaluations per cycle over the run; {} exponentials, {} events",
-                    g.name,
-                    g.rig,
-                    s.substeps as f64 / n,
-                    s.rejected as f64 / n,
-                    s.evaluations as f64 / n,
-                    s.exponentials,
-                    s.events
+                    "{} {} {label}: mean cycle {mean:.2} µs, largest {max:.1} µs (each cycle the minimum over 5 runs)",
+                    g.name, g.rig
                 );
+                if method != IntegratorMethod::Rk4 {
+                    print_work(&format!("{} {}", g.name, g.rig), &stats.unwrap());
+                }
             }
         }
         group.finish();

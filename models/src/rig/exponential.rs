@@ -193,11 +193,12 @@ fn dot<const K: usize>(a: &[f64; K], b: &[f64]) -> f64 {
 
 /// Forcing polynomial of component `c` at fraction `s` of the substep, rad/s².
 fn poly(y: &Aug, c: usize, s: f64) -> f64 {
+    const INV: [f64; NP] = [1.0, 0.5, 1.0 / 3.0, 0.25, 0.2];
     let mut v = 0.0;
     let mut f = 1.0;
-    for k in 0..NP {
+    for (k, inv) in INV.iter().enumerate() {
         v += y[8 + 2 * k + c] * f;
-        f *= s / (k + 1) as f64;
+        f *= s * inv;
     }
     v
 }
