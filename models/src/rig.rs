@@ -1,12 +1,81 @@
 //! The rig plant the simulated-rig driver runs: actuator + amplifier, coupling, and a far
 //! side holding a real load, a load motor with its amplifier, or both.
 //!
-//! # Integration method
+//! # Integration methods
 //!
-//! [`Rig::step`] holds the inputs over the cycle (zero-order hold) and integrates the
-//! state `(θ1, ω1, θ2, ω2, i1, i2)` with classical fourth-order Runge–Kutta on `n` equal
-//! substeps. `n` is chosen automatically from the parameters (unless
-//! [`IntegratorParams::substeps`] fixes it) so that
+//! [`Rig::step`] holds the inputs over the cycle (zero-order hold) and integrates the state
+//! `x = (θ1, ω1, θ2, ω2, i1, i2)` (right-hand side: `Plant::deriv`) with one of two
+//! methods ([`IntegratorParams::method`]).
+//!
+//! ## `Exponential` (default)
+//!
+//! Each motor + amplifier is piecewise affine (`rig/amp_regime.rs`: linear, current limit,
+//! supply compliance), so within a regime `r` the plant is `ẋ = M x + w + U g(x, t)`:
+//! `M` holds every linear term (shaft stiffness and damping, viscous friction, the load's
+//! viscous part, the electrical and back-EMF terms, the current loop), `w` the held input,
+//! and `g ∈ R²` the remaining accelerations of the two inertias — regularised Coulomb
+//! friction `T_c tanh(ω/ω_c)` and whatever the load adds beyond its viscous part (fan
+//! `B2 ω|ω|`, user loads).
+//!
+//! 1. **Linear part exact.** Over a substep of length h, with g replaced by a quartic p(t),
+//!    the solution is the exponential of an 18×18 augmented matrix (state, inputs,
+//!    polynomial coefficients), computed by balanced Padé scaling-and-squaring (nalgebra)
+//!    once per (regime, slope level, h) and cached (`rig/exponential.rs`). The 3 kHz shaft
+//!    mode, the 2 kHz current loop and the electrical pole cost nothing and carry no phase
+//!    or amplitude error (an undamped shaft keeps its energy to 6·10⁻¹⁰ over 10 s: rounding).
+//!    Angles are propagated relative to θ1 at the substep start, so rounding scales with the
+//!    shaft twist, not with the angle turned.
+//! 2. **Stiff friction.** Near zero speed the slope of the Coulomb term reaches
+//!    `T_c/ω_c` (a rate of 1.3·10⁵ s⁻¹ on the Pittman rotor). The local slope σ of the
+//!    nonlinear torques on each inertia J at the substep start goes into M, rounded to a grid
+//!    uniform in ζ = ln(1 + hσ/J) with spacing 0.25 (slopes with hσ/J < 0.28 stay out), and g
+//!    carries only the remainder. The fixed-point iteration below then contracts by
+//!    ρ ≤ 0.29 at the substep start even when hσ/J ≫ 1, so a motor held by friction is
+//!    integrated with long substeps instead of thousands of short ones.
+//! 3. **Nonlinear part by collocation.** p interpolates g at the nodes 0, h/4, h/2, 3h/4,
+//!    h; the node values come from the exact propagation of the current p (fixed-point
+//!    sweeps, started from the last substep's polynomial continued), until a sweep changes
+//!    the state at every node by less than half the bound.
+//! 4. **Error bound.** The local error of a substep is `∫₀ʰ e^{M(h−s)} U (g − p)(s) ds`
+//!    plus what is left of the iteration. For g smooth along the solution,
+//!    `|g − p| ≤ 2.96·10⁻⁵ h⁵ max|g⁽⁵⁾|` and the end-state error is at most
+//!    `1.29·10⁻⁵ h⁶ max|g⁽⁵⁾| · max_{s≤h}‖e^{Ms}U‖`; the iteration leaves at most
+//!    `ρ/(1−ρ)` ≤ 0.4 of its last change. The method does not rely on derivatives of g: it
+//!    estimates the error a posteriori as the end-state difference between the quartic and
+//!    the cubic through 0, h/4, 3h/4, h (the cubic's error, an upper estimate of the
+//!    quartic's for small h) and accepts a substep only if, in every component, that
+//!    difference is below `tolerance` (default 1e-10) times full scale: angles ω_fs·dt,
+//!    speeds ω_fs = V/Ke, currents i_lim, shaft twist K_t i_lim/K_s (i.e. shaft torque
+//!    K_t i_lim). Otherwise the substep is shortened (substeps are dt/2^k, k ≤ 20, and
+//!    double again once the estimate is below 1/64 of the bound).
+//! 5. **Amplifier limits.** The regime of both amplifiers is checked at the nodes; a change
+//!    shortens the substep until the switching instant is inside a substep of dt/2^20
+//!    (≈ 1 ns at 1 kHz). Every switch except one is continuous in the derivative, so that
+//!    leaves an error of order (dt/2^20)²; the exception, the current of a voltage-mode
+//!    amplifier reaching its limit, is put on the limit (what the model does).
+//! 6. **Encoder edges.** 8 dense-output points per substep (exact under p); the last interval
+//!    with a count change, then the root of the quintic Hermite interpolant (θ, ω, α at both
+//!    ends) at the edge angle.
+//!
+//! Not covered by the estimate: a regime excursion between two nodes (shorter than h/4)
+//! and content of g faster than the node spacing that aliases onto a polynomial (the
+//! estimate samples g at the nodes only). Neither shows in the tests: on every rig file in
+//! `params/`, the method agrees with RK4 at 2000–16000 substeps per cycle to ≤ 6·10⁻⁸ of
+//! each signal's range (chirps, steps, load-current reversals, saturating commands), with
+//! identical encoder counts (`tests/integrator_accuracy.rs`). Cost: the paper's rig takes
+//! 1–3 substeps per cycle while it turns, ≈ 100 short ones in a cycle where a shaft end
+//! passes through zero speed (the friction flips within ~20 µs; about as long as one RK4
+//! cycle), ≈ 16 per cycle while friction holds it near zero speed and the load model's
+//! noisy command kicks it every cycle, and the fan rig 10–40 while the shaft rings (its
+//! residual ω|ω| then carries the 3 kHz mode). Figures in `docs/benchmarks.md`.
+//! Propagators are computed on first use (≈ 20 µs each), a few per cycle ahead of use, or
+//! all at once by [`Rig::prepare`].
+//!
+//! ## `Rk4` (the reference)
+//!
+//! Classical fourth-order Runge–Kutta on `n` equal substeps (`rig/rk4.rs`). `n` is chosen
+//! automatically from the parameters (unless [`IntegratorParams::substeps`] fixes it) so
+//! that
 //!
 //! * `h·ω ≤ h_omega` (default 0.04) for the fastest oscillatory mode — the torsional mode
 //!   `ω_n = √(K_s (1/J1 + 1/J_far))` (≈ 18 600 rad/s, 3 kHz, for the paper's 8 mm × 75 mm
@@ -15,18 +84,15 @@
 //!   bandwidth 2π f_c, the slope of the regularised Coulomb friction `coulomb/(coulomb_speed·J)`,
 //!   the shaft damping `c (1/J1 + 1/J_far)`, and the local slope of the load torque.
 //!
-//! For the paper's rig at 1 kHz that is ≈ 470 substeps per cycle. RK4 is used rather than an
-//! exact matrix exponential because the amplifier compliance, current limits, Coulomb/fan
-//! terms and user loads are nonlinear and are then simply evaluated at every stage.
-//!
-//! **Error left**: RK4 on an oscillatory mode with `x = h·ω` has a per-step amplitude factor
-//! `1 − x⁶/144` and a relative frequency error ≈ `x⁴/120`: at x = 0.04 the energy of an
-//! undamped shaft decays by ≈ 6·10⁻¹¹ per substep (≈ 3·10⁻⁴ over 10 s at 3 kHz) and the
-//! resonance frequency is off by ≈ 2·10⁻⁸; decaying modes with `h·λ ≤ 0.5` are accurate to
-//! ≈ 3·10⁻⁴ per substep of the (already decayed) transient. The ZOH itself is exact: the
-//! sampled response equals the ZOH discretisation of the continuous model to these errors.
-//! The nonlinear regularisations (tanh of Coulomb friction) are model choices, not
-//! integration errors.
+//! For the paper's rig at 1 kHz that is ≈ 410–470 substeps per cycle. **Error left**: RK4
+//! on an oscillatory mode with `x = h·ω` has a per-step amplitude factor `1 − x⁶/144` and
+//! a relative frequency error ≈ `x⁴/120`: at x = 0.04 the energy of an undamped shaft
+//! decays by ≈ 6·10⁻¹¹ per substep (≈ 3·10⁻⁴ over 10 s at 3 kHz) and the resonance
+//! frequency is off by ≈ 2·10⁻⁸; decaying modes with `h·λ ≤ 0.5` are accurate to ≈ 3·10⁻⁴
+//! per substep of the (already decayed) transient. At the kinks of the amplifier limits RK4
+//! is only of low order (the error depends on where a kink falls in a substep). The ZOH
+//! itself is exact for both methods. The nonlinear regularisations (tanh of Coulomb
+//! friction) are model choices, not integration errors.
 //!
 //! # Rig files
 //!
@@ -36,7 +102,9 @@
 //! `actuator: "pittman_9232.ron"`. Errors in a referenced file name that file; errors in an
 //! inline part name the rig file with the line and column of the field. `load`,
 //! `load_motor` and `load_motor_amp` are optional (`implicit_some`: no `Some(..)` needed);
-//! `noise` and `integrator` have defaults. CSV paths inside a referenced load file are
+//! `noise` and `integrator` have defaults (`integrator: (method: Rk4)` selects the
+//! reference method; `substeps`, `h_omega`, `h_decay` are RK4's, `tolerance` the
+//! exponential method's). CSV paths inside a referenced load file are
 //! rewritten relative to the rig file's directory, which is the `base_dir` to pass to
 //! [`Rig::new`].
 
@@ -54,6 +122,13 @@ use ron::value::RawValue;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+mod amp_regime;
+mod exponential;
+mod rk4;
+
+use exponential::Exponential;
+pub use exponential::IntegratorStats;
 
 /// Current-sensor noise.
 #[derive(Deserialize, Serialize, Clone, Debug, Default, PartialEq)]
@@ -73,28 +148,52 @@ fn default_h_omega() -> f64 {
 fn default_h_decay() -> f64 {
     0.5
 }
+fn default_tolerance() -> f64 {
+    1e-10
+}
+
+/// How [`Rig::step`] integrates the plant (see the module documentation).
+#[derive(Deserialize, Serialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum IntegratorMethod {
+    /// Exponential integrator (default): the linear part of each regime exactly (matrix
+    /// exponential, cached per parameter set and step length), the nonlinear torques by
+    /// collocation on adaptive substeps with a local error bound of `tolerance`.
+    #[default]
+    Exponential,
+    /// Classical RK4 on equal substeps (`substeps`, `h_omega`, `h_decay`): the reference.
+    Rk4,
+}
 
 /// Integration settings.
 #[derive(Deserialize, Serialize, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct IntegratorParams {
-    /// Fixed number of RK4 substeps per `step` (none = automatic).
+    /// Integration method (default `Exponential`).
+    #[serde(default)]
+    pub method: IntegratorMethod,
+    /// Fixed number of RK4 substeps per `step` (none = automatic); `Rk4` only.
     #[serde(default)]
     pub substeps: Option<u32>,
-    /// Largest h·ω for the fastest oscillatory mode (default 0.04).
+    /// Largest h·ω for the fastest oscillatory mode (default 0.04); `Rk4` only.
     #[serde(default = "default_h_omega")]
     pub h_omega: f64,
-    /// Largest h·λ for the fastest real rate (default 0.5).
+    /// Largest h·λ for the fastest real rate (default 0.5); `Rk4` only.
     #[serde(default = "default_h_decay")]
     pub h_decay: f64,
+    /// Local error bound per substep of `Exponential`, as a fraction of full scale
+    /// (default 1e-10; see the module documentation for the scales).
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
 }
 
 impl Default for IntegratorParams {
     fn default() -> Self {
         IntegratorParams {
+            method: IntegratorMethod::default(),
             substeps: None,
             h_omega: default_h_omega(),
             h_decay: default_h_decay(),
+            tolerance: default_tolerance(),
         }
     }
 }
@@ -309,6 +408,19 @@ impl Validate for RigParams {
             self.integrator.h_decay,
             "h·λ bound (e.g. 0.5)",
         )?;
+        let tol = self.integrator.tolerance;
+        if !(tol.is_finite() && tol > 0.0 && tol < 1e-2) {
+            return Err(FieldError::new(
+                "integrator.tolerance",
+                format!("must be a fraction of full scale in (0, 0.01), e.g. 1e-10, got {tol}"),
+            ));
+        }
+        if self.integrator.substeps.is_some() && self.integrator.method != IntegratorMethod::Rk4 {
+            return Err(FieldError::new(
+                "integrator.substeps",
+                "applies to `method: Rk4` only; add `method: Rk4` or remove `substeps`",
+            ));
+        }
         if self.integrator.substeps == Some(0) {
             return Err(FieldError::new(
                 "integrator.substeps",
@@ -385,10 +497,16 @@ pub struct RigState {
     pub i2: f64,
 }
 
-type X = [f64; 6];
+pub(crate) type X = [f64; 6];
 
 /// Torque-producing current and di/dt for one motor + amplifier.
-fn electrical(m: &MotorParams, a: &AmplifierParams, u: f64, i: f64, omega: f64) -> (f64, f64) {
+pub(crate) fn electrical(
+    m: &MotorParams,
+    a: &AmplifierParams,
+    u: f64,
+    i: f64,
+    omega: f64,
+) -> (f64, f64) {
     let v = a.supply_v.min(m.u_max);
     let lim = a.i_limit.min(m.i_max);
     match a.mode {
@@ -420,136 +538,21 @@ fn electrical(m: &MotorParams, a: &AmplifierParams, u: f64, i: f64, omega: f64) 
     }
 }
 
-/// The simulated rig.
-pub struct Rig {
-    params: RigParams,
-    encoder: Encoder,
-    load: Option<Box<dyn Load + Send>>,
-    j1: f64,
-    j_far: f64,
-    ks: Option<f64>,
-    c: f64,
-    h_static: f64,
-    x: X,
-    t: f64,
-    input: RigInput,
-    edge_time1: f64,
-    edge_time2: f64,
-    noise: Gaussian,
+/// The continuous model: parameters, the built load and the inputs held over the cycle;
+/// [`Plant::deriv`] is the right-hand side both integrators integrate.
+pub(crate) struct Plant {
+    pub(crate) params: RigParams,
+    pub(crate) load: Option<Box<dyn Load + Send>>,
+    pub(crate) j1: f64,
+    pub(crate) j_far: f64,
+    pub(crate) ks: Option<f64>,
+    pub(crate) c: f64,
+    pub(crate) input: RigInput,
 }
 
-impl std::fmt::Debug for Rig {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Rig")
-            .field("t", &self.t)
-            .field("state", &self.state())
-            .finish_non_exhaustive()
-    }
-}
-
-impl Rig {
-    /// Builds the rig at rest at t = 0; `base_dir` resolves relative CSV paths of loads.
-    pub fn new(params: &RigParams, base_dir: &Path) -> Result<Rig, ParamError> {
-        params
-            .validate()
-            .map_err(|e| ParamError::new(Path::new("<rig parameters>"), 1, 1, e.to_string()))?;
-        let load = params
-            .load
-            .as_ref()
-            .map(|l| l.build(base_dir))
-            .transpose()?;
-        let ks = params.coupling.stiffness();
-        let c = params.coupling.damping();
-        let j1 = params.actuator.j;
-        let j_far = params.far_inertia();
-        let mut rig = Rig {
-            params: params.clone(),
-            encoder: Encoder::new(&params.encoder),
-            load,
-            j1,
-            j_far,
-            ks,
-            c,
-            h_static: 0.0,
-            x: [0.0; 6],
-            t: 0.0,
-            input: RigInput::default(),
-            edge_time1: 0.0,
-            edge_time2: 0.0,
-            noise: Gaussian::new(params.noise.seed),
-        };
-        rig.h_static = rig.static_step();
-        Ok(rig)
-    }
-
-    /// Largest substep (s) allowed by the linear and friction rates of the parameters.
-    fn static_step(&self) -> f64 {
-        let p = &self.params;
-        let ig = &p.integrator;
-        let (mut osc, mut dec) = (0.0f64, 0.0f64);
-        let rigid = self.ks.is_none();
-        let j_side1 = if rigid { self.j1 + self.j_far } else { self.j1 };
-        let j_side2 = if rigid {
-            self.j1 + self.j_far
-        } else {
-            self.j_far
-        };
-        let mut motor = |m: &MotorParams, a: &AmplifierParams, j: f64| {
-            if m.l > 0.0 {
-                dec = dec.max(m.r / m.l);
-                osc = osc.max((m.kt * m.ke / (m.l * j)).sqrt());
-            } else {
-                dec = dec.max(m.kt * m.ke / (m.r * j));
-            }
-            if a.mode == AmplifierMode::Transconductance {
-                dec = dec.max(a.omega_c());
-            }
-            dec = dec.max(m.friction_slope() / j);
-        };
-        motor(&p.actuator, &p.actuator_amp, j_side1);
-        if let (Some(m), Some(a)) = (&p.load_motor, &p.load_motor_amp) {
-            motor(m, a, j_side2);
-        }
-        if let Some(ks) = self.ks {
-            let inv = 1.0 / self.j1 + 1.0 / self.j_far;
-            osc = osc.max((ks * inv).sqrt());
-            dec = dec.max(self.c * inv);
-        }
-        let mut h = f64::INFINITY;
-        if osc > 0.0 {
-            h = h.min(ig.h_omega / osc);
-        }
-        if dec > 0.0 {
-            h = h.min(ig.h_decay / dec);
-        }
-        h
-    }
-
-    /// Number of RK4 substeps that `step(.., dt)` uses from the current state.
-    pub fn substeps(&self, dt: f64) -> u32 {
-        if let Some(n) = self.params.integrator.substeps {
-            return n;
-        }
-        let mut h = self.h_static;
-        if let Some(l) = &self.load {
-            let jl = if self.ks.is_none() {
-                self.j1 + self.j_far
-            } else {
-                self.j_far
-            };
-            let rate = l.damping(self.x[3]) / jl;
-            if rate > 0.0 {
-                h = h.min(self.params.integrator.h_decay / rate);
-            }
-        }
-        if !h.is_finite() {
-            return 1;
-        }
-        ((dt / h).ceil() as u32).clamp(1, 1_000_000)
-    }
-
+impl Plant {
     /// Derivative of the state and the shaft torque (N·m) at time `t`.
-    fn deriv(&mut self, t: f64, x: &X) -> (X, f64) {
+    pub(crate) fn deriv(&mut self, t: f64, x: &X) -> (X, f64) {
         let p = &self.params;
         let (i1, di1) = electrical(&p.actuator, &p.actuator_amp, self.input.u1, x[4], x[1]);
         let t1 = p.actuator.kt * i1 - p.actuator.friction(x[1]);
@@ -586,46 +589,125 @@ impl Rig {
             }
         }
     }
+}
+
+/// The simulated rig.
+pub struct Rig {
+    plant: Plant,
+    encoder: Encoder,
+    h_static: f64,
+    x: X,
+    t: f64,
+    edge_time: [f64; 2],
+    noise: Gaussian,
+    exponential: Option<Box<Exponential>>,
+}
+
+impl std::fmt::Debug for Rig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Rig")
+            .field("t", &self.t)
+            .field("state", &self.state())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Rig {
+    /// Builds the rig at rest at t = 0; `base_dir` resolves relative CSV paths of loads.
+    pub fn new(params: &RigParams, base_dir: &Path) -> Result<Rig, ParamError> {
+        params
+            .validate()
+            .map_err(|e| ParamError::new(Path::new("<rig parameters>"), 1, 1, e.to_string()))?;
+        let load = params
+            .load
+            .as_ref()
+            .map(|l| l.build(base_dir))
+            .transpose()?;
+        let plant = Plant {
+            params: params.clone(),
+            load,
+            j1: params.actuator.j,
+            j_far: params.far_inertia(),
+            ks: params.coupling.stiffness(),
+            c: params.coupling.damping(),
+            input: RigInput::default(),
+        };
+        let exponential = match params.integrator.method {
+            IntegratorMethod::Exponential => Some(Box::new(Exponential::new(&plant))),
+            IntegratorMethod::Rk4 => None,
+        };
+        Ok(Rig {
+            h_static: rk4::static_step(&plant),
+            plant,
+            encoder: Encoder::new(&params.encoder),
+            x: [0.0; 6],
+            t: 0.0,
+            edge_time: [0.0; 2],
+            noise: Gaussian::new(params.noise.seed),
+            exponential,
+        })
+    }
+
+    /// The integration method in use.
+    pub fn method(&self) -> IntegratorMethod {
+        self.plant.params.integrator.method
+    }
+
+    /// Number of substeps RK4 uses for `step(.., dt)` from the current state (what
+    /// `method: Rk4` does; the exponential method chooses its own, see [`Rig::stats`]).
+    pub fn substeps(&self, dt: f64) -> u32 {
+        rk4::substeps(&self.plant, self.h_static, &self.x, dt)
+    }
+
+    /// Computes now the propagators the exponential method would otherwise compute over its
+    /// first cycles of `dt` (s) (the linear and single-limit regimes at every substep level,
+    /// and the rig at rest: ≈ 20 µs each, ≈ 2 ms in all for the paper's rig); optional, for
+    /// drivers that want no first-use cost in the cycle loop. Does nothing with RK4.
+    pub fn prepare(&mut self, dt: f64) {
+        if let Some(e) = &mut self.exponential {
+            e.prepare(&self.plant, dt);
+        }
+    }
+
+    /// Work counters of the exponential method since the rig was built (zero with RK4).
+    pub fn stats(&self) -> IntegratorStats {
+        self.exponential
+            .as_ref()
+            .map_or_else(IntegratorStats::default, |e| e.stats)
+    }
 
     /// Advances by `dt` (s) with `input` held (ZOH); deterministic.
     pub fn step(&mut self, input: &RigInput, dt: f64) {
-        self.input = *input;
+        self.plant.input = *input;
         if dt <= 0.0 {
             return;
         }
-        let n = self.substeps(dt);
-        let h = dt / n as f64;
         let t0 = self.t;
-        for k in 0..n {
-            let t = t0 + k as f64 * h;
-            let x = self.x;
-            let add = |a: &X, b: &X, s: f64| -> X {
-                let mut o = *a;
-                for q in 0..6 {
-                    o[q] += s * b[q];
-                }
-                o
-            };
-            let (k1, _) = self.deriv(t, &x);
-            let (k2, _) = self.deriv(t + 0.5 * h, &add(&x, &k1, 0.5 * h));
-            let (k3, _) = self.deriv(t + 0.5 * h, &add(&x, &k2, 0.5 * h));
-            let (k4, _) = self.deriv(t + h, &add(&x, &k3, h));
-            let mut nx = x;
-            for q in 0..6 {
-                nx[q] += h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q]);
+        match &mut self.exponential {
+            Some(e) => e.step(
+                &mut self.plant,
+                &self.encoder,
+                &mut self.x,
+                t0,
+                dt,
+                &mut self.edge_time,
+            ),
+            None => {
+                let n = self.substeps(dt);
+                rk4::step(
+                    &mut self.plant,
+                    &self.encoder,
+                    &mut self.x,
+                    t0,
+                    dt,
+                    n,
+                    &mut self.edge_time,
+                );
             }
-            let t_next = t0 + (k + 1) as f64 * h;
-            if let Some(te) = self.encoder.edge_time(x[0], t, nx[0], t_next) {
-                self.edge_time1 = te;
-            }
-            if let Some(te) = self.encoder.edge_time(x[2], t, nx[2], t_next) {
-                self.edge_time2 = te;
-            }
-            self.x = nx;
         }
         self.t = t0 + dt;
         // L = 0 in voltage mode: keep the algebraic current in the state for sensing.
-        let p = &self.params;
+        let p = &self.plant.params;
         self.x[4] = electrical(&p.actuator, &p.actuator_amp, input.u1, self.x[4], self.x[1]).0;
         if let (Some(m), Some(a)) = (&p.load_motor, &p.load_motor_amp) {
             self.x[5] = electrical(m, a, input.u2, self.x[5], self.x[3]).0;
@@ -635,11 +717,12 @@ impl Rig {
     /// Samples the sensors at the current time (noise drawn from the seeded generator).
     pub fn sense(&mut self) -> RigSensors {
         let x = self.x;
-        let (_, ts) = self.deriv(self.t, &x);
-        let p = &self.params;
-        let i1 = electrical(&p.actuator, &p.actuator_amp, self.input.u1, x[4], x[1]).0;
+        let (_, ts) = self.plant.deriv(self.t, &x);
+        let p = &self.plant.params;
+        let input = self.plant.input;
+        let i1 = electrical(&p.actuator, &p.actuator_amp, input.u1, x[4], x[1]).0;
         let (i2, kt2) = match (&p.load_motor, &p.load_motor_amp) {
-            (Some(m), Some(a)) => (electrical(m, a, self.input.u2, x[5], x[3]).0, m.kt),
+            (Some(m), Some(a)) => (electrical(m, a, input.u2, x[5], x[3]).0, m.kt),
             _ => (0.0, 0.0),
         };
         let std = p.noise.current_std;
@@ -662,8 +745,8 @@ impl Rig {
             torque1: p.actuator.kt * i1,
             torque2: kt2 * i2,
             shaft_torque: ts,
-            edge_time1: self.edge_time1,
-            edge_time2: self.edge_time2,
+            edge_time1: self.edge_time[0],
+            edge_time2: self.edge_time[1],
         }
     }
 
@@ -674,7 +757,7 @@ impl Rig {
 
     /// The parameters.
     pub fn params(&self) -> &RigParams {
-        &self.params
+        &self.plant.params
     }
 
     /// The encoder model (both motors).
@@ -698,32 +781,36 @@ impl Rig {
     /// Sets the state (with a rigid coupling θ2/ω2 are forced equal to θ1/ω1).
     pub fn set_state(&mut self, s: RigState) {
         self.x = [s.theta1, s.omega1, s.theta2, s.omega2, s.i1, s.i2];
-        if self.ks.is_none() {
+        if self.plant.ks.is_none() {
             self.x[2] = s.theta1;
             self.x[3] = s.omega1;
+        }
+        if let Some(e) = &mut self.exponential {
+            e.reset();
         }
     }
 
     /// Inertia of the actuator side, kg·m².
     pub fn actuator_inertia(&self) -> f64 {
-        self.j1
+        self.plant.j1
     }
 
     /// Inertia of the far side (load motor + load), kg·m².
     pub fn far_inertia(&self) -> f64 {
-        self.j_far
+        self.plant.j_far
     }
 
     /// Mechanical energy ½J1ω1² + ½J_far ω2² + ½K_s(θ1−θ2)², J.
     pub fn energy(&self) -> f64 {
         let x = self.x;
-        match self.ks {
+        let (j1, j_far) = (self.plant.j1, self.plant.j_far);
+        match self.plant.ks {
             Some(ks) => {
-                0.5 * self.j1 * x[1] * x[1]
-                    + 0.5 * self.j_far * x[3] * x[3]
+                0.5 * j1 * x[1] * x[1]
+                    + 0.5 * j_far * x[3] * x[3]
                     + 0.5 * ks * (x[0] - x[2]).powi(2)
             }
-            None => 0.5 * (self.j1 + self.j_far) * x[1] * x[1],
+            None => 0.5 * (j1 + j_far) * x[1] * x[1],
         }
     }
 }
