@@ -74,7 +74,7 @@ enum Cmd {
 }
 
 /// The node kinds this binary runs: the generic ones of the runtime and the domain ones.
-fn kinds() -> Registry {
+pub(crate) fn kinds() -> Registry {
     Registry::new()
         .with::<hil_drivers::sim_rig::SimRigKind>()
         .with::<hil_drivers::pa228_rig::Pa228RigKind>()

@@ -44,6 +44,10 @@ pub struct RunArgs {
     /// Prefix every device path of hardware drivers with this folder (a fake sysfs tree).
     #[arg(long)]
     device_root: Option<PathBuf>,
+    /// Lockstep only: run every node in this process (built-in kinds only; the same trace,
+    /// much faster).
+    #[arg(long)]
+    in_process: bool,
 }
 
 fn cycles(s: &str) -> Result<u64, String> {
@@ -117,6 +121,33 @@ pub fn run(a: RunArgs) -> ExitCode {
         Ok(g) => g,
         Err(code) => return code,
     };
+    if a.in_process {
+        if a.swaps.is_some() {
+            return bad("--in-process replays no swap log: run the graph's processes".into());
+        }
+        let stop = match hil_runtime::supervisor::signal_flag() {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                return ExitCode::from(1);
+            }
+        };
+        return match hil_runtime::inprocess::run(
+            &graph,
+            &crate::kinds(),
+            &a.instance,
+            a.trace.as_deref(),
+            &stop,
+        ) {
+            Ok(s) => finish(Ok(s), a.summary_json.as_deref()),
+            Err(e) => {
+                let input = graph.spec.mode != Mode::Lockstep
+                    || e.to_string().contains("process of its own");
+                eprintln!("error: {e:#}");
+                ExitCode::from(if input { 2 } else { 1 })
+            }
+        };
+    }
     let mut opts = RunOptions::new(&a.instance);
     opts.trace = a.trace;
     opts.status = true;
@@ -129,7 +160,15 @@ pub fn run(a: RunArgs) -> ExitCode {
             Err(e) => return bad(e.to_string()),
         }
     }
-    let (summary, code) = match supervise(&graph, &opts) {
+    finish(supervise(&graph, &opts), a.summary_json.as_deref())
+}
+
+/// Prints the summary (and writes its JSON), and gives the exit code of how the run ended.
+fn finish(
+    result: Result<hil_runtime::summary::Summary, hil_runtime::supervisor::RunFailure>,
+    json: Option<&std::path::Path>,
+) -> ExitCode {
+    let (summary, code) = match result {
         Ok(s) => {
             // An interrupted run is not a completed one: 128 + the signal.
             let code = match s.ended.as_str() {
@@ -147,9 +186,9 @@ pub fn run(a: RunArgs) -> ExitCode {
     };
     if let Some(s) = summary {
         println!("{s}");
-        if let Some(p) = a.summary_json {
-            let json = serde_json::to_string_pretty(&s).expect("summary serialises");
-            if let Err(e) = std::fs::write(&p, json) {
+        if let Some(p) = json {
+            let text = serde_json::to_string_pretty(&s).expect("summary serialises");
+            if let Err(e) = std::fs::write(p, text) {
                 eprintln!("error: cannot write {}: {e}", p.display());
                 return ExitCode::from(1);
             }

@@ -604,15 +604,12 @@ fn a_panic_in_the_driver_zeroes_and_names_it() {
     let _rt = realtime_lock();
     let (dir, t) = tree("hw-panic");
     let inst = instance("hw-panic");
-    // A late driver catches up by skipping cycles: a panic in each of 200 cycles, so that
-    // the first cycle it runs from 1000 on panics.
-    let faults: Vec<String> = (1000..1200)
-        .map(|k| format!("(node: \"rig\", cycle: {k}, fault: Panic)"))
-        .collect();
+    // A fault strikes in the first cycle the node runs at or after 1000, so a late driver
+    // that catches up by skipping cycles still panics.
     let g = graph(
         &dir,
         &fake::example_text(),
-        &format!("faults: [{}],", faults.join(", ")),
+        "faults: [(node: \"rig\", cycle: 1000, fault: Panic)],",
     );
     let mut child = start(&g, &t, &inst, &dir.join("t.csv"), &["--duration", "30"]);
     let seen = watch(&t, &mut child, |_| false);

@@ -70,7 +70,10 @@ impl SimRig {
             .parent()
             .unwrap_or(std::path::Path::new("."))
             .to_path_buf();
-        let rig = Rig::new(&p, &dir).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut rig = Rig::new(&p, &dir).map_err(|e| anyhow::anyhow!("{e}"))?;
+        // The propagators of the integrator, computed now rather than in the first cycles
+        // (which would miss their deadlines).
+        rig.prepare(setup.period());
         let a1 = &p.actuator_amp;
         let (gain2, u2_max) = match &p.load_motor_amp {
             Some(a2) => (a2.gain, a2.i_limit / a2.gain),

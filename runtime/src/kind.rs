@@ -238,6 +238,11 @@ pub trait Kind: Send + Sync {
     fn check(&self, ctx: &mut CheckContext) -> Result<Declared, ParamError>;
     /// Runs the node's process (in `hil node`) until the supervisor stops it.
     fn run(&self, env: &NodeEnv, stop: Arc<AtomicBool>) -> anyhow::Result<()>;
+    /// Builds the node to run inside another process (the in-process lockstep executor);
+    /// `None` for kinds that only run as their own process.
+    fn build_node(&self, _setup: &Setup) -> Option<anyhow::Result<Box<dyn Node>>> {
+        None
+    }
     /// The node's entry after `hil swap` with `with` (RON), or why it cannot be.
     fn swap(&self, _entry: &str, _with: &SwapWith) -> Result<String, String> {
         Err(format!("nodes of kind `{}` cannot be swapped", self.name()))
@@ -310,6 +315,14 @@ impl<K: BuiltIn> Kind for Typed<K> {
     fn run(&self, env: &NodeEnv, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         let config: K::Config = config_of(env.info())?;
         run_with(env, stop, |setup| K::build(config, setup))
+    }
+
+    fn build_node(&self, setup: &Setup) -> Option<anyhow::Result<Box<dyn Node>>> {
+        Some(
+            config_of::<K::Config>(setup.node)
+                .and_then(|c| K::build(c, setup))
+                .map(|n| Box::new(n) as Box<dyn Node>),
+        )
     }
 
     fn swap(&self, entry: &str, with: &SwapWith) -> Result<String, String> {

@@ -9,6 +9,7 @@
 //! - [`wait`]: block, spin and hybrid wait strategies;
 //! - [`node`]: the trait a process implements; [`node_loop`]: the loop that runs it;
 //! - [`supervisor`]: `hil run` — spawn, tick ([`cycles`], [`accounting`]), shut down;
+//! - [`inprocess`]: lockstep of built-in kinds in one process, byte-identical traces;
 //! - [`lifecycle`]: generations, hot swaps and restarts; [`swaplog`]: their log;
 //! - [`control`]: the control plane (`hil status`, `hil stop`, `hil swap`); [`swap`]: the
 //!   client's checks before a swap;
@@ -25,6 +26,7 @@ mod cycles;
 pub mod exec;
 pub mod frame;
 pub mod graph;
+pub mod inprocess;
 pub mod instance;
 pub mod kind;
 mod lifecycle;

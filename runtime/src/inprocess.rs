@@ -1,0 +1,279 @@
+//! The in-process lockstep executor (`hil run --mode lockstep --in-process`): every node of
+//! a graph of built-in kinds runs in one process, in data-flow order, with no IPC, for
+//! simulation studies that want the cycles as fast as the computation allows.
+//!
+//! It runs the very same node objects as their processes would, in the same order of
+//! operations — drivers sample at the cycle start, then every node's cycle in topological
+//! order of the graph's connections (an input with `delay: 1` reads the producer's previous
+//! cycle), drivers actuate when their commands are in — and the recorder's rows are
+//! formatted by the same [`TraceLayout`], so the trace is byte-identical to the
+//! multi-process lockstep run's (a test holds it to that). Not for graphs with `Exec`
+//! nodes (they are programs of their own), swaps, parameter changes or injected faults.
+
+use crate::clock::now_ns;
+use crate::frame::{CycleReport, Frame, Generations};
+use crate::graph::{Graph, Mode};
+use crate::kind::Registry;
+use crate::node::{Io, Node, Setup};
+use crate::recorder::{RecorderConfig, meta_path};
+use crate::summary::Summary;
+use crate::trace::TraceLayout;
+use anyhow::{Context, Result, anyhow};
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// One recorder's file.
+struct Recording {
+    node: usize,
+    layout: TraceLayout,
+    out: BufWriter<std::fs::File>,
+    path: PathBuf,
+    line: String,
+}
+
+/// The order in which nodes run their cycle: producers before consumers over the
+/// connections of this cycle (not `delay: 1`, not a driver's sampled outputs).
+fn order(graph: &Graph) -> Result<Vec<usize>> {
+    let n = graph.nodes.len();
+    let mut indegree = vec![0usize; n];
+    let mut edges = vec![Vec::new(); n];
+    for c in &graph.nodes {
+        for i in &c.inputs {
+            if let Some(s) = &i.source {
+                let sampled = graph.nodes[s.node]
+                    .outputs
+                    .iter()
+                    .any(|o| o.name == s.port && o.sampled);
+                if s.delay == 0 && !sampled && !c.is_recorder() {
+                    edges[s.node].push(c.index);
+                    indegree[c.index] += 1;
+                }
+            }
+        }
+    }
+    let mut ready: Vec<usize> = (0..n).filter(|&i| indegree[i] == 0).collect();
+    ready.reverse();
+    let mut out = Vec::new();
+    while let Some(v) = ready.pop() {
+        out.push(v);
+        let mut next: Vec<usize> = Vec::new();
+        for &w in &edges[v] {
+            indegree[w] -= 1;
+            if indegree[w] == 0 {
+                next.push(w);
+            }
+        }
+        next.sort_unstable_by(|a, b| b.cmp(a));
+        ready.extend(next);
+    }
+    if out.len() != n {
+        return Err(anyhow!("the graph has a loop without a delay"));
+    }
+    Ok(out)
+}
+
+/// Runs `graph` in lockstep in this process, with the kinds of `registry`; `trace`
+/// overrides the recorders' path; `stop` holds the signal that asks to stop (0: none).
+pub fn run(
+    graph: &Graph,
+    registry: &Registry,
+    instance: &str,
+    trace: Option<&std::path::Path>,
+    stop: &AtomicUsize,
+) -> Result<Summary> {
+    if graph.spec.mode != Mode::Lockstep {
+        return Err(anyhow!(
+            "the in-process executor runs lockstep only; add `--mode lockstep`"
+        ));
+    }
+    if !graph.spec.faults.is_empty() {
+        return Err(anyhow!(
+            "the in-process executor injects no faults; run the graph's processes"
+        ));
+    }
+    let n = graph.nodes.len();
+    let mut nodes: Vec<Option<Box<dyn Node>>> = Vec::with_capacity(n);
+    let mut ios: Vec<Io> = Vec::with_capacity(n);
+    let mut recordings: Vec<Recording> = Vec::new();
+    for info in &graph.nodes {
+        ios.push(Io::for_node(info, graph.period()));
+        if info.is_recorder() {
+            let config: RecorderConfig = crate::kind::config_of(info)?;
+            let path = trace
+                .map(|t| std::path::absolute(t).unwrap_or_else(|_| t.to_path_buf()))
+                .unwrap_or_else(|| graph.path(&config.path));
+            if let Some(d) = path.parent() {
+                std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+            }
+            let file = std::fs::File::create(&path)
+                .with_context(|| format!("creating trace {}", path.display()))?;
+            let layout = TraceLayout::new(graph, info);
+            let mut out = BufWriter::with_capacity(1 << 16, file);
+            writeln!(out, "{}", layout.header_line())?;
+            std::fs::write(meta_path(&path), layout.meta(graph, instance))?;
+            recordings.push(Recording {
+                node: info.index,
+                layout,
+                out,
+                path,
+                line: String::with_capacity(1024),
+            });
+            nodes.push(None);
+            continue;
+        }
+        let kind = registry
+            .get(&info.kind)
+            .ok_or_else(|| anyhow!("node `{}` has the unknown kind `{}`", info.name, info.kind))?;
+        let setup = Setup {
+            graph,
+            node: info,
+            generation: 1,
+            instance,
+        };
+        let node = kind
+            .build_node(&setup)
+            .ok_or_else(|| {
+                anyhow!(
+                    "node `{}` ({}) runs only as a process of its own: run the graph without --in-process",
+                    info.name,
+                    info.kind
+                )
+            })?
+            .with_context(|| format!("node `{}` could not start", info.name))?;
+        nodes.push(Some(node));
+    }
+    for (k, node) in nodes.iter_mut().enumerate() {
+        if let Some(node) = node {
+            node.safe_state(&mut ios[k]);
+        }
+    }
+    let order = order(graph)?;
+    let drivers: Vec<usize> = graph
+        .nodes
+        .iter()
+        .filter(|n| n.is_driver())
+        .map(|n| n.index)
+        .collect();
+    // The outputs of the previous cycle, for inputs with `delay: 1`.
+    let mut previous: Vec<Vec<[f64; crate::frame::MAX_SIGNALS]>> = graph
+        .nodes
+        .iter()
+        .map(|n| vec![[0.0; crate::frame::MAX_SIGNALS]; n.outputs.len()])
+        .collect();
+    let generations = Generations::first().resolved(0);
+    let total = graph.cycles();
+    let period = graph.period_ns();
+    let t_start = now_ns();
+    let mut k = 0u64;
+    let result = (|| -> Result<()> {
+        while total.is_none_or(|t| k < t) && stop.load(Ordering::Relaxed) == 0 {
+            for io in ios.iter_mut() {
+                io.cycle = k;
+                io.t = (k * period) as f64 * 1e-9;
+            }
+            for &d in &drivers {
+                if let Some(node) = &mut nodes[d] {
+                    node.sample(&mut ios[d])
+                        .with_context(|| format!("node `{}` in cycle {k}", graph.nodes[d].name))?;
+                }
+            }
+            for &v in &order {
+                let Some(node) = &mut nodes[v] else { continue };
+                for (j, input) in graph.nodes[v].inputs.iter().enumerate() {
+                    let Some(s) = &input.source else { continue };
+                    let port = graph.nodes[s.node]
+                        .outputs
+                        .iter()
+                        .position(|o| o.name == s.port)
+                        .expect("resolved");
+                    if s.delay == 1 && k == 0 {
+                        continue;
+                    }
+                    let values = if s.delay == 1 {
+                        previous[s.node][port]
+                    } else {
+                        ios[s.node].outputs[port].values
+                    };
+                    let dst = &mut ios[v].inputs[j];
+                    for (m, &src) in s.map.iter().enumerate() {
+                        dst.values[m] = values[src];
+                    }
+                }
+                node.cycle(&mut ios[v])
+                    .with_context(|| format!("node `{}` in cycle {k}", graph.nodes[v].name))?;
+            }
+            for r in recordings.iter_mut() {
+                let info = &graph.nodes[r.node];
+                let frames: Vec<Option<Frame>> = info
+                    .inputs
+                    .iter()
+                    .map(|i| {
+                        let s = i.source.as_ref().expect("recorder inputs are connected");
+                        let port = graph.nodes[s.node]
+                            .outputs
+                            .iter()
+                            .position(|o| o.name == s.port)
+                            .expect("resolved");
+                        let mut f = Frame::header(k, 0, 1, 0);
+                        f.values = ios[s.node].outputs[port].values;
+                        Some(f)
+                    })
+                    .collect();
+                let report = CycleReport {
+                    cycle: k,
+                    t_ns: k * period,
+                    miss_mask: 0,
+                    fallback: 0,
+                    reserved: 0,
+                    generations,
+                };
+                r.layout.row(&report, &frames, &mut r.line);
+                writeln!(r.out, "{}", r.line)?;
+            }
+            for (v, p) in previous.iter_mut().enumerate() {
+                for (port, out) in p.iter_mut().enumerate() {
+                    *out = ios[v].outputs[port].values;
+                }
+            }
+            k += 1;
+        }
+        Ok(())
+    })();
+    for (v, node) in nodes.iter_mut().enumerate() {
+        if let Some(node) = node {
+            node.safe_state(&mut ios[v]);
+        }
+    }
+    for r in recordings.iter_mut() {
+        r.out.flush()?;
+        eprintln!(
+            "trace: {k} cycles written to {}",
+            hil_config::path::clean(&r.path).display()
+        );
+    }
+    result?;
+    let wall = now_ns().saturating_sub(t_start) as f64 * 1e-9;
+    Ok(Summary {
+        instance: instance.to_string(),
+        mode: "lockstep (in-process)".into(),
+        cycles: k,
+        wall_s: wall,
+        rate_hz: k as f64 / wall.max(1e-9),
+        ended: match stop.load(Ordering::Relaxed) as i32 {
+            libc::SIGINT => "SIGINT".into(),
+            libc::SIGTERM => "SIGTERM".into(),
+            _ => "completed".into(),
+        },
+        misses: graph
+            .nodes
+            .iter()
+            .filter(|n| !n.is_recorder())
+            .map(|n| (n.name.clone(), 0))
+            .collect(),
+        trace: recordings
+            .first()
+            .map(|r| hil_config::path::clean(&r.path).display().to_string()),
+        ..Summary::default()
+    })
+}

@@ -1,0 +1,88 @@
+//! The in-process lockstep executor gives byte for byte the trace of the graph's processes,
+//! for every graph of built-in kinds in graphs/, and refuses what it cannot run.
+
+mod common;
+use common::*;
+
+#[test]
+fn in_process_traces_are_byte_identical_to_the_processes() {
+    let dir = scratch("inproc");
+    let mut compared = 0;
+    let mut names: Vec<_> = std::fs::read_dir(root().join("graphs"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "ron"))
+        .collect();
+    names.sort();
+    for g in names {
+        let text = std::fs::read_to_string(&g).unwrap();
+        // Programs of their own and hardware: not for this executor (see the test below).
+        if text.contains("Exec(")
+            || text.contains("Pa228Rig(")
+            || text.contains("../out/parker_identified")
+        {
+            continue;
+        }
+        let stem = g.file_stem().unwrap().to_string_lossy().to_string();
+        let (a, b) = (
+            dir.join(format!("{stem}.proc.csv")),
+            dir.join(format!("{stem}.inproc.csv")),
+        );
+        for (trace, extra) in [(&a, None), (&b, Some("--in-process"))] {
+            let inst = instance("inproc");
+            let mut args = vec![
+                "run".to_string(),
+                g.display().to_string(),
+                "--mode".into(),
+                "lockstep".into(),
+                "--cycles".into(),
+                "1500".into(),
+                "--instance".into(),
+                inst.clone(),
+                "--trace".into(),
+                trace.display().to_string(),
+            ];
+            args.extend(extra.map(String::from));
+            let o = run_owned(&args);
+            assert!(o.status.success(), "{stem} {extra:?}: {}", stderr(&o));
+            assert_clean(&inst);
+        }
+        assert!(
+            std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+            "{stem}: the in-process trace differs"
+        );
+        compared += 1;
+    }
+    assert!(compared >= 6, "only {compared} graphs compared");
+}
+
+#[test]
+fn what_the_in_process_executor_cannot_run_is_refused() {
+    let inst = instance("inproc-no");
+    let o = run(&[
+        "run",
+        "graphs/user_node.ron",
+        "--in-process",
+        "--instance",
+        &inst,
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("runs only as a process of its own"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&[
+        "run",
+        "graphs/quickstart.ron",
+        "--mode",
+        "realtime",
+        "--in-process",
+        "--instance",
+        &inst,
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("lockstep only"), "{}", stderr(&o));
+    assert_clean(&inst);
+}
