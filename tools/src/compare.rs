@@ -9,7 +9,7 @@ use rustfft::num_complex::Complex;
 use serde::Serialize;
 
 use crate::error::ToolError;
-use crate::plot::{self, Panel, Series};
+use crate::plot::{self, Panel, Series, sig};
 use crate::trace::{self, Trace};
 
 /// How one signal of B compares with the same signal of A.
@@ -30,8 +30,52 @@ pub struct SignalComparison {
     /// Pearson correlation coefficient of A and B (NaN when either is constant).
     pub correlation: f64,
     /// Delay of B behind A (s), from the cross-correlation peak refined by a parabola;
-    /// positive when B lags.
+    /// positive when B lags; NaN when either signal is constant.
     pub delay_s: f64,
+    /// The value of A when it is constant over the record (its finite values), else `None`.
+    #[serde(skip)]
+    pub a_constant: Option<f64>,
+    /// The value of B when it is constant over the record, else `None`.
+    #[serde(skip)]
+    pub b_constant: Option<f64>,
+}
+
+impl SignalComparison {
+    /// Why some of the numbers are NaN (a constant signal), or `None` when none is;
+    /// `unit` is the signal's unit, for the value of a constant.
+    pub fn note(&self, unit: &str) -> Option<String> {
+        let constant = |v: f64| {
+            if unit.is_empty() {
+                sig(v, 6)
+            } else {
+                format!("{} {unit}", sig(v, 6))
+            }
+        };
+        let (a, b) = (self.a_constant, self.b_constant);
+        match (a, b) {
+            (Some(x), Some(y)) if x == 0.0 && y == 0.0 => Some(
+                "constant zero in both traces: no range to scale by, nothing to correlate or delay"
+                    .into(),
+            ),
+            (Some(x), Some(y)) => Some(format!(
+                "constant in both traces (A {}, B {}): no range to scale by, nothing to correlate or delay",
+                constant(x),
+                constant(y)
+            )),
+            (Some(x), None) => Some(format!(
+                "constant ({}) in A, the reference: no range to scale the error by (the RMS error is in the signal's unit); correlation and delay need variation in both",
+                constant(x)
+            )),
+            (None, Some(y)) => Some(format!(
+                "constant ({}) in B: correlation and delay need variation in both",
+                constant(y)
+            )),
+            (None, None) if self.samples == 0 => {
+                Some("no sample pair where both values are finite".into())
+            }
+            (None, None) => None,
+        }
+    }
 }
 
 /// Compares `b` with the reference `a`, both sampled every `dt` seconds; the delay is
@@ -84,6 +128,12 @@ pub fn compare_signals_within(
             f64::NAN
         }
     };
+    let (a_constant, b_constant) = (constant(a), constant(b));
+    let delay_s = if a_constant.is_some() || b_constant.is_some() || samples == 0 {
+        f64::NAN
+    } else {
+        delay_samples(a, b, max_delay_s.map(|d| d / dt)) * dt
+    };
     SignalComparison {
         samples,
         range,
@@ -92,8 +142,50 @@ pub fn compare_signals_within(
         rms_error_pct: pct(rms_error),
         max_error_pct: pct(max_error),
         correlation: correlation(&pairs),
-        delay_s: delay_samples(a, b, max_delay_s.map(|d| d / dt)) * dt,
+        delay_s,
+        a_constant,
+        b_constant,
     }
+}
+
+/// The value of `v` when all its finite values are equal (and there is one), else `None`.
+fn constant(v: &[f64]) -> Option<f64> {
+    let mut finite = v.iter().copied().filter(|x| x.is_finite());
+    let first = finite.next()?;
+    finite.all(|x| x == first).then_some(first + 0.0)
+}
+
+/// Delay reported in JSON: `delay_s` rounded to a hundredth of the sample period `dt` (the
+/// estimate's accuracy on clean signals, tested below), and that many samples.
+fn reported_delay(delay_s: f64, dt: f64) -> (f64, f64) {
+    if !delay_s.is_finite() {
+        return (f64::NAN, f64::NAN);
+    }
+    let hundredths = (delay_s / dt * 100.0).round() + 0.0;
+    // Divide by a whole rate when there is one, so that 4 ms prints as 0.004.
+    let rate = 1.0 / dt;
+    let s = if (rate - rate.round()).abs() < 1e-9 * rate {
+        hundredths / (100.0 * rate.round())
+    } else {
+        hundredths * dt / 100.0
+    };
+    (s, hundredths / 100.0)
+}
+
+/// `delay_s` rounded to whole samples of `dt`, with the decimals of `dt` (`0.004`, `0`).
+pub fn delay_to_sample(delay_s: f64, dt: f64) -> String {
+    if !delay_s.is_finite() {
+        return "—".into();
+    }
+    let samples = (delay_s / dt).round() + 0.0;
+    let decimals = (-dt.log10() - 1e-9).ceil().max(0.0) as usize;
+    let s = format!("{:.decimals$}", samples * dt);
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    };
+    if s == "-0" { "0".into() } else { s }
 }
 
 fn correlation(pairs: &[(f64, f64)]) -> f64 {
@@ -224,14 +316,21 @@ fn delay_samples(a: &[f64], b: &[f64], max_lag: Option<f64>) -> f64 {
     best as f64 + frac
 }
 
-/// One compared signal, named.
+/// One compared signal, named, with its unit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct NamedComparison {
     /// Column name.
     pub name: String,
-    /// The numbers.
+    /// Its unit (from the traces' sidecars, else the paper's preset; empty when unknown).
+    pub unit: String,
+    /// The numbers; `delay_s` rounded to a hundredth of the sample period.
     #[serde(flatten)]
     pub comparison: SignalComparison,
+    /// The delay in samples of the reference's sample period (hundredths).
+    pub delay_samples: f64,
+    /// Why some numbers are NaN (written as `null` in JSON), e.g. a constant-zero column.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
 }
 
 /// The result of comparing two traces.
@@ -310,6 +409,19 @@ pub fn default_signals(a: &Trace, b: &Trace) -> Vec<String> {
         .collect()
 }
 
+/// The unit of `name` in both traces: an input error when their sidecars disagree.
+pub fn common_unit(a: &Trace, b: &Trace, name: &str) -> Result<String, ToolError> {
+    match (a.unit(name), b.unit(name)) {
+        (Some(ua), Some(ub)) if ua != ub => Err(ToolError::Input(format!(
+            "{}:1:{}: `{name}` is in `{ub}` here but in `{ua}` in the reference {}; compare columns that hold the same quantity.",
+            b.path().display(),
+            b.column_number(name),
+            a.path().display()
+        ))),
+        (ua, ub) => Ok(ua.or(ub).unwrap_or("").to_string()),
+    }
+}
+
 /// Compares `signals` of `b` with those of the reference `a` (rows aligned by cycle).
 pub fn compare_traces(
     a: &Trace,
@@ -322,11 +434,18 @@ pub fn compare_traces(
     let mut out = Vec::new();
     for name in signals {
         let (ca, cb) = (a.require(name)?, b.require(name)?);
+        let unit = common_unit(a, b, name)?;
         let xa: Vec<f64> = pairs.iter().map(|&(i, _)| ca[i]).collect();
         let xb: Vec<f64> = pairs.iter().map(|&(_, j)| cb[j]).collect();
+        let mut comparison = compare_signals_within(&xa, &xb, dt, max_delay_s);
+        let (delay_s, delay_samples) = reported_delay(comparison.delay_s, dt);
+        comparison.delay_s = delay_s;
         out.push(NamedComparison {
             name: name.clone(),
-            comparison: compare_signals_within(&xa, &xb, dt, max_delay_s),
+            note: comparison.note(&unit),
+            unit,
+            comparison,
+            delay_samples,
         });
     }
     Ok(Comparison {
@@ -398,13 +517,14 @@ pub fn run(args: &CompareArgs) -> Result<(), ToolError> {
         println!("wrote {}", path.display());
     }
     if let Some(path) = &args.plot {
-        plot_comparison(path, &a, &b, &signals)?;
+        plot_comparison(path, &a, &b, &cmp)?;
         println!("wrote {}", path.display());
     }
     Ok(())
 }
 
-/// The human-readable table printed by `hil compare`.
+/// The human-readable table printed by `hil compare`: one row per signal with its unit,
+/// `—` where a number is undefined, and notes that say why.
 pub fn table(cmp: &Comparison) -> String {
     let mut s = format!(
         "A (real): {}\nB (emulated): {}\n{} rows aligned by {}, dt = {} s\n\n",
@@ -412,51 +532,135 @@ pub fn table(cmp: &Comparison) -> String {
         cmp.emulated,
         cmp.aligned_rows,
         cmp.aligned_by,
-        plot::sig(cmp.dt_s, 6)
+        sig(cmp.dt_s, 6)
     );
+    let num = |v: f64, digits: usize| {
+        if v.is_finite() {
+            sig(v, digits)
+        } else {
+            "—".to_string()
+        }
+    };
+    let width = cmp
+        .signals
+        .iter()
+        .map(|c| c.name.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(6);
     s += &format!(
-        "{:<22} {:>8} {:>12} {:>10} {:>10} {:>8} {:>12}\n",
-        "signal", "samples", "range", "RMS err %", "max err %", "corr", "delay (s)"
+        "{:<width$} {:<6} {:>7} {:>11} {:>11} {:>9} {:>9} {:>7} {:>9}\n",
+        "signal",
+        "unit",
+        "samples",
+        "range",
+        "RMS err",
+        "RMS err %",
+        "max err %",
+        "corr",
+        "delay (s)"
     );
+    let mut notes = Vec::new();
     for c in &cmp.signals {
         let v = &c.comparison;
+        let unit = if c.unit.is_empty() { "-" } else { &c.unit };
+        let pct = |p: f64| {
+            if p.is_finite() {
+                format!("{p:.3}")
+            } else {
+                "—".into()
+            }
+        };
+        let corr = if v.correlation.is_finite() {
+            format!("{:.4}", v.correlation)
+        } else {
+            "—".into()
+        };
         s += &format!(
-            "{:<22} {:>8} {:>12.5} {:>10.3} {:>10.3} {:>8.4} {:>12.3e}\n",
-            c.name, v.samples, v.range, v.rms_error_pct, v.max_error_pct, v.correlation, v.delay_s
+            "{:<width$} {:<6} {:>7} {:>11} {:>11} {:>9} {:>9} {:>7} {:>9}\n",
+            c.name,
+            unit,
+            v.samples,
+            num(v.range, 5),
+            num(v.rms_error, 4),
+            pct(v.rms_error_pct),
+            pct(v.max_error_pct),
+            corr,
+            delay_to_sample(v.delay_s, cmp.dt_s),
         );
+        if let Some(n) = &c.note {
+            notes.push(format!("  {}: {n}.", c.name));
+        }
+    }
+    s += &format!(
+        "\nerrors are B − A; % of the range (max − min) of A; delay: of B behind A, to the nearest sample ({} s; the JSON has hundredths of a sample).\n",
+        sig(cmp.dt_s, 6)
+    );
+    if !notes.is_empty() {
+        s += "notes:\n";
+        s += &notes.join("\n");
+        s += "\n";
     }
     s
 }
 
-/// Draws A and B overlaid, one panel per signal; the paper's six go on a 3×2 grid with
-/// the actuator on the left (td, td_tq, pdm) and the load side on the right (t1, t1_tq, Vdmf).
+/// Draws A and B overlaid, one panel per signal with the error B − A under it on its own
+/// scale; the paper's six go on a 3×2 grid with the actuator on the left (td, td_tq, pdm)
+/// and the load side on the right (t1, t1_tq, Vdmf). A is drawn wide and pale under a
+/// thin B, so that both show where they agree.
 pub fn plot_comparison(
     path: &std::path::Path,
     a: &Trace,
     b: &Trace,
-    signals: &[String],
+    cmp: &Comparison,
 ) -> Result<(), ToolError> {
     let pairs = align(a, b)?.pairs;
     let t = a.time()?;
     let x: Vec<f64> = pairs.iter().map(|&(i, _)| t[i]).collect();
-    let mut ordered: Vec<&String> = signals.iter().collect();
+    let mut ordered: Vec<&NamedComparison> = cmp.signals.iter().collect();
     let paper_rank = |s: &str| trace::PAPER_SIGNALS.iter().position(|p| *p == s);
-    if signals.iter().all(|s| paper_rank(s).is_some()) {
-        ordered.sort_by_key(|s| paper_rank(s));
+    if ordered.iter().all(|c| paper_rank(&c.name).is_some()) {
+        ordered.sort_by_key(|c| paper_rank(&c.name));
     }
     let mut panels = Vec::new();
-    for name in ordered {
+    for c in ordered {
+        let name = &c.name;
         let (ca, cb) = (a.require(name)?, b.require(name)?);
         let ya: Vec<f64> = pairs.iter().map(|&(i, _)| ca[i]).collect();
         let yb: Vec<f64> = pairs.iter().map(|&(_, j)| cb[j]).collect();
+        let err: Vec<f64> = ya.iter().zip(&yb).map(|(p, q)| q - p).collect();
+        let unit = if c.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", c.unit)
+        };
+        let v = &c.comparison;
+        let how = if v.rms_error_pct.is_finite() {
+            format!("RMS error {} % of range", sig(v.rms_error_pct, 3))
+        } else if v.rms_error.is_finite() {
+            format!("RMS error {} {}", sig(v.rms_error, 3), c.unit)
+        } else {
+            String::new()
+        };
+        let source = a.source(name).map_or(String::new(), |s| format!(" = {s}"));
+        let title = if how.is_empty() {
+            format!("{name}{source}")
+        } else {
+            format!("{name}{source}: {how}")
+        };
         panels.push(Panel {
-            title: name.clone(),
+            title,
             x_label: "t (s)".into(),
-            y_label: format!("{name}{}", plot::unit_suffix(name)),
+            y_label: format!("{name}{unit}"),
             series: vec![
-                Series::line("real (A)", &x, &ya),
-                Series::line("emulated (B)", &x, &yb),
+                Series::line("real (A)", &x, &ya).width(5).color(6),
+                Series::line("emulated (B)", &x, &yb).width(1).color(1),
             ],
+            residual: Some(Box::new(Panel {
+                y_label: format!("B − A{unit}"),
+                series: vec![Series::line("error B − A", &x, &err).width(1).color(2)],
+                ..Panel::default()
+            })),
             ..Panel::default()
         });
     }
@@ -616,8 +820,111 @@ mod tests {
             "{vd}"
         );
         assert!(vd["rms_error_pct"].as_f64().unwrap() > 1.0);
+        assert_eq!(vd["unit"], "rad/s");
+        assert!(
+            (vd["delay_samples"].as_f64().unwrap() - 4.0).abs() < 0.02,
+            "{vd}"
+        );
         let td = sigs.iter().find(|s| s["name"] == "td").unwrap();
         assert_eq!(td["rms_error"].as_f64().unwrap(), 0.0);
+        assert_eq!(td["delay_s"].as_f64().unwrap(), 0.0);
+        assert_eq!(td["unit"], "V");
+    }
+
+    #[test]
+    fn delays_are_shown_to_the_sample_period() {
+        let dt = 1e-3;
+        // Bad: the raw estimate of identical signals is a rounding error (1.111e-17 s).
+        assert_eq!(delay_to_sample(1.111e-17, dt), "0");
+        assert_eq!(delay_to_sample(-2e-4, dt), "0");
+        // Good: whole samples, with the decimals of dt.
+        assert_eq!(delay_to_sample(0.0041, dt), "0.004");
+        assert_eq!(delay_to_sample(-0.00102, dt), "-0.001");
+        assert_eq!(delay_to_sample(0.25, 0.01), "0.25");
+        assert_eq!(delay_to_sample(f64::NAN, dt), "—");
+        // JSON: hundredths of a sample, printed as such.
+        assert_eq!(reported_delay(1.111e-17, dt), (0.0, 0.0));
+        assert_eq!(reported_delay(0.0033004, dt), (0.0033, 3.3));
+        assert_eq!(reported_delay(-0.004, dt).0.to_string(), "-0.004");
+    }
+
+    /// Two traces with a zero column `z` in A (and in B when `b_zero`), a sine `s` in both.
+    fn zero_column_traces(b_zero: bool) -> (Trace, Trace) {
+        let dt = 1e-3;
+        let s = sine(1000, dt, 5.0, 0.0);
+        let t: Vec<f64> = (0..1000).map(|k| k as f64 * dt).collect();
+        let z = vec![0.0; 1000];
+        let zb = if b_zero {
+            z.clone()
+        } else {
+            s.iter().map(|v| 0.1 * v).collect()
+        };
+        let mk = |name: &str, z: Vec<f64>| {
+            Trace::from_columns(
+                name,
+                vec![
+                    ("t".into(), t.clone()),
+                    ("z".into(), z),
+                    ("s".into(), s.clone()),
+                ],
+            )
+            .unwrap()
+            .with_units(&[("t", "s"), ("z", "A"), ("s", "rad/s")])
+        };
+        (mk("a.csv", z.clone()), mk("b.csv", zb))
+    }
+
+    #[test]
+    fn constant_columns_are_explained_not_shown_as_nan() {
+        let signals = ["z".to_string(), "s".to_string()];
+        // Zero in A only: no range to scale by, but an RMS error in A.
+        let (a, b) = zero_column_traces(false);
+        let cmp = compare_traces(&a, &b, &signals, None).unwrap();
+        let z = &cmp.signals[0];
+        assert!(z.comparison.rms_error_pct.is_nan());
+        assert!(
+            (z.comparison.rms_error - 0.1 / 2f64.sqrt()).abs() < 1e-3,
+            "{z:?}"
+        );
+        let note = z.note.as_deref().unwrap();
+        assert!(note.starts_with("constant (0 A) in A"), "{note}");
+        assert!(cmp.signals[1].note.is_none());
+        let text = table(&cmp);
+        assert!(!text.contains("NaN"), "{text}");
+        assert!(text.contains("z: constant (0 A) in A"), "{text}");
+        let row = text.lines().find(|l| l.starts_with("z ")).unwrap();
+        assert!(row.contains(" A ") && row.contains('—'), "{row}");
+        let json: serde_json::Value = serde_json::to_value(&cmp).unwrap();
+        assert!(json["signals"][0]["rms_error_pct"].is_null());
+        assert_eq!(json["signals"][0]["unit"], "A");
+        assert_eq!(json["signals"][1]["unit"], "rad/s");
+        assert!(json["signals"][1].get("note").is_none());
+        // Zero in both.
+        let (a, b) = zero_column_traces(true);
+        let cmp = compare_traces(&a, &b, &signals, None).unwrap();
+        let note = cmp.signals[0].note.as_deref().unwrap();
+        assert!(note.starts_with("constant zero in both traces"), "{note}");
+    }
+
+    #[test]
+    fn units_must_agree_between_the_traces() {
+        let (a, _) = zero_column_traces(false);
+        let t: Vec<f64> = (0..1000).map(|k| k as f64 * 1e-3).collect();
+        let b = Trace::from_columns(
+            "b.csv",
+            vec![("t".into(), t.clone()), ("s".into(), t.clone())],
+        )
+        .unwrap()
+        .with_units(&[("t", "s"), ("s", "rad")]);
+        let e = compare_traces(&a, &b, &["s".to_string()], None).unwrap_err();
+        assert_eq!(e.exit_code(), 2);
+        assert!(
+            e.to_string()
+                .contains("`s` is in `rad` here but in `rad/s`"),
+            "{e}"
+        );
+        let b = b.with_units(&[("t", "s"), ("s", "rad/s")]);
+        assert!(compare_traces(&a, &b, &["s".to_string()], None).is_ok());
     }
 
     #[test]

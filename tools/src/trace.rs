@@ -1,13 +1,19 @@
 //! Reading recorded traces (CSV written by the runtime's recorder; the columns are in the README).
 //!
 //! Layout: an optional run of `#` comment lines, one header row of column names, then one
-//! row per cycle. Every value is a number as Rust formats an `f64` (`NaN` for a missing
-//! value). Usual columns: `cycle`, `t` (s of model time), `node.port.signal` columns,
-//! the paper's preset (`td`, `td_tq`, `pdm`, `Vdmf`, `t1`, `t1_tq`) and the per-cycle
-//! flags `flags.miss`, `flags.fallback`, `gen.NODE`.
+//! row per cycle. Every value is a number (whole numbers without a decimal point, others
+//! as Rust's shortest round trip, `NaN` for a missing value). Usual columns: `cycle`, `t`
+//! (s of model time), `node.port.signal` columns, the paper's preset (`td`, `td_tq`, `pdm`,
+//! `Vdmf`, `t1`, `t1_tq`) and the per-cycle flags `flags.miss`, `flags.fallback`, `gen.NODE`.
+//!
+//! The units live in a sidecar next to the trace, `X.csv.meta.json` ([`TraceMeta`]), which
+//! [`Trace::read`] reads when it is there; without it only the paper's preset columns and
+//! `t` have a unit.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
 
 use crate::error::ToolError;
 
@@ -19,6 +25,79 @@ pub const CYCLE: &str = "cycle";
 /// (row-major over a 3×2 grid: actuator on the left, load motor and velocity on the right).
 pub const PAPER_SIGNALS: [&str; 6] = ["td", "t1", "td_tq", "t1_tq", "pdm", "Vdmf"];
 
+/// The sidecar format this version reads (the `format` field of a `.meta.json`).
+pub const META_FORMAT: &str = "hil trace 1";
+
+/// What the sidecar says about one column.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+pub struct ColumnMeta {
+    /// Column name, as in the trace's header.
+    pub name: String,
+    /// SI unit (`rad/s`, `N·m`, ...); empty for counts, flags and generations.
+    #[serde(default)]
+    pub unit: String,
+    /// What the column is, for a person (e.g. `named column, = rig.sensors.omega1`).
+    #[serde(default)]
+    pub what: String,
+}
+
+/// The sidecar `X.csv.meta.json` the recorder writes next to a trace: the run that wrote
+/// it and every column with its unit.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TraceMeta {
+    /// Format tag, [`META_FORMAT`].
+    pub format: String,
+    /// Graph file of the run.
+    #[serde(default)]
+    pub graph: Option<String>,
+    /// Instance name of the run.
+    #[serde(default)]
+    pub instance: Option<String>,
+    /// Cycle rate of the run (Hz).
+    #[serde(default)]
+    pub rate_hz: Option<f64>,
+    /// `realtime` or `lockstep`.
+    #[serde(default)]
+    pub mode: Option<String>,
+    /// The columns, in the trace's order.
+    pub columns: Vec<ColumnMeta>,
+}
+
+/// The sidecar of the trace at `trace`: the same path with `.meta.json` appended.
+pub fn sidecar_path(trace: &Path) -> PathBuf {
+    let mut s = trace.as_os_str().to_os_string();
+    s.push(".meta.json");
+    PathBuf::from(s)
+}
+
+/// Unit of a column when the trace has no sidecar: `t` and the paper's preset columns.
+pub fn preset_unit(name: &str) -> Option<&'static str> {
+    match name {
+        TIME => Some("s"),
+        "td" => Some("V"),
+        "t1" => Some("A"),
+        "td_tq" | "t1_tq" => Some("N·m"),
+        "pdm" => Some("rad"),
+        "Vdmf" => Some("rad/s"),
+        _ => None,
+    }
+}
+
+/// 1-based line and column of byte `offset` in `text`.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text.as_bytes()[..offset.min(text.len())];
+    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+    let start = before
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(0, |i| i + 1);
+    let col = String::from_utf8_lossy(&before[start..]).chars().count() + 1;
+    (line, col)
+}
+
+/// What a trace is, for error messages about files that are not one.
+const TRACE_IS: &str = "a trace is the CSV text `hil run` writes: a header row of column names (e.g. `cycle,t,td`), then one row of numbers per cycle";
+
 /// A trace held in memory, column by column.
 #[derive(Debug, Clone)]
 pub struct Trace {
@@ -28,22 +107,42 @@ pub struct Trace {
     index: HashMap<String, usize>,
     header_line: u64,
     row_lines: Vec<u64>,
+    meta: Option<TraceMeta>,
 }
 
 impl Trace {
     /// Fewest data rows a trace must have to be read.
     pub const MIN_ROWS: usize = 2;
 
-    /// Reads a trace from a CSV file; every problem is a [`ToolError::Input`] naming
-    /// `file:line:column`.
+    /// Reads a trace from a CSV file and its sidecar `X.csv.meta.json` when there is one;
+    /// every problem is a [`ToolError::Input`] naming `file:line:column`.
     pub fn read(path: impl AsRef<Path>) -> Result<Trace, ToolError> {
         let path = path.as_ref();
         let shown = path.display();
-        let text = std::fs::read_to_string(path).map_err(|e| {
+        let bytes = std::fs::read(path).map_err(|e| {
             ToolError::Input(format!(
-                "{shown}:1:1: cannot read the trace ({e}); give the path of a UTF-8 CSV trace written by `hil run`."
+                "{shown}:1:1: cannot read the trace ({e}); give the path of a CSV trace written by `hil run`."
             ))
         })?;
+        let text = match String::from_utf8(bytes) {
+            Ok(t) => t,
+            Err(e) => {
+                let at = e.utf8_error().valid_up_to();
+                let bytes = e.into_bytes();
+                let (line, col) = line_col(&String::from_utf8_lossy(&bytes[..at]), at);
+                return Err(ToolError::Input(format!(
+                    "{shown}:{line}:{col}: this file is not a trace: byte 0x{:02x} is not text (UTF-8); {TRACE_IS}.",
+                    bytes[at]
+                )));
+            }
+        };
+        if let Some(at) = text.find(|c: char| c.is_control() && !matches!(c, '\n' | '\r' | '\t')) {
+            let (line, col) = line_col(&text, at);
+            return Err(ToolError::Input(format!(
+                "{shown}:{line}:{col}: this file is not a trace: it holds the control character U+{:04X}, so it is binary, not text; {TRACE_IS}.",
+                text[at..].chars().next().map_or(0, |c| c as u32)
+            )));
+        }
 
         let mut names: Vec<String> = Vec::new();
         let mut index = HashMap::new();
@@ -66,12 +165,12 @@ impl Trace {
                     let name = field.trim_matches('"');
                     if name.is_empty() {
                         return Err(ToolError::Input(format!(
-                            "{shown}:{line}:{col}: the header has an empty column name; name every column (e.g. `cycle`, `t`, `node.port.signal`)."
+                            "{shown}:{line}:{col}: the trace's header has an empty column name; name every column (e.g. `cycle`, `t`, `node.port.signal`)."
                         )));
                     }
                     if index.insert(name.to_string(), i).is_some() {
                         return Err(ToolError::Input(format!(
-                            "{shown}:{line}:{col}: the column name `{name}` appears twice in the header; every column name must be unique."
+                            "{shown}:{line}:{col}: the column name `{name}` appears twice in the trace's header; every column name must be unique."
                         )));
                     }
                     names.push(name.to_string());
@@ -82,15 +181,20 @@ impl Trace {
             if fields.len() != names.len() {
                 let col = fields.len().min(names.len()) + 1;
                 return Err(ToolError::Input(format!(
-                    "{shown}:{line}:{col}: the row has {} values, but the header names {} columns; write one value per column (NaN where missing).",
+                    "{shown}:{line}:{col}: the trace's row has {} values, but its header names {} columns; write one value per column (NaN where missing).",
                     fields.len(),
                     names.len()
                 )));
             }
             for (i, field) in fields.iter().enumerate() {
                 let value: f64 = field.parse().map_err(|_| {
+                    let hint = if row_lines.is_empty() {
+                        format!(" ({TRACE_IS})")
+                    } else {
+                        String::new()
+                    };
                     ToolError::Input(format!(
-                        "{shown}:{line}:{}: `{field}` in column `{}` is not a number; write a decimal number such as 0.25 or 1e-3, or NaN for a missing value.",
+                        "{shown}:{line}:{}: `{field}` in column `{}` of the trace is not a number; write a decimal number such as 0.25 or 1e-3, or NaN for a missing value{hint}.",
                         i + 1,
                         names[i]
                     ))
@@ -111,6 +215,7 @@ impl Trace {
                 Self::MIN_ROWS
             )));
         }
+        let meta = read_sidecar(path, &names, header_line)?;
         Ok(Trace {
             path: path.to_path_buf(),
             names,
@@ -118,6 +223,7 @@ impl Trace {
             index,
             header_line,
             row_lines,
+            meta,
         })
     }
 
@@ -151,12 +257,79 @@ impl Trace {
             index,
             header_line: 1,
             row_lines: (2..rows as u64 + 2).collect(),
+            meta: None,
         })
+    }
+
+    /// This trace with units as a sidecar would give them (`(column, unit)` pairs; the
+    /// other columns get no unit), for tests and synthetic data.
+    pub fn with_units(mut self, units: &[(&str, &str)]) -> Trace {
+        let columns = self
+            .names
+            .iter()
+            .map(|n| ColumnMeta {
+                name: n.clone(),
+                unit: units
+                    .iter()
+                    .find(|(c, _)| c == n)
+                    .map_or(String::new(), |(_, u)| u.to_string()),
+                what: String::new(),
+            })
+            .collect();
+        self.meta = Some(TraceMeta {
+            format: META_FORMAT.into(),
+            graph: None,
+            instance: None,
+            rate_hz: None,
+            mode: None,
+            columns,
+        });
+        self
     }
 
     /// The file the trace was read from.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The sidecar read with the trace, if there was one.
+    pub fn meta(&self) -> Option<&TraceMeta> {
+        self.meta.as_ref()
+    }
+
+    /// Unit of column `name`: from the sidecar when there is one (empty for counts and
+    /// flags), else [`preset_unit`]; `None` when unknown.
+    pub fn unit(&self, name: &str) -> Option<&str> {
+        match &self.meta {
+            Some(m) => m
+                .columns
+                .iter()
+                .find(|c| c.name == name)
+                .map(|c| c.unit.as_str()),
+            None => preset_unit(name),
+        }
+    }
+
+    /// Axis or table label of column `name`: `Vdmf (rad/s)`, or the bare name when it has
+    /// no unit.
+    pub fn label(&self, name: &str) -> String {
+        match self.unit(name) {
+            Some(u) if !u.is_empty() => format!("{name} ({u})"),
+            _ => name.to_string(),
+        }
+    }
+
+    /// The signal a named column copies (e.g. `rig.sensors.omega1` for `Vdmf`), from the
+    /// sidecar.
+    pub fn source(&self, name: &str) -> Option<&str> {
+        let what = &self
+            .meta
+            .as_ref()?
+            .columns
+            .iter()
+            .find(|c| c.name == name)?
+            .what;
+        what.strip_prefix("named column, = ")
     }
 
     /// Column names in file order.
@@ -209,6 +382,11 @@ impl Trace {
             .unwrap_or(self.header_line + 1)
     }
 
+    /// 1-based file line of the header row, for error messages.
+    pub fn header_line(&self) -> u64 {
+        self.header_line
+    }
+
     /// 1-based column number of `name` in the header, for error messages.
     pub fn column_number(&self, name: &str) -> usize {
         self.index.get(name).map_or(1, |i| i + 1)
@@ -249,6 +427,69 @@ impl Trace {
         }
         Ok(())
     }
+}
+
+/// Reads the sidecar of the trace at `trace` (header `names` on line `header_line`), if
+/// there is one; an input error naming the sidecar when it is unreadable, not the known
+/// format, or describes other columns than the trace has.
+fn read_sidecar(
+    trace: &Path,
+    names: &[String],
+    header_line: u64,
+) -> Result<Option<TraceMeta>, ToolError> {
+    let side = sidecar_path(trace);
+    let shown = side.display();
+    let fix = "it should be the JSON `hil run` writes next to the trace; re-record, or delete it to read the trace without units";
+    let text = match std::fs::read(&side) {
+        Ok(b) => String::from_utf8(b).map_err(|e| {
+            ToolError::Input(format!(
+                "{shown}:1:1: the trace's sidecar is not text ({e}); {fix}."
+            ))
+        })?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => {
+            return Err(ToolError::Input(format!(
+                "{shown}:1:1: cannot read the trace's sidecar ({e}); {fix}."
+            )));
+        }
+    };
+    let meta: TraceMeta = serde_json::from_str(&text).map_err(|e| {
+        ToolError::Input(format!(
+            "{shown}:{}:{}: the trace's sidecar is not valid ({e}); {fix}.",
+            e.line().max(1),
+            e.column().max(1)
+        ))
+    })?;
+    let at = |needle: &str| {
+        let (l, c) = line_col(&text, text.find(needle).unwrap_or(0));
+        format!("{shown}:{l}:{c}")
+    };
+    if meta.format != META_FORMAT {
+        return Err(ToolError::Input(format!(
+            "{}: the trace's sidecar has format `{}`, but this hil reads `{META_FORMAT}`; {fix}.",
+            at("\"format\""),
+            meta.format
+        )));
+    }
+    let listed: Vec<&str> = meta.columns.iter().map(|c| c.name.as_str()).collect();
+    if listed != names {
+        let i = (0..names.len().max(listed.len()))
+            .find(|&i| names.get(i).map(String::as_str) != listed.get(i).copied())
+            .unwrap_or(0);
+        let (place, said) = match listed.get(i) {
+            Some(n) => (at(&format!("\"{n}\"")), format!("`{n}`")),
+            None => (at("\"columns\""), "nothing".to_string()),
+        };
+        let has = names
+            .get(i)
+            .map_or("nothing".to_string(), |n| format!("`{n}`"));
+        return Err(ToolError::Input(format!(
+            "{place}: the sidecar says column {} is {said}, but the trace {} has {has} there (header on line {header_line}); the sidecar belongs to another recording: re-record, or delete it to read the trace without units.",
+            i + 1,
+            trace.display()
+        )));
+    }
+    Ok(Some(meta))
 }
 
 #[cfg(test)]
@@ -350,5 +591,107 @@ pub(crate) mod tests {
         let tr = Trace::read(&f.0).unwrap();
         let m = tr.dt().unwrap_err().to_string();
         assert!(m.contains(":4:2:"), "{m}");
+    }
+
+    /// A trace file next to its sidecar (both removed on drop).
+    pub(crate) fn with_sidecar(suffix: &str, csv: &str, meta: &str) -> (TempFile, TempFile) {
+        let f = TempFile::with(suffix, csv);
+        let side = TempFile(sidecar_path(&f.0));
+        std::fs::write(&side.0, meta).unwrap();
+        (f, side)
+    }
+
+    /// A sidecar as the recorder writes it, for columns `(name, unit, what)`.
+    pub(crate) fn meta_json(cols: &[(&str, &str, &str)]) -> String {
+        let columns: Vec<serde_json::Value> = cols
+            .iter()
+            .map(|(n, u, w)| serde_json::json!({"name": n, "unit": u, "what": w}))
+            .collect();
+        serde_json::to_string_pretty(&serde_json::json!({
+            "format": META_FORMAT, "graph": "g.ron", "instance": "i", "rate_hz": 1000.0,
+            "mode": "lockstep", "columns": columns,
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn binary_garbage_is_called_a_trace_and_text_reads() {
+        // Bad: bytes that are not UTF-8 (a PNG header), and NUL bytes that are.
+        let png = TempFile::new("garbage.csv");
+        std::fs::write(&png.0, b"cycle,t\n0,0\n\x89PNG\r\n\x1a\n\x00\x00").unwrap();
+        let m = Trace::read(&png.0).unwrap_err().to_string();
+        let shown = png.0.display().to_string();
+        assert!(m.starts_with(&format!("{shown}:3:1:")), "{m}");
+        assert!(m.contains("not a trace") && m.contains("0x89"), "{m}");
+        assert!(m.contains("header row of column names"), "{m}");
+        assert!(!m.contains("parameter"), "{m}");
+        let m = input_err("cycle,t\n0,0\n1,\u{0}0.001\n");
+        assert!(
+            m.contains(":3:3:") && m.contains("U+0000") && m.contains("not a trace"),
+            "{m}"
+        );
+        // Good: the same rows as text.
+        let f = TempFile::with("text.csv", "cycle,t\n0,0\n1,0.001\n");
+        assert_eq!(Trace::read(&f.0).unwrap().len(), 2);
+    }
+
+    #[test]
+    fn sidecar_gives_units_and_without_it_the_preset_does() {
+        let csv = "cycle,t,rig.sensors.omega1,Vdmf,flags.miss\n0,0,1,1,0\n1,0.001,2,2,0\n";
+        let cols = [
+            ("cycle", "", "cycle number k"),
+            ("t", "s", "model time k·T"),
+            (
+                "rig.sensors.omega1",
+                "rad/s",
+                "recorded signal node.port.signal",
+            ),
+            ("Vdmf", "rad/s", "named column, = rig.sensors.omega1"),
+            ("flags.miss", "", "1 when a node missed"),
+        ];
+        let (f, _side) = with_sidecar("units.csv", csv, &meta_json(&cols));
+        let tr = Trace::read(&f.0).unwrap();
+        assert_eq!(tr.unit("rig.sensors.omega1"), Some("rad/s"));
+        assert_eq!(tr.label("rig.sensors.omega1"), "rig.sensors.omega1 (rad/s)");
+        assert_eq!(tr.label("flags.miss"), "flags.miss");
+        assert_eq!(tr.source("Vdmf"), Some("rig.sensors.omega1"));
+        assert_eq!(tr.meta().unwrap().rate_hz, Some(1000.0));
+        // Without the sidecar: the preset names keep their unit, others have none.
+        let bare = TempFile::with("bare.csv", csv);
+        let tr = Trace::read(&bare.0).unwrap();
+        assert!(tr.meta().is_none());
+        assert_eq!(tr.label("Vdmf"), "Vdmf (rad/s)");
+        assert_eq!(tr.unit("rig.sensors.omega1"), None);
+    }
+
+    #[test]
+    fn sidecar_of_another_recording_or_not_json_is_refused() {
+        let csv = "cycle,t,td\n0,0,1\n1,0.001,2\n";
+        let other = meta_json(&[("cycle", "", ""), ("t", "s", ""), ("Vdmf", "rad/s", "")]);
+        let (f, side) = with_sidecar("other.csv", csv, &other);
+        let m = Trace::read(&f.0).unwrap_err().to_string();
+        let shown = side.0.display().to_string();
+        assert!(m.starts_with(&shown), "{m}");
+        assert!(
+            m.contains("column 3 is `Vdmf`") && m.contains("`td`"),
+            "{m}"
+        );
+        assert!(m.contains("another recording"), "{m}");
+        std::fs::write(&side.0, "{\"format\": \"hil trace 1\",\n  \"columns\": [}").unwrap();
+        let m = Trace::read(&f.0).unwrap_err().to_string();
+        assert!(
+            m.starts_with(&format!("{shown}:2:")) && m.contains("not valid"),
+            "{m}"
+        );
+        let nine = other.replace("hil trace 1", "hil trace 9");
+        std::fs::write(&side.0, &nine).unwrap();
+        let m = Trace::read(&f.0).unwrap_err().to_string();
+        let line = nine.lines().position(|l| l.contains("\"format\"")).unwrap() + 1;
+        assert!(m.starts_with(&format!("{shown}:{line}:3:")), "{m}");
+        assert!(m.contains("`hil trace 9`"), "{m}");
+        // The matching sidecar reads.
+        let good = meta_json(&[("cycle", "", ""), ("t", "s", ""), ("td", "V", "")]);
+        std::fs::write(&side.0, good).unwrap();
+        assert_eq!(Trace::read(&f.0).unwrap().unit("td"), Some("V"));
     }
 }

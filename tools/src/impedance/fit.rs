@@ -1,9 +1,9 @@
 //! The measurement: each excited line by a joint least-squares fit of all lines plus an
 //! offset and a linear drift, the impedance per line, and its error against the target.
+//! Finding the lines when they are not given is [`super::lines`].
 
 use std::f64::consts::PI;
 
-use rustfft::FftPlanner;
 use rustfft::num_complex::Complex;
 use serde::Serialize;
 
@@ -126,7 +126,9 @@ pub fn line_amplitudes(t: &[f64], signals: &[&[f64]], freqs_hz: &[f64]) -> Vec<V
         .collect()
 }
 
-fn cholesky(a: &[f64], p: usize) -> Option<Vec<f64>> {
+/// Lower Cholesky factor of the symmetric `p`×`p` matrix `a` (row-major); `None` unless
+/// it is positive definite.
+pub(super) fn cholesky(a: &[f64], p: usize) -> Option<Vec<f64>> {
     let mut l = vec![0.0; p * p];
     for i in 0..p {
         for j in 0..=i {
@@ -144,7 +146,8 @@ fn cholesky(a: &[f64], p: usize) -> Option<Vec<f64>> {
     Some(l)
 }
 
-fn cholesky_solve(l: &[f64], p: usize, b: &[f64]) -> Vec<f64> {
+/// Solves `L Lᵀ x = b` for the factor `l` of [`cholesky`].
+pub(super) fn cholesky_solve(l: &[f64], p: usize, b: &[f64]) -> Vec<f64> {
     let mut y = vec![0.0; p];
     for i in 0..p {
         y[i] = (b[i] - (0..i).map(|k| l[i * p + k] * y[k]).sum::<f64>()) / l[i * p + i];
@@ -255,115 +258,4 @@ pub fn fidelity_with_limits(
         fitted_jl,
         fitted_bl,
     }
-}
-
-/// Frequencies (Hz) of the excited lines of `y` sampled every `dt` s: peaks of its
-/// Hann-windowed spectrum above `rel_threshold` of the largest, each refined to the
-/// maximum of the windowed DFT magnitude (golden-section search).
-pub fn excited_lines(y: &[f64], dt: f64, rel_threshold: f64) -> Vec<f64> {
-    let n = y.len();
-    if n < 16 {
-        return Vec::new();
-    }
-    let mean = y.iter().sum::<f64>() / n as f64;
-    let hann: Vec<f64> = (0..n)
-        .map(|i| 0.5 - 0.5 * (2.0 * PI * (i as f64 + 0.5) / n as f64).cos())
-        .collect();
-    let yw: Vec<f64> = y.iter().zip(&hann).map(|(v, w)| (v - mean) * w).collect();
-    let pad = 4;
-    let m = (n * pad).next_power_of_two();
-    let mut buf: Vec<Complex<f64>> = yw.iter().map(|&v| Complex::new(v, 0.0)).collect();
-    buf.resize(m, Complex::new(0.0, 0.0));
-    FftPlanner::<f64>::new()
-        .plan_fft_forward(m)
-        .process(&mut buf);
-    let mag: Vec<f64> = buf[..m / 2].iter().map(|c| c.norm()).collect();
-    let df = 1.0 / (m as f64 * dt);
-    let bin = 1.0 / (n as f64 * dt); // native resolution (Hz)
-    let lo = ((2.0 * bin / df).ceil() as usize).max(1); // skip DC and the drift
-    let peak = mag[lo.min(mag.len())..].iter().copied().fold(0.0, f64::max);
-    if peak <= 0.0 {
-        return Vec::new();
-    }
-    let dtft = |v: &[f64], f: f64| {
-        let w = 2.0 * PI * f * dt;
-        v.iter()
-            .zip(&hann)
-            .enumerate()
-            .fold(Complex::new(0.0, 0.0), |acc, (i, (&v, &h))| {
-                acc + Complex::from_polar(v * h, -w * i as f64)
-            })
-            .norm()
-    };
-    let centred: Vec<f64> = y.iter().map(|v| v - mean).collect();
-    let mut lines: Vec<f64> = Vec::new();
-    for i in lo.max(1)..mag.len() - 1 {
-        if mag[i] >= rel_threshold * peak && mag[i] > mag[i - 1] && mag[i] >= mag[i + 1] {
-            let f = i as f64 * df;
-            if lines.last().is_some_and(|&g| f - g < 2.0 * bin) {
-                continue;
-            }
-            lines.push(golden_max(
-                |f| dtft(&centred, f),
-                f - df,
-                f + df,
-                bin * 1e-6,
-            ));
-        }
-    }
-    // Leakage-cancelled refinement: fit all lines, then re-tune each one on the signal
-    // with the other lines subtracted.
-    let t: Vec<f64> = (0..n).map(|i| i as f64 * dt).collect();
-    for _ in 0..2 {
-        let amps = &line_amplitudes(&t, &[&centred], &lines)[0];
-        if amps.iter().any(|c| !c.re.is_finite()) {
-            break;
-        }
-        let waves: Vec<Vec<f64>> = lines
-            .iter()
-            .zip(amps)
-            .map(|(f, c)| {
-                t.iter()
-                    .map(|&tt| (c * Complex::from_polar(1.0, 2.0 * PI * f * tt)).re)
-                    .collect()
-            })
-            .collect();
-        let total: Vec<f64> = (0..n).map(|i| waves.iter().map(|w| w[i]).sum()).collect();
-        for k in 0..lines.len() {
-            let clean: Vec<f64> = (0..n)
-                .map(|i| centred[i] - total[i] + waves[k][i])
-                .collect();
-            let f = lines[k];
-            lines[k] = golden_max(
-                |f| dtft(&clean, f),
-                f - 0.5 * bin,
-                f + 0.5 * bin,
-                bin * 1e-7,
-            );
-        }
-    }
-    lines
-}
-
-fn golden_max(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64, tol: f64) -> f64 {
-    let g = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
-    let (mut fc, mut fd) = (f(c), f(d));
-    for _ in 0..100 {
-        if (b - a).abs() < tol {
-            break;
-        }
-        if fc > fd {
-            b = d;
-            (d, fd) = (c, fc);
-            c = b - g * (b - a);
-            fc = f(c);
-        } else {
-            a = c;
-            (c, fc) = (d, fd);
-            d = a + g * (b - a);
-            fd = f(d);
-        }
-    }
-    0.5 * (a + b)
 }

@@ -8,9 +8,11 @@
 
 //!
 //! - [`fit`]: the line fit, the impedance and its error against the target;
+//! - [`lines`]: finding the excited lines when `--freqs` is not given (or refusing);
 //! - [`report`]: the table, the bandwidth line and the Bode plot.
 
 mod fit;
+pub mod lines;
 mod report;
 
 pub use fit::*;
@@ -21,6 +23,7 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use crate::error::ToolError;
+use crate::plot::sig;
 use crate::trace::Trace;
 
 /// `hil impedance`: the emulated impedance seen by the actuator in a multisine run.
@@ -46,7 +49,9 @@ pub struct ImpedanceArgs {
     /// Column of the shaft speed (rad/s).
     #[arg(long, default_value = "Vdmf", value_name = "NAME")]
     pub speed: String,
-    /// Excited frequencies (Hz, comma-separated); default: the spectral peaks of the torque.
+    /// Excited frequencies (Hz, comma-separated); default: the steady lines of a multisine
+    /// found in the stimulus column `td` (or in the torque column when the trace has no
+    /// `td`); refused, exit 2, when there are none.
     #[arg(long, value_delimiter = ',', value_name = "HZ,...")]
     pub freqs: Vec<f64>,
     /// Settling time dropped from the start of the record (s).
@@ -73,11 +78,21 @@ pub struct ImpedanceReport {
     pub trace: String,
     /// Rows used (after the settling part and rows with NaN were dropped).
     pub rows_used: usize,
+    /// Column of the actuator torque (N·m).
+    pub torque: String,
+    /// Column of the shaft speed (rad/s).
+    pub speed: String,
+    /// Where the frequencies came from: `--freqs`, or the search that found them.
+    pub freqs_from: String,
     /// Measured points.
     pub points: Vec<ImpedancePoint>,
     /// Errors against the target and the bandwidth.
     pub fidelity: ImpedanceFidelity,
 }
+
+/// The column searched for the excited lines when `--freqs` is not given (the paper's
+/// stimulus td); the torque column when a trace has no such column.
+pub const STIMULUS: &str = "td";
 
 fn check_param(name: &str, v: f64, example: &str) -> Result<(), ToolError> {
     if v.is_finite() && v >= 0.0 {
@@ -86,6 +101,24 @@ fn check_param(name: &str, v: f64, example: &str) -> Result<(), ToolError> {
         Err(ToolError::Input(format!(
             "--{name} {v} is not valid; give a finite non-negative number such as {example}."
         )))
+    }
+}
+
+/// An input error unless column `name` of `tr` is in `unit` (when the trace says its unit).
+fn check_unit(tr: &Trace, name: &str, unit: &str, flag: &str, hint: &str) -> Result<(), ToolError> {
+    match tr.unit(name) {
+        Some(u) if u != unit => Err(ToolError::Input(format!(
+            "{}:{}:{}: `{name}` is in {}, but --{flag} needs a column in {unit}; {hint}.",
+            tr.path().display(),
+            tr.header_line(),
+            tr.column_number(name),
+            if u.is_empty() {
+                "no unit (a count or flag)".to_string()
+            } else {
+                u.to_string()
+            },
+        ))),
+        _ => Ok(()),
     }
 }
 
@@ -110,9 +143,36 @@ pub fn analyse(args: &ImpedanceArgs) -> Result<ImpedanceReport, ToolError> {
         tr.require(&args.torque)?,
         tr.require(&args.speed)?,
     );
+    check_unit(
+        &tr,
+        &args.torque,
+        "N·m",
+        "torque",
+        "give the actuator torque Kt·i₁, e.g. --torque td_tq",
+    )?;
+    check_unit(
+        &tr,
+        &args.speed,
+        "rad/s",
+        "speed",
+        "give the shaft speed, e.g. --speed Vdmf",
+    )?;
+    // Without --freqs the lines are searched in the stimulus, the cleanest view of the
+    // excitation (no noise, no distortion); in the torque when there is no stimulus column.
+    let source = if tr.col(STIMULUS).is_some() {
+        STIMULUS
+    } else {
+        args.torque.as_str()
+    };
+    let searched = tr.require(source)?;
     let t_start = t[0] + args.skip;
     let rows: Vec<usize> = (0..tr.len())
-        .filter(|&i| t[i] >= t_start - 0.5 * dt && tq[i].is_finite() && sp[i].is_finite())
+        .filter(|&i| {
+            t[i] >= t_start - 0.5 * dt
+                && tq[i].is_finite()
+                && sp[i].is_finite()
+                && (!args.freqs.is_empty() || searched[i].is_finite())
+        })
         .collect();
     let pick = |c: &[f64]| rows.iter().map(|&i| c[i]).collect::<Vec<f64>>();
     let (t, tq, sp) = (pick(t), pick(tq), pick(sp));
@@ -126,18 +186,55 @@ pub fn analyse(args: &ImpedanceArgs) -> Result<ImpedanceReport, ToolError> {
         )));
     }
     let duration = t[t.len() - 1] - t[0] + dt;
-    let freqs = if args.freqs.is_empty() {
-        excited_lines(&tq, dt, 0.05)
+    let (freqs, freqs_from) = if args.freqs.is_empty() {
+        let col = tr.column_number(source);
+        let search = lines::find_lines(&pick(searched), dt).ok_or_else(|| {
+            ToolError::Input(format!(
+                "{path}:{last_line}:1: {} usable rows are too few to look for the excited lines ({} windows of {} samples); give them with --freqs (e.g. --freqs 2,5,10).",
+                rows.len(),
+                lines::WINDOWS,
+                lines::MIN_WINDOW
+            ))
+        })?;
+        if search.lines.is_empty() {
+            let closest = match search.best_miss {
+                Some((f, r)) => format!(
+                    " (the strongest candidate, at {} Hz, is {} dB over the floor in its weakest window)",
+                    sig(f, 4),
+                    (10.0 * r.log10()).round() + 0.0
+                ),
+                None => String::new(),
+            };
+            return Err(ToolError::Input(format!(
+                "{path}:{}:{col}: found no multisine excitation in `{}`: no line stands {:.0} dB above the spectrum's floor in all {} windows{closest}; record a multisine run, or give the excited frequencies with --freqs (e.g. --freqs 2,5,10).",
+                tr.header_line(),
+                source,
+                10.0 * lines::MIN_LINE_TO_FLOOR.log10(),
+                search.windows
+            )));
+        }
+        let from = format!(
+            "found in `{}`: {} lines at least {:.0} dB above the floor in all {} windows ({} Hz resolution, searched from {} Hz up){}",
+            source,
+            search.lines.len(),
+            10.0 * lines::MIN_LINE_TO_FLOOR.log10(),
+            search.windows,
+            sig(search.resolution_hz, 3),
+            sig(search.lowest_hz, 3),
+            if search.weak.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; {} weaker steady lines (over {:.0} dB below the strongest) left out as distortion",
+                    search.weak.len(),
+                    10.0 * lines::MAX_BELOW_STRONGEST.log10()
+                )
+            }
+        );
+        (search.freqs(), from)
     } else {
-        args.freqs.clone()
+        (args.freqs.clone(), "--freqs".to_string())
     };
-    if freqs.is_empty() {
-        return Err(ToolError::Input(format!(
-            "{path}:1:{}: no excited lines found in `{}`; run a multisine stimulus or pass --freqs.",
-            tr.column_number(&args.torque),
-            args.torque
-        )));
-    }
     let nyquist = 0.5 / dt;
     for &f in &freqs {
         if !(f.is_finite() && f > 0.0 && f < nyquist) {
@@ -176,6 +273,9 @@ pub fn analyse(args: &ImpedanceArgs) -> Result<ImpedanceReport, ToolError> {
     Ok(ImpedanceReport {
         trace: path.to_string(),
         rows_used: rows.len(),
+        torque: args.torque.clone(),
+        speed: args.speed.clone(),
+        freqs_from,
         points,
         fidelity: fid,
     })
@@ -256,14 +356,74 @@ mod tests {
         assert!(fid.points.iter().all(|p| p.within));
     }
 
+    /// Gaussian noise of standard deviation `sigma`, deterministic (xorshift + Box–Muller).
+    fn noise(n: usize, sigma: f64, seed: u64) -> Vec<f64> {
+        let mut x = seed.max(1);
+        let mut uniform = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n)
+            .map(|_| {
+                let (u, v) = (uniform().max(1e-300), uniform());
+                sigma * (-2.0 * u.ln()).sqrt() * (2.0 * PI * v).cos()
+            })
+            .collect()
+    }
+
+    /// A 0.5–20 Hz linear chirp over `n` samples, then a step (the paper's real-load td).
+    fn chirp(n: usize, dt: f64) -> Vec<f64> {
+        let dur = 0.75 * n as f64 * dt;
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * dt;
+                if t < dur {
+                    let phase = 2.0 * PI * (0.5 * t + 0.5 * (20.0 - 0.5) / dur * t * t);
+                    0.2 * phase.sin()
+                } else {
+                    0.25
+                }
+            })
+            .collect()
+    }
+
     #[test]
-    fn excited_lines_are_found() {
-        let (_, tq, _) = synthetic(5_321, 1e-3, 0.0);
-        let found = excited_lines(&tq, 1e-3, 0.05);
+    fn finds_exactly_the_excited_lines_in_noise_and_none_elsewhere() {
+        let dt = 1e-3;
+        // Good: the multisine (0.01 per line) in noise of 2e-4 rms, plus two distortion
+        // products 26 dB down (35 Hz = 2·20 − 5 and 150 Hz = 100 + 50, 5e-4 each), steady
+        // lines that are no excitation.
+        let (t, tq, _) = synthetic(5_321, dt, 0.0);
+        let hum = noise(tq.len(), 2e-4, 7);
+        let y: Vec<f64> = (0..tq.len())
+            .map(|i| {
+                let tt = t[i];
+                tq[i]
+                    + hum[i]
+                    + 5e-4 * ((2.0 * PI * 35.0 * tt).sin() + (2.0 * PI * 150.0 * tt).cos())
+            })
+            .collect();
+        let s = lines::find_lines(&y, dt).unwrap();
+        let found = s.freqs();
         assert_eq!(found.len(), FREQS.len(), "{found:?}");
+        // Each within 1/(360·T) Hz: the phase of a line drifts by less than 1° over the record.
+        let tol = 1.0 / (360.0 * tq.len() as f64 * dt);
         for (f, g) in found.iter().zip(FREQS) {
-            assert!((f / g - 1.0).abs() < 1e-4, "{f} vs {g}");
+            assert!((f - g).abs() < tol, "{f} vs {g} (±{tol})");
         }
+        let weak: Vec<f64> = s.weak.iter().map(|l| l.freq_hz.round()).collect();
+        assert_eq!(weak, [35.0, 150.0], "{:?}", s.weak);
+        // Bad: noise alone, and a chirp with a step, have no steady line.
+        let s = lines::find_lines(&noise(5_321, 0.005, 11), dt).unwrap();
+        assert!(s.lines.is_empty(), "noise: {:?}", s.lines);
+        let (best_f, best_r) = s.best_miss.unwrap();
+        assert!(best_r < lines::MIN_LINE_TO_FLOOR, "{best_f} Hz: {best_r}");
+        let s = lines::find_lines(&chirp(8_000, dt), dt).unwrap();
+        assert!(s.lines.is_empty(), "chirp: {:?}", s.lines);
+        // Too short for 4 windows of 64 samples.
+        assert!(lines::find_lines(&tq[..150], dt).is_none());
     }
 
     #[test]
@@ -273,6 +433,96 @@ mod tests {
         let fid = fidelity(&impedance(&t, &tq, &sp, &FREQS, J1, B1), JL, BL);
         assert_eq!(fid.bandwidth_hz, 20.0, "{fid:?}");
         assert_eq!(fid.first_failure_hz, Some(50.0));
+    }
+
+    /// A trace file with `td` (the stimulus), `td_tq` and `Vdmf`.
+    fn stimulus_trace(name: &str, td: &[f64], dt: f64) -> TempFile {
+        let hum = noise(td.len(), 0.01, 3);
+        let mut csv = String::from("cycle,t,td,td_tq,Vdmf\n");
+        let mut w = 0.0;
+        for (i, &u) in td.iter().enumerate() {
+            let tq = 0.0373 * (u + hum[i]);
+            w += dt * (tq - (B1 + BL) * w) / (J1 + JL);
+            csv += &format!("{i},{},{u},{tq},{w}\n", i as f64 * dt);
+        }
+        TempFile::with(name, &csv)
+    }
+
+    fn args_for(trace: &TempFile) -> ImpedanceArgs {
+        ImpedanceArgs {
+            trace: trace.0.clone(),
+            j1: J1,
+            b1: B1,
+            jl: JL,
+            bl: BL,
+            torque: "td_tq".into(),
+            speed: "Vdmf".into(),
+            freqs: vec![],
+            skip: 0.0,
+            max_mag_error: 10.0,
+            max_phase_error: 10.0,
+            plot: None,
+            json: None,
+        }
+    }
+
+    #[test]
+    fn without_freqs_a_chirp_is_refused_and_a_multisine_is_measured() {
+        let dt = 1e-3;
+        // Bad: a chirp and a step, as in the paper's real-load run.
+        let f = stimulus_trace("imp-chirp.csv", &chirp(8_000, dt), dt);
+        let e = analyse(&args_for(&f)).unwrap_err();
+        assert_eq!(e.exit_code(), 2);
+        let m = e.to_string();
+        assert!(m.contains("no multisine excitation in `td`"), "{m}");
+        assert!(m.contains("--freqs"), "{m}");
+        // Good: a multisine in td; the noisy torque is not where the lines are searched.
+        let (_, ms, _) = synthetic(6_000, dt, 0.0);
+        let td: Vec<f64> = ms.iter().map(|v| 20.0 * v + 0.2).collect();
+        let f = stimulus_trace("imp-ms.csv", &td, dt);
+        let r = analyse(&args_for(&f)).unwrap();
+        assert!(
+            r.freqs_from.starts_with("found in `td`: 8 lines"),
+            "{}",
+            r.freqs_from
+        );
+        let got: Vec<f64> = r.points.iter().map(|p| p.freq_hz).collect();
+        assert_eq!(got.len(), FREQS.len());
+        for (f, g) in got.iter().zip(FREQS) {
+            assert!((f / g - 1.0).abs() < 1e-6, "{f} vs {g}");
+        }
+    }
+
+    #[test]
+    fn units_from_the_sidecar_must_fit_the_columns() {
+        use crate::trace::tests::{meta_json, with_sidecar};
+        let (t, tq, sp) = synthetic(3_000, 1e-3, 0.0);
+        let mut csv = String::from("cycle,t,td_tq,Vdmf\n");
+        for i in 0..t.len() {
+            csv += &format!("{i},{},{},{}\n", t[i], tq[i], sp[i]);
+        }
+        let cols = |tq_unit| {
+            meta_json(&[
+                ("cycle", "", ""),
+                ("t", "s", ""),
+                ("td_tq", tq_unit, ""),
+                ("Vdmf", "rad/s", ""),
+            ])
+        };
+        // Bad: the sidecar says the torque column is a voltage.
+        let (f, side) = with_sidecar("imp-units.csv", &csv, &cols("V"));
+        let args = ImpedanceArgs {
+            freqs: FREQS.to_vec(),
+            ..args_for(&f)
+        };
+        let m = analyse(&args).unwrap_err().to_string();
+        assert!(
+            m.contains(":1:3:") && m.contains("`td_tq` is in V") && m.contains("N·m"),
+            "{m}"
+        );
+        // Good: N·m.
+        std::fs::write(&side.0, cols("N·m")).unwrap();
+        assert_eq!(analyse(&args).unwrap().points.len(), FREQS.len());
     }
 
     #[test]
@@ -315,6 +565,15 @@ mod tests {
         assert!((jl / JL - 1.0).abs() < 0.005, "{jl}");
         let bw = v["fidelity"]["bandwidth_hz"].as_f64().unwrap();
         assert!((bw / 200.0 - 1.0).abs() < 1e-6, "{bw}");
+
+        assert!(v["freqs_from"].as_str().unwrap().contains("8 lines"), "{v}");
+        // The same bandwidth as with the right --freqs.
+        let found = analyse(&args).unwrap();
+        args.freqs = FREQS.to_vec();
+        let given = analyse(&args).unwrap();
+        assert_eq!(given.freqs_from, "--freqs");
+        assert!((found.fidelity.bandwidth_hz / given.fidelity.bandwidth_hz - 1.0).abs() < 1e-5);
+        args.freqs = vec![];
 
         args.speed = "omega".into();
         assert!(run(&args).unwrap_err().to_string().contains("omega"));

@@ -2,7 +2,7 @@
 
 use super::{ImpedanceFidelity, ImpedancePoint, ImpedanceReport};
 use crate::error::ToolError;
-use crate::plot::{self, Legend, Panel, Series, sig};
+use crate::plot::{self, Panel, Series, sig};
 use rustfft::num_complex::Complex;
 use std::f64::consts::PI;
 
@@ -24,11 +24,14 @@ pub fn bandwidth_summary(f: &ImpedanceFidelity) -> String {
 pub fn table(r: &ImpedanceReport) -> String {
     let f = &r.fidelity;
     let mut s = format!(
-        "{}: {} rows; target J_L = {} kg·m², B_L = {} N·m·s/rad\n\n",
+        "{}: {} rows; torque `{}` (N·m), speed `{}` (rad/s); target J_L = {} kg·m², B_L = {} N·m·s/rad\nfrequencies: {}\n\n",
         r.trace,
         r.rows_used,
+        r.torque,
+        r.speed,
         sig(f.jl, 4),
-        sig(f.bl, 4)
+        sig(f.bl, 4),
+        r.freqs_from
     );
     s += &format!(
         "{:>10} {:>12} {:>9} {:>12} {:>10} {:>11} {:>4}\n",
@@ -72,49 +75,65 @@ pub fn plot_bode(path: &std::path::Path, r: &ImpedanceReport) -> Result<(), Tool
         .iter()
         .map(|&x| Complex::new(f.bl, f.jl * 2.0 * PI * x))
         .collect();
-    let mag: Vec<f64> = r.points.iter().map(|p| p.magnitude).collect();
-    let phase: Vec<f64> = r.points.iter().map(|p| p.phase_deg).collect();
+    // Points within the limits and outside them, as two series.
+    let split = |value: fn(&ImpedancePoint) -> f64, within: bool| -> (Vec<f64>, Vec<f64>) {
+        r.points
+            .iter()
+            .filter(|p| {
+                f.points
+                    .iter()
+                    .find(|q| q.freq_hz == p.freq_hz)
+                    .is_some_and(|q| q.within == within)
+            })
+            .map(|p| (p.freq_hz, value(p)))
+            .unzip()
+    };
+    let limits = format!(
+        "{} %, {}°",
+        sig(f.max_magnitude_error_pct, 4),
+        sig(f.max_phase_error_deg, 4)
+    );
     let target_label = format!(
-        "target J_L·jω + B_L (J_L = {}, B_L = {})",
+        "target J_L·jω + B_L (J_L = {} kg·m², B_L = {} N·m·s/rad)",
         sig(f.jl, 4),
         sig(f.bl, 4)
     );
+    let panel = |title: &str,
+                 y_label: &str,
+                 log_y: bool,
+                 value: fn(&ImpedancePoint) -> f64,
+                 target: Vec<f64>| {
+        let (fi, vi) = split(value, true);
+        let (fo, vo) = split(value, false);
+        Panel {
+            title: title.into(),
+            x_label: "f (Hz)".into(),
+            y_label: y_label.into(),
+            series: vec![
+                Series::line(target_label.clone(), &grid, &target),
+                Series::points(format!("emulated, within {limits}"), &fi, &vi).color(2),
+                Series::points(format!("emulated, outside {limits}"), &fo, &vo).color(1),
+            ],
+            log_x: true,
+            log_y,
+            residual: None,
+        }
+    };
     let panels = [
-        Panel {
-            title: "magnitude".into(),
-            x_label: "f (Hz)".into(),
-            y_label: "|Z| (N·m·s/rad)".into(),
-            series: vec![
-                Series::line(
-                    target_label.clone(),
-                    &grid,
-                    &target.iter().map(|z| z.norm()).collect::<Vec<_>>(),
-                ),
-                Series::points("emulated", &fs, &mag),
-            ],
-            log_x: true,
-            log_y: true,
-            legend: Legend::UpperLeft,
-        },
-        Panel {
-            title: "phase".into(),
-            x_label: "f (Hz)".into(),
-            y_label: "∠Z (°)".into(),
-            series: vec![
-                Series::line(
-                    target_label,
-                    &grid,
-                    &target
-                        .iter()
-                        .map(|z| z.arg().to_degrees())
-                        .collect::<Vec<_>>(),
-                ),
-                Series::points("emulated", &fs, &phase),
-            ],
-            log_x: true,
-            log_y: false,
-            legend: Legend::LowerRight,
-        },
+        panel(
+            "magnitude",
+            "|Z| (N·m·s/rad)",
+            true,
+            |p| p.magnitude,
+            target.iter().map(|z| z.norm()).collect(),
+        ),
+        panel(
+            "phase",
+            "∠Z (°)",
+            false,
+            |p| p.phase_deg,
+            target.iter().map(|z| z.arg().to_degrees()).collect(),
+        ),
     ];
     let title = format!("emulated impedance, {}: {}", r.trace, bandwidth_summary(f));
     plot::draw_panels(path, &title, &panels, 1)
