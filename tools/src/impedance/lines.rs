@@ -209,14 +209,13 @@ fn refine(y: &[f64], dt: f64, coarse: &[f64], bin: f64) -> Vec<f64> {
         .map(|i| 0.5 - 0.5 * (2.0 * PI * (i as f64 + 0.5) / n as f64).cos())
         .collect();
     let dtft = |v: &[f64], f: f64| {
-        let w = 2.0 * PI * f * dt;
-        v.iter()
-            .zip(&hann)
-            .enumerate()
-            .fold(Complex::new(0.0, 0.0), |acc, (i, (&v, &h))| {
-                acc + Complex::from_polar(v * h, -w * i as f64)
-            })
-            .norm()
+        let step = Complex::from_polar(1.0, -2.0 * PI * f * dt);
+        let (mut e, mut acc) = (Complex::new(1.0, 0.0), Complex::new(0.0, 0.0));
+        for (&v, &h) in v.iter().zip(&hann) {
+            acc += e * (v * h);
+            e *= step;
+        }
+        acc.norm()
     };
     let fine = 1.0 / (n as f64 * dt); // the whole record's resolution (Hz)
     let mut lines: Vec<f64> = coarse
@@ -231,7 +230,7 @@ fn refine(y: &[f64], dt: f64, coarse: &[f64], bin: f64) -> Vec<f64> {
         })
         .collect();
     let t: Vec<f64> = (0..n).map(|i| i as f64 * dt).collect();
-    for _ in 0..3 {
+    for _ in 0..2 {
         let amps = &line_amplitudes(&t, &[&centred], &lines)[0];
         if amps.iter().any(|c| !c.re.is_finite()) {
             break;
@@ -252,38 +251,54 @@ fn refine(y: &[f64], dt: f64, coarse: &[f64], bin: f64) -> Vec<f64> {
                 .collect();
             let f = lines[k];
             lines[k] = golden_max(
-                |f| explained(&t, &clean, f),
+                |f| explained(&clean, dt, f),
                 f - 0.5 * fine,
                 f + 0.5 * fine,
-                fine * 1e-7,
+                fine * 1e-6,
             );
         }
     }
     lines
 }
 
-/// Energy of `y` explained by a least-squares fit of an offset, a drift and one sinusoid
-/// of frequency `f` (Hz) at times `t` (s).
-fn explained(t: &[f64], y: &[f64], f: f64) -> f64 {
-    let (t0, t1) = (t[0], t[t.len() - 1]);
-    let (mid, half) = (0.5 * (t0 + t1), (0.5 * (t1 - t0)).max(f64::MIN_POSITIVE));
-    let w = 2.0 * PI * f;
-    let (mut g, mut b) = ([0.0; 16], [0.0; 4]);
-    for (&tt, &v) in t.iter().zip(y) {
-        let (s, c) = (w * (tt - t0)).sin_cos();
-        let basis = [1.0, (tt - mid) / half, c, s];
-        for r in 0..4 {
-            for q in r..4 {
-                g[r * 4 + q] += basis[r] * basis[q];
-            }
-            b[r] += basis[r] * v;
-        }
+/// Energy of `y` (sampled every `dt` s) explained by a least-squares fit of an offset, a
+/// drift and one sinusoid of frequency `f` (Hz); the sinusoid by rotation, not `sin_cos`
+/// per sample.
+fn explained(y: &[f64], dt: f64, f: f64) -> f64 {
+    let n = y.len();
+    let half = 0.5 * (n as f64 - 1.0).max(1.0);
+    let (sd, cd) = (2.0 * PI * f * dt).sin_cos();
+    let (mut c, mut s) = (1.0, 0.0);
+    // Sums over samples of products of the basis [1, x, cos, sin] and of each with y.
+    let (mut s1, mut sx, mut sxx, mut sc, mut ss, mut sxc, mut sxs) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut scc, mut scs, mut sss, mut sy, mut sxy, mut scy, mut ssy) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (i, &v) in y.iter().enumerate() {
+        let x = (i as f64 - half) / half;
+        s1 += 1.0;
+        sx += x;
+        sxx += x * x;
+        sc += c;
+        ss += s;
+        sxc += x * c;
+        sxs += x * s;
+        scc += c * c;
+        scs += c * s;
+        sss += s * s;
+        sy += v;
+        sxy += x * v;
+        scy += c * v;
+        ssy += s * v;
+        (c, s) = (c * cd - s * sd, s * cd + c * sd);
     }
-    for r in 0..4 {
-        for q in 0..r {
-            g[r * 4 + q] = g[q * 4 + r];
-        }
-    }
+    let g = [
+        s1, sx, sc, ss, //
+        sx, sxx, sxc, sxs, //
+        sc, sxc, scc, scs, //
+        ss, sxs, scs, sss,
+    ];
+    let b = [sy, sxy, scy, ssy];
     match cholesky(&g, 4) {
         Some(l) => {
             let x = cholesky_solve(&l, 4, &b);

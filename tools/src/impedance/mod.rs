@@ -536,19 +536,10 @@ mod tests {
         let f = TempFile::with("imp.csv", &csv);
         let (png, json) = (TempFile::new("imp.png"), TempFile::new("imp.json"));
         let mut args = ImpedanceArgs {
-            trace: f.0.clone(),
-            j1: J1,
-            b1: B1,
-            jl: JL,
-            bl: BL,
-            torque: "td_tq".into(),
-            speed: "Vdmf".into(),
-            freqs: vec![],
             skip: 0.1,
-            max_mag_error: 10.0,
-            max_phase_error: 10.0,
             plot: Some(png.0.clone()),
             json: Some(json.0.clone()),
+            ..args_for(&f)
         };
         run(&args).unwrap();
         assert_png(&png.0);
