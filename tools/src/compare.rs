@@ -413,8 +413,9 @@ pub fn default_signals(a: &Trace, b: &Trace) -> Vec<String> {
 pub fn common_unit(a: &Trace, b: &Trace, name: &str) -> Result<String, ToolError> {
     match (a.unit(name), b.unit(name)) {
         (Some(ua), Some(ub)) if ua != ub => Err(ToolError::Input(format!(
-            "{}:1:{}: `{name}` is in `{ub}` here but in `{ua}` in the reference {}; compare columns that hold the same quantity.",
+            "{}:{}:{}: `{name}` is in `{ub}` here but in `{ua}` in the reference {}; compare columns that hold the same quantity.",
             b.path().display(),
+            b.header_line(),
             b.column_number(name),
             a.path().display()
         ))),

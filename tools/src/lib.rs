@@ -1,8 +1,10 @@
 //! hil-tools: offline analysis of recorded traces: fidelity of an emulation, plots.
 //!
-//! - [`trace`]: reading CSV traces written by the recorder.
+//! - [`trace`]: reading CSV traces written by the recorder, with the units of their
+//!   `.meta.json` sidecar.
 //! - [`compare`]: `hil compare A.csv B.csv`, real (A) against emulated (B) runs.
-//! - [`impedance`]: the emulated impedance seen by the actuator, from a multisine run.
+//! - [`impedance`]: the emulated impedance seen by the actuator, from a multisine run (its
+//!   lines found in the stimulus when not given).
 //! - [`plot`]: `hil plot` and the drawing helpers shared by the other tools.
 //! - [`error`]: [`ToolError`], with exit codes 2 (input) and 1 (runtime).
 //!

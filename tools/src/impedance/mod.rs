@@ -7,9 +7,9 @@
 //! steady-state sinusoids whatever the record length, unlike an FFT bin.
 
 //!
-//! - [`fit`]: the line fit, the impedance and its error against the target;
+//! - `fit`: the line fit, the impedance and its error against the target;
 //! - [`lines`]: finding the excited lines when `--freqs` is not given (or refusing);
-//! - [`report`]: the table, the bandwidth line and the Bode plot.
+//! - `report`: the table, the bandwidth line and the Bode plot.
 
 mod fit;
 pub mod lines;
@@ -258,7 +258,8 @@ pub fn analyse(args: &ImpedanceArgs) -> Result<ImpedanceReport, ToolError> {
         .any(|p| !p.re.is_finite() || !p.im.is_finite())
     {
         return Err(ToolError::Input(format!(
-            "{path}:1:{}: the speed `{}` has no component at some excited line (or the lines are closer than 1/record length); check the columns and --freqs.",
+            "{path}:{}:{}: the speed `{}` has no component at some excited line (or the lines are closer than 1/record length); check the columns and --freqs.",
+            tr.header_line(),
             tr.column_number(&args.speed),
             args.speed
         )));
