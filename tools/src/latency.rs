@@ -3,7 +3,7 @@
 //! --plot`).
 
 use crate::error::ToolError;
-use crate::plot::{Legend, Panel, Series, draw_panels};
+use crate::plot::{Panel, Series, draw_panels};
 use std::path::Path;
 
 /// One histogram: a label and its log bins (upper edge µs, count).
@@ -37,7 +37,7 @@ pub fn plot(
                 .collect(),
             log_x: true,
             log_y: true,
-            legend: Legend::UpperRight,
+            residual: None,
         })
         .collect();
     let columns = if panels.len() > 1 { 2 } else { 1 };

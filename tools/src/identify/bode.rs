@@ -10,7 +10,7 @@ use super::frf::FrfPoint;
 use super::report::Identification;
 use super::voltage_route;
 use crate::error::ToolError;
-use crate::plot::{self, Legend, Panel, Series, sig};
+use crate::plot::{self, Panel, Series, sig};
 
 fn grid(points: &[FrfPoint], dt: f64) -> Vec<f64> {
     let (lo, hi) = points.iter().fold((f64::MAX, f64::MIN), |(a, b), p| {
@@ -66,7 +66,7 @@ fn bode_panels(
             series: mag,
             log_x: true,
             log_y: true,
-            legend: Legend::LowerLeft,
+            residual: None,
         },
         Panel {
             title: format!("{what}: phase"),
@@ -75,7 +75,7 @@ fn bode_panels(
             series: ph,
             log_x: true,
             log_y: false,
-            legend: Legend::UpperLeft,
+            residual: None,
         },
     ]
 }
@@ -133,7 +133,7 @@ pub fn plot(
             .collect(),
         log_x: true,
         log_y: false,
-        legend: Legend::LowerLeft,
+        residual: None,
     });
     if let (Some(v), false) = (&id.estimates.voltage_route, id.voltage_frf.is_empty()) {
         let gv = grid(&id.voltage_frf, dt);

@@ -197,7 +197,7 @@ pub fn longest_run(mask: &[bool]) -> (usize, usize) {
 }
 
 /// The lines of a multisine in `u`: the excited lines of the longest stretch of usable
-/// samples ([`crate::impedance::excited_lines`]), when at most 60 lines hold at least
+/// samples ([`crate::impedance::lines::find_lines`]), when at most 60 lines hold at least
 /// half of that stretch's variance (else the input is broadband: `None`).
 pub fn multisine_lines(u: &[f64], usable: &[bool], dt: f64) -> Option<Vec<f64>> {
     let best = longest_run(&usable[..u.len().min(usable.len())]);
@@ -205,7 +205,7 @@ pub fn multisine_lines(u: &[f64], usable: &[bool], dt: f64) -> Option<Vec<f64>> 
     if (seg.len() as f64) * dt < 2.0 || spectral_peaks(seg, 0.05) > 60 {
         return None;
     }
-    let lines = crate::impedance::excited_lines(seg, dt, 0.05);
+    let lines = crate::impedance::lines::find_lines(seg, dt)?.freqs();
     if lines.is_empty() || lines.len() > 60 {
         return None;
     }
