@@ -437,11 +437,13 @@ fn python_subscriber_prints_the_values_of_the_trace() {
 
 /// Starts `hil` with `args` in the background, its output discarded.
 fn spawn_quiet(args: &[String]) -> Child {
-    hil()
+    let child = hil()
         .args(args)
         .current_dir(root())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
-        .expect("hil starts")
+        .expect("hil starts");
+    track(&child);
+    child
 }

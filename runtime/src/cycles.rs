@@ -215,6 +215,7 @@ impl<'a> Cycles<'a> {
                 failure = Some(f);
                 break;
             }
+            self.send_replies();
             let t_k = if self.lockstep {
                 now_ns()
             } else {
@@ -276,6 +277,7 @@ impl<'a> Cycles<'a> {
                 );
             }
         }
+        self.send_replies();
         if let Some(mut p) = pending.take() {
             // The last cycle still open: its reports get one more period.
             let limit = now_ns() + self.period;
@@ -367,6 +369,19 @@ impl<'a> Cycles<'a> {
             cycle: at,
         });
         r
+    }
+
+    /// Sends the replies of swaps that ended, after the status shows their outcome (a
+    /// client that asks for the status next sees what it was told).
+    fn send_replies(&mut self) {
+        let replies = self.life.replies();
+        if replies.is_empty() {
+            return;
+        }
+        self.snapshot();
+        for (to, reply) in replies {
+            let _ = to.send(reply);
+        }
     }
 
     /// Writes the status the control plane serves.

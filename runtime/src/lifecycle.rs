@@ -172,6 +172,9 @@ pub(crate) struct Lifecycle {
     startup_timeout: Duration,
     swap_log: Option<PathBuf>,
     replay: VecDeque<SwapEntry>,
+    /// Replies to swaps that ended in the last [`Lifecycle::before_tick`], held back until
+    /// the status the control plane serves shows their outcome ([`Lifecycle::replies`]).
+    outbox: Vec<(Sender<Reply>, Reply)>,
 }
 
 impl Lifecycle {
@@ -214,6 +217,7 @@ impl Lifecycle {
             startup_timeout: Duration::from_secs_f64(graph.spec.startup_timeout),
             swap_log,
             replay: replay.into(),
+            outbox: Vec::new(),
         }
     }
 
@@ -431,9 +435,10 @@ impl Lifecycle {
             self.gens.current[i]
         );
         if let Some(r) = s.reply {
-            let _ = r.send(Reply::error(format!(
+            let reply = Reply::error(format!(
                 "swap of node `{name}` failed: {why}; the running generation is untouched"
-            )));
+            ));
+            self.outbox.push((r, reply));
         }
     }
 
@@ -590,10 +595,15 @@ impl Lifecycle {
             if let Some(r) = s.reply {
                 let mut reply = Reply::ok();
                 reply.swap = Some(done);
-                let _ = r.send(reply);
+                self.outbox.push((r, reply));
             }
         }
         None
+    }
+
+    /// Takes the replies of swaps that ended, to send once the status shows them.
+    pub fn replies(&mut self) -> Vec<(Sender<Reply>, Reply)> {
+        std::mem::take(&mut self.outbox)
     }
 
     /// Lockstep: waits until every started process of a swap or a restart is ready.

@@ -52,15 +52,71 @@ pub fn quickstart(mode: &str, len: &str, value: &str, inst: &str, trace: &Path) 
     .to_vec()
 }
 
-/// Starts `hil` with `args` in the background, its output piped.
+/// Starts `hil` with `args` in the background, its output piped; a failing test ends it
+/// ([`track`]).
 pub fn spawn(args: &[String]) -> std::process::Child {
-    hil()
+    let child = hil()
         .args(args)
         .current_dir(root())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
-        .expect("hil starts")
+        .expect("hil starts");
+    track(&child);
+    child
+}
+
+thread_local! {
+    /// Processes this test thread started in the background.
+    static STARTED: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Makes a failing test end `child` as a user would (SIGTERM: the supervisor stops its
+/// nodes and removes its iceoryx2 resources; SIGKILL after 5 s), so that an assertion that
+/// fails while a run is up leaves nothing behind for the next tests.
+pub fn track(child: &std::process::Child) {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let default = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            default(info);
+            let pids = STARTED.with(|s| std::mem::take(&mut *s.borrow_mut()));
+            end_children(&pids);
+        }));
+    });
+    STARTED.with(|s| s.borrow_mut().push(child.id()));
+}
+
+/// Whether `pid` is a live (not yet exited) child of this test process.
+fn live_child(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    // pid (comm) state ppid ...: the fields after the command's closing parenthesis.
+    let rest: Vec<&str> = stat
+        .rsplit_once(')')
+        .map_or("", |r| r.1)
+        .split_whitespace()
+        .collect();
+    rest.first().is_some_and(|st| *st != "Z")
+        && rest.get(1).and_then(|p| p.parse::<u32>().ok()) == Some(std::process::id())
+}
+
+/// SIGTERM to the live ones of `pids`, SIGKILL to those still there after 5 s.
+fn end_children(pids: &[u32]) {
+    let live: Vec<u32> = pids.iter().copied().filter(|&p| live_child(p)).collect();
+    for &p in &live {
+        unsafe { libc::kill(p as i32, libc::SIGTERM) };
+    }
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while live.iter().any(|&p| live_child(p)) && std::time::Instant::now() < until {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    for &p in &live {
+        if live_child(p) {
+            unsafe { libc::kill(p as i32, libc::SIGKILL) };
+        }
+    }
 }
 
 /// Runs `hil` with `args` (owned strings) and returns its output.
