@@ -138,20 +138,11 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
-        let b = indicatif::ProgressBar::new(1);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
-                .expect("a valid template"),
-        );
-        b
-    });
+    let bar = hil_runtime::progress::Progress::new(Some(1), "measurements");
     let mut progress = |label: &str, done: usize, total: usize| {
-        if let Some(b) = &bar {
-            b.set_length(total as u64);
-            b.set_position(done as u64 - 1);
-            b.set_message(label.to_string());
-        }
+        bar.set_length(total as u64);
+        bar.set(done as u64 - 1);
+        bar.message(label.to_string());
     };
     let report = match measure(&opts, registry, &program, &mut progress) {
         Ok(r) => r,
@@ -160,9 +151,7 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
+    bar.finish();
     print!("{report}");
     if let Some(p) = &a.json {
         let json = serde_json::to_string_pretty(&report).expect("the report serialises");

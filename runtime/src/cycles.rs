@@ -19,7 +19,6 @@ use crate::wait::WaitStrategy;
 use anyhow::Result;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::ipc;
-use std::io::{IsTerminal, Write};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// The supervisor's ports, as the cycle loop uses them.
@@ -172,7 +171,11 @@ impl<'a> Cycles<'a> {
             WaitStrategy::Spin => 200_000,
             WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
         };
-        let status = status && std::io::stderr().is_terminal();
+        let bar = if status {
+            crate::progress::Progress::new(total, "cycles")
+        } else {
+            crate::progress::Progress::hidden()
+        };
         self.t_start = now_ns() + 500_000;
         let mut last_status = now_ns();
         let mut last_snapshot = 0u64;
@@ -265,16 +268,16 @@ impl<'a> Cycles<'a> {
                 last_snapshot = now;
                 self.snapshot();
             }
-            if status && now - last_status > 250_000_000 {
+            if bar.is_shown() && now - last_status > 100_000_000 {
                 last_status = now;
                 let wall = (now - self.t_start) as f64 * 1e-9;
-                let _ = write!(
-                    std::io::stderr(),
-                    "\rcycle {k}  {:.0} cycles/s  misses {}  worst latency {:.1} µs   ",
+                bar.set(k);
+                bar.message(format!(
+                    "{:.0}/s, {} missed, worst {:.0} µs,",
                     k as f64 / wall.max(1e-9),
                     self.summary.missed_cycles,
                     self.hist.max() as f64 / 1e3
-                );
+                ));
             }
         }
         self.send_replies();
@@ -284,9 +287,7 @@ impl<'a> Cycles<'a> {
             let _ = self.collect(&mut p, None, limit, false);
             failure = failure.or(self.close(p));
         }
-        if status {
-            eprintln!();
-        }
+        bar.finish();
         let wall = now_ns().saturating_sub(self.t_start) as f64 * 1e-9;
         let s = &mut self.summary;
         s.wall_s = wall;

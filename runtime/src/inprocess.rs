@@ -166,6 +166,7 @@ pub fn run(
     let period = graph.period_ns();
     let t_start = now_ns();
     let mut k = 0u64;
+    let bar = crate::progress::Progress::new(total, "cycles");
     let result = (|| -> Result<()> {
         while total.is_none_or(|t| k < t) && stop.load(Ordering::Relaxed) == 0 {
             for io in ios.iter_mut() {
@@ -237,6 +238,9 @@ pub fn run(
                 }
             }
             k += 1;
+            if k.is_multiple_of(4096) {
+                bar.set(k);
+            }
         }
         Ok(())
     })();

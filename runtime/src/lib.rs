@@ -34,6 +34,7 @@ pub mod node;
 pub mod node_loop;
 pub mod probe;
 pub mod process;
+pub mod progress;
 pub mod recorder;
 pub mod rt;
 pub mod signals;
