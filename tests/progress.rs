@@ -55,7 +55,7 @@ fn a_terminal_gets_a_progress_bar_that_is_cleared_at_the_end() {
     assert_eq!(r, 0, "openpty: {}", std::io::Error::last_os_error());
     // SAFETY: both descriptors were just opened and are owned here alone.
     let (master, slave) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
-    let mut child = hil()
+    let child = hil()
         .args(lockstep(&dir, &inst, "20"))
         .current_dir(root())
         .stdin(Stdio::null())
