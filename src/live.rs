@@ -3,7 +3,7 @@
 
 use hil_runtime::control::{self, Request, Status};
 use hil_runtime::kind::{Registry, SwapWith};
-use hil_runtime::swap::{Refused, prepare, running_graph};
+use hil_runtime::swap::{Refused, prepare, running_now};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -92,6 +92,21 @@ fn status_of(instance: &str) -> Result<Status, String> {
     let r = control::request(instance, &Request::Status).map_err(|e| format!("{e:#}"))?;
     r.status
         .ok_or_else(|| r.error.unwrap_or_else(|| "no status in the reply".into()))
+}
+
+/// The graph of a running instance as it runs now (after its swaps and changes), and its
+/// status.
+fn now(instance: &str) -> Result<(hil_runtime::graph::Graph, Status), String> {
+    if !hil_runtime::instance::is_running(instance) {
+        return Err(format!(
+            "no instance `{instance}` is running (see `hil list`)"
+        ));
+    }
+    let status = status_of(instance)?;
+    let graph = running_now(instance, &status).map_err(|e| match e {
+        Refused::Input(m) | Refused::Run(m) => m,
+    })?;
+    Ok((graph, status))
 }
 
 /// `hil status`: the nodes of a running instance.
@@ -184,8 +199,8 @@ pub fn list() -> ExitCode {
 
 /// `hil swap`: replaces a node's process on a running rig.
 pub fn swap(a: &SwapArgs, registry: &Registry) -> ExitCode {
-    let graph = match running_graph(&a.instance) {
-        Ok(g) => g,
+    let graph = match now(&a.instance) {
+        Ok(g) => g.0,
         Err(e) => return fail(1, e),
     };
     let with = SwapWith {
@@ -238,16 +253,11 @@ pub fn set(a: &SetArgs, registry: &Registry) -> ExitCode {
             ),
         );
     };
-    let graph = match running_graph(&a.instance) {
-        Ok(g) => g,
+    let graph = match now(&a.instance) {
+        Ok(g) => g.0,
         Err(e) => return fail(1, e),
     };
-    // The values as they stand now (the resolved graph has those of the start).
-    let current = match status_of(&a.instance) {
-        Ok(s) => s,
-        Err(e) => return fail(1, e),
-    };
-    let Some(mut info) = graph.node(node).cloned() else {
+    let Some(info) = graph.node(node).cloned() else {
         let names: Vec<_> = graph
             .nodes
             .iter()
@@ -261,13 +271,6 @@ pub fn set(a: &SetArgs, registry: &Registry) -> ExitCode {
             ),
         );
     };
-    if let Some(n) = current
-        .nodes
-        .iter()
-        .find(|n| n.name == node && n.state != "shadow")
-    {
-        info.tunables = n.params.clone();
-    }
     let index = match hil_runtime::kind::check_set(registry, &graph, &info, param, a.value) {
         Ok(i) => i,
         Err(e) => return fail(2, e),
@@ -340,8 +343,11 @@ pub fn get(a: &GetArgs) -> ExitCode {
     } else {
         for (n, t) in rows {
             println!(
-                "{n}.{} = {} {} (valid {} to {})",
-                t.name, t.value, t.unit, t.min, t.max
+                "{n}.{} = {} {} (valid: {})",
+                t.name,
+                t.value,
+                t.unit,
+                t.range()
             );
         }
     }

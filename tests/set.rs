@@ -181,3 +181,59 @@ fn a_user_node_takes_its_declared_tunables() {
         assert_eq!(y[c], gain * w[c], "cycle {c}");
     }
 }
+
+#[test]
+fn set_and_swap_act_on_the_node_as_it_runs_now() {
+    let dir = scratch("set-now");
+    let inst = instance("set-now");
+    let trace = dir.join("run.csv");
+    let child = spawn(&quickstart(
+        "lockstep",
+        "cycles",
+        "100000000",
+        &inst,
+        &trace,
+    ));
+    wait_running(&inst);
+    // The quickstart emulates a fan (j, b1, b2); after a swap to the Parker rotor
+    // (j, b), `hil set` knows the rotor's fields and no longer the fan's.
+    let o = run(&[
+        "swap",
+        "emulator",
+        "--spec",
+        "loads/parker_rotor.ron",
+        "--instance",
+        &inst,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    set(&inst, "emulator.b", "2e-6");
+    let o = run(&["set", "emulator.b1", "1e-6", "--instance", &inst]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("`b`"), "{}", stderr(&o));
+    // A swap of the law alone keeps the load the node runs now (the rotor), not the
+    // graph's (the fan).
+    let o = run(&[
+        "swap",
+        "emulator",
+        "--law",
+        "ModelFollowing()",
+        "--instance",
+        &inst,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["get", "emulator", "--instance", &inst, "--json"]);
+    let params: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let mut names: Vec<&str> = params
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["param"].as_str().unwrap())
+        .collect();
+    names.sort_unstable();
+    assert_eq!(names, ["b", "j"], "{params}");
+    let o = run(&["stop", "--instance", &inst]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+}

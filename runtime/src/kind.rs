@@ -98,15 +98,20 @@ impl Tunable {
         }
     }
 
-    /// `name` in [min, max] with its unit, for messages.
-    pub fn describe(&self) -> String {
+    /// The valid values in words: `0 to 100`, `at least 0`, `any finite number`.
+    pub fn range(&self) -> String {
         // Bounds beyond ±1e300 (f64::MAX stands for none: JSON has no infinity).
-        let range = match (self.min > -1e300, self.max < 1e300) {
+        match (self.min > -1e300, self.max < 1e300) {
             (true, true) => format!("{} to {}", self.min, self.max),
             (true, false) => format!("at least {}", self.min),
             (false, true) => format!("at most {}", self.max),
             (false, false) => "any finite number".into(),
-        };
+        }
+    }
+
+    /// `name` in [min, max] with its unit, for messages.
+    pub fn describe(&self) -> String {
+        let range = self.range();
         let unit = if self.unit.is_empty() {
             String::new()
         } else {

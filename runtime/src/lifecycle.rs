@@ -34,8 +34,9 @@ use std::process::Command;
 use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
-/// Misses in warm-up after which a swap fails.
-pub const WARMUP_TRIES: u32 = 3;
+/// Misses in warm-up after which a swap fails (a stall of this kind of VM costs up to 5
+/// consecutive misses, so a lone stall in the window does not fail a swap).
+pub const WARMUP_TRIES: u32 = 10;
 /// Longest a swap may take from its request to the switch.
 pub const SWAP_TIMEOUT: Duration = Duration::from_secs(20);
 

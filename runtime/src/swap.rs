@@ -37,6 +37,35 @@ pub fn running_graph(instance: &str) -> Result<Graph, Refused> {
         .map_err(|e| Refused::Run(format!("{e:#}")))
 }
 
+/// The graph of a running `instance` as it runs now: a node whose active generation (in
+/// `status`) was started by a swap or a restart has the entry it was started with (the
+/// `node.NAME.GEN.ron` the supervisor handed it), with the values `hil set` gave since.
+pub fn running_now(instance: &str, status: &crate::control::Status) -> Result<Graph, Refused> {
+    let mut graph = running_graph(instance)?;
+    let dir = crate::instance::dir_of(instance);
+    for info in graph.nodes.iter_mut() {
+        // The first entry of a node is its active generation (a shadow one follows it).
+        let Some(now) = status.nodes.iter().find(|n| n.name == info.name) else {
+            continue;
+        };
+        let own = dir.join(format!("node.{}.{}.ron", info.name, now.generation));
+        if now.generation > 1
+            && let Ok(text) = std::fs::read_to_string(&own)
+        {
+            let entry: crate::graph::NodeInfo = ron::from_str(&text)
+                .map_err(|e| Refused::Run(format!("{}: {e}", own.display())))?;
+            *info = crate::graph::NodeInfo {
+                index: info.index,
+                ..entry
+            };
+        }
+        if !now.params.is_empty() {
+            info.tunables = now.params.clone();
+        }
+    }
+    Ok(graph)
+}
+
 /// Builds and checks the swap of `node` in the running `graph`: `spec` is made absolute
 /// against the current folder; `warmup` and `blend` are cycles.
 pub fn prepare(
