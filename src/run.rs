@@ -29,7 +29,8 @@ pub struct RunArgs {
     /// Run every process under SCHED_FIFO with this priority (1–99), where permitted.
     #[arg(long, allow_hyphen_values = true)]
     priority: Option<i32>,
-    /// Write the trace here instead of the recorder's path (relative to this folder).
+    /// Write the trace here instead of the recorder's path (relative to this folder); a
+    /// path ending in `.mf4` gives an ASAM MDF 4 file, any other CSV.
     #[arg(long)]
     trace: Option<PathBuf>,
     /// Instance name; runs with distinct names never see each other.

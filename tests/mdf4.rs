@@ -1,12 +1,13 @@
 //! MDF 4 traces of real runs: `hil run graphs/quickstart.ron --mode lockstep --cycles 2000`
-//! once with `--trace X.csv` and once with `--trace X.mf4` (lockstep runs are
-//! deterministic) give the same channels, bit for bit, with the units of the CSV sidecar; the
-//! file comment holds the graph and the run summary; asammdf, where installed, reads the
-//! same values.
+//! with `--trace X.csv`, with `--trace X.mf4`, and with `--trace Y.mf4 --in-process`
+//! (lockstep runs are deterministic) give the same channels, bit for bit, with the units of
+//! the CSV sidecar; the file comment holds the graph and the run summary; asammdf, where
+//! installed, reads the same values; `hil compare` and `hil plot` read both formats alike
+//! and refuse a damaged .mf4 with exit code 2.
 
-mod common;
 #[path = "../mdf4/tests/asammdf_support/mod.rs"]
 mod asammdf_support;
+mod common;
 
 use common::*;
 use std::path::PathBuf;
@@ -14,16 +15,22 @@ use std::sync::OnceLock;
 
 const CYCLES: usize = 2000;
 
-/// The two traces of the same lockstep run, CSV and MDF 4 (made once for all tests here).
-fn traces() -> &'static (PathBuf, PathBuf) {
-    static T: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+/// The traces of the same lockstep run: CSV, MDF 4, and MDF 4 of the in-process executor
+/// (made once for all tests here).
+fn traces() -> &'static (PathBuf, PathBuf, PathBuf) {
+    static T: OnceLock<(PathBuf, PathBuf, PathBuf)> = OnceLock::new();
     T.get_or_init(|| {
         let dir = scratch("mdf4");
         let csv = dir.join("run.csv");
         let mf4 = dir.join("run.mf4");
-        for trace in [&csv, &mf4] {
+        let inproc = dir.join("inproc.mf4");
+        for trace in [&csv, &mf4, &inproc] {
             let inst = instance("mdf4");
-            let out = run_owned(&quickstart("lockstep", "cycles", &CYCLES.to_string(), &inst, trace));
+            let mut args = quickstart("lockstep", "cycles", &CYCLES.to_string(), &inst, trace);
+            if trace == &inproc {
+                args.push("--in-process".into());
+            }
+            let out = run_owned(&args);
             assert!(out.status.success(), "{}", stderr(&out));
             assert!(
                 stderr(&out).contains(&format!("trace: {CYCLES} cycles written to")),
@@ -32,7 +39,7 @@ fn traces() -> &'static (PathBuf, PathBuf) {
             );
             assert_clean(&inst);
         }
-        (csv, mf4)
+        (csv, mf4, inproc)
     })
 }
 
@@ -55,7 +62,7 @@ fn csv_columns(csv: &std::path::Path) -> Vec<(String, String, Vec<f64>)> {
 
 #[test]
 fn an_mf4_trace_holds_the_csv_trace_bit_for_bit() {
-    let (csv, mf4) = traces();
+    let (csv, mf4, _) = traces();
     assert!(hil_mdf4::is_mdf(mf4));
     assert!(
         !hil_runtime::recorder::meta_path(mf4).exists(),
@@ -75,28 +82,57 @@ fn an_mf4_trace_holds_the_csv_trace_bit_for_bit() {
             assert_eq!(a.to_bits(), b.to_bits(), "{name} row {k}: mf4 {a}, csv {b}");
         }
     }
-    // Every recorded signal of the quickstart graph has an SI unit.
+    // Every physical signal of the quickstart graph has an SI unit; counts (cycle, encoder
+    // counts, generations) and flags have none.
     for c in &t.columns {
-        let dimensionless =
-            c.name == "cycle" || c.name.starts_with("flags.") || c.name.starts_with("gen.");
-        assert_eq!(c.unit.is_empty(), dimensionless, "unit of {}: `{}`", c.name, c.unit);
+        let dimensionless = c.name == "cycle"
+            || c.name.starts_with("flags.")
+            || c.name.starts_with("gen.")
+            || c.name.starts_with("rig.sensors.count")
+            || c.name == "rig.applied.fallback";
+        assert_eq!(
+            c.unit.is_empty(),
+            dimensionless,
+            "unit of {}: `{}`",
+            c.name,
+            c.unit
+        );
     }
     let cycle = t.column("cycle").unwrap();
     assert!(cycle.values.iter().enumerate().all(|(k, &v)| v == k as f64));
 
     // The file comment: the graph as run and the run summary.
-    let p = |k: &str| t.comment.get(k).unwrap_or_else(|| panic!("no `{k}` in {:?}", t.comment));
+    let p = |k: &str| {
+        t.comment
+            .get(k)
+            .unwrap_or_else(|| panic!("no `{k}` in {:?}", t.comment))
+    };
     assert_eq!(p("status"), "finished");
     assert_eq!(p("rows"), CYCLES.to_string());
     assert_eq!(p("lost_rows"), "0");
     assert_eq!(p("lost_samples"), "0");
     assert_eq!(p("mode"), "lockstep");
-    assert!(p("graph").ends_with("graphs/quickstart.ron"), "{}", p("graph"));
-    assert!(t.comment.text.contains("quickstart.ron"), "{}", t.comment.text);
-    assert!(t.comment.text.contains("rate_hz"), "the graph as run: {}", t.comment.text);
+    assert!(
+        p("graph").ends_with("graphs/quickstart.ron"),
+        "{}",
+        p("graph")
+    );
+    assert!(
+        t.comment.text.contains("quickstart.ron"),
+        "{}",
+        t.comment.text
+    );
+    assert!(
+        t.comment.text.contains("rate_hz"),
+        "the graph as run: {}",
+        t.comment.text
+    );
     let rate: f64 = p("rate_hz").parse().unwrap();
     let period: f64 = p("period_s").parse().unwrap();
-    assert!((rate * period - 1.0).abs() < 1e-9, "rate {rate} Hz, period {period} s");
+    assert!(
+        (rate * period - 1.0).abs() < 1e-9,
+        "rate {rate} Hz, period {period} s"
+    );
     // t = k·T on every row.
     let time = t.column("t").unwrap();
     for (k, &tk) in time.values.iter().enumerate() {
@@ -106,9 +142,11 @@ fn an_mf4_trace_holds_the_csv_trace_bit_for_bit() {
 
 #[test]
 fn asammdf_reads_the_run_as_the_csv_says() {
-    let (csv, mf4) = traces();
+    let (csv, mf4, _) = traces();
     let test = "asammdf_reads_the_run_as_the_csv_says";
-    let Some(d) = asammdf_support::dump(mf4, test) else { return };
+    let Some(d) = asammdf_support::dump(mf4, test) else {
+        return;
+    };
     let expected = csv_columns(csv);
     let g = &d["groups"][0];
     assert_eq!(d["groups"].as_array().unwrap().len(), 1);
@@ -123,7 +161,129 @@ fn asammdf_reads_the_run_as_the_csv_says() {
         let got = asammdf_support::values(c, "hex");
         assert_eq!(got.len(), values.len(), "rows of {name}");
         for (k, (a, b)) in got.iter().zip(values).enumerate() {
-            assert_eq!(a.to_bits(), b.to_bits(), "{name} row {k}: asammdf {a}, csv {b}");
+            assert_eq!(
+                a.to_bits(),
+                b.to_bits(),
+                "{name} row {k}: asammdf {a}, csv {b}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_in_process_executor_writes_the_same_mf4() {
+    let (_, mf4, inproc) = traces();
+    let a = hil_mdf4::read(mf4).unwrap();
+    let b = hil_mdf4::read(inproc).unwrap();
+    assert_eq!(b.unfinished, None);
+    assert_eq!(b.rows(), CYCLES);
+    assert_eq!(a.columns.len(), b.columns.len());
+    for (x, y) in a.columns.iter().zip(&b.columns) {
+        assert_eq!(
+            (&x.name, &x.unit, &x.comment),
+            (&y.name, &y.unit, &y.comment)
+        );
+        for (k, (p, q)) in x.values.iter().zip(&y.values).enumerate() {
+            assert_eq!(
+                p.to_bits(),
+                q.to_bits(),
+                "{} row {k}: processes {p}, in-process {q}",
+                x.name
+            );
+        }
+    }
+    assert_eq!(b.master, a.master);
+    for k in [
+        "status",
+        "rows",
+        "lost_rows",
+        "lost_samples",
+        "mode",
+        "graph",
+        "rate_hz",
+    ] {
+        assert_eq!(
+            a.comment.get(k),
+            b.comment.get(k),
+            "`{k}` of the file comment"
+        );
+    }
+    assert!(!hil_runtime::recorder::meta_path(inproc).exists());
+}
+
+#[test]
+fn compare_and_plot_read_mf4_as_they_read_csv() {
+    let (csv, mf4, _) = traces();
+    let dir = csv.parent().unwrap();
+    let json = dir.join("compare.json");
+    let o = run(&[
+        "compare",
+        csv.to_str().unwrap(),
+        mf4.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(j["aligned_rows"], CYCLES);
+    let signals = j["signals"].as_array().unwrap();
+    assert_eq!(signals.len(), 6, "the paper's six signals");
+    for s in signals {
+        // The same run: no error at all, and the units of the MDF channels.
+        assert_eq!(s["samples"], CYCLES, "{s}");
+        assert_eq!(s["rms_error"], 0.0, "{s}");
+        assert_eq!(s["max_error"], 0.0, "{s}");
+        let name = s["name"].as_str().unwrap();
+        let unit = hil_mdf4::read(mf4)
+            .unwrap()
+            .column(name)
+            .unwrap()
+            .unit
+            .clone();
+        assert_eq!(s["unit"], unit.as_str(), "{s}");
+        assert!(!unit.is_empty(), "{name} has a unit");
+    }
+    // The plots of both files are the same drawing but for the file name in the title.
+    let svg = |trace: &std::path::Path| {
+        let out = dir.join(format!(
+            "{}.svg",
+            trace.file_name().unwrap().to_string_lossy()
+        ));
+        let o = run(&["plot", trace.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let name = trace.file_name().unwrap().to_string_lossy().to_string();
+        std::fs::read_to_string(&out)
+            .unwrap()
+            .replace(&name, "TRACE")
+    };
+    let (a, b) = (svg(csv), svg(mf4));
+    assert!(b.contains("rad/s"), "the axis of Vdmf has its unit");
+    assert!(a == b, "the plots of the CSV and the MDF trace differ");
+}
+
+#[test]
+fn a_damaged_mf4_is_refused_with_exit_code_2() {
+    let (csv, mf4, _) = traces();
+    let dir = csv.parent().unwrap();
+    let bytes = std::fs::read(mf4).unwrap();
+    let cut = dir.join("cut.mf4");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let not_mdf = dir.join("text.mf4");
+    std::fs::write(&not_mdf, "hello\n").unwrap();
+    for (file, says) in [(&cut, "truncated"), (&not_mdf, "not an MDF 4 file")] {
+        for args in [
+            vec!["compare", csv.to_str().unwrap(), file.to_str().unwrap()],
+            vec!["plot", file.to_str().unwrap(), "-o", "/dev/null"],
+        ] {
+            let o = run(&args);
+            let e = stderr(&o);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+            assert_eq!(e.trim_end().lines().count(), 1, "one sentence: {e}");
+            assert!(
+                e.contains(file.to_str().unwrap()) && e.contains(says),
+                "{e}"
+            );
         }
     }
 }

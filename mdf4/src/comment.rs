@@ -45,11 +45,7 @@ impl Comment {
         if !self.properties.is_empty() {
             s.push_str("<common_properties>\n");
             for (k, v) in &self.properties {
-                s.push_str(&format!(
-                    "<e name=\"{}\">{}</e>\n",
-                    escape(k),
-                    escape(v)
-                ));
+                s.push_str(&format!("<e name=\"{}\">{}</e>\n", escape(k), escape(v)));
             }
             s.push_str("</common_properties>\n");
         }
@@ -227,6 +223,9 @@ mod tests {
         assert_eq!(plain("<CNunit><TX>N&#183;m</TX></CNunit>"), "N·m");
         assert_eq!(plain("rad/s"), "rad/s");
         assert_eq!(unescape("a &unknown; b &#x41;"), "a &unknown; b A");
-        assert_eq!(element_text("<HDcomment><TX/></HDcomment>", "TX").unwrap(), "");
+        assert_eq!(
+            element_text("<HDcomment><TX/></HDcomment>", "TX").unwrap(),
+            ""
+        );
     }
 }

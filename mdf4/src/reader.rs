@@ -340,7 +340,12 @@ impl Source {
     }
 
     /// The common header at `at`: (id, length, link count), checked against `expect`.
-    fn header(&mut self, at: u64, expect: &[&[u8; 4]], what: &str) -> Result<([u8; 4], u64, u64), Error> {
+    fn header(
+        &mut self,
+        at: u64,
+        expect: &[&[u8; 4]],
+        what: &str,
+    ) -> Result<([u8; 4], u64, u64), Error> {
         let h = self.read_at(at, HEADER_LEN, &format!("{what} block"))?;
         let id: [u8; 4] = h[..4].try_into().expect("4 bytes");
         if !expect.contains(&&id) {
@@ -530,7 +535,15 @@ impl Source {
         for c in &mut columns {
             c.values.reserve_exact(rows as usize);
         }
-        self.decode(&extents, rows, rec_id as usize, data_bytes as usize, record as usize, &decoders, &mut columns)?;
+        self.decode(
+            &extents,
+            rows,
+            rec_id as usize,
+            data_bytes as usize,
+            record as usize,
+            &decoders,
+            &mut columns,
+        )?;
         Ok(Table {
             path: self.path.clone(),
             program: id.program.clone(),
@@ -547,7 +560,11 @@ impl Source {
     /// The conversion at `at` (NIL: identity) and its unit; `Err` (inner) when this reader
     /// does not apply that conversion type.
     #[allow(clippy::type_complexity)]
-    fn conversion(&mut self, at: u64, name: &str) -> Result<Result<(Conversion, String), String>, Error> {
+    fn conversion(
+        &mut self,
+        at: u64,
+        name: &str,
+    ) -> Result<Result<(Conversion, String), String>, Error> {
         if at == 0 {
             return Ok(Ok((Conversion::Identity, String::new())));
         }
@@ -591,7 +608,11 @@ impl Source {
     fn extents(&mut self, at: u64, last_grows: bool) -> Result<Vec<Extent>, Error> {
         let mut dts = Vec::new();
         if at != 0 {
-            let (id, _, _) = self.header(at, &[b"##DT", b"##DL", b"##HL", b"##DZ", b"##DV", b"##DI"], "data")?;
+            let (id, _, _) = self.header(
+                at,
+                &[b"##DT", b"##DL", b"##HL", b"##DZ", b"##DV", b"##DI"],
+                "data",
+            )?;
             match &id {
                 b"##DT" => dts.push(at),
                 b"##DL" => self.data_list(at, &mut dts)?,
@@ -734,7 +755,11 @@ impl Decoder {
                     b[..n].reverse();
                 }
                 let word = u128::from_le_bytes(b) >> bit;
-                let mask = if bits >= 128 { u128::MAX } else { (1u128 << bits) - 1 };
+                let mask = if bits >= 128 {
+                    u128::MAX
+                } else {
+                    (1u128 << bits) - 1
+                };
                 let v = (word & mask) as u64;
                 if signed && bits < 64 && (v >> (bits - 1)) & 1 == 1 {
                     (v | !((1u64 << bits) - 1)) as i64 as f64

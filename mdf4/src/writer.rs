@@ -158,7 +158,11 @@ impl<W: Write + Seek> Writer<W> {
         a.link(hd, HD_MD_COMMENT, hd_comment);
 
         // DGBLOCK data: dg_rec_id_size (0: one channel group, no record ids), 7 reserved.
-        let dg = a.push(Block::new(b"##DG", DG_LINKS, Fields::default().u8(0).zeros(7).0));
+        let dg = a.push(Block::new(
+            b"##DG",
+            DG_LINKS,
+            Fields::default().u8(0).zeros(7).0,
+        ));
         a.link(hd, HD_DG_FIRST, dg);
         // CGBLOCK data: cg_record_id, cg_cycle_count, cg_flags, cg_path_separator,
         // 4 reserved, cg_data_bytes, cg_inval_bytes.

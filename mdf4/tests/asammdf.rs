@@ -8,7 +8,13 @@ mod common;
 use asammdf_support::{dump, values};
 use common::*;
 
-fn check(path: &std::path::Path, layout: &hil_mdf4::Layout, data: &[Vec<f64>], status: &str, test: &str) {
+fn check(
+    path: &std::path::Path,
+    layout: &hil_mdf4::Layout,
+    data: &[Vec<f64>],
+    status: &str,
+    test: &str,
+) {
     let Some(d) = dump(path, test) else { return };
     assert_eq!(d["version"], "4.10");
     assert_eq!(d["program"], "hil");
@@ -38,7 +44,12 @@ fn check(path: &std::path::Path, layout: &hil_mdf4::Layout, data: &[Vec<f64>], s
         // asammdf's time axis is the master channel `t`.
         let ts = values(c, "timestamps_hex");
         for (k, row) in data.iter().enumerate() {
-            assert_eq!(ts[k].to_bits(), row[1].to_bits(), "time of {} row {k}", l.name);
+            assert_eq!(
+                ts[k].to_bits(),
+                row[1].to_bits(),
+                "time of {} row {k}",
+                l.name
+            );
         }
     }
 }
@@ -51,7 +62,13 @@ fn asammdf_reads_every_channel_bit_for_bit() {
     let mut end = layout.comment.clone();
     end.set("status", "finished");
     write(&path, &layout, &data, Some(&end));
-    check(&path, &layout, &data, "finished", "asammdf_reads_every_channel_bit_for_bit");
+    check(
+        &path,
+        &layout,
+        &data,
+        "finished",
+        "asammdf_reads_every_channel_bit_for_bit",
+    );
 }
 
 #[test]
@@ -70,7 +87,13 @@ fn asammdf_reads_a_killed_recording() {
     let mut bytes = std::fs::read(&copy).unwrap();
     bytes.extend_from_slice(&[0x55; 20]);
     std::fs::write(&copy, &bytes).unwrap();
-    check(&copy, &layout, &data, "recording", "asammdf_reads_a_killed_recording");
+    check(
+        &copy,
+        &layout,
+        &data,
+        "recording",
+        "asammdf_reads_a_killed_recording",
+    );
     let ours = hil_mdf4::read(&copy).unwrap();
     assert_eq!(ours.rows(), data.len());
 }

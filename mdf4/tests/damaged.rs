@@ -36,7 +36,10 @@ fn a_killed_run_reads_up_to_its_last_flushed_row() {
         }
     }
     let note = t.unfinished.expect("marked unfinished");
-    assert!(note.contains("not finalized") && note.contains("500 rows"), "{note}");
+    assert!(
+        note.contains("not finalized") && note.contains("500 rows"),
+        "{note}"
+    );
     assert_eq!(t.comment.get("status"), Some("recording"));
 }
 
@@ -51,7 +54,10 @@ fn an_incomplete_last_row_is_dropped_and_said() {
     let t = hil_mdf4::read(&path).unwrap();
     assert_eq!(t.rows(), 39);
     let note = t.unfinished.unwrap();
-    assert!(note.contains("13 bytes of an incomplete last row"), "{note}");
+    assert!(
+        note.contains("13 bytes of an incomplete last row"),
+        "{note}"
+    );
 }
 
 #[test]
@@ -91,7 +97,10 @@ fn a_csv_trace_is_recognised_and_named() {
     assert_eq!(e.path, path);
     assert_eq!(e.offset, None);
     let s = e.to_string();
-    assert!(s.contains("CSV trace") && s.contains("cycle,t,rig.state.omega"), "{s}");
+    assert!(
+        s.contains("CSV trace") && s.contains("cycle,t,rig.state.omega"),
+        "{s}"
+    );
 }
 
 #[test]
@@ -134,5 +143,8 @@ fn a_link_to_the_wrong_place_is_named() {
     b[88..96].copy_from_slice(&64u64.to_le_bytes());
     std::fs::write(&path, &b).unwrap();
     let s = hil_mdf4::read(&path).unwrap_err().to_string();
-    assert!(s.contains("byte 64") && s.contains("DG (data group)") && s.contains("##HD"), "{s}");
+    assert!(
+        s.contains("byte 64") && s.contains("DG (data group)") && s.contains("##HD"),
+        "{s}"
+    );
 }

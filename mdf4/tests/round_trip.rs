@@ -42,7 +42,10 @@ fn every_channel_reads_back_bit_for_bit() {
     assert!(t.skipped.is_empty(), "{:?}", t.skipped);
     assert_eq!(t.columns.len(), layout.channels.len());
     for (c, l) in t.columns.iter().zip(&layout.channels) {
-        assert_eq!((&c.name, &c.unit, &c.comment), (&l.name, &l.unit, &l.comment));
+        assert_eq!(
+            (&c.name, &c.unit, &c.comment),
+            (&l.name, &l.unit, &l.comment)
+        );
     }
     assert_same_bits(&t, &data);
     // The finish rewrote the comment in place: the start's text, the end's properties.
@@ -58,7 +61,10 @@ fn a_file_without_rows_and_a_finish_without_comment() {
     let t = hil_mdf4::read(&path).unwrap();
     assert_eq!(t.rows(), 0);
     assert_eq!(t.columns.len(), 4);
-    assert_eq!(t.comment, layout.comment, "no comment given: the start's stays");
+    assert_eq!(
+        t.comment, layout.comment,
+        "no comment given: the start's stays"
+    );
 }
 
 #[test]

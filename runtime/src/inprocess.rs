@@ -15,20 +15,18 @@ use crate::frame::{CycleReport, Frame, Generations};
 use crate::graph::{Graph, Mode};
 use crate::kind::Registry;
 use crate::node::{Io, Node, Setup};
-use crate::recorder::{RecorderConfig, meta_path};
+use crate::recorder::RecorderConfig;
 use crate::summary::Summary;
 use crate::trace::TraceLayout;
+use crate::trace_file::TraceFile;
 use anyhow::{Context, Result, anyhow};
-use std::io::{BufWriter, Write};
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// One recorder's file.
 struct Recording {
     node: usize,
     layout: TraceLayout,
-    out: BufWriter<std::fs::File>,
-    path: PathBuf,
+    file: TraceFile,
     line: String,
 }
 
@@ -103,20 +101,12 @@ pub fn run(
             let path = trace
                 .map(|t| std::path::absolute(t).unwrap_or_else(|_| t.to_path_buf()))
                 .unwrap_or_else(|| graph.path(&config.path));
-            if let Some(d) = path.parent() {
-                std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-            }
-            let file = std::fs::File::create(&path)
-                .with_context(|| format!("creating trace {}", path.display()))?;
             let layout = TraceLayout::new(graph, info);
-            let mut out = BufWriter::with_capacity(1 << 16, file);
-            writeln!(out, "{}", layout.header_line())?;
-            std::fs::write(meta_path(&path), layout.meta(graph, instance))?;
+            let file = TraceFile::create(&path, &layout, graph, instance, &info.name)?;
             recordings.push(Recording {
                 node: info.index,
                 layout,
-                out,
-                path,
+                file,
                 line: String::with_capacity(1024),
             });
             nodes.push(None);
@@ -229,7 +219,7 @@ pub fn run(
                     generations,
                 };
                 r.layout.row(&report, &frames, &mut r.line);
-                writeln!(r.out, "{}", r.line)?;
+                r.file.row(&r.line)?;
             }
             for (v, p) in previous.iter_mut().enumerate() {
                 for (port, out) in p.iter_mut().enumerate() {
@@ -245,12 +235,13 @@ pub fn run(
             node.safe_state(&mut ios[v]);
         }
     }
-    for r in recordings.iter_mut() {
-        r.out.flush()?;
-        eprintln!(
-            "trace: {k} cycles written to {}",
-            hil_config::path::clean(&r.path).display()
-        );
+    let first_trace = recordings
+        .first()
+        .map(|r| hil_config::path::clean(r.file.path()).display().to_string());
+    for r in recordings {
+        let path = hil_config::path::clean(r.file.path());
+        r.file.finish(k, 0, 0)?;
+        eprintln!("trace: {k} cycles written to {}", path.display());
     }
     result?;
     let wall = now_ns().saturating_sub(t_start) as f64 * 1e-9;
@@ -271,9 +262,7 @@ pub fn run(
             .filter(|n| !n.is_recorder())
             .map(|n| (n.name.clone(), 0))
             .collect(),
-        trace: recordings
-            .first()
-            .map(|r| hil_config::path::clean(&r.path).display().to_string()),
+        trace: first_trace,
         ..Summary::default()
     })
 }

@@ -14,7 +14,8 @@
 //! - [`control`]: the control plane (`hil status`, `hil stop`, `hil swap`); [`swap`]: the
 //!   client's checks before a swap;
 //! - [`instance`]: the per-user folder of a running instance;
-//! - [`trace`]: the trace's columns and rows.
+//! - [`trace`]: the trace's columns and rows; [`trace_file`]: the file they go to, CSV or
+//!   MDF 4.
 //! - [`probe`]: observers of a running instance from outside the run.
 
 mod accounting;
@@ -42,4 +43,5 @@ pub mod supervisor;
 pub mod swap;
 pub mod swaplog;
 pub mod trace;
+pub mod trace_file;
 pub mod wait;

@@ -1,6 +1,6 @@
 //! The `Recorder` kind: writes the trace of the recorded ports ([`crate::trace`]), off the
 //! critical path: CSV (with the sidecar `<trace>.meta.json`), or ASAM MDF 4 when the path
-//! ends with `.mf4` (the same columns and values, see [`Sink`]).
+//! ends with `.mf4` (the same columns and values, see [`crate::trace_file`]).
 //!
 //! A row is written when the supervisor's report for its cycle arrives. In realtime the
 //! recorder is never waited for; if it falls behind, iceoryx2 overwrites the oldest samples,
@@ -16,14 +16,12 @@ use crate::kind::{CheckContext, Declared, Kind, Role, config_of};
 use crate::node_loop::{NodeEnv, Reporter};
 use crate::signals::Ports;
 use crate::trace::TraceLayout;
+use crate::trace_file::TraceFile;
 use crate::wait::WaitStrategy;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use hil_config::ParamError;
 use serde::Deserialize;
 use std::collections::VecDeque;
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -31,7 +29,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 #[derive(Debug, Clone, Deserialize)]
 #[serde(rename = "Recorder", deny_unknown_fields)]
 pub struct RecorderConfig {
-    /// Trace path, relative to the graph file (overridden by `hil run --trace`).
+    /// Trace path, relative to the graph file (overridden by `hil run --trace`); `.mf4`:
+    /// ASAM MDF 4, else CSV.
     pub path: String,
 }
 
@@ -65,147 +64,6 @@ pub fn meta_path(trace: &std::path::Path) -> std::path::PathBuf {
     std::path::PathBuf::from(s)
 }
 
-/// Whether `path` names an MDF 4 trace (`.mf4`, any case) rather than CSV.
-pub fn is_mdf_path(path: &Path) -> bool {
-    path.extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mf4"))
-}
-
-/// Where the rows go.
-///
-/// CSV: the row as [`TraceLayout::row`] formats it. MDF 4: the same text parsed back into
-/// f64 (the CSV form reads back to the same bits, so both formats hold the same values),
-/// one record per cycle, the file comment rewritten with the run summary at the end. Only
-/// the format the path names is written; an `.mf4` trace has no sidecar (its channels
-/// carry their units and comments).
-enum Sink {
-    Csv(BufWriter<File>),
-    Mdf {
-        writer: hil_mdf4::Writer<BufWriter<File>>,
-        values: Vec<f64>,
-        comment: hil_mdf4::Comment,
-        flushed: u64,
-    },
-}
-
-/// Wall-clock interval between flushes of an MDF trace: what a killed run can lose, ns.
-const MDF_FLUSH_NS: u64 = 500_000_000;
-
-impl Sink {
-    /// The MDF 4 writer for `layout` on `file`: every column an f64 channel with its unit
-    /// and meaning, `t` the master, the graph as run and the run's facts in the file
-    /// comment.
-    fn mdf(file: File, layout: &TraceLayout, env: &NodeEnv, name: &str) -> Result<Sink> {
-        let graph = &env.graph;
-        let meta: serde_json::Value =
-            serde_json::from_str(&layout.meta(graph, &env.instance)).expect("meta is JSON");
-        let channels = layout
-            .header
-            .iter()
-            .zip(&layout.units)
-            .enumerate()
-            .map(|(i, (n, u))| hil_mdf4::Channel {
-                name: n.clone(),
-                unit: u.clone(),
-                comment: meta["columns"][i]["what"]
-                    .as_str()
-                    .unwrap_or_default()
-                    .to_string(),
-            })
-            .collect();
-        let spec = ron::ser::to_string_pretty(&graph.spec, ron::ser::PrettyConfig::default())
-            .unwrap_or_else(|e| format!("(the graph could not be written: {e})"));
-        let file_name = hil_config::path::clean(&graph.file);
-        let mut comment = hil_mdf4::Comment {
-            text: format!(
-                "hil run of {}\n\nThe graph as run (after command-line overrides):\n{spec}",
-                file_name.display()
-            ),
-            properties: Vec::new(),
-        };
-        comment.set("format", "hil trace 1");
-        comment.set("graph", file_name.display().to_string());
-        comment.set("instance", env.instance.clone());
-        comment.set("recorder", name);
-        comment.set("rate_hz", graph.spec.rate_hz.to_string());
-        comment.set("period_s", graph.period().to_string());
-        comment.set("mode", format!("{:?}", graph.spec.mode).to_lowercase());
-        comment.set("status", "recording");
-        let start_ns = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64);
-        let mdf_layout = hil_mdf4::Layout {
-            channels,
-            master: layout
-                .header
-                .iter()
-                .position(|h| h == "t")
-                .expect("every trace has `t`"),
-            group: "cycles".into(),
-            group_comment: "one record per cycle k of the run: t = k·T".into(),
-            comment: comment.clone(),
-            tool: hil_mdf4::Tool {
-                id: "hil".into(),
-                vendor: "hil project".into(),
-                version: env!("CARGO_PKG_VERSION").into(),
-                action: format!("recorded by `hil run` (recorder `{name}`)"),
-            },
-            start_ns,
-        };
-        let writer = hil_mdf4::Writer::new(BufWriter::with_capacity(1 << 16, file), &mdf_layout)?;
-        Ok(Sink::Mdf {
-            writer,
-            values: Vec::with_capacity(layout.header.len()),
-            comment,
-            flushed: now_ns(),
-        })
-    }
-
-    /// Writes the row `line` (formatted by [`TraceLayout::row`]).
-    fn row(&mut self, line: &str) -> Result<()> {
-        match self {
-            Sink::Csv(out) => writeln!(out, "{line}")?,
-            Sink::Mdf {
-                writer,
-                values,
-                flushed,
-                ..
-            } => {
-                values.clear();
-                for cell in line.split(',') {
-                    values.push(cell.parse().expect("the recorder writes numbers"));
-                }
-                writer.push(values)?;
-                let now = now_ns();
-                if now.saturating_sub(*flushed) > MDF_FLUSH_NS {
-                    writer.flush()?;
-                    *flushed = now;
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// Ends the trace: CSV flushed; MDF finalized with the run summary in its comment.
-    fn finish(self, rows: u64, lost_rows: u64, lost_values: u64) -> Result<()> {
-        match self {
-            Sink::Csv(mut out) => out.flush()?,
-            Sink::Mdf {
-                writer,
-                mut comment,
-                ..
-            } => {
-                comment.set("status", "finished");
-                comment.set("rows", rows.to_string());
-                comment.set("lost_rows", lost_rows.to_string());
-                comment.set("lost_samples", lost_values.to_string());
-                writer.finish(Some(&comment))?;
-            }
-        }
-        Ok(())
-    }
-}
-
 struct Port {
     sub: bus::Sub<Frame>,
     queue: VecDeque<Frame>,
@@ -219,11 +77,8 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
         .trace
         .clone()
         .unwrap_or_else(|| graph.path(&config.path));
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let file =
-        File::create(&path).with_context(|| format!("creating trace {}", path.display()))?;
+    let layout = TraceLayout::new(graph, info);
+    let mut sink = TraceFile::create(&path, &layout, graph, &env.instance, &info.name)?;
 
     let bus = Bus::attach(&env.instance, &env.name)?;
     let mut ports = Vec::new();
@@ -248,18 +103,6 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     )?;
     let waker = bus.waker(&env.name)?;
 
-    let layout = TraceLayout::new(graph, info);
-    let mut sink = if is_mdf_path(&path) {
-        Sink::mdf(file, &layout, env, &info.name)
-            .with_context(|| format!("writing trace {}", path.display()))?
-    } else {
-        let mut out = BufWriter::with_capacity(1 << 16, file);
-        writeln!(out, "{}", layout.header_line())?;
-        let meta = meta_path(&path);
-        std::fs::write(&meta, layout.meta(graph, &env.instance))
-            .with_context(|| format!("writing {}", meta.display()))?;
-        Sink::Csv(out)
-    };
     reporter.send(u64::MAX, now_ns(), 0, Done::READY)?;
 
     let lockstep = graph.spec.mode == Mode::Lockstep;
@@ -328,8 +171,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             break;
         }
     }
-    sink.finish(rows, lost_rows, lost_values)
-        .with_context(|| format!("finishing trace {}", path.display()))?;
+    sink.finish(rows, lost_rows, lost_values)?;
     if lost_rows > 0 || lost_values > 0 {
         eprintln!(
             "warning: recorder `{}` fell behind: {lost_rows} rows and {lost_values} port samples lost (written as NaN)",

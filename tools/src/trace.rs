@@ -1,6 +1,7 @@
-//! Reading recorded traces (CSV written by the runtime's recorder; the columns are in the README).
+//! Reading recorded traces: CSV written by the runtime's recorder (the columns are in the
+//! README), or ASAM MDF 4 (`hil run --trace X.mf4`), told apart by the file's first bytes.
 //!
-//! Layout: an optional run of `#` comment lines, one header row of column names, then one
+//! CSV layout: an optional run of `#` comment lines, one header row of column names, then one
 //! row per cycle. Every value is a number (whole numbers without a decimal point, others
 //! as Rust's shortest round trip, `NaN` for a missing value). Usual columns: `cycle`, `t`
 //! (s of model time), `node.port.signal` columns, the paper's preset (`td`, `td_tq`, `pdm`,
@@ -9,6 +10,12 @@
 //! The units live in a sidecar next to the trace, `X.csv.meta.json` ([`TraceMeta`]), which
 //! [`Trace::read`] reads when it is there; without it only the paper's preset columns and
 //! `t` have a unit.
+//!
+//! An MDF 4 trace carries its units and the columns' meaning in its channels, and the run
+//! (graph, instance, rate, mode) in its file comment: [`Trace::meta`] gives them as a sidecar
+//! would. Positions in error messages about an MDF trace are those of the same trace written
+//! as CSV: line 1 is the header (the channel names), record k (0-based) is line k + 2, and
+//! the column is the channel's number in the record.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -83,6 +90,13 @@ pub fn preset_unit(name: &str) -> Option<&'static str> {
     }
 }
 
+/// Whether `path` is named like an MDF 4 file (`.mf4`, `.mdf`, any case): read as MDF even
+/// when its content is not, so that the error says what an MDF file should be.
+fn is_mdf_name(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mf4") || e.eq_ignore_ascii_case("mdf"))
+}
+
 /// 1-based line and column of byte `offset` in `text`.
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text.as_bytes()[..offset.min(text.len())];
@@ -96,7 +110,7 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
 }
 
 /// What a trace is, for error messages about files that are not one.
-const TRACE_IS: &str = "a trace is the CSV text `hil run` writes: a header row of column names (e.g. `cycle,t,td`), then one row of numbers per cycle";
+const TRACE_IS: &str = "a trace is the CSV text `hil run` writes: a header row of column names (e.g. `cycle,t,td`), then one row of numbers per cycle (or an MDF 4 file, `hil run --trace X.mf4`)";
 
 /// A trace held in memory, column by column.
 #[derive(Debug, Clone)]
@@ -114,10 +128,14 @@ impl Trace {
     /// Fewest data rows a trace must have to be read.
     pub const MIN_ROWS: usize = 2;
 
-    /// Reads a trace from a CSV file and its sidecar `X.csv.meta.json` when there is one;
-    /// every problem is a [`ToolError::Input`] naming `file:line:column`.
+    /// Reads a trace: an MDF 4 file (see [`Trace::read_mdf`]), or a CSV file and its
+    /// sidecar `X.csv.meta.json` when there is one; every problem is a
+    /// [`ToolError::Input`] naming `file:line:column` (CSV) or the byte at fault (MDF).
     pub fn read(path: impl AsRef<Path>) -> Result<Trace, ToolError> {
         let path = path.as_ref();
+        if hil_mdf4::is_mdf(path) || is_mdf_name(path) {
+            return Trace::read_mdf(path);
+        }
         let shown = path.display();
         let bytes = std::fs::read(path).map_err(|e| {
             ToolError::Input(format!(
@@ -224,6 +242,74 @@ impl Trace {
             header_line,
             row_lines,
             meta,
+        })
+    }
+
+    /// Reads an MDF 4 trace: its one channel group's channels as columns (units and
+    /// comments from the channels, the run from the file comment). A file a killed run left
+    /// unfinalized is read up to its last complete record, with a warning on stderr.
+    pub fn read_mdf(path: impl AsRef<Path>) -> Result<Trace, ToolError> {
+        let path = path.as_ref();
+        let table = hil_mdf4::read(path).map_err(|e| {
+            let sentence = e.to_string();
+            let end = if sentence.ends_with('.') { "" } else { "." };
+            ToolError::Input(format!("{sentence}{end}"))
+        })?;
+        if let Some(what) = &table.unfinished {
+            eprintln!("warning: {}: {what}", path.display());
+        }
+        for why in &table.skipped {
+            eprintln!("warning: {}: {why}", path.display());
+        }
+        let rows = table.rows();
+        if rows < Self::MIN_ROWS {
+            return Err(ToolError::Input(format!(
+                "{}: the trace has {rows} record(s), but at least {} are needed; record a longer run.",
+                path.display(),
+                Self::MIN_ROWS
+            )));
+        }
+        let p = |k: &str| table.comment.get(k).map(str::to_string);
+        let meta = TraceMeta {
+            format: META_FORMAT.into(),
+            graph: p("graph"),
+            instance: p("instance"),
+            rate_hz: p("rate_hz").and_then(|r| r.parse().ok()),
+            mode: p("mode"),
+            columns: table
+                .columns
+                .iter()
+                .map(|c| ColumnMeta {
+                    name: c.name.clone(),
+                    unit: c.unit.clone(),
+                    what: c.comment.clone(),
+                })
+                .collect(),
+        };
+        let mut index = HashMap::new();
+        for (i, c) in table.columns.iter().enumerate() {
+            if index.insert(c.name.clone(), i).is_some() {
+                return Err(ToolError::Input(format!(
+                    "{}:1:{}: the channel name `{}` appears twice in the trace; every channel name must be unique.",
+                    path.display(),
+                    i + 1,
+                    c.name
+                )));
+            }
+        }
+        let (names, columns) = table
+            .columns
+            .into_iter()
+            .map(|c| (c.name, c.values))
+            .unzip();
+        Ok(Trace {
+            path: path.to_path_buf(),
+            names,
+            columns,
+            index,
+            header_line: 1,
+            row_lines: (2..rows as u64 + 2).collect(),
+            meta: Some(meta),
         })
     }
 
@@ -693,5 +779,119 @@ pub(crate) mod tests {
         let good = meta_json(&[("cycle", "", ""), ("t", "s", ""), ("td", "V", "")]);
         std::fs::write(&side.0, good).unwrap();
         assert_eq!(Trace::read(&f.0).unwrap().unit("td"), Some("V"));
+    }
+
+    /// An MDF 4 trace of `rows` cycles at 1 kHz written by hil-mdf4 (`cycle`, `t`, `Vdmf`
+    /// = 10 t rad/s, `flags.miss`), with the run's facts in its comment; `finish`: finalized.
+    fn mdf_trace(suffix: &str, rows: usize, finish: bool) -> TempFile {
+        let f = TempFile::new(suffix);
+        let ch = |name: &str, unit: &str, comment: &str| hil_mdf4::Channel {
+            name: name.into(),
+            unit: unit.into(),
+            comment: comment.into(),
+        };
+        let mut comment = hil_mdf4::Comment {
+            text: "a test run".into(),
+            properties: Vec::new(),
+        };
+        for (k, v) in [("graph", "g.ron"), ("instance", "i"), ("rate_hz", "1000")] {
+            comment.set(k, v);
+        }
+        comment.set("mode", "lockstep");
+        let layout = hil_mdf4::Layout {
+            channels: vec![
+                ch("cycle", "", "cycle number"),
+                ch("t", "s", "model time"),
+                ch("Vdmf", "rad/s", "named column, = rig.sensors.omega1"),
+                ch("flags.miss", "", "missed nodes"),
+            ],
+            master: 1,
+            group: "cycles".into(),
+            group_comment: String::new(),
+            comment,
+            tool: hil_mdf4::Tool {
+                id: "hil".into(),
+                vendor: "test".into(),
+                version: "0".into(),
+                action: "test".into(),
+            },
+            start_ns: 0,
+        };
+        let mut w = hil_mdf4::create(&f.0, &layout).unwrap();
+        for k in 0..rows {
+            let t = k as f64 * 1e-3;
+            w.push(&[k as f64, t, 10.0 * t, 0.0]).unwrap();
+        }
+        if finish {
+            w.finish(None).unwrap();
+        } else {
+            w.flush().unwrap();
+        }
+        f
+    }
+
+    #[test]
+    fn mdf_traces_read_with_their_units_and_run() {
+        let f = mdf_trace("ok.mf4", 50, true);
+        let tr = Trace::read(&f.0).unwrap();
+        assert_eq!(tr.names(), ["cycle", "t", "Vdmf", "flags.miss"]);
+        assert_eq!(tr.len(), 50);
+        // Written from k·1e-3 and 10·k·1e-3: read back to the same bits.
+        for (k, (&t, &w)) in tr
+            .time()
+            .unwrap()
+            .iter()
+            .zip(tr.col("Vdmf").unwrap())
+            .enumerate()
+        {
+            assert_eq!(t.to_bits(), (k as f64 * 1e-3).to_bits());
+            assert_eq!(w.to_bits(), (10.0 * (k as f64 * 1e-3)).to_bits());
+        }
+        assert!((tr.dt().unwrap() - 1e-3).abs() < 1e-15);
+        assert_eq!(tr.label("Vdmf"), "Vdmf (rad/s)");
+        assert_eq!(tr.unit("flags.miss"), Some(""));
+        assert_eq!(tr.source("Vdmf"), Some("rig.sensors.omega1"));
+        let m = tr.meta().unwrap();
+        assert_eq!(m.graph.as_deref(), Some("g.ron"));
+        assert_eq!(m.rate_hz, Some(1000.0));
+        assert_eq!(m.mode.as_deref(), Some("lockstep"));
+        // Positions are those of the CSV form: header line 1, record k on line k + 2.
+        let e = tr.require("td").unwrap_err().to_string();
+        assert!(e.contains(":1:1:") && e.contains("cycle, t, Vdmf"), "{e}");
+        assert_eq!(tr.line_of_row(0), 2);
+        assert_eq!(tr.column_number("Vdmf"), 3);
+        // Recognised by content whatever its name.
+        let renamed = TempFile::new("ok.csv");
+        std::fs::copy(&f.0, &renamed.0).unwrap();
+        assert_eq!(Trace::read(&renamed.0).unwrap().len(), 50);
+    }
+
+    #[test]
+    fn an_unfinished_mdf_trace_reads_its_flushed_rows() {
+        let f = mdf_trace("unfinished.mf4", 30, false);
+        assert_eq!(Trace::read(&f.0).unwrap().len(), 30);
+    }
+
+    #[test]
+    fn damaged_or_mislabelled_mdf_traces_are_input_errors() {
+        let f = mdf_trace("cut.mf4", 400, true);
+        let bytes = std::fs::read(&f.0).unwrap();
+        std::fs::write(&f.0, &bytes[..bytes.len() - 1000]).unwrap();
+        let e = Trace::read(&f.0).unwrap_err();
+        assert_eq!(e.exit_code(), 2);
+        let m = e.to_string();
+        assert!(m.starts_with(&f.0.display().to_string()), "{m}");
+        assert!(m.contains("truncated") && m.ends_with('.'), "{m}");
+        assert_eq!(m.lines().count(), 1, "{m}");
+        let one = mdf_trace("one.mf4", 1, true);
+        let m = Trace::read(&one.0).unwrap_err().to_string();
+        assert!(m.contains("1 record(s)") && m.contains("at least 2"), "{m}");
+        // A CSV named .mf4 is read as MDF and called what it is.
+        let csv = TempFile::with("csv.mf4", "cycle,t\n0,0\n1,0.001\n");
+        let m = Trace::read(&csv.0).unwrap_err().to_string();
+        assert!(
+            m.contains("not an MDF 4 file") && m.contains("CSV trace"),
+            "{m}"
+        );
     }
 }

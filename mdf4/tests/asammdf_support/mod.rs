@@ -17,21 +17,28 @@ pub fn dump(file: &Path, test: &str) -> Option<serde_json::Value> {
         Ok(o) => {
             eprintln!(
                 "skipped {test}: the Python package asammdf is not importable by python3 ({}); `pip install asammdf` runs this cross-check",
-                String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("").trim()
+                String::from_utf8_lossy(&o.stderr)
+                    .lines()
+                    .last()
+                    .unwrap_or("")
+                    .trim()
             );
             return None;
         }
         Err(e) => {
-            eprintln!("skipped {test}: python3 cannot be started ({e}); the asammdf cross-check needs python3 with asammdf");
+            eprintln!(
+                "skipped {test}: python3 cannot be started ({e}); the asammdf cross-check needs python3 with asammdf"
+            );
             return None;
         }
     }
-    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(if Path::new(env!("CARGO_MANIFEST_DIR")).join("mdf4").is_dir() {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join(
+        if Path::new(env!("CARGO_MANIFEST_DIR")).join("mdf4").is_dir() {
             "mdf4/tests/asammdf_dump.py"
         } else {
             "tests/asammdf_dump.py"
-        });
+        },
+    );
     let out = Command::new("python3")
         .arg(&script)
         .arg(file)

@@ -104,7 +104,12 @@ pub fn rows(rows: usize, n: usize, seed: u64) -> Vec<Vec<f64>> {
 }
 
 /// Writes `data` with `layout` to `path`, finished with `comment`.
-pub fn write(path: &std::path::Path, layout: &Layout, data: &[Vec<f64>], comment: Option<&Comment>) {
+pub fn write(
+    path: &std::path::Path,
+    layout: &Layout,
+    data: &[Vec<f64>],
+    comment: Option<&Comment>,
+) {
     let mut w = hil_mdf4::create(path, layout).unwrap();
     for r in data {
         w.push(r).unwrap();

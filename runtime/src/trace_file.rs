@@ -1,0 +1,204 @@
+//! The file a recorder writes its rows to, in the format its path names: CSV (with the
+//! sidecar `<trace>.meta.json`), or ASAM MDF 4 when the path ends with `.mf4`. Shared by
+//! the `Recorder` process ([`crate::recorder`]) and the in-process executor
+//! ([`crate::inprocess`]), so both write the same files.
+//!
+//! An MDF 4 trace holds the same columns and values as the CSV one: each row formatted by
+//! [`TraceLayout::row`] is parsed back into f64 (the CSV text reads back to the same bits),
+//! one record per cycle, `t` the master channel, every channel with its SI unit and
+//! meaning, the graph as run and the run's facts in the file comment, rewritten with the
+//! run summary when the trace is finished. An `.mf4` trace has no sidecar: its channels
+//! carry their units.
+
+use crate::clock::now_ns;
+use crate::graph::Graph;
+use crate::trace::TraceLayout;
+use anyhow::{Context, Result};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Whether `path` names an MDF 4 trace (`.mf4`, any case) rather than CSV.
+pub fn is_mdf_path(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mf4"))
+}
+
+/// Wall-clock interval between flushes of an MDF trace: what a killed run can lose, ns.
+const MDF_FLUSH_NS: u64 = 500_000_000;
+
+/// Where the rows go.
+enum Sink {
+    Csv(BufWriter<File>),
+    Mdf {
+        writer: hil_mdf4::Writer<BufWriter<File>>,
+        values: Vec<f64>,
+        comment: hil_mdf4::Comment,
+        flushed: u64,
+    },
+}
+
+/// A trace being written.
+pub struct TraceFile {
+    path: PathBuf,
+    sink: Sink,
+}
+
+impl TraceFile {
+    /// Creates the trace at `path` (and its folder) for the rows of `layout`, recorded by
+    /// the node `recorder` of `graph` in `instance`: the CSV header and sidecar, or the MDF
+    /// blocks before the records.
+    pub fn create(
+        path: &Path,
+        layout: &TraceLayout,
+        graph: &Graph,
+        instance: &str,
+        recorder: &str,
+    ) -> Result<TraceFile> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        let file =
+            File::create(path).with_context(|| format!("creating trace {}", path.display()))?;
+        let sink = if is_mdf_path(path) {
+            mdf(file, layout, graph, instance, recorder)
+                .with_context(|| format!("writing trace {}", path.display()))?
+        } else {
+            let mut out = BufWriter::with_capacity(1 << 16, file);
+            writeln!(out, "{}", layout.header_line())
+                .with_context(|| format!("writing trace {}", path.display()))?;
+            let meta = crate::recorder::meta_path(path);
+            std::fs::write(&meta, layout.meta(graph, instance))
+                .with_context(|| format!("writing {}", meta.display()))?;
+            Sink::Csv(out)
+        };
+        Ok(TraceFile {
+            path: path.to_path_buf(),
+            sink,
+        })
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes the row `line` (formatted by [`TraceLayout::row`]).
+    pub fn row(&mut self, line: &str) -> Result<()> {
+        match &mut self.sink {
+            Sink::Csv(out) => writeln!(out, "{line}")?,
+            Sink::Mdf {
+                writer,
+                values,
+                flushed,
+                ..
+            } => {
+                values.clear();
+                for cell in line.split(',') {
+                    values.push(cell.parse().expect("the recorder writes numbers"));
+                }
+                writer.push(values)?;
+                let now = now_ns();
+                if now.saturating_sub(*flushed) > MDF_FLUSH_NS {
+                    writer.flush()?;
+                    *flushed = now;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Ends the trace after `rows` rows, `lost_rows` of them lost and `lost_samples` port
+    /// samples missing: CSV flushed; MDF finalized with this run summary in its comment.
+    pub fn finish(self, rows: u64, lost_rows: u64, lost_samples: u64) -> Result<()> {
+        let path = self.path;
+        match self.sink {
+            Sink::Csv(mut out) => out.flush(),
+            Sink::Mdf {
+                writer,
+                mut comment,
+                ..
+            } => {
+                comment.set("status", "finished");
+                comment.set("rows", rows.to_string());
+                comment.set("lost_rows", lost_rows.to_string());
+                comment.set("lost_samples", lost_samples.to_string());
+                writer.finish(Some(&comment)).map(drop)
+            }
+        }
+        .with_context(|| format!("finishing trace {}", path.display()))
+    }
+}
+
+/// The MDF 4 writer for `layout` on `file`: every column an f64 channel with its unit and
+/// meaning, `t` the master, the graph as run and the run's facts in the file comment.
+fn mdf(
+    file: File,
+    layout: &TraceLayout,
+    graph: &Graph,
+    instance: &str,
+    recorder: &str,
+) -> Result<Sink> {
+    let meta: serde_json::Value =
+        serde_json::from_str(&layout.meta(graph, instance)).expect("meta is JSON");
+    let channels = layout
+        .header
+        .iter()
+        .zip(&layout.units)
+        .enumerate()
+        .map(|(i, (n, u))| hil_mdf4::Channel {
+            name: n.clone(),
+            unit: u.clone(),
+            comment: meta["columns"][i]["what"]
+                .as_str()
+                .unwrap_or_default()
+                .to_string(),
+        })
+        .collect();
+    let spec = ron::ser::to_string_pretty(&graph.spec, ron::ser::PrettyConfig::default())
+        .unwrap_or_else(|e| format!("(the graph could not be written: {e})"));
+    let file_name = hil_config::path::clean(&graph.file);
+    let mut comment = hil_mdf4::Comment {
+        text: format!(
+            "hil run of {}\n\nThe graph as run (after command-line overrides):\n{spec}",
+            file_name.display()
+        ),
+        properties: Vec::new(),
+    };
+    comment.set("format", "hil trace 1");
+    comment.set("graph", file_name.display().to_string());
+    comment.set("instance", instance);
+    comment.set("recorder", recorder);
+    comment.set("rate_hz", graph.spec.rate_hz.to_string());
+    comment.set("period_s", graph.period().to_string());
+    comment.set("mode", format!("{:?}", graph.spec.mode).to_lowercase());
+    comment.set("status", "recording");
+    let start_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let mdf_layout = hil_mdf4::Layout {
+        channels,
+        master: layout
+            .header
+            .iter()
+            .position(|h| h == "t")
+            .expect("every trace has `t`"),
+        group: "cycles".into(),
+        group_comment: "one record per cycle k of the run: t = k·T".into(),
+        comment: comment.clone(),
+        tool: hil_mdf4::Tool {
+            id: "hil".into(),
+            vendor: "hil project".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            action: format!("recorded by `hil run` (recorder `{recorder}`)"),
+        },
+        start_ns,
+    };
+    let writer = hil_mdf4::Writer::new(BufWriter::with_capacity(1 << 16, file), &mdf_layout)?;
+    Ok(Sink::Mdf {
+        writer,
+        values: Vec::with_capacity(layout.header.len()),
+        comment,
+        flushed: now_ns(),
+    })
+}
