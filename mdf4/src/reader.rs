@@ -364,7 +364,13 @@ impl Source {
         }
         let len = u64_at(&h, 8);
         let links = u64_at(&h, 16);
-        if links > (len.saturating_sub(HEADER_LEN)) / 8 {
+        if len < HEADER_LEN {
+            return Err(self.err(
+                Some(at),
+                format!("the {what} block says it is {len} bytes long, shorter than its {HEADER_LEN}-byte header: the file is damaged"),
+            ));
+        }
+        if links > (len - HEADER_LEN) / 8 {
             return Err(self.err(
                 Some(at),
                 format!("the {what} block has {links} links but is only {len} bytes long: the file is damaged"),
@@ -522,7 +528,10 @@ impl Source {
             ));
             rows
         } else {
-            if available < cycle_count * record {
+            if cycle_count
+                .checked_mul(record)
+                .is_none_or(|bytes| available < bytes)
+            {
                 return Err(self.err(
                     Some(cg.at),
                     format!(

@@ -148,3 +148,52 @@ fn a_link_to_the_wrong_place_is_named() {
         "{s}"
     );
 }
+
+#[test]
+fn any_cut_or_flipped_byte_is_read_or_refused_never_a_panic() {
+    use std::os::unix::fs::FileExt;
+    let layout = layout(4);
+    let data = rows(20, 4, 5);
+    let path = scratch("whole.mf4");
+    write(&path, &layout, &data, None);
+    let whole = std::fs::read(&path).unwrap();
+    let damaged = scratch("damaged.mf4");
+    let records = 20 * 4 * 8;
+    // Every length short of the whole file (cut in place, one length after the other): the
+    // finalized marks promise more than is there, so each is refused, naming the file.
+    std::fs::write(&damaged, &whole).unwrap();
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&damaged)
+        .unwrap();
+    for len in (0..whole.len()).rev() {
+        file.set_len(len as u64).unwrap();
+        let r = std::panic::catch_unwind(|| hil_mdf4::read(&damaged));
+        let e = r
+            .unwrap_or_else(|_| panic!("cut to {len} bytes: the reader panicked"))
+            .expect_err(&format!(
+                "cut to {len} of {} bytes read as whole",
+                whole.len()
+            ));
+        assert_eq!(e.path, damaged);
+        assert!(!e.message.is_empty());
+    }
+    // Every byte of the blocks before the records set to 0xff, 0x00 or 0x80 in turn: read
+    // or refused, never a panic (nor an overflow: tests run with overflow checks).
+    std::fs::write(&damaged, &whole).unwrap();
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&damaged)
+        .unwrap();
+    for at in 0..whole.len() - records {
+        for byte in [0xff, 0x00, 0x80] {
+            file.write_all_at(&[byte], at as u64).unwrap();
+            let r = std::panic::catch_unwind(|| hil_mdf4::read(&damaged));
+            assert!(
+                r.is_ok(),
+                "byte {at} set to {byte:#04x}: the reader panicked"
+            );
+        }
+        file.write_all_at(&whole[at..at + 1], at as u64).unwrap();
+    }
+}
