@@ -271,10 +271,11 @@ fn a_damaged_mf4_is_refused_with_exit_code_2() {
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let not_mdf = dir.join("text.mf4");
     std::fs::write(&not_mdf, "hello\n").unwrap();
+    let svg = dir.join("damaged.svg");
     for (file, says) in [(&cut, "truncated"), (&not_mdf, "not an MDF 4 file")] {
         for args in [
             vec!["compare", csv.to_str().unwrap(), file.to_str().unwrap()],
-            vec!["plot", file.to_str().unwrap(), "-o", "/dev/null"],
+            vec!["plot", file.to_str().unwrap(), "-o", svg.to_str().unwrap()],
         ] {
             let o = run(&args);
             let e = stderr(&o);
@@ -284,6 +285,94 @@ fn a_damaged_mf4_is_refused_with_exit_code_2() {
                 e.contains(file.to_str().unwrap()) && e.contains(says),
                 "{e}"
             );
+        }
+    }
+}
+
+/// The pid of instance `inst`'s process for node `node`.
+fn node_pid(inst: &str, node: &str) -> Option<u32> {
+    processes_of(inst).into_iter().find(|p| {
+        std::fs::read(format!("/proc/{p}/cmdline"))
+            .is_ok_and(|c| c.split(|&b| b == 0).any(|arg| arg == node.as_bytes()))
+    })
+}
+
+/// A run stopped by SIGTERM, or whose supervisor is killed with SIGKILL (the children get
+/// SIGTERM, their death signal), finalizes its .mf4; a recorder killed with SIGKILL leaves
+/// a file marked unfinalized that reads up to its last flushed record, and the tools read
+/// it with a warning.
+#[test]
+fn stopped_and_killed_runs_leave_readable_mf4_files() {
+    let dir = scratch("mdf4-stop");
+    for case in ["term", "kill-supervisor", "kill-recorder"] {
+        let inst = instance("mdf4-stop");
+        let trace = dir.join(format!("{case}.mf4"));
+        let json = dir.join(format!("{case}.json"));
+        let mut args = quickstart("lockstep", "cycles", "100000000", &inst, &trace);
+        args.extend(["--summary-json".to_string(), json.display().to_string()]);
+        let child = spawn(&args);
+        // Until more than 10 records are on disk (flushed every 0.5 s of wall time).
+        let started = (0..300).any(|_| {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            hil_mdf4::read(&trace).is_ok_and(|t| t.rows() > 10)
+        });
+        assert!(
+            started,
+            "{case}: no records in {} after 30 s",
+            trace.display()
+        );
+        let (pid, sig) = match case {
+            "term" => (child.id(), libc::SIGTERM),
+            "kill-supervisor" => (child.id(), libc::SIGKILL),
+            _ => (
+                node_pid(&inst, "recorder").expect("the recorder runs"),
+                libc::SIGKILL,
+            ),
+        };
+        // SAFETY: kill on the PID of a process we started (the child or its child).
+        unsafe { libc::kill(pid as i32, sig) };
+        let o = child.wait_with_output().unwrap();
+        let gone = (0..100).any(|_| {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            processes_of(&inst).is_empty()
+        });
+        assert!(
+            gone,
+            "{case}: processes of {inst} remain: {:?}",
+            processes_of(&inst)
+        );
+        // A killed supervisor leaves its iceoryx2 files (the next run would remove them).
+        hil_runtime::bus::purge(&inst);
+        assert_clean(&inst);
+        let t = hil_mdf4::read(&trace).unwrap();
+        let cycle = &t.column("cycle").unwrap().values;
+        assert!(t.rows() > 10, "{case}: {} rows", t.rows());
+        assert!(
+            cycle.iter().enumerate().all(|(k, &c)| c == k as f64),
+            "{case}"
+        );
+        if case == "kill-recorder" {
+            assert!(!o.status.success(), "{case}: {}", stderr(&o));
+            let note = t.unfinished.as_deref().expect("an unfinalized file");
+            assert!(note.contains("not finalized"), "{note}");
+            assert_eq!(t.comment.get("status"), Some("recording"));
+            let svg = dir.join("killed.svg");
+            let o = run(&["plot", trace.to_str().unwrap(), "-o", svg.to_str().unwrap()]);
+            assert!(o.status.success(), "{}", stderr(&o));
+            let e = stderr(&o);
+            assert!(e.contains("warning:") && e.contains("not finalized"), "{e}");
+        } else {
+            assert_eq!(t.unfinished, None, "{case}");
+            assert_eq!(t.comment.get("status"), Some("finished"), "{case}");
+            assert_eq!(t.comment.get("rows"), Some(t.rows().to_string().as_str()));
+            if case == "term" {
+                assert_eq!(o.status.code(), Some(143), "{}", stderr(&o));
+                assert_eq!(
+                    summary(&json)["cycles"],
+                    t.rows(),
+                    "every cycle run is in the file"
+                );
+            }
         }
     }
 }
