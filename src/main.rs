@@ -2,6 +2,7 @@
 
 mod bench;
 mod calibrate;
+mod identify;
 mod live;
 mod run;
 
@@ -54,7 +55,8 @@ enum Cmd {
     Impedance(hil_tools::impedance::ImpedanceArgs),
     /// Plot signals of a trace to PNG or SVG.
     Plot(hil_tools::plot::PlotArgs),
-    /// Identify J, B, Coulomb friction (and shaft stiffness) of a load from a trace.
+    /// Identify J, B, Coulomb friction (and shaft stiffness) of a load from a trace, or run
+    /// an identification graph first (`--graph`).
     Identify(hil_tools::identify::IdentifyArgs),
     /// Calibrate a PA228 rig: zero-current DAC offsets, encoder directions, polarity.
     Calibrate(calibrate::CalibrateArgs),
@@ -76,6 +78,7 @@ fn kinds() -> Registry {
         .with::<hil_drivers::pa228_rig::Pa228RigKind>()
         .with::<hil_nodes::stimulus::StimulusKind>()
         .with::<hil_nodes::load_model::LoadModelKind>()
+        .with::<hil_nodes::speed_loop::SpeedLoopKind>()
         .with::<hil_nodes::pass::PassKind>()
         .with::<hil_drivers::loopback::LoopbackKind>()
 }
@@ -133,7 +136,7 @@ fn main() -> ExitCode {
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
-        Cmd::Identify(a) => tool(hil_tools::identify::run(&a)),
+        Cmd::Identify(a) => identify::run(a),
         Cmd::Calibrate(a) => calibrate::run(&a),
         Cmd::Node { name, .. } => run_node(&name),
     }

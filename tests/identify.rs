@@ -1,10 +1,12 @@
-//! `hil identify` end to end (issue 11, offline part): traces are generated in-process by
-//! the simulated plant (`hil_models::rig::Rig` stepped at 1 kHz, encoder quantisation and
-//! 10 mA rms current noise on) under the identification speed loop and excitation of
-//! `hil_models::{speed_loop, identification}`, written in the recorder's CSV format, and
-//! identified by the real `hil identify --trace ...` binary. Loads are our own (not the
-//! ones in loads/). Every figure is printed (`cargo test --test identify -- --nocapture`)
-//! and docs/identification.md quotes them.
+//! `hil identify` end to end (issue 11). Offline (`--trace`): traces are generated
+//! in-process by the simulated plant (`hil_models::rig::Rig` stepped at 1 kHz, encoder
+//! quantisation and 10 mA rms current noise on) under the identification speed loop and
+//! excitation of `hil_models::{speed_loop, identification}`, written in the recorder's CSV
+//! format, and identified by the real `hil identify --trace ...` binary. On the rig
+//! (`--graph`): the graphs in graphs/ run with real processes (SimRig, SpeedLoop, Stimulus,
+//! Recorder) and are fitted by the same binary. Loads are our own (the brass disc of
+//! loads/brass_disc.ron is used by no other test or graph). Every figure is printed
+//! (`cargo test --test identify -- --nocapture`) and docs/identification.md quotes them.
 
 mod common;
 use common::*;
@@ -652,10 +654,213 @@ fn poor_fits_are_marked_unreliable() {
     }
 }
 
-/// The loop closes: the sim rig's real-load run of the Parker rotor (graphs/
-/// paper_real_load.ron) is identified, the emulated-load graph runs with the identified
-/// spec instead of loads/parker_rotor.ron, and its speed reproduces the real-load run
-/// within the emulation tests' bound (2 % RMS of the range, whole record and chirp part).
+/// The true J, B and Coulomb friction of the load in a rig file, from its load model:
+/// J and B as declared, Coulomb as the torque at 1 rad/s less B·1 rad/s (the tanh
+/// regularisation is 1 there to 40 digits).
+fn truth(rig_file: &Path) -> (f64, f64, f64) {
+    let p = RigParams::load(rig_file).unwrap();
+    let spec = p.load.expect("the rig file has a load");
+    let (j, b) = (spec.inertia(), spec.viscous());
+    let mut load = spec.build(rig_file.parent().unwrap()).unwrap();
+    (j, b, load.torque(0.0, 0.0, 1.0) - b)
+}
+
+/// `hil identify --graph GRAPH --instance .. --trace-out .. --json ..` plus `extra`: runs
+/// it, asserts success, that nothing of the run is left and that the trace written is the
+/// one fitted; returns the report and the trace.
+fn identify_graph(
+    graph: &Path,
+    dir: &Path,
+    tag: &str,
+    extra: &[String],
+) -> (serde_json::Value, PathBuf) {
+    let inst = instance(tag);
+    let trace = dir.join(format!("{tag}.csv"));
+    let mut args: Vec<String> = [
+        "identify",
+        "--graph",
+        graph.to_str().unwrap(),
+        "--instance",
+        &inst,
+        "--trace-out",
+        trace.to_str().unwrap(),
+        "--json",
+        dir.join(format!("{tag}.json")).to_str().unwrap(),
+    ]
+    .map(String::from)
+    .to_vec();
+    args.extend(extra.iter().cloned());
+    let started = std::time::Instant::now();
+    let v = identify(&args, tag);
+    eprintln!(
+        "{tag}: hil identify --graph took {:.1} s (run and fit, test build)",
+        started.elapsed().as_secs_f64()
+    );
+    assert_clean(&inst);
+    let fitted = v["source"]["trace"].as_str().unwrap_or_default();
+    assert!(fitted.ends_with(&format!("{tag}.csv")), "fitted {fitted}");
+    (v, trace)
+}
+
+/// The identification graphs run exactly `IdentificationPlan::standard()`: the speed
+/// loop's reference agrees with the plan's at every cycle (1e-9 rad/s), the stimulus is the
+/// plan's excitation from the plan's start (1e-9 s) for its duration, and the graph runs
+/// for the plan's duration.
+#[test]
+fn identification_graphs_run_the_standard_plan() {
+    use hil_models::speed_loop::SpeedProfile;
+    use hil_nodes::speed_loop::{SpeedLoopConfig, SpeedLoopKind};
+    use hil_nodes::stimulus::{StimulusConfig, StimulusKind};
+    let plan = IdentificationPlan::standard();
+    let registry = hil_runtime::kind::Registry::new()
+        .with::<hil_drivers::sim_rig::SimRigKind>()
+        .with::<SpeedLoopKind>()
+        .with::<StimulusKind>();
+    let want = plan.speed_loop();
+    let want_profile = SpeedProfile::new(&want.profile, want.accel);
+    let SignalSpec::Delayed {
+        start: want_start,
+        duration: want_duration,
+        signal: want_signal,
+    } = plan.stimulus()
+    else {
+        panic!("the plan's stimulus is delayed")
+    };
+    for name in ["identify_load", "identify_flexible", "identify_parker"] {
+        let g =
+            hil_runtime::graph::Graph::load(&root().join(format!("graphs/{name}.ron")), &registry)
+                .unwrap();
+        let sl: SpeedLoopConfig = hil_runtime::kind::config_of(g.node("speed").unwrap()).unwrap();
+        let st: StimulusConfig = hil_runtime::kind::config_of(g.node("drive").unwrap()).unwrap();
+        assert_eq!(sl.spec.bandwidth_hz, want.bandwidth_hz, "{name}");
+        assert_eq!(sl.spec.estimator, want.estimator, "{name}");
+        let profile = SpeedProfile::new(&sl.spec.profile, sl.spec.accel);
+        let cycles = g.cycles().unwrap();
+        assert_eq!(cycles, (plan.duration() / DT).round() as u64, "{name}");
+        for k in 0..cycles + 1000 {
+            let t = k as f64 * DT;
+            let (a, b) = (profile.reference(t), want_profile.reference(t));
+            assert!(
+                (a.0 - b.0).abs() < 1e-9 && (a.1 - b.1).abs() < 1e-9,
+                "{name}: reference at {t} s: {a:?} vs {b:?}"
+            );
+        }
+        let SignalSpec::Delayed {
+            start,
+            duration,
+            signal,
+        } = st.signal
+        else {
+            panic!("{name}: the stimulus is not Delayed(..)")
+        };
+        assert!(
+            (start - want_start).abs() < 1e-9,
+            "{name}: start {start} vs {want_start}"
+        );
+        assert_eq!(duration, want_duration, "{name}");
+        assert_eq!(signal, want_signal, "{name}");
+    }
+}
+
+/// `hil identify --graph graphs/identify_load.ron`: the brass disc on the steel shaft, run
+/// by real processes (sim rig with quantisation and current noise, speed loop, stimulus,
+/// recorder) in lockstep, fitted with the columns and rig file taken from the graph: J
+/// within 2 %, B and Coulomb within 10 %. The recorded trace cut to `t`, the current and
+/// the encoder count (angle only) and fitted offline with `--trace` gives the same bounds.
+#[test]
+fn identify_graph_finds_the_brass_disc() {
+    let dir = scratch("idg-load");
+    let rig = root().join("params/rig_identify_load.ron");
+    let want = truth(&rig);
+    let (spec, png) = (dir.join("disc.ron"), dir.join("disc.png"));
+    let extra = [
+        "--out",
+        spec.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+    ]
+    .map(String::from);
+    let (v, trace) = identify_graph(
+        &root().join("graphs/identify_load.ron"),
+        &dir,
+        "disc",
+        &extra,
+    );
+    let what = "identify --graph, brass disc";
+    check_load(&v, want, what);
+    assert_eq!(v["reliable"], true, "{v}");
+    assert_eq!(
+        v["source"]["current"]
+            .as_str()
+            .map(|s| s.starts_with("rig.sensors.i1")),
+        Some(true),
+        "{}",
+        v["source"]
+    );
+    assert!(
+        v["source"]["angle"]
+            .as_str()
+            .unwrap()
+            .contains("rig.sensors.count1"),
+        "{}",
+        v["source"]
+    );
+    assert!(v["identified"].as_str().unwrap().contains("load alone"));
+    let loaded = hil_models::load_spec_file(&spec).unwrap();
+    assert!(
+        (loaded.inertia() / want.0 - 1.0).abs() <= 0.02,
+        "{loaded:?}"
+    );
+    assert_eq!(&std::fs::read(&png).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    // The recorder's trace: one row per cycle of the plan, the speed loop's signals in it.
+    let tr = Trace::read(&trace);
+    assert_eq!(
+        tr.rows.len() as f64,
+        (IdentificationPlan::standard().duration() / DT).round()
+    );
+    let sat = tr.values("speed.cmd.saturated");
+    assert!(sat.iter().all(|&x| x == 0.0), "the loop saturated");
+    // Offline, angle only, from the recorded trace.
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let cut = dir.join("angle_only.csv");
+    std::fs::write(
+        &cut,
+        keep_columns(&text, &["t", "rig.sensors.i1", "rig.sensors.count1"]),
+    )
+    .unwrap();
+    let mut args = base_args(&cut, &dir, "cut");
+    args.extend(["--rig".to_string(), rig.display().to_string()]);
+    let v = identify(&args, "recorded trace, angle only");
+    check_load(&v, want, "recorded closed-loop trace, angle only");
+}
+
+/// `hil identify --graph graphs/identify_flexible.ron`: the brass disc behind a 2 N·m/rad
+/// spring. J within 2 %, B and Coulomb within 10 %, K_s within 5 % of the rig file's.
+#[test]
+fn identify_graph_finds_the_shaft_stiffness() {
+    let dir = scratch("idg-flex");
+    let rig = root().join("params/rig_identify_flexible.ron");
+    let want = truth(&rig);
+    let ks = RigParams::load(&rig).unwrap().coupling.stiffness().unwrap();
+    let (v, _) = identify_graph(
+        &root().join("graphs/identify_flexible.ron"),
+        &dir,
+        "flex",
+        &[],
+    );
+    let what = "identify --graph, flexible shaft";
+    check_load(&v, want, what);
+    check(&v, "ks", ks, 0.05, what);
+    assert!(v["method"].as_str().unwrap().contains("two-mass"));
+}
+
+/// The loop closes in three commands: the sim rig's real-load run of the Parker rotor
+/// (graphs/paper_real_load.ron), `hil identify --graph graphs/identify_parker.ron --out
+/// SPEC` on the same rig, and graphs/paper_emulated_identified.ron with SPEC as its load.
+/// The emulated run's Vdmf reproduces the real-load run's within the emulation tests'
+/// bound (2 % RMS of the range, whole record and chirp part). The real-load run's own
+/// trace (a chirp about zero speed, no plateaus) is also identified offline: J within
+/// 2 %, B within 10 %.
 #[test]
 fn identified_parker_rotor_reproduces_the_real_load_run() {
     let dir = scratch("ident-loop");
@@ -677,34 +882,32 @@ fn identified_parker_rotor_reproduces_the_real_load_run() {
         trace
     };
     let real = run_graph(&root().join("graphs/paper_real_load.ron"), "real");
+    let parker = truth(&root().join("params/rig_real_load_noisy.ron"));
+    // 2. identify on the rig.
     let spec = dir.join("parker_identified.ron");
-    let mut args = base_args(&real, &dir, "parker");
-    args.extend(
-        [
-            "--rig",
-            root()
-                .join("params/rig_real_load_noisy.ron")
-                .to_str()
-                .unwrap(),
-            "--out",
-            spec.to_str().unwrap(),
-        ]
-        .map(String::from),
+    let (v, _) = identify_graph(
+        &root().join("graphs/identify_parker.ron"),
+        &dir,
+        "parker",
+        &["--out".to_string(), spec.display().to_string()],
     );
-    let png = dir.join("parker.png");
-    args.extend(["--plot".to_string(), png.display().to_string()]);
-    let v = identify(&args, "Parker rotor");
-    // The chirp about zero speed reverses the shaft all the time: the response comes from
-    // the whole record with Coulomb friction taken off, and the Bode plot is drawn.
-    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
-    check(&v, "j", 2.0e-6, 0.02, "Parker rotor");
-    check(&v, "b", 1.0e-6, 0.10, "Parker rotor");
+    check(&v, "j", parker.0, 0.02, "Parker rotor, identify --graph");
+    check(&v, "b", parker.1, 0.10, "Parker rotor, identify --graph");
     let (c, cs, _) = figure(&v, "coulomb");
-    eprintln!("Parker rotor: coulomb = {c:.3e} ± {cs:.1e} (loads/parker_rotor.ron: none)");
-    let src = std::fs::read_to_string(root().join("graphs/paper_emulated_load.ron"))
-        .unwrap()
+    eprintln!(
+        "Parker rotor, identify --graph: coulomb = {c:.3e} ± {cs:.1e} (truth {:.1e})",
+        parker.2
+    );
+    assert!(
+        (c - parker.2).abs() <= 3.0 * cs.max(1e-5),
+        "coulomb {c} ± {cs}"
+    );
+    // 3. the emulated-load graph with the identified spec.
+    let src = std::fs::read_to_string(root().join("graphs/paper_emulated_identified.ron")).unwrap();
+    assert!(src.contains("\"../out/parker_identified.ron\""));
+    let src = src
         .replace(
-            "\"../loads/parker_rotor.ron\"",
+            "\"../out/parker_identified.ron\"",
             &format!("{:?}", spec.display().to_string()),
         )
         .replace("\"../", "\"@ROOT@/");
@@ -729,4 +932,177 @@ fn identified_parker_rotor_reproduces_the_real_load_run() {
     assert!(whole.range > 100.0, "{whole:?}");
     assert!(whole.rms_error_pct <= 2.0, "{whole:?}");
     assert!(chirp.rms_error_pct <= 2.0, "{chirp:?}");
+    // The real-load run's own trace, offline: a chirp that reverses all the time, so the
+    // response comes from the whole record with Coulomb friction taken off.
+    let mut args = base_args(&real, &dir, "chirp");
+    args.extend(
+        [
+            "--rig",
+            root()
+                .join("params/rig_real_load_noisy.ron")
+                .to_str()
+                .unwrap(),
+        ]
+        .map(String::from),
+    );
+    let v = identify(&args, "Parker rotor, real-load run");
+    check(&v, "j", parker.0, 0.02, "Parker rotor, real-load run");
+    check(&v, "b", parker.1, 0.10, "Parker rotor, real-load run");
+}
+
+/// Bad graphs for identification: exit 2 and one sentence naming the graph file's line and
+/// column and what to add, before anything starts. Also `hil check`'s errors of the
+/// `SpeedLoop` kind (ramps and speeds beyond the rig, a voltage amplifier).
+#[test]
+fn bad_identification_graphs_exit_2_with_the_reason() {
+    let dir = scratch("idg-bad");
+    let base = std::fs::read_to_string(root().join("graphs/identify_load.ron"))
+        .unwrap()
+        .replace("\"../", "\"@ROOT@/");
+    let variant = |name: &str, from: &str, to: &str| -> PathBuf {
+        assert!(base.contains(from), "{from}");
+        write_graph(&dir, name, &base.replace(from, to))
+    };
+    let expect = |args: &[&str], want: &[&str]| {
+        let o = run(args);
+        let e = stderr(&o);
+        eprintln!("hil {}\n  → {e}", args.join(" "));
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        for w in want {
+            assert!(e.contains(w), "{args:?}: expected {w:?} in {e}");
+        }
+        assert!(
+            !stdout(&o).contains("cycles"),
+            "a run started: {}",
+            stdout(&o)
+        );
+    };
+    let identify_bad = |graph: &Path, want: &[&str]| {
+        let inst = instance("idg-bad");
+        expect(
+            &[
+                "identify",
+                "--graph",
+                graph.to_str().unwrap(),
+                "--instance",
+                &inst,
+            ],
+            want,
+        );
+        assert_clean(&inst);
+    };
+    // No speed loop: the paper's open-loop real-load graph.
+    identify_bad(
+        &root().join("graphs/paper_real_load.ron"),
+        &[
+            "paper_real_load.ron:",
+            "no `SpeedLoop` node",
+            "graphs/identify_load.ron",
+        ],
+    );
+    // The sensors are not recorded.
+    let g = variant(
+        "unrecorded.ron",
+        "ports: [\"rig.sensors\", \"rig.applied\", \"drive.out\", \"speed.cmd\"]",
+        "ports: [\"rig.applied\", \"drive.out\", \"speed.cmd\"]",
+    );
+    identify_bad(
+        &g,
+        &[
+            "unrecorded.ron:",
+            "`rig.sensors.i1`",
+            "add \"rig.sensors\" to `record.ports`",
+        ],
+    );
+    // Only the angle recorded under a name of its own: the current is still missing.
+    let g = variant(
+        "aliased.ron",
+        "record: (ports: [\"rig.sensors\", \"rig.applied\", \"drive.out\", \"speed.cmd\"])",
+        "record: (ports: [\"speed.cmd\"], columns: {\"angle\": \"rig.sensors.count1\"})",
+    );
+    identify_bad(&g, &["aliased.ron:", "`rig.sensors.i1`"]);
+    // No recorder at all.
+    let no_rec = base
+        .replace("        \"recorder\": Recorder(path: \"@ROOT@/out/identify_load.csv\"),\n", "")
+        .replace(
+            "    record: (ports: [\"rig.sensors\", \"rig.applied\", \"drive.out\", \"speed.cmd\"]),\n",
+            "",
+        );
+    assert_ne!(no_rec, base);
+    let g = write_graph(&dir, "no_recorder.ron", &no_rec);
+    identify_bad(&g, &["no_recorder.ron:", "no `Recorder` node"]);
+    // The loop does not drive the actuator.
+    let g = variant(
+        "undriven.ron",
+        "        (from: \"speed.cmd\", to: \"rig.u1\"),\n",
+        "",
+    );
+    identify_bad(
+        &g,
+        &["undriven.ron:", "`rig.u1` is not driven", "speed.cmd"],
+    );
+    // An excitation beyond half the current limit (1 A per line: peaks of several A).
+    let g = variant(
+        "loud.ron",
+        "amplitude: 0.05, // A per line",
+        "amplitude: 1.0,",
+    );
+    identify_bad(
+        &g,
+        &["loud.ron:", "peaks at", "half the current limit (2.500 A)"],
+    );
+    // `hil check` of the speed loop itself: ramps too steep, a speed the supply cannot
+    // give, a voltage amplifier.
+    let g = variant("steep.ron", "accel: 2000.0,", "accel: 50000.0,");
+    expect(
+        &["check", g.to_str().unwrap()],
+        &["steep.ron:", "`accel`", "half the current limit"],
+    );
+    let g = variant(
+        "fast.ron",
+        "(speed: -320.0, hold: 1.5)",
+        "(speed: -600.0, hold: 1.5)",
+    );
+    expect(
+        &["check", g.to_str().unwrap()],
+        &["fast.ron:", "profile[7].speed", "supply allows"],
+    );
+    let volt = write_graph(
+        &dir,
+        "rig_volt.ron",
+        &std::fs::read_to_string(root().join("params/rig_identify_load.ron"))
+            .unwrap()
+            .replace("\"pa228.ron\"", "\"@ROOT@/params/pa228_voltage.ron\"")
+            .replace("\"pittman_9232.ron\"", "\"@ROOT@/params/pittman_9232.ron\"")
+            .replace(
+                "\"shaft_steel_8mm.ron\"",
+                "\"@ROOT@/params/shaft_steel_8mm.ron\"",
+            )
+            .replace("\"../loads/", "\"@ROOT@/loads/")
+            .replace(
+                "\"encoder_500cpr.ron\"",
+                "\"@ROOT@/params/encoder_500cpr.ron\"",
+            ),
+    );
+    let g = variant(
+        "volt.ron",
+        "        \"speed\": SpeedLoop(\n            rig: \"@ROOT@/params/rig_identify_load.ron\",",
+        &format!(
+            "        \"speed\": SpeedLoop(\n            rig: {:?},",
+            volt.display().to_string()
+        ),
+    );
+    expect(
+        &["check", g.to_str().unwrap()],
+        &["volt.ron:", "voltage amplifier"],
+    );
+    // --graph and --trace together: clap's usage error.
+    let o = run(&[
+        "identify",
+        "--graph",
+        "graphs/identify_load.ron",
+        "--trace",
+        "x.csv",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }

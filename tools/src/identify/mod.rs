@@ -15,10 +15,11 @@
 //! judges every figure; [`report`], [`spec_out`] and [`bode`] write the results.
 //!
 //! The fitting takes a [`record::Record`] and [`analysis::FitOptions`], not the command
-//! line, so that a `--graph GRAPH` mode (run the excitation on a rig, then fit the trace it
-//! recorded) adds a source without touching the fitting: make `trace` optional
-//! (`required_unless_present = "graph"`), run the graph to a trace file, then call
-//! [`run_on`] with its path.
+//! line. `hil identify --graph GRAPH` (run the excitation on a rig, then fit the trace it
+//! recorded) is the `hil` binary's: running a graph needs the node kinds it registers and
+//! the runtime, which this crate of offline tools does not depend on. It runs the graph to
+//! a trace, fills in the columns and the rig file from the graph's `SpeedLoop` and rig
+//! nodes, and calls [`run_on`].
 
 pub mod analysis;
 pub mod asymptote;
@@ -50,16 +51,32 @@ use timing::CurrentTiming;
 
 /// `hil identify`: identify J, B, Coulomb friction (and K_s) from a recorded trace.
 #[derive(Debug, Clone, clap::Args)]
-#[command(group(clap::ArgGroup::new("motion").required(true).args(["angle", "speed"])))]
+#[command(group(clap::ArgGroup::new("motion").args(["angle", "speed"])))]
 pub struct IdentifyArgs {
     /// Recorded trace (CSV written by `hil run`, or any CSV with a header row).
-    #[arg(long, value_name = "TRACE.csv", required = true)]
+    #[arg(
+        long,
+        value_name = "TRACE.csv",
+        required_unless_present = "graph",
+        conflicts_with = "graph"
+    )]
     pub trace: Option<PathBuf>,
+    /// Run this graph (a `SpeedLoop` node, its rig and a recorder) first, in lockstep on
+    /// the sim rig and in the graph's own mode on hardware, then fit the trace it records;
+    /// --current, --angle and --rig default to the graph's rig and speed-loop nodes.
+    #[arg(long, value_name = "GRAPH")]
+    pub graph: Option<PathBuf>,
+    /// With --graph: write the run's trace here instead of the recorder's path.
+    #[arg(long, value_name = "TRACE.csv", requires = "graph")]
+    pub trace_out: Option<PathBuf>,
+    /// With --graph: instance name of the run (runs with distinct names never meet).
+    #[arg(long, default_value = "identify", value_name = "NAME")]
+    pub instance: String,
     /// Column of the actuator current, A.
-    #[arg(long, value_name = "COL")]
-    pub current: String,
+    #[arg(long, value_name = "COL", required_unless_present = "graph")]
+    pub current: Option<String>,
     /// Column of the encoder angle: rad, or counts with --counts-per-rev (or --rig).
-    #[arg(long, value_name = "COL")]
+    #[arg(long, value_name = "COL", required_unless_present_any = ["speed", "graph"])]
     pub angle: Option<String>,
     /// Column of the shaft speed, rad/s (integrated to an angle), instead of --angle.
     #[arg(long, value_name = "COL")]
@@ -116,6 +133,14 @@ pub struct IdentifyArgs {
 
 /// Identifies the trace at `trace` with the settings of `args` (no printing, no files).
 pub fn identify_file(trace: &Path, args: &IdentifyArgs) -> Result<Identification, ToolError> {
+    let current = args.current.clone().ok_or_else(|| {
+        ToolError::Input("give the column of the actuator current with --current COL.".into())
+    })?;
+    if args.angle.is_none() && args.speed.is_none() {
+        return Err(ToolError::Input(
+            "give the column of the encoder angle with --angle COL, or of the speed with --speed COL.".into(),
+        ));
+    }
     let prior = args.rig.as_deref().map(RigPrior::load).transpose()?;
     let kt = match (args.kt, &prior) {
         (Some(k), _) => k,
@@ -142,7 +167,7 @@ pub fn identify_file(trace: &Path, args: &IdentifyArgs) -> Result<Identification
     let rec = Record::from_trace(
         &tr,
         &Columns {
-            current: args.current.clone(),
+            current: current.clone(),
             angle: args.angle.clone(),
             speed: args.speed.clone(),
             voltage: args.voltage.clone(),
@@ -154,7 +179,7 @@ pub fn identify_file(trace: &Path, args: &IdentifyArgs) -> Result<Identification
         },
     )?;
     let opts = FitOptions {
-        current_name: args.current.clone(),
+        current_name: current,
         kt,
         timing: args.current_timing,
         band_hz: args.band_hz,
@@ -177,6 +202,7 @@ pub fn run_on(trace: &Path, args: &IdentifyArgs) -> Result<Identification, ToolE
         write(p, &(text + "\n"), "JSON report")?;
     }
     if let Some(p) = &args.plot {
+        make_parent(p)?;
         bode::plot(
             p,
             &id,
@@ -206,6 +232,7 @@ pub fn run_on(trace: &Path, args: &IdentifyArgs) -> Result<Identification, ToolE
 }
 
 fn write(p: &Path, text: &str, what: &str) -> Result<(), ToolError> {
+    make_parent(p)?;
     std::fs::write(p, text).map_err(|e| {
         ToolError::Runtime(format!("{}: cannot write the {what} ({e}).", p.display()))
     })?;
@@ -213,8 +240,24 @@ fn write(p: &Path, text: &str, what: &str) -> Result<(), ToolError> {
     Ok(())
 }
 
-/// Runs `hil identify --trace ...`.
+/// Creates the folder an output file goes into (`out/` of a fresh checkout).
+fn make_parent(p: &Path) -> Result<(), ToolError> {
+    match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => std::fs::create_dir_all(d).map_err(|e| {
+            ToolError::Runtime(format!("{}: cannot create the folder ({e}).", d.display()))
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Runs `hil identify --trace ...` (`--graph` is run by the `hil` binary, which then calls
+/// [`run_on`]).
 pub fn run(args: &IdentifyArgs) -> Result<(), ToolError> {
+    if args.graph.is_some() {
+        return Err(ToolError::Input(
+            "--graph runs a graph, which the `hil` binary does (`hil identify --graph GRAPH`); here give a recorded trace with --trace TRACE.csv.".into(),
+        ));
+    }
     let trace = args.trace.as_deref().ok_or_else(|| {
         ToolError::Input("give the recorded trace with --trace TRACE.csv.".into())
     })?;
