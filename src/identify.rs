@@ -269,17 +269,48 @@ pub fn run(a: IdentifyArgs) -> ExitCode {
         s.speed,
         s.rig
     );
-    let mut opts = RunOptions::new(&a.instance);
-    opts.trace = a.trace_out.clone();
-    opts.status = true;
-    let summary = match supervise(&graph, &opts) {
-        Ok(summary) => summary,
-        Err(f) => {
-            if let Some(summary) = &f.summary {
-                println!("{summary}");
+    let summary = if a.in_process {
+        if graph.spec.mode != Mode::Lockstep {
+            return bad(format!(
+                "--in-process runs lockstep only, and {} drives hardware on the wall clock; leave out --in-process",
+                graph_path.display()
+            ));
+        }
+        let stop = match hil_runtime::supervisor::signal_flag() {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                return ExitCode::from(1);
             }
-            eprintln!("error: {f}");
-            return ExitCode::from(if f.input { 2 } else { 1 });
+        };
+        match hil_runtime::inprocess::run(
+            &graph,
+            &kinds(),
+            &a.instance,
+            a.trace_out.as_deref(),
+            &stop,
+        ) {
+            Ok(summary) => summary,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                let input =
+                    e.to_string().contains("process of its own") || !graph.spec.faults.is_empty();
+                return ExitCode::from(if input { 2 } else { 1 });
+            }
+        }
+    } else {
+        let mut opts = RunOptions::new(&a.instance);
+        opts.trace = a.trace_out.clone();
+        opts.status = true;
+        match supervise(&graph, &opts) {
+            Ok(summary) => summary,
+            Err(f) => {
+                if let Some(summary) = &f.summary {
+                    println!("{summary}");
+                }
+                eprintln!("error: {f}");
+                return ExitCode::from(if f.input { 2 } else { 1 });
+            }
         }
     };
     println!("{summary}");

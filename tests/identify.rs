@@ -702,7 +702,8 @@ fn identify_graph(
     (v, trace)
 }
 
-/// The identification graphs run exactly `IdentificationPlan::standard()`: the speed
+/// The identification graphs run exactly `IdentificationPlan::standard()` (the Parker
+/// rotor's with 3 s plateaus): the speed
 /// loop's reference agrees with the plan's at every cycle (1e-9 rad/s), the stimulus is the
 /// plan's excitation from the plan's start (1e-9 s) for its duration, and the graph runs
 /// for the plan's duration.
@@ -716,17 +717,27 @@ fn identification_graphs_run_the_standard_plan() {
         .with::<hil_drivers::sim_rig::SimRigKind>()
         .with::<SpeedLoopKind>()
         .with::<StimulusKind>();
-    let want = plan.speed_loop();
-    let want_profile = SpeedProfile::new(&want.profile, want.accel);
-    let SignalSpec::Delayed {
-        start: want_start,
-        duration: want_duration,
-        signal: want_signal,
-    } = plan.stimulus()
-    else {
-        panic!("the plan's stimulus is delayed")
+    // The Parker rotor's graph holds its plateaus twice as long (its B is a small part of
+    // the drivetrain's).
+    let long = IdentificationPlan {
+        hold: 3.0,
+        ..IdentificationPlan::standard()
     };
-    for name in ["identify_load", "identify_flexible", "identify_parker"] {
+    for (name, plan) in [
+        ("identify_load", &plan),
+        ("identify_flexible", &plan),
+        ("identify_parker", &long),
+    ] {
+        let want = plan.speed_loop();
+        let want_profile = SpeedProfile::new(&want.profile, want.accel);
+        let SignalSpec::Delayed {
+            start: want_start,
+            duration: want_duration,
+            signal: want_signal,
+        } = plan.stimulus()
+        else {
+            panic!("the plan's stimulus is delayed")
+        };
         let g =
             hil_runtime::graph::Graph::load(&root().join(format!("graphs/{name}.ron")), &registry)
                 .unwrap();
@@ -834,6 +845,81 @@ fn identify_graph_finds_the_brass_disc() {
     check_load(&v, want, "recorded closed-loop trace, angle only");
 }
 
+/// `hil identify --graph` with the other excitations through the same Stimulus and
+/// SpeedLoop nodes: graphs/identify_load.ron with its speed loop and stimulus written from
+/// `IdentificationPlan`s whose multisine is replaced by a stepped sine and by a log chirp
+/// (run in the `hil` process, `--in-process`). The brass disc within the same bounds (J
+/// 2 %, B and Coulomb 10 %), the frequency response by the excitation's own method.
+#[test]
+fn identify_graph_with_stepped_sine_and_chirp() {
+    use hil_nodes::speed_loop::SpeedLoopConfig;
+    use hil_nodes::stimulus::StimulusConfig;
+    let dir = scratch("idg-exc");
+    let rig = root().join("params/rig_identify_load.ron");
+    let want = truth(&rig);
+    let base = std::fs::read_to_string(root().join("graphs/identify_load.ron")).unwrap();
+    let (from, to) = (
+        base.find("        \"speed\": SpeedLoop(").unwrap(),
+        base.find("        \"recorder\":").unwrap(),
+    );
+    let cases = [
+        (
+            "stepped",
+            Excitation::SteppedSine {
+                freqs_hz: vec![6.0, 9.0, 14.0, 22.0, 34.0, 55.0, 89.0, 144.0],
+                amplitude: 0.1,
+                dwell: 2.0,
+            },
+            "stepped sine (8 steps)",
+        ),
+        (
+            "chirp",
+            Excitation::Chirp {
+                f0: 2.0,
+                f1: 200.0,
+                amplitude: 0.1,
+                log: true,
+            },
+            "Hann windows",
+        ),
+    ];
+    for (tag, excitation, method) in cases {
+        let plan = IdentificationPlan {
+            excitation,
+            ..IdentificationPlan::standard()
+        };
+        let speed = ron_of(&SpeedLoopConfig {
+            rig: "@ROOT@/params/rig_identify_load.ron".into(),
+            spec: plan.speed_loop(),
+        });
+        let drive = ron_of(&StimulusConfig {
+            signal: plan.stimulus(),
+            gain: 1.0,
+        });
+        let text = format!(
+            "{}        \"speed\": {speed},\n        \"drive\": {drive},\n{}",
+            &base[..from],
+            &base[to..]
+        )
+        .replace(
+            "duration: 25.76,",
+            &format!("duration: {},", plan.duration()),
+        )
+        .replace("\"../", "\"@ROOT@/");
+        let graph = write_graph(&dir, &format!("{tag}.ron"), &text);
+        let (v, _) = identify_graph(&graph, &dir, tag, &["--in-process".to_string()]);
+        let m = v["estimates"]["frf_method"].as_str().unwrap();
+        assert!(m.contains(method), "{tag}: {m}");
+        check_load(&v, want, &format!("identify --graph, {tag}"));
+        assert_eq!(v["reliable"], true, "{tag}: {v}");
+    }
+}
+
+/// RON text of a node's configuration, with struct names (`SpeedLoop(..)`).
+fn ron_of<T: serde::Serialize>(v: &T) -> String {
+    ron::ser::to_string_pretty(v, ron::ser::PrettyConfig::new().struct_names(true)).unwrap()
+}
+
 /// `hil identify --graph graphs/identify_flexible.ron`: the brass disc behind a 2 N·m/rad
 /// spring. J within 2 %, B and Coulomb within 10 %, K_s within 5 % of the rig file's.
 #[test]
@@ -856,7 +942,8 @@ fn identify_graph_finds_the_shaft_stiffness() {
 
 /// The loop closes in three commands: the sim rig's real-load run of the Parker rotor
 /// (graphs/paper_real_load.ron), `hil identify --graph graphs/identify_parker.ron --out
-/// SPEC` on the same rig, and graphs/paper_emulated_identified.ron with SPEC as its load.
+/// SPEC --in-process` on the same rig, and graphs/paper_emulated_identified.ron with SPEC
+/// as its load.
 /// The emulated run's Vdmf reproduces the real-load run's within the emulation tests'
 /// bound (2 % RMS of the range, whole record and chirp part). The real-load run's own
 /// trace (a chirp about zero speed, no plateaus) is also identified offline: J within
@@ -889,7 +976,13 @@ fn identified_parker_rotor_reproduces_the_real_load_run() {
         &root().join("graphs/identify_parker.ron"),
         &dir,
         "parker",
-        &["--out".to_string(), spec.display().to_string()],
+        // In this process (the same trace as the graph's processes, tests/inprocess.rs):
+        // the run is 37.8 s of cycles.
+        &[
+            "--out".to_string(),
+            spec.display().to_string(),
+            "--in-process".to_string(),
+        ],
     );
     check(&v, "j", parker.0, 0.02, "Parker rotor, identify --graph");
     check(&v, "b", parker.1, 0.10, "Parker rotor, identify --graph");

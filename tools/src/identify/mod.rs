@@ -72,6 +72,10 @@ pub struct IdentifyArgs {
     /// With --graph: instance name of the run (runs with distinct names never meet).
     #[arg(long, default_value = "identify", value_name = "NAME")]
     pub instance: String,
+    /// With --graph on a lockstep run: run every node in the `hil` process (built-in kinds
+    /// only; the same trace as the graph's processes, much faster).
+    #[arg(long, requires = "graph")]
+    pub in_process: bool,
     /// Column of the actuator current, A.
     #[arg(long, value_name = "COL", required_unless_present = "graph")]
     pub current: Option<String>,
