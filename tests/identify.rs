@@ -357,21 +357,11 @@ fn closed_loop_angle_only_trace() {
     check_load(&v, (j, b, tc), "closed loop, speed column");
 }
 
-/// The rigid rig of [`closed_loop_angle_only_trace`] with a stepped sine (sine fit per step)
-/// and with a logarithmic chirp (H1 per bin) instead of the multisine: the same bounds.
-#[test]
-fn stepped_sine_and_chirp_excitations() {
-    let dir = scratch("ident-exc");
-    let (j, b, tc) = (4.0e-6, 2.0e-6, 1.5e-3);
-    let rig = rig_file(
-        &dir,
-        "rig_rigid.ron",
-        "\"@ROOT@/params/shaft_steel_8mm.ron\"",
-        &format!("Sum([Inertia(j: {j:e}, b: {b:e}), Friction(coulomb: {tc:e})])"),
-        "pa228.ron",
-        33,
-    );
-    let cases = [
+/// The excitations besides the multisine, each with a tag and what the report's
+/// frequency-response method must say: a stepped sine (8 steps, 6–144 Hz, 0.1 A, 2 s each)
+/// and a logarithmic chirp (2–200 Hz, 0.1 A).
+fn other_excitations() -> [(&'static str, Excitation, &'static str); 2] {
+    [
         (
             "stepped",
             Excitation::SteppedSine {
@@ -391,8 +381,24 @@ fn stepped_sine_and_chirp_excitations() {
             },
             "Hann windows",
         ),
-    ];
-    for (tag, excitation, method) in cases {
+    ]
+}
+
+/// The rigid rig of [`closed_loop_angle_only_trace`] with a stepped sine (sine fit per step)
+/// and with a logarithmic chirp (H1 per bin) instead of the multisine: the same bounds.
+#[test]
+fn stepped_sine_and_chirp_excitations() {
+    let dir = scratch("ident-exc");
+    let (j, b, tc) = (4.0e-6, 2.0e-6, 1.5e-3);
+    let rig = rig_file(
+        &dir,
+        "rig_rigid.ron",
+        "\"@ROOT@/params/shaft_steel_8mm.ron\"",
+        &format!("Sum([Inertia(j: {j:e}, b: {b:e}), Friction(coulomb: {tc:e})])"),
+        "pa228.ron",
+        33,
+    );
+    for (tag, excitation, method) in other_excitations() {
         let plan = IdentificationPlan {
             excitation,
             ..IdentificationPlan::standard()
@@ -862,28 +868,7 @@ fn identify_graph_with_stepped_sine_and_chirp() {
         base.find("        \"speed\": SpeedLoop(").unwrap(),
         base.find("        \"recorder\":").unwrap(),
     );
-    let cases = [
-        (
-            "stepped",
-            Excitation::SteppedSine {
-                freqs_hz: vec![6.0, 9.0, 14.0, 22.0, 34.0, 55.0, 89.0, 144.0],
-                amplitude: 0.1,
-                dwell: 2.0,
-            },
-            "stepped sine (8 steps)",
-        ),
-        (
-            "chirp",
-            Excitation::Chirp {
-                f0: 2.0,
-                f1: 200.0,
-                amplitude: 0.1,
-                log: true,
-            },
-            "Hann windows",
-        ),
-    ];
-    for (tag, excitation, method) in cases {
+    for (tag, excitation, method) in other_excitations() {
         let plan = IdentificationPlan {
             excitation,
             ..IdentificationPlan::standard()
