@@ -265,6 +265,21 @@ fn render<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Legend layout: the sample line's length, the gap to its label, the space between
+/// entries (pixels).
+const LEGEND_SAMPLE: i32 = 26;
+const LEGEND_GAP: i32 = 6;
+const LEGEND_SPACE: i32 = 22;
+
+/// Width of a one-line legend whose labels are `widths` pixels wide.
+fn legend_width(widths: &[i32]) -> i32 {
+    widths
+        .iter()
+        .map(|tw| LEGEND_SAMPLE + LEGEND_GAP + tw)
+        .sum::<i32>()
+        + LEGEND_SPACE * (widths.len() as i32 - 1).max(0)
+}
+
 /// Draws legend `entries` in one line across `band`, centred or right-aligned.
 fn draw_legend<DB: DrawingBackend>(
     band: &DrawingArea<DB, Shift>,
@@ -274,7 +289,7 @@ fn draw_legend<DB: DrawingBackend>(
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let font = TextStyle::from((FONT, 14).into_font());
     let (w, h) = band.dim_in_pixel();
-    let (sample, gap, space) = (26i32, 6i32, 22i32);
+    let (sample, gap, space) = (LEGEND_SAMPLE, LEGEND_GAP, LEGEND_SPACE);
     let widths: Vec<i32> = entries
         .iter()
         .map(|(label, ..)| {
@@ -283,8 +298,7 @@ fn draw_legend<DB: DrawingBackend>(
                 .map_err(e)
         })
         .collect::<Result<_, _>>()?;
-    let total: i32 =
-        widths.iter().map(|tw| sample + gap + tw).sum::<i32>() + space * (entries.len() as i32 - 1);
+    let total = legend_width(&widths);
     let mut x = match align {
         HPos::Right => w as i32 - total - 12,
         _ => (w as i32 - total) / 2,
@@ -425,24 +439,50 @@ fn draw_panel<DB: DrawingBackend>(
     own_legend: bool,
 ) -> Result<(), String> {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-    let (caption, chart) = area.split_vertically(CAPTION);
-    let entries = p.legend_entries();
-    let legend_here = own_legend && p.series.len() > 1;
-    let (w, h) = caption.dim_in_pixel();
+    let entries: Vec<_> = p.legend_entries()[..p.series.len()]
+        .iter()
+        .filter(|(label, ..)| !label.is_empty())
+        .cloned()
+        .collect();
+    let legend_here = own_legend && entries.len() > 1;
+    let title_font = TextStyle::from((FONT, 18).into_font());
+    // The legend goes right of the title when both fit on the line, else on a line of its
+    // own under the title: never over it.
+    let fits = !legend_here || {
+        let font = TextStyle::from((FONT, 14).into_font());
+        let widths: Vec<i32> = entries
+            .iter()
+            .map(|(label, ..)| {
+                area.estimate_text_size(label, &font)
+                    .map_or(0, |s| s.0 as i32)
+            })
+            .collect();
+        let title = area
+            .estimate_text_size(&p.title, &title_font)
+            .map_or(0, |s| s.0 as i32);
+        78 + title + 24 + legend_width(&widths) + 12 <= area.dim_in_pixel().0 as i32
+    };
+    let (caption, chart) = area.split_vertically(if fits { CAPTION } else { 2 * CAPTION });
+    let (title_band, legend_band) = if fits {
+        (caption.clone(), caption)
+    } else {
+        caption.split_vertically(CAPTION)
+    };
+    let (w, h) = title_band.dim_in_pixel();
     let title_pos = if legend_here {
         (78, h as i32 / 2, HPos::Left)
     } else {
         (w as i32 / 2, h as i32 / 2, HPos::Center)
     };
-    caption
+    title_band
         .draw(&Text::new(
             p.title.clone(),
             (title_pos.0, title_pos.1),
-            TextStyle::from((FONT, 18).into_font()).pos(Pos::new(title_pos.2, VPos::Center)),
+            title_font.pos(Pos::new(title_pos.2, VPos::Center)),
         ))
         .map_err(e)?;
     if legend_here {
-        draw_legend(&caption, &entries[..p.series.len()], HPos::Right)?;
+        draw_legend(&legend_band, &entries, HPos::Right)?;
     }
     let (xr, yr) = bounds(p);
     match &p.residual {
