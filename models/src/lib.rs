@@ -8,6 +8,7 @@ pub mod coupling;
 pub mod emulation;
 pub mod encoder;
 pub mod estimate;
+pub mod fidelity;
 pub mod load;
 pub mod motor;
 pub mod params;

@@ -1,0 +1,295 @@
+//! Worst-case search over what the emulator believes of the rig: the load model's copy of
+//! the motor parameters (J, B, Kt, Coulomb of both motors, the shaft stiffness) is off by
+//! relative errors within a box, the simulated rig integrating the true values. A
+//! [`Pair`] holds a real-load run (computed once) and the emulated rig; [`Pair::evaluate`]
+//! runs the emulated side in-process ([`super::harness`]) with a perturbed
+//! [`EmulatorRig`] and returns the speed error.
+
+use super::harness::run_lockstep;
+use super::{Emulator, EmulatorRig, LawSpec};
+use crate::fidelity::{SpeedError, speed_error};
+use crate::load::LoadSpec;
+use crate::motor::MotorParams;
+use crate::params::ParamError;
+use crate::random::hash_uniform;
+use crate::rig::RigParams;
+use crate::signal::SignalSpec;
+use std::path::{Path, PathBuf};
+
+/// Relative errors of the emulator's copy of the rig (0.1 = the emulator believes 10 %
+/// more than the truth). Index order: [`Perturbation::NAMES`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Perturbation(pub [f64; 9]);
+
+impl Perturbation {
+    /// Names of the nine errors, in index order.
+    pub const NAMES: [&'static str; 9] = [
+        "J1", "B1", "Kt1", "Tc1", "J2", "B2", "Kt2", "Tc2", "Ks",
+    ];
+
+    /// The nominal case (no error).
+    pub fn none() -> Self {
+        Perturbation([0.0; 9])
+    }
+
+    /// The issue's box: ±10 % on J, B, Kt and K_s, ±20 % on Coulomb friction.
+    pub fn issue_box() -> Self {
+        Perturbation([0.1, 0.1, 0.1, 0.2, 0.1, 0.1, 0.1, 0.2, 0.1])
+    }
+
+    fn motor(m: &MotorParams, e: &[f64]) -> MotorParams {
+        let mut m = m.clone();
+        m.j *= 1.0 + e[0];
+        m.b *= 1.0 + e[1];
+        m.kt *= 1.0 + e[2];
+        m.ke *= 1.0 + e[2];
+        m.coulomb *= 1.0 + e[3];
+        m
+    }
+
+    /// The emulator's perturbed copy of `rig`.
+    pub fn apply(&self, rig: &EmulatorRig) -> EmulatorRig {
+        let mut r = rig.clone();
+        r.actuator = Self::motor(&rig.actuator, &self.0[0..4]);
+        r.motor = Self::motor(&rig.motor, &self.0[4..8]);
+        r.shaft_stiffness = rig.shaft_stiffness.map(|k| k * (1.0 + self.0[8]));
+        r
+    }
+
+    /// A rig file's perturbed copy (what a load model reads from its own `rig:` file): the
+    /// motors as [`Perturbation::apply`], the shaft's stiffness scaled (its shear modulus, or
+    /// `ks` of a flexible coupling).
+    pub fn apply_to_rig_file(&self, rig: &RigParams) -> RigParams {
+        use crate::coupling::CouplingParams as C;
+        let mut r = rig.clone();
+        r.actuator = Self::motor(&rig.actuator, &self.0[0..4]);
+        r.load_motor = rig.load_motor.as_ref().map(|m| Self::motor(m, &self.0[4..8]));
+        let s = 1.0 + self.0[8];
+        r.coupling = match rig.coupling.clone() {
+            C::Rigid => C::Rigid,
+            C::Flexible { ks, damping } => C::Flexible {
+                ks: ks * s,
+                damping,
+            },
+            C::Shaft {
+                g,
+                d,
+                length,
+                damping,
+            } => C::Shaft {
+                g: g * s,
+                d,
+                length,
+                damping,
+            },
+        };
+        r
+    }
+
+    /// The 2⁹ corners of the box `bound` (each error at ±its bound).
+    pub fn corners(bound: &Perturbation) -> Vec<Perturbation> {
+        (0..512u32)
+            .map(|m| {
+                let mut p = [0.0; 9];
+                for (i, v) in p.iter_mut().enumerate() {
+                    *v = if m >> i & 1 == 1 {
+                        bound.0[i]
+                    } else {
+                        -bound.0[i]
+                    };
+                }
+                Perturbation(p)
+            })
+            .collect()
+    }
+
+    /// `n` points drawn uniformly in the box `bound`, deterministic in `seed`.
+    pub fn random(bound: &Perturbation, n: usize, seed: u64) -> Vec<Perturbation> {
+        (0..n)
+            .map(|k| {
+                let mut p = [0.0; 9];
+                for (i, v) in p.iter_mut().enumerate() {
+                    let u = hash_uniform(seed, (k * 9 + i) as u64);
+                    *v = (2.0 * u - 1.0) * bound.0[i];
+                }
+                Perturbation(p)
+            })
+            .collect()
+    }
+}
+
+impl std::fmt::Display for Perturbation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let parts: Vec<String> = Self::NAMES
+            .iter()
+            .zip(self.0)
+            .map(|(n, v)| format!("{n} {:+.0} %", 100.0 * v))
+            .collect();
+        write!(f, "{}", parts.join(", "))
+    }
+}
+
+/// A real-load / emulated-load pair under one stimulus.
+pub struct Pair {
+    /// Directory the rig files' relative paths are resolved against.
+    pub base_dir: PathBuf,
+    /// The emulated rig (true parameters: actuator, shaft, load motor, no load).
+    pub emulated: RigParams,
+    /// The load the emulator emulates.
+    pub load: LoadSpec,
+    /// The stimulus td.
+    pub td: SignalSpec,
+    /// Number of cycles.
+    pub cycles: usize,
+    /// Cycle period, s.
+    pub dt: f64,
+    /// ω₁ of the real-load run, rad/s, one per cycle.
+    pub real_speed: Vec<f64>,
+}
+
+/// A judged emulated run.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The perturbation of the emulator's copy.
+    pub perturbation: Perturbation,
+    /// ω₁ error against the real-load run over the whole record.
+    pub error: SpeedError,
+}
+
+impl Pair {
+    /// Builds the pair: runs the real-load rig `real` once under `td` for `cycles` cycles.
+    pub fn new(
+        base_dir: &Path,
+        real: &RigParams,
+        emulated: &RigParams,
+        load: &LoadSpec,
+        td: &SignalSpec,
+        cycles: usize,
+        dt: f64,
+    ) -> Result<Pair, ParamError> {
+        let mut sig = td.build(base_dir)?;
+        let r = run_lockstep(real, base_dir, &mut sig, None, cycles, dt)?;
+        Ok(Pair {
+            base_dir: base_dir.to_path_buf(),
+            emulated: emulated.clone(),
+            load: load.clone(),
+            td: td.clone(),
+            cycles,
+            dt,
+            real_speed: r.vdmf,
+        })
+    }
+
+    /// The emulator's exact copy of the emulated rig.
+    pub fn nominal_knowledge(&self) -> EmulatorRig {
+        EmulatorRig::from_rig(&self.emulated, self.dt).expect("the emulated rig has a load motor")
+    }
+
+    /// Runs the emulated side with `law` and the emulator's copy of the rig off by `p`;
+    /// returns the whole recording.
+    pub fn run(
+        &self,
+        law: &LawSpec,
+        p: &Perturbation,
+    ) -> Result<super::harness::Recording, ParamError> {
+        let known = p.apply(&self.nominal_knowledge());
+        let mut emu = Emulator::new(law, self.load.build(&self.base_dir)?, known);
+        let mut sig = self.td.build(&self.base_dir)?;
+        run_lockstep(
+            &self.emulated,
+            &self.base_dir,
+            &mut sig,
+            Some(&mut emu),
+            self.cycles,
+            self.dt,
+        )
+    }
+
+    /// The speed error of `law` with the emulator's copy off by `p`.
+    pub fn evaluate(&self, law: &LawSpec, p: &Perturbation) -> Result<Outcome, ParamError> {
+        let r = self.run(law, p)?;
+        Ok(Outcome {
+            perturbation: *p,
+            error: speed_error(&self.real_speed, &r.vdmf),
+        })
+    }
+
+    /// Evaluates every perturbation of `ps` (on two threads); outcomes in the same order.
+    pub fn evaluate_all(
+        &self,
+        law: &LawSpec,
+        ps: &[Perturbation],
+    ) -> Result<Vec<Outcome>, ParamError> {
+        let half = ps.len().div_ceil(2);
+        let (a, b) = ps.split_at(half.min(ps.len()));
+        let (ra, rb) = std::thread::scope(|s| {
+            let h = s.spawn(|| {
+                b.iter()
+                    .map(|p| self.evaluate(law, p))
+                    .collect::<Result<Vec<_>, _>>()
+            });
+            let ra = a
+                .iter()
+                .map(|p| self.evaluate(law, p))
+                .collect::<Result<Vec<_>, _>>();
+            (ra, h.join().expect("evaluation thread"))
+        });
+        let mut out = ra?;
+        out.extend(rb?);
+        Ok(out)
+    }
+
+    /// Searches the box `bound` for the perturbation with the largest score
+    /// (`score(error)`, e.g. the RMS %): every corner, `n_random` random points, then a
+    /// coordinate search from the worst point found (each error moved to −bound, −bound/2,
+    /// 0, bound/2, bound in turn, kept when it makes things worse), `rounds` rounds.
+    /// Returns every outcome evaluated, the worst last.
+    pub fn worst_case(
+        &self,
+        law: &LawSpec,
+        bound: &Perturbation,
+        n_random: usize,
+        rounds: usize,
+        score: impl Fn(&SpeedError) -> f64,
+    ) -> Result<Vec<Outcome>, ParamError> {
+        let mut ps = Perturbation::corners(bound);
+        ps.extend(Perturbation::random(bound, n_random, 0x5eed));
+        let mut all = self.evaluate_all(law, &ps)?;
+        let key = |o: &Outcome| {
+            let s = score(&o.error);
+            if s.is_nan() { f64::INFINITY } else { s }
+        };
+        let mut worst = all
+            .iter()
+            .cloned()
+            .max_by(|a, b| key(a).total_cmp(&key(b)))
+            .expect("at least one point");
+        for _ in 0..rounds {
+            let mut improved = false;
+            for i in 0..9 {
+                let cands: Vec<Perturbation> = [-1.0, -0.5, 0.0, 0.5, 1.0]
+                    .iter()
+                    .map(|f| {
+                        let mut p = worst.perturbation;
+                        p.0[i] = f * bound.0[i];
+                        p
+                    })
+                    .filter(|p| *p != worst.perturbation)
+                    .collect();
+                let outs = self.evaluate_all(law, &cands)?;
+                for o in outs {
+                    if key(&o) > key(&worst) {
+                        worst = o.clone();
+                        improved = true;
+                    }
+                    all.push(o);
+                }
+            }
+            if !improved {
+                break;
+            }
+        }
+        all.push(worst);
+        Ok(all)
+    }
+}

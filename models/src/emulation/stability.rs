@@ -1,0 +1,148 @@
+//! The stability guard `hil check` runs: a law simulated on the linearised rig.
+
+use super::{EmulationInput, Emulator, EmulatorRig, LawSpec};
+use crate::load::LoadSpec;
+
+/// Outcome of [`stability`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stability {
+    /// k = (J_L − J₂)/(J₁ + J₂).
+    pub k: f64,
+    /// Whether the simulated closed loop stayed bounded.
+    pub stable: bool,
+    /// Peak |ω| of the linearised loop after a 10 mN·m torque pulse, rad/s.
+    pub peak_speed: f64,
+}
+
+/// Checks a law on the linearised rig (rigid shaft, no Coulomb friction, no quantisation):
+/// a 10 ms, 10 mN·m actuator torque pulse, then 2 s of free motion. Unstable when the speed
+/// grows beyond 100× the bound of a passive load, or the oscillation in the last 0.2 s is
+/// not decaying. Deterministic and takes a few milliseconds.
+pub fn stability(law: &LawSpec, load: &LoadSpec, rig: &EmulatorRig) -> Result<Stability, String> {
+    let mut lin = rig.clone();
+    lin.actuator.coulomb = 0.0;
+    lin.motor.coulomb = 0.0;
+    lin.i_limit = f64::INFINITY;
+    lin.q = 1e-12; // effectively unquantised
+    let built = load
+        .build(std::path::Path::new("."))
+        .map_err(|e| e.to_string())?;
+    let jl = built.inertia();
+    let (j1, j2) = (rig.actuator.j, rig.motor.j);
+    let k = (jl - j2) / (j1 + j2);
+    let mut emu = Emulator::new(law, built, lin.clone());
+    let dt = rig.dt;
+    let j = j1 + j2;
+    let b = rig.actuator.b + rig.motor.b;
+    let pulse = 0.01;
+    let bound = 100.0 * pulse * 0.01 / j1; // 100× the speed the pulse gives the actuator alone
+    let n = (2.0 / dt).ceil() as usize;
+    let (mut th, mut w) = (0.0f64, 0.0f64);
+    let mut peak = 0.0f64;
+    let mut tail = Vec::new();
+    for kk in 0..n {
+        let t = kk as f64 * dt;
+        let tq1 = if t < 0.01 { pulse } else { 0.0 };
+        let i1 = tq1 / rig.actuator.kt;
+        let out = emu.step(&EmulationInput {
+            t,
+            count1: (th / lin.q).floor() as i64,
+            count2: (th / lin.q).floor() as i64,
+            i1,
+            edge_time2: t,
+        });
+        // Exact ZOH for J ω' = T − B ω over the cycle.
+        let torque = tq1 + rig.motor.kt * out.i;
+        let (wn, dth) = if b > 0.0 {
+            let e = (-b / j * dt).exp();
+            let wi = torque / b;
+            (wi + (w - wi) * e, wi * dt + (w - wi) * (1.0 - e) * j / b)
+        } else {
+            (w + torque / j * dt, w * dt + 0.5 * torque / j * dt * dt)
+        };
+        th += dth;
+        w = wn;
+        if !w.is_finite() || w.abs() > bound {
+            return Ok(Stability {
+                k,
+                stable: false,
+                peak_speed: w.abs(),
+            });
+        }
+        peak = peak.max(w.abs());
+        if kk + 400 >= n {
+            tail.push(w);
+        }
+    }
+    // Oscillation (deviation from the mean) in the last 0.4 s: the second half must not
+    // exceed the first.
+    let half = tail.len() / 2;
+    let dev = |s: &[f64]| {
+        let mean = s.iter().sum::<f64>() / s.len() as f64;
+        s.iter().map(|x| (x - mean).abs()).fold(0.0, f64::max)
+    };
+    let (d1, d2) = (dev(&tail[..half]), dev(&tail[half..]));
+    let stable = d2 <= d1 * 1.01 + 1e-9 * peak.max(1.0);
+    Ok(Stability {
+        k,
+        stable,
+        peak_speed: peak,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::EstimatorSpec;
+    use crate::motor::MotorParams;
+
+    fn rig() -> EmulatorRig {
+        EmulatorRig {
+            actuator: MotorParams::pittman_9232(),
+            motor: MotorParams::pittman_9232(),
+            i_limit: 5.0,
+            q: 2.0 * std::f64::consts::PI / 2000.0,
+            dt: 1e-3,
+            shaft_stiffness: None,
+        }
+    }
+
+    fn raw_id() -> LawSpec {
+        LawSpec::inverse_dynamics(EstimatorSpec::FilteredDifference { cutoff_hz: 0.0 })
+    }
+
+    /// Raw differencing: stable for −1 < k < 2 (k = (J_L − J₂)/(J₁ + J₂)), unstable beyond.
+    #[test]
+    fn raw_inverse_dynamics_stable_for_k_between_minus_1_and_2() {
+        let r = rig();
+        let j12 = r.actuator.j + r.motor.j;
+        for (k, expect) in [
+            (-0.19, true),
+            (0.8, true),
+            (1.2, true),
+            (1.9, true),
+            (2.1, false),
+            (3.0, false),
+        ] {
+            let jl = r.motor.j + k * j12;
+            let load = LoadSpec::Inertia { j: jl, b: 0.0 };
+            let s = stability(&raw_id(), &load, &r).unwrap();
+            assert_eq!(s.stable, expect, "k = {k}: {s:?}");
+        }
+    }
+
+    /// Model following stays stable from 0.5× to 10× the load motor's inertia.
+    #[test]
+    fn model_following_is_stable_over_the_sweep() {
+        let r = rig();
+        let law = LawSpec::model_following(40.0);
+        for f in [0.5, 1.0, 2.0, 5.0, 10.0] {
+            let load = LoadSpec::Inertia {
+                j: f * r.motor.j,
+                b: 1e-6,
+            };
+            let s = stability(&law, &load, &r).unwrap();
+            assert!(s.stable, "{f}×: {s:?}");
+        }
+    }
+}

@@ -1,0 +1,340 @@
+//! Fidelity of an emulated load against the real one: speed error, impedance error over
+//! frequency, passivity margin. Pure functions of trace columns (SI units).
+
+use crate::tf::Complex;
+use nalgebra::{DMatrix, DVector};
+use std::f64::consts::PI;
+
+/// Error of an emulated run's speed against the real-load run's, in the signal's unit and
+/// in % of the real run's range (max − min), as `hil compare` states it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpeedError {
+    /// Range of the reference, rad/s.
+    pub range: f64,
+    /// RMS of emulated − reference, rad/s.
+    pub rms: f64,
+    /// Largest |emulated − reference|, rad/s.
+    pub max: f64,
+    /// RMS error in % of the range.
+    pub rms_pct: f64,
+    /// Max error in % of the range.
+    pub max_pct: f64,
+}
+
+/// Compares `emulated` with `reference` sample by sample (the shorter length; non-finite
+/// samples of `emulated` count as an infinite error).
+pub fn speed_error(reference: &[f64], emulated: &[f64]) -> SpeedError {
+    let n = reference.len().min(emulated.len());
+    let (lo, hi) = reference[..n]
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    let range = hi - lo;
+    let (mut sq, mut max) = (0.0, 0.0f64);
+    for k in 0..n {
+        let e = emulated[k] - reference[k];
+        let e = if e.is_finite() { e } else { f64::INFINITY };
+        sq += e * e;
+        max = max.max(e.abs());
+    }
+    let rms = (sq / n.max(1) as f64).sqrt();
+    SpeedError {
+        range,
+        rms,
+        max,
+        rms_pct: 100.0 * rms / range,
+        max_pct: 100.0 * max / range,
+    }
+}
+
+/// [`speed_error`] over the samples whose time `t` (s) lies in [t0, t1) only, the range
+/// being that window's.
+pub fn speed_error_window(
+    t: &[f64],
+    reference: &[f64],
+    emulated: &[f64],
+    t0: f64,
+    t1: f64,
+) -> SpeedError {
+    let pick = |v: &[f64]| -> Vec<f64> {
+        v.iter()
+            .zip(t)
+            .filter(|(_, t)| (t0..t1).contains(*t))
+            .map(|(x, _)| *x)
+            .collect()
+    };
+    speed_error(&pick(reference), &pick(emulated))
+}
+
+/// Complex amplitudes `C_k` (so that `y ≈ Re(C_k e^{jω_k t})`) of the lines `freqs_hz` (Hz)
+/// in each of `signals` sampled at times `t` (s), from one least-squares fit of all lines
+/// plus an offset and a linear drift: exact for steady sinusoids whatever the record
+/// length. NaN amplitudes when the fit is singular (too few samples or repeated lines).
+pub fn line_amplitudes(t: &[f64], signals: &[&[f64]], freqs_hz: &[f64]) -> Vec<Vec<Complex>> {
+    let n = t.len();
+    let p = 2 + 2 * freqs_hz.len();
+    let nan = vec![vec![Complex::new(f64::NAN, f64::NAN); freqs_hz.len()]; signals.len()];
+    if n < p {
+        return nan;
+    }
+    let (t0, t1) = (t[0], t[n - 1]);
+    let (mid, half) = (0.5 * (t0 + t1), (0.5 * (t1 - t0)).max(f64::MIN_POSITIVE));
+    let w: Vec<f64> = freqs_hz.iter().map(|f| 2.0 * PI * f).collect();
+    let mut gram = DMatrix::<f64>::zeros(p, p);
+    let mut rhs = DMatrix::<f64>::zeros(p, signals.len());
+    let mut basis = DVector::<f64>::zeros(p);
+    for i in 0..n {
+        let tt = t[i] - t0;
+        basis[0] = 1.0;
+        basis[1] = (t[i] - mid) / half;
+        for (k, wk) in w.iter().enumerate() {
+            let (s, c) = (wk * tt).sin_cos();
+            basis[2 + 2 * k] = c;
+            basis[3 + 2 * k] = s;
+        }
+        gram.ger(1.0, &basis, &basis, 1.0);
+        for (c, y) in signals.iter().enumerate() {
+            for r in 0..p {
+                rhs[(r, c)] += basis[r] * y[i];
+            }
+        }
+    }
+    let Some(chol) = gram.cholesky() else {
+        return nan;
+    };
+    let x = chol.solve(&rhs);
+    (0..signals.len())
+        .map(|c| {
+            (0..freqs_hz.len())
+                .map(|k| {
+                    // a cos(ω(t − t0)) + b sin(ω(t − t0)) = Re((a − jb) e^{jω(t − t0)}),
+                    // referred to t = 0.
+                    Complex::new(x[(2 + 2 * k, c)], -x[(3 + 2 * k, c)])
+                        * Complex::from_polar(1.0, -w[k] * t0)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The impedance an emulated load presents at one frequency.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImpedancePoint {
+    /// Frequency, Hz.
+    pub freq_hz: f64,
+    /// Z(jω), N·m·s/rad: real part the damping, imaginary part J·ω for an inertia.
+    pub z: Complex,
+}
+
+/// `Z(jω) = T₁/Ω − (J₁·jω + B₁)` at each of `freqs_hz` (Hz) from samples of time `t` (s),
+/// actuator torque `torque` (N·m) and shaft speed `speed` (rad/s) of a multisine run; `j1`
+/// (kg·m²) and `b1` (N·m·s/rad) are the actuator's own rotor. Pass the settled part only.
+///
+/// `torque_delay` (s): how much the torque samples lag the speed samples. A current
+/// sampled at t_k under a command held over each cycle is the torque of [t_{k−1}, t_k)
+/// (centre t_k − T/2) while the speed is that of t_k: pass T/2 (0.5 ms at 1 kHz). Uncorrected
+/// (0), the skew reads as a phase error `−ωT/2·(J₁ + J_L)/J_L` of the load's impedance:
+/// −23° at 50 Hz for the paper's rotor, on the real load itself.
+pub fn impedance(
+    t: &[f64],
+    torque: &[f64],
+    speed: &[f64],
+    freqs_hz: &[f64],
+    j1: f64,
+    b1: f64,
+    torque_delay: f64,
+) -> Vec<ImpedancePoint> {
+    let amps = line_amplitudes(t, &[torque, speed], freqs_hz);
+    freqs_hz
+        .iter()
+        .enumerate()
+        .map(|(k, &f)| {
+            let w = 2.0 * PI * f;
+            let tq = amps[0][k] * Complex::from_polar(1.0, w * torque_delay);
+            ImpedancePoint {
+                freq_hz: f,
+                z: tq / amps[1][k] - Complex::new(b1, j1 * w),
+            }
+        })
+        .collect()
+}
+
+/// How one measured impedance point compares with its target.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImpedanceError {
+    /// Frequency, Hz.
+    pub freq_hz: f64,
+    /// 100·(|Z| − |Z_target|)/|Z_target|, %.
+    pub magnitude_pct: f64,
+    /// ∠Z − ∠Z_target wrapped to (−180°, 180°], degrees.
+    pub phase_deg: f64,
+    /// Both within the limits.
+    pub within: bool,
+}
+
+/// Impedance errors over frequency against a target and the bandwidth they give.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImpedanceFidelity {
+    /// Per point, by increasing frequency.
+    pub points: Vec<ImpedanceError>,
+    /// Highest frequency below the first point outside the limits (the top point when all
+    /// are within, 0 when the lowest fails), Hz.
+    pub bandwidth_hz: f64,
+}
+
+/// Errors of `points` against `target(f)` (the load's impedance at f Hz, N·m·s/rad, e.g.
+/// `B_L + jω·J_L`), with limits `max_mag_pct` (%) and `max_phase_deg` (degrees).
+pub fn impedance_fidelity(
+    points: &[ImpedancePoint],
+    target: impl Fn(f64) -> Complex,
+    max_mag_pct: f64,
+    max_phase_deg: f64,
+) -> ImpedanceFidelity {
+    let mut sorted = points.to_vec();
+    sorted.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
+    let mut out = Vec::with_capacity(sorted.len());
+    let (mut bandwidth, mut failed) = (0.0, false);
+    for p in &sorted {
+        let zt = target(p.freq_hz);
+        let magnitude_pct = 100.0 * (p.z.norm() - zt.norm()) / zt.norm();
+        let mut d = (p.z.arg() - zt.arg()).to_degrees();
+        while d > 180.0 {
+            d -= 360.0;
+        }
+        while d <= -180.0 {
+            d += 360.0;
+        }
+        let within = magnitude_pct.abs() <= max_mag_pct && d.abs() <= max_phase_deg;
+        if !failed {
+            if within {
+                bandwidth = p.freq_hz;
+            } else {
+                failed = true;
+            }
+        }
+        out.push(ImpedanceError {
+            freq_hz: p.freq_hz,
+            magnitude_pct,
+            phase_deg: d,
+            within,
+        });
+    }
+    ImpedanceFidelity {
+        points: out,
+        bandwidth_hz: bandwidth,
+    }
+}
+
+/// What the actuator's side of the shaft is, for the energy balance of [`passivity`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActuatorSide {
+    /// Rotor inertia J₁, kg·m².
+    pub j: f64,
+    /// Viscous friction B₁, N·m·s/rad.
+    pub b: f64,
+    /// Coulomb friction T_c1, N·m.
+    pub coulomb: f64,
+}
+
+/// One stretch of time over which the emulated load gave back energy a passive load with
+/// the target's inertia could not have.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActiveEpisode {
+    /// Start, s: where the load's dissipated energy peaked.
+    pub t_start: f64,
+    /// End, s: where it bottomed out.
+    pub t_end: f64,
+    /// Energy generated, J (the drop of the dissipated energy).
+    pub energy: f64,
+}
+
+/// Energy balance of the far side of the shaft over a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Passivity {
+    /// Energy the far side absorbed from the shaft, ∫T_s·ω dt, J (last sample).
+    pub absorbed: f64,
+    /// Energy it dissipated, absorbed − ½J_L(ω² − ω₀²), J (last sample); a real passive load
+    /// never lets this decrease.
+    pub dissipated: f64,
+    /// The least energy the far side had absorbed at any time, J: below 0 it had given back
+    /// more than it ever took (active in the strict sense, whatever its inertia).
+    pub min_absorbed: f64,
+    /// Energy throughput ∫|T₁·ω| dt of the actuator, J: the scale to judge the others by.
+    pub throughput: f64,
+    /// The largest drop of the dissipated energy, J (0 for a passive load): energy the
+    /// emulator put into the rig that the real load could not have.
+    pub active_energy: f64,
+    /// Passivity margin: −active_energy/throughput (0 = just passive, < 0 active).
+    pub margin: f64,
+    /// Every drop of the dissipated energy larger than the bound asked for, in time order.
+    pub episodes: Vec<ActiveEpisode>,
+}
+
+/// The energy the emulated far side exchanged with the actuator, from trace columns: time
+/// `t` (s), actuator torque `torque` (Kt₁·i₁, N·m) and shaft speed `speed` (rad/s), the
+/// actuator's own rotor `actuator`, and the target load's inertia `jl` (kg·m²). The shaft
+/// torque on the far side is `T₁ − J₁·dω/dt − B₁ω − T_c1·sgn ω`, integrated against ω by
+/// the trapezoidal rule (the J₁ term exactly, as ½J₁Δω²), so nothing is differentiated.
+/// Episodes: drops of the dissipated energy by more than `bound` (J).
+pub fn passivity(
+    t: &[f64],
+    torque: &[f64],
+    speed: &[f64],
+    actuator: &ActuatorSide,
+    jl: f64,
+    bound: f64,
+) -> Passivity {
+    let n = t.len().min(torque.len()).min(speed.len());
+    let mut absorbed = 0.0;
+    let mut throughput = 0.0;
+    let w0 = speed.first().copied().unwrap_or(0.0);
+    let mut peak = (0.0f64, t.first().copied().unwrap_or(0.0));
+    let mut trough = peak;
+    let mut episodes = Vec::new();
+    let mut active = 0.0f64;
+    let mut dissipated = 0.0;
+    let mut min_absorbed = 0.0f64;
+    let close = |peak: (f64, f64), trough: (f64, f64), episodes: &mut Vec<ActiveEpisode>| {
+        if peak.0 - trough.0 > bound {
+            episodes.push(ActiveEpisode {
+                t_start: peak.1,
+                t_end: trough.1,
+                energy: peak.0 - trough.0,
+            });
+        }
+    };
+    for k in 1..n {
+        let h = t[k] - t[k - 1];
+        let (wa, wb) = (speed[k - 1], speed[k]);
+        let p1 = 0.5 * (torque[k - 1] * wa + torque[k] * wb);
+        let fric = |w: f64| actuator.b * w * w + actuator.coulomb * w.abs();
+        let own = 0.5 * (fric(wa) + fric(wb));
+        absorbed += h * (p1 - own) - 0.5 * actuator.j * (wb * wb - wa * wa);
+        min_absorbed = min_absorbed.min(absorbed);
+        throughput += h * 0.5 * ((torque[k - 1] * wa).abs() + (torque[k] * wb).abs());
+        dissipated = absorbed - 0.5 * jl * (wb * wb - w0 * w0);
+        if dissipated > peak.0 {
+            close(peak, trough, &mut episodes);
+            peak = (dissipated, t[k]);
+            trough = peak;
+        } else if dissipated < trough.0 {
+            trough = (dissipated, t[k]);
+            active = active.max(peak.0 - trough.0);
+        }
+    }
+    close(peak, trough, &mut episodes);
+    Passivity {
+        absorbed,
+        dissipated,
+        min_absorbed,
+        throughput,
+        active_energy: active,
+        margin: if throughput > 0.0 {
+            -active / throughput
+        } else {
+            0.0
+        },
+        episodes,
+    }
+}
