@@ -272,10 +272,12 @@ pub struct Passivity {
 }
 
 /// The energy the emulated far side exchanged with the actuator, from trace columns: time
-/// `t` (s), actuator torque `torque` (Kt₁·i₁, N·m) and shaft speed `speed` (rad/s), the
-/// actuator's own rotor `actuator`, and the target load's inertia `jl` (kg·m²). The shaft
-/// torque on the far side is `T₁ − J₁·dω/dt − B₁ω − T_c1·sgn ω`, integrated against ω by
-/// the trapezoidal rule (the J₁ term exactly, as ½J₁Δω²), so nothing is differentiated.
+/// `t` (s), actuator torque `torque` (Kt₁·i₁, N·m; sample k is the torque held over
+/// [t_{k−1}, t_k), as a current sampled at the end of its cycle) and shaft speed `speed`
+/// (rad/s), the actuator's own rotor `actuator`, and the target load's inertia `jl`
+/// (kg·m²). The shaft torque on the far side is `T₁ − J₁·dω/dt − B₁ω − T_c1·sgn ω`; its
+/// work is summed cycle by cycle against the cycle's mean speed (the J₁ term exactly, as
+/// ½J₁Δω²), so nothing is differentiated.
 /// Episodes: drops of the dissipated energy by more than `bound` (J).
 pub fn passivity(
     t: &[f64],
@@ -307,12 +309,14 @@ pub fn passivity(
     for k in 1..n {
         let h = t[k] - t[k - 1];
         let (wa, wb) = (speed[k - 1], speed[k]);
-        let p1 = 0.5 * (torque[k - 1] * wa + torque[k] * wb);
+        // The torque sample k is the torque held over [t_{k−1}, t_k) (a current sampled at
+        // the end of its cycle): its work is T_k times the mean speed of that cycle.
+        let p1 = torque[k] * 0.5 * (wa + wb);
         let fric = |w: f64| actuator.b * w * w + actuator.coulomb * w.abs();
         let own = 0.5 * (fric(wa) + fric(wb));
         absorbed += h * (p1 - own) - 0.5 * actuator.j * (wb * wb - wa * wa);
         min_absorbed = min_absorbed.min(absorbed);
-        throughput += h * 0.5 * ((torque[k - 1] * wa).abs() + (torque[k] * wb).abs());
+        throughput += h * p1.abs();
         dissipated = absorbed - 0.5 * jl * (wb * wb - w0 * w0);
         if dissipated > peak.0 {
             close(peak, trough, &mut episodes);
@@ -336,5 +340,120 @@ pub fn passivity(
             0.0
         },
         episodes,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Samples of a rigid shaft J ω' = T − Bω under a torque held over each cycle (exact
+    /// ZOH), with the torque sampled at the end of its cycle as a current sensor does.
+    fn rigid_run(
+        j: f64,
+        b: f64,
+        torque: impl Fn(f64) -> f64,
+        n: usize,
+        dt: f64,
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let (mut t, mut tq, mut w) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut omega, mut last) = (0.0f64, 0.0f64);
+        let e = (-b / j * dt).exp();
+        for k in 0..n {
+            let tk = k as f64 * dt;
+            t.push(tk);
+            tq.push(last); // the torque of the cycle that has just ended
+            w.push(omega);
+            let u = torque(tk);
+            omega = u / b + (omega - u / b) * e;
+            last = u;
+        }
+        (t, tq, w)
+    }
+
+    #[test]
+    fn line_amplitudes_are_exact_for_sines_with_offset_and_drift() {
+        let dt = 1e-3;
+        let t: Vec<f64> = (0..3000).map(|k| 0.25 + k as f64 * dt).collect();
+        let y: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                3.0 + 0.5 * t
+                    + 2.0 * (2.0 * PI * 7.0 * t + 0.3).cos()
+                    + 0.7 * (2.0 * PI * 41.0 * t - 1.1).cos()
+            })
+            .collect();
+        let c = &line_amplitudes(&t, &[&y], &[7.0, 41.0])[0];
+        assert!((c[0] - Complex::from_polar(2.0, 0.3)).norm() < 1e-9, "{:?}", c[0]);
+        assert!((c[1] - Complex::from_polar(0.7, -1.1)).norm() < 1e-9, "{:?}", c[1]);
+    }
+
+    /// A real rigid inertia measured from sampled current and speed: with the half-cycle
+    /// skew corrected the impedance beyond J₁ is J_L·jω + B_L within 2 % and 1.5° to 50 Hz
+    /// (what is left is the ZOH's sinc and the viscous part); uncorrected, the phase error
+    /// is the closed form −ωT/2·(J₁ + J_L)/J_L within 15 %.
+    #[test]
+    fn impedance_of_a_real_inertia_with_and_without_the_sampling_skew() {
+        let (j1, jl, b) = (3.2e-6, 2e-6, 3.3e-6);
+        let dt = 1e-3;
+        let freqs = [5.0, 20.0, 50.0];
+        let torque = |t: f64| {
+            0.01 + freqs
+                .iter()
+                .map(|f| 2e-3 * (2.0 * PI * f * t).sin())
+                .sum::<f64>()
+        };
+        let (t, tq, w) = rigid_run(j1 + jl, b, torque, 20000, dt);
+        let s = 10000; // after 6 time constants J/B
+        let target = |f: f64| Complex::new(b - 2.3e-6, jl * 2.0 * PI * f);
+        let fixed = impedance(&t[s..], &tq[s..], &w[s..], &freqs, j1, 2.3e-6, 0.5 * dt);
+        let fid = impedance_fidelity(&fixed, target, 2.0, 1.5);
+        assert_eq!(fid.bandwidth_hz, 50.0, "{fid:?}");
+        let raw = impedance(&t[s..], &tq[s..], &w[s..], &freqs, j1, 2.3e-6, 0.0);
+        let fid = impedance_fidelity(&raw, target, 100.0, 180.0);
+        for p in &fid.points {
+            let expect = -(PI * p.freq_hz * dt * (j1 + jl) / jl).to_degrees();
+            assert!(
+                (p.phase_deg - expect).abs() < 0.15 * expect.abs(),
+                "{} Hz: {} vs {expect}",
+                p.freq_hz,
+                p.phase_deg
+            );
+        }
+    }
+
+    /// Passive load: no active energy, and the dissipated energy is ∫B_L ω² dt. A load
+    /// with negative damping −B_a gives back ∫B_a ω² over the stretch it is active.
+    #[test]
+    fn passivity_of_passive_and_active_loads() {
+        let (j1, b1) = (3.2e-6, 2.3e-6);
+        let dt = 1e-4;
+        let act = ActuatorSide {
+            j: j1,
+            b: b1,
+            coulomb: 0.0,
+        };
+        let drive = |t: f64| 5e-3 * (2.0 * PI * 3.0 * t).sin();
+        for (jl, bl) in [(2e-6, 1e-6), (2e-6, -1e-6)] {
+            // Rigid shaft, actuator + load: (J₁+J_L)ω' = T − (B₁ + B_L)ω, fine steps.
+            let (t, tq, w) = rigid_run(j1 + jl, b1 + bl, drive, 20000, dt);
+            let p = passivity(&t, &tq, &w, &act, jl, 1e-9);
+            let expect: f64 = (1..w.len())
+                .map(|k| 0.5 * dt * bl * (w[k] * w[k] + w[k - 1] * w[k - 1]))
+                .sum();
+            assert!(
+                (p.dissipated - expect).abs() < 0.02 * expect.abs(),
+                "B_L {bl}: {} vs {expect}",
+                p.dissipated
+            );
+            if bl > 0.0 {
+                assert!(p.active_energy < 1e-3 * p.throughput, "{p:?}");
+                assert!(p.margin > -1e-3);
+            } else {
+                assert!((p.active_energy + expect).abs() < 0.02 * expect.abs(), "{p:?}");
+                assert!(p.margin < -0.01, "{p:?}");
+                assert!(!p.episodes.is_empty());
+            }
+        }
     }
 }

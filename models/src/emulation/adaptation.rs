@@ -10,8 +10,9 @@
 //! closed loop, the ratio Kt₂/Kt₁ (the load current is itself a function of the motion).
 //! [`RigIdentifier`] therefore identifies the three totals, keeps the rig file's split and
 //! Kt ratio, and estimates the torque scale from how far the identified totals are from the
-//! rig file's (weighted by the typical datasheet spread of each: ±10 % on J and Kt, ±20 %
-//! on Coulomb friction). Errors common to both motors' parameters then cancel; the
+//! rig file's (weighted by the typical datasheet spread of each: ±10 % on J, ±20 % on
+//! Coulomb friction, and the spread given for Kt — ±10 % from a datasheet, a couple of
+//! percent when Kt = Ke was measured from the back-EMF). Errors common to both motors' parameters then cancel; the
 //! differences between the two motors' errors remain.
 //!
 //! Regression: for a rigid body under a torque n_m held over each cycle, exactly,
@@ -93,14 +94,16 @@ impl Lowpass2 {
     }
 }
 
-/// Relative spread of the rig file's values assumed by the identification's prior and its
-/// torque-scale estimate: inertia, viscous friction, Coulomb friction, torque constant.
-const SPREAD: [f64; 4] = [0.1, 0.1, 0.2, 0.1];
+/// Relative spread of the rig file's inertia, viscous and Coulomb friction assumed by the
+/// identification's prior and its torque-scale estimate (datasheet values).
+const SPREAD: [f64; 3] = [0.1, 0.1, 0.2];
 
 /// Online identification of the emulated rig's totals (module doc).
 #[derive(Debug, Clone)]
 pub struct RigIdentifier {
     prior: RigBelief,
+    /// Relative spread of the rig file's torque constants.
+    kt_spread: f64,
     dt: f64,
     /// Estimated totals (J, B, T_c) in the emulator's torque scale.
     theta: [f64; 3],
@@ -117,8 +120,10 @@ pub struct RigIdentifier {
 }
 
 impl RigIdentifier {
-    /// Starts from the rig file's values; `filter_hz`: the regression low-pass, Hz.
-    pub fn new(rig: &EmulatorRig, filter_hz: f64) -> Self {
+    /// Starts from the rig file's values; `filter_hz`: the regression low-pass, Hz;
+    /// `kt_spread`: how well the rig file's torque constants are known, relative (0.1 for a
+    /// datasheet's, ≈ 0.02 for Kt = Ke measured from the back-EMF).
+    pub fn new(rig: &EmulatorRig, filter_hz: f64, kt_spread: f64) -> Self {
         let prior = RigBelief::from_rig(rig);
         let theta = [
             prior.j1 + prior.j2,
@@ -129,7 +134,7 @@ impl RigIdentifier {
         for i in 0..3 {
             // Prior spread of the totals in the emulator's scale: the parameter's own and
             // the torque constant's.
-            let s = (SPREAD[i].powi(2) + SPREAD[3].powi(2)).sqrt() * theta[i];
+            let s = (SPREAD[i].powi(2) + kt_spread.powi(2)).sqrt() * theta[i];
             p[i][i] = s * s;
         }
         // Equation noise: the measured-current noise (≈10 mA on Kt₁) and one count of
@@ -139,6 +144,7 @@ impl RigIdentifier {
         let e = 4e-4;
         RigIdentifier {
             prior,
+            kt_spread: kt_spread.max(1e-6),
             dt: rig.dt,
             theta,
             p,
@@ -245,13 +251,14 @@ impl RigIdentifier {
         let (b1, b2) = split(p.b1, p.b2, self.theta[1]);
         let (tc1, tc2) = split(p.tc1, p.tc2, self.theta[2]);
         let w = SPREAD.map(|s| 1.0 / (s * s));
+        let w_kt = 1.0 / (self.kt_spread * self.kt_spread);
         let ln_j = (self.theta[0] / (p.j1 + p.j2)).ln();
         let ln_c = if p.tc1 + p.tc2 > 0.0 {
             (self.theta[2] / (p.tc1 + p.tc2)).ln()
         } else {
             0.0
         };
-        let scale = ((w[0] * ln_j + w[2] * ln_c) / (w[0] + w[2] + w[3])).exp();
+        let scale = ((w[0] * ln_j + w[2] * ln_c) / (w[0] + w[2] + w_kt)).exp();
         RigBelief {
             j1,
             b1,
@@ -288,7 +295,7 @@ mod tests {
     #[test]
     fn identifies_the_totals_of_a_quantised_rigid_shaft() {
         let r = rig();
-        let mut id = RigIdentifier::new(&r, 20.0);
+        let mut id = RigIdentifier::new(&r, 20.0, 0.1);
         let (j, b, tc) = (1.15 * 6.4e-6, 4.6e-6, 1.25 * 8.4e-3);
         let (dt, q) = (r.dt, r.q);
         let (mut th, mut w) = (0.0f64, 50.0f64);

@@ -86,14 +86,22 @@ impl StickSlip {
         } else {
             omega_pred.signum()
         };
-        if s != self.sign && drive.abs() <= holding {
-            self.stuck = true;
-            self.rest = drive / holding;
-            return self.rest;
+        if s != self.sign {
+            if drive.abs() <= holding {
+                // Through zero with a drive the static friction holds: it sticks.
+                self.stuck = true;
+                self.rest = drive / holding;
+                return self.rest;
+            }
+            if drive.signum() == s {
+                // Driven through zero: it slides on the other way.
+                self.sign = s;
+            }
+            // Otherwise the drive still pushes the way it slides: the estimate lags (just
+            // after a breakaway), keep the sign.
         }
-        self.sign = s;
-        self.rest = s;
-        s
+        self.rest = self.sign;
+        self.sign
     }
 }
 
@@ -119,6 +127,10 @@ mod tests {
         assert_eq!(f.update(0.0, 3.0, -0.006, 0.004), -1.0);
         assert_eq!(f.update(2.0, 3.0, 0.006, 0.004), 1.0);
         assert!(!f.stuck());
+        // Just after a breakaway a lagging estimate of the other sign does not reverse it.
+        let mut h = StickSlip::new();
+        assert_eq!(h.update(-0.5, 3.0, 0.005, 0.004), 1.0);
+        assert_eq!(h.update(-0.1, 3.0, 0.005, 0.004), 1.0);
         // Moving fast although believed stuck: slides.
         let mut g = StickSlip::new();
         assert_eq!(g.update(-5.0, 3.0, 0.0, 0.004), -1.0);

@@ -96,11 +96,19 @@ impl InverseDynamics {
         if self.compensate_coulomb {
             own += mot.coulomb * sigma;
         }
-        let i = ((mot.j - jl) * est.alpha + own - t_load) / mot.kt;
+        // Believed at rest, the shaft neither turns nor accelerates, whatever the lagging
+        // estimate says.
+        let (alpha, t_load) = if self.sign == CoulombSign::StickSlip && self.friction.stuck() {
+            own = mot.coulomb * sigma;
+            (0.0, load.torque(input.t, est.theta, 0.0))
+        } else {
+            (est.alpha, t_load)
+        };
+        let i = ((mot.j - jl) * alpha + own - t_load) / mot.kt;
         let out = EmulationOutput {
             i: i.clamp(-lim, lim),
             estimate: est,
-            torque_ref: jl * est.alpha + t_load,
+            torque_ref: jl * alpha + t_load,
             omega_ref: est.omega,
             i_ff: i,
             i_fb: 0.0,

@@ -72,6 +72,9 @@ fn default_substeps() -> u32 {
 fn default_id_hz() -> f64 {
     20.0
 }
+fn default_kt_spread() -> f64 {
+    0.1
+}
 
 /// How inverse dynamics chooses the sign (fraction σ) of its Coulomb compensation.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -140,6 +143,11 @@ pub enum LawSpec {
         /// Low-pass of the identification's regression filter, Hz (default 20).
         #[serde(default = "default_id_hz")]
         identification_hz: f64,
+        /// How well the rig file's torque constants are known, relative (default 0.1, a
+        /// datasheet's; ≈ 0.02 when Kt = Ke was measured from the back-EMF): weighs them
+        /// against the identified totals in the estimate of the torque scale.
+        #[serde(default = "default_kt_spread")]
+        kt_spread: f64,
         /// Integration substeps of the reference model per cycle (default 10).
         #[serde(default = "default_substeps")]
         substeps: u32,
@@ -187,6 +195,7 @@ impl LawSpec {
             bandwidth_hz: default_amf_bandwidth(),
             adapt: true,
             identification_hz: default_id_hz(),
+            kt_spread: default_kt_spread(),
             substeps: default_substeps(),
         }
     }
@@ -198,6 +207,20 @@ impl LawSpec {
             | LawSpec::ModelFollowing { estimator, .. }
             | LawSpec::AdaptiveModelFollowing { estimator, .. } => estimator,
         }
+    }
+
+    /// True for the laws meant for a rig known only to a few percent (adaptive model
+    /// following, inverse dynamics with the stick–slip observer): [`stability`] checks them
+    /// against a true rig ±10 % off as well.
+    pub fn is_for_uncertain_rig(&self) -> bool {
+        matches!(
+            self,
+            LawSpec::AdaptiveModelFollowing { .. }
+                | LawSpec::InverseDynamics {
+                    coulomb_sign: CoulombSign::StickSlip,
+                    ..
+                }
+        )
     }
 
     /// True for the laws built on a reference model (model following, adaptive or not).
@@ -235,9 +258,15 @@ impl LawSpec {
                 bandwidth_hz,
                 substeps,
                 identification_hz,
+                kt_spread,
                 ..
             } => {
                 loop_and_substeps(bandwidth_hz, substeps)?;
+                if !(kt_spread.is_finite() && kt_spread > 0.0 && kt_spread <= 1.0) {
+                    return Err(format!(
+                        "`kt_spread` must be a relative spread above 0 and at most 1 (e.g. 0.1), got {kt_spread}"
+                    ));
+                }
                 if !(identification_hz.is_finite()
                     && identification_hz > 0.0
                     && identification_hz * dt <= 0.1)

@@ -140,14 +140,22 @@ impl ModelFollowing {
                 coulomb_speed,
                 substeps,
                 ..
-            } => (bandwidth_hz, feedforward, coulomb_speed, substeps, None, 0.0),
+            } => (bandwidth_hz, feedforward, coulomb_speed, substeps, None, (0.0, 0.0)),
             LawSpec::AdaptiveModelFollowing {
                 bandwidth_hz,
                 adapt,
                 identification_hz,
+                kt_spread,
                 substeps,
                 ..
-            } => (bandwidth_hz, true, 1.0, substeps, Some(adapt), identification_hz),
+            } => (
+                bandwidth_hz,
+                true,
+                1.0,
+                substeps,
+                Some(adapt),
+                (identification_hz, kt_spread),
+            ),
             LawSpec::InverseDynamics { .. } => unreachable!("not a model-following law"),
         };
         let _ = load;
@@ -161,7 +169,7 @@ impl ModelFollowing {
             },
             identifier: adaptive
                 .filter(|a| *a)
-                .map(|_| RigIdentifier::new(rig, id_hz)),
+                .map(|_| RigIdentifier::new(rig, id_hz.0, id_hz.1)),
             adaptive: adaptive.is_some(),
             rest_fraction: 0.0,
             was_at_rest: false,

@@ -86,19 +86,52 @@ impl Perturbation {
         r
     }
 
-    /// The 2⁹ corners of the box `bound` (each error at ±its bound).
+    /// The corners of the box `bound` (each error at ±its bound; errors whose bound is 0
+    /// stay 0): 2^(number of non-zero bounds) points.
     pub fn corners(bound: &Perturbation) -> Vec<Perturbation> {
-        (0..512u32)
+        let dims: Vec<usize> = (0..9).filter(|&i| bound.0[i] != 0.0).collect();
+        (0..1u32 << dims.len())
             .map(|m| {
                 let mut p = [0.0; 9];
-                for (i, v) in p.iter_mut().enumerate() {
-                    *v = if m >> i & 1 == 1 {
+                for (b, &i) in dims.iter().enumerate() {
+                    p[i] = if m >> b & 1 == 1 {
                         bound.0[i]
                     } else {
                         -bound.0[i]
                     };
                 }
                 Perturbation(p)
+            })
+            .collect()
+    }
+
+    /// Errors common to both motors and differences between them: for each of J, B, Kt,
+    /// Coulomb (in that order) the actuator's error is `common + diff`, the load motor's
+    /// `common − diff`; the shaft's `ks`.
+    pub fn common_differential(common: [f64; 4], diff: [f64; 4], ks: f64) -> Perturbation {
+        let mut p = [0.0; 9];
+        for i in 0..4 {
+            p[i] = common[i] + diff[i];
+            p[4 + i] = common[i] - diff[i];
+        }
+        p[8] = ks;
+        Perturbation(p)
+    }
+
+    /// The corners of a common-mode box × a differential box (see
+    /// [`Perturbation::common_differential`]; bounds of 0 stay 0).
+    pub fn common_differential_corners(common: [f64; 4], diff: [f64; 4]) -> Vec<Perturbation> {
+        let mut b = [0.0; 9];
+        b[..4].copy_from_slice(&common);
+        b[4..8].copy_from_slice(&diff);
+        Self::corners(&Perturbation(b))
+            .into_iter()
+            .map(|c| {
+                let mut cm = [0.0; 4];
+                let mut df = [0.0; 4];
+                cm.copy_from_slice(&c.0[..4]);
+                df.copy_from_slice(&c.0[4..8]);
+                Self::common_differential(cm, df, 0.0)
             })
             .collect()
     }
@@ -239,22 +272,20 @@ impl Pair {
         Ok(out)
     }
 
-    /// Searches the box `bound` for the perturbation with the largest score
-    /// (`score(error)`, e.g. the RMS %): every corner, `n_random` random points, then a
-    /// coordinate search from the worst point found (each error moved to −bound, −bound/2,
-    /// 0, bound/2, bound in turn, kept when it makes things worse), `rounds` rounds.
-    /// Returns every outcome evaluated, the worst last.
+    /// Searches for the perturbation with the largest `score(error)` (e.g. the RMS %):
+    /// every point of `candidates` (corners, random points), then, with `refine = Some(bound)`,
+    /// a coordinate search from the worst point found (each error moved to −bound,
+    /// −bound/2, 0, bound/2, bound in turn, kept when it makes things worse), at most
+    /// `rounds` rounds. Returns every outcome evaluated, the worst last.
     pub fn worst_case(
         &self,
         law: &LawSpec,
-        bound: &Perturbation,
-        n_random: usize,
+        candidates: &[Perturbation],
+        refine: Option<&Perturbation>,
         rounds: usize,
         score: impl Fn(&SpeedError) -> f64,
     ) -> Result<Vec<Outcome>, ParamError> {
-        let mut ps = Perturbation::corners(bound);
-        ps.extend(Perturbation::random(bound, n_random, 0x5eed));
-        let mut all = self.evaluate_all(law, &ps)?;
+        let mut all = self.evaluate_all(law, candidates)?;
         let key = |o: &Outcome| {
             let s = score(&o.error);
             if s.is_nan() { f64::INFINITY } else { s }
@@ -263,33 +294,39 @@ impl Pair {
             .iter()
             .cloned()
             .max_by(|a, b| key(a).total_cmp(&key(b)))
-            .expect("at least one point");
-        for _ in 0..rounds {
-            let mut improved = false;
-            for i in 0..9 {
-                let cands: Vec<Perturbation> = [-1.0, -0.5, 0.0, 0.5, 1.0]
-                    .iter()
-                    .map(|f| {
-                        let mut p = worst.perturbation;
-                        p.0[i] = f * bound.0[i];
-                        p
-                    })
-                    .filter(|p| *p != worst.perturbation)
-                    .collect();
-                let outs = self.evaluate_all(law, &cands)?;
-                for o in outs {
-                    if key(&o) > key(&worst) {
-                        worst = o.clone();
-                        improved = true;
+            .expect("at least one candidate");
+        if let Some(bound) = refine {
+            for _ in 0..rounds {
+                let mut improved = false;
+                for i in (0..9).filter(|&i| bound.0[i] != 0.0) {
+                    let cands: Vec<Perturbation> = [-1.0, -0.5, 0.0, 0.5, 1.0]
+                        .iter()
+                        .map(|f| {
+                            let mut p = worst.perturbation;
+                            p.0[i] = f * bound.0[i];
+                            p
+                        })
+                        .filter(|p| *p != worst.perturbation)
+                        .collect();
+                    for o in self.evaluate_all(law, &cands)? {
+                        if key(&o) > key(&worst) {
+                            worst = o.clone();
+                            improved = true;
+                        }
+                        all.push(o);
                     }
-                    all.push(o);
                 }
-            }
-            if !improved {
-                break;
+                if !improved {
+                    break;
+                }
             }
         }
         all.push(worst);
         Ok(all)
     }
+}
+
+/// The score the goals are judged by: the larger of RMS/1 % and max/3 % (≤ 1 meets both).
+pub fn goal_score(e: &SpeedError) -> f64 {
+    (e.rms_pct / 1.0).max(e.max_pct / 3.0)
 }

@@ -18,7 +18,40 @@ pub struct Stability {
 /// a 10 ms, 10 mN·m actuator torque pulse, then 2 s of free motion. Unstable when the speed
 /// grows beyond 100× the bound of a passive load, or the oscillation in the last 0.2 s is
 /// not decaying. Deterministic and takes a few milliseconds.
+///
+/// The laws meant for a rig known to ±10 % ([`LawSpec::AdaptiveModelFollowing`],
+/// inverse dynamics with the stick–slip friction observer) are checked on the rig file's
+/// values and also with the true shaft inertia and load-motor torque constant at ×0.9 and
+/// ×1.1 of them (four corners); the worst of the five runs is returned.
 pub fn stability(law: &LawSpec, load: &LoadSpec, rig: &EmulatorRig) -> Result<Stability, String> {
+    let corners: &[(f64, f64)] = if law.is_for_uncertain_rig() {
+        &[(1.0, 1.0), (0.9, 0.9), (0.9, 1.1), (1.1, 0.9), (1.1, 1.1)]
+    } else {
+        &[(1.0, 1.0)]
+    };
+    let mut worst: Option<Stability> = None;
+    for &(js, ks) in corners {
+        let s = simulate(law, load, rig, js, ks)?;
+        let worse = match &worst {
+            None => true,
+            Some(w) => (w.stable && !s.stable) || (w.stable == s.stable && s.peak_speed > w.peak_speed),
+        };
+        if worse {
+            worst = Some(s);
+        }
+    }
+    Ok(worst.expect("at least the nominal run"))
+}
+
+/// One run of [`stability`]'s check with the true inertia ×`j_scale` and the true load-motor
+/// torque constant ×`kt_scale` of the rig file's.
+fn simulate(
+    law: &LawSpec,
+    load: &LoadSpec,
+    rig: &EmulatorRig,
+    j_scale: f64,
+    kt_scale: f64,
+) -> Result<Stability, String> {
     let mut lin = rig.clone();
     lin.actuator.coulomb = 0.0;
     lin.motor.coulomb = 0.0;
@@ -32,7 +65,7 @@ pub fn stability(law: &LawSpec, load: &LoadSpec, rig: &EmulatorRig) -> Result<St
     let k = (jl - j2) / (j1 + j2);
     let mut emu = Emulator::new(law, built, lin.clone());
     let dt = rig.dt;
-    let j = j1 + j2;
+    let j = (j1 + j2) * j_scale;
     let b = rig.actuator.b + rig.motor.b;
     let pulse = 0.01;
     let bound = 100.0 * pulse * 0.01 / j1; // 100× the speed the pulse gives the actuator alone
@@ -52,7 +85,7 @@ pub fn stability(law: &LawSpec, load: &LoadSpec, rig: &EmulatorRig) -> Result<St
             edge_time2: t,
         });
         // Exact ZOH for J ω' = T − B ω over the cycle.
-        let torque = tq1 + rig.motor.kt * out.i;
+        let torque = tq1 + rig.motor.kt * kt_scale * out.i;
         let (wn, dth) = if b > 0.0 {
             let e = (-b / j * dt).exp();
             let wi = torque / b;
@@ -131,6 +164,39 @@ mod tests {
         }
     }
 
+    /// Inverse dynamics with the observer (also with the stick–slip friction observer) is
+    /// stable for a light load and unstable for a heavy one (k = 9.5 at 20×); adaptive
+    /// model following is stable from 0.05× to 100×, also with the true inertia and torque
+    /// constant ±10 % off.
+    #[test]
+    fn guard_for_the_new_laws() {
+        let r = rig();
+        let idss: LawSpec = ron::from_str(
+            "InverseDynamics(estimator: Observer(bandwidth_hz: 40.0), coulomb_sign: StickSlip)",
+        )
+        .unwrap();
+        for (f, expect) in [(0.2, true), (1.0, true), (20.0, false)] {
+            let load = LoadSpec::Inertia {
+                j: f * r.motor.j,
+                b: 1e-6,
+            };
+            let s = stability(&idss, &load, &r).unwrap();
+            assert_eq!(s.stable, expect, "{f}×: {s:?}");
+        }
+        for bw in [10.0, 150.0] {
+            let amf: LawSpec =
+                ron::from_str(&format!("AdaptiveModelFollowing(bandwidth_hz: {bw})")).unwrap();
+            for f in [0.05, 0.2, 1.0, 20.0, 100.0] {
+                let load = LoadSpec::Inertia {
+                    j: f * r.motor.j,
+                    b: 1e-6,
+                };
+                let s = stability(&amf, &load, &r).unwrap();
+                assert!(s.stable, "{bw} Hz, {f}×: {s:?}");
+            }
+        }
+    }
+
     /// Model following stays stable from 0.5× to 10× the load motor's inertia.
     #[test]
     fn model_following_is_stable_over_the_sweep() {
@@ -146,3 +212,4 @@ mod tests {
         }
     }
 }
+
