@@ -133,9 +133,10 @@ pub struct ImpedancePoint {
 ///
 /// `torque_delay` (s): how much the torque samples lag the speed samples. A current
 /// sampled at t_k under a command held over each cycle is the torque of [t_{k−1}, t_k)
-/// (centre t_k − T/2) while the speed is that of t_k: pass T/2 (0.5 ms at 1 kHz). Uncorrected
-/// (0), the skew reads as a phase error `−ωT/2·(J₁ + J_L)/J_L` of the load's impedance:
-/// −23° at 50 Hz for the paper's rotor, on the real load itself.
+/// (centre t_k − T/2) while the speed is that of t_k; a current loop of time constant τ
+/// moves that centre τ later: pass T/2 − τ (0.42 ms at 1 kHz with the PA228's 2 kHz loop).
+/// Uncorrected (0), the skew reads as a phase error ≈ `−ω(T/2 − τ)·(J₁ + J_L)/J_L` of the
+/// load's impedance: −17° at 50 Hz for the paper's rotor, on the real load itself.
 pub fn impedance(
     t: &[f64],
     torque: &[f64],
@@ -343,6 +344,85 @@ pub fn passivity(
     }
 }
 
+/// The columns of one run a fidelity report needs (one entry per cycle).
+#[derive(Debug, Clone, Copy)]
+pub struct RunColumns<'a> {
+    /// Time, s.
+    pub t: &'a [f64],
+    /// Actuator torque Kt₁·i₁ (`td_tq`), N·m.
+    pub torque: &'a [f64],
+    /// Actuator speed (`Vdmf`), rad/s.
+    pub speed: &'a [f64],
+}
+
+/// What `hil compare` reports of an emulated run against the real-load run, besides the
+/// impedance (which needs a multisine run: [`impedance`], [`impedance_fidelity`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FidelityReport {
+    /// Vdmf error over the whole record.
+    pub speed: SpeedError,
+    /// Energy balance of the emulated far side.
+    pub emulated: Passivity,
+    /// The same of the real load's run (its active energy is what the method reads on a
+    /// passive load: friction and noise not modelled).
+    pub real: Passivity,
+    /// One sentence per stretch where the emulation gave back more energy than `bound`
+    /// beyond what the real run shows anywhere.
+    pub warnings: Vec<String>,
+}
+
+/// The fidelity report of `emulated` against `real`: speed error, passivity of both (the
+/// actuator's own rotor `actuator`, the target load's inertia `jl`), and a warning for each
+/// active stretch of the emulated run that gave back more than `bound_fraction` of the
+/// actuator's energy throughput plus the largest active energy the real run itself shows.
+pub fn report(
+    real: &RunColumns,
+    emulated: &RunColumns,
+    actuator: &ActuatorSide,
+    jl: f64,
+    bound_fraction: f64,
+) -> FidelityReport {
+    let speed = speed_error(real.speed, emulated.speed);
+    let real_p = passivity(real.t, real.torque, real.speed, actuator, jl, f64::INFINITY);
+    let probe = passivity(
+        emulated.t,
+        emulated.torque,
+        emulated.speed,
+        actuator,
+        jl,
+        f64::INFINITY,
+    );
+    let bound = bound_fraction * probe.throughput + real_p.active_energy;
+    let emulated_p = passivity(
+        emulated.t,
+        emulated.torque,
+        emulated.speed,
+        actuator,
+        jl,
+        bound,
+    );
+    let warnings = emulated_p
+        .episodes
+        .iter()
+        .map(|e| {
+            format!(
+                "the emulated load was active from {:.3} s to {:.3} s: it gave back {:.3e} J that a passive load of J_L = {jl:e} kg·m² could not ({:.2} % of the actuator's throughput; the real run's worst is {:.3e} J)",
+                e.t_start,
+                e.t_end,
+                e.energy,
+                100.0 * e.energy / emulated_p.throughput.max(f64::MIN_POSITIVE),
+                real_p.active_energy
+            )
+        })
+        .collect();
+    FidelityReport {
+        speed,
+        emulated: emulated_p,
+        real: real_p,
+        warnings,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -384,8 +464,16 @@ mod tests {
             })
             .collect();
         let c = &line_amplitudes(&t, &[&y], &[7.0, 41.0])[0];
-        assert!((c[0] - Complex::from_polar(2.0, 0.3)).norm() < 1e-9, "{:?}", c[0]);
-        assert!((c[1] - Complex::from_polar(0.7, -1.1)).norm() < 1e-9, "{:?}", c[1]);
+        assert!(
+            (c[0] - Complex::from_polar(2.0, 0.3)).norm() < 1e-9,
+            "{:?}",
+            c[0]
+        );
+        assert!(
+            (c[1] - Complex::from_polar(0.7, -1.1)).norm() < 1e-9,
+            "{:?}",
+            c[1]
+        );
     }
 
     /// A real rigid inertia measured from sampled current and speed: with the half-cycle
@@ -450,7 +538,10 @@ mod tests {
                 assert!(p.active_energy < 1e-3 * p.throughput, "{p:?}");
                 assert!(p.margin > -1e-3);
             } else {
-                assert!((p.active_energy + expect).abs() < 0.02 * expect.abs(), "{p:?}");
+                assert!(
+                    (p.active_energy + expect).abs() < 0.02 * expect.abs(),
+                    "{p:?}"
+                );
                 assert!(p.margin < -0.01, "{p:?}");
                 assert!(!p.episodes.is_empty());
             }

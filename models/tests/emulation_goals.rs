@@ -6,12 +6,17 @@
 
 mod common;
 use common::*;
+use hil_models::emulation::harness::Recording;
 use hil_models::emulation::search::{Pair, Perturbation};
 use hil_models::emulation::{EmulatorRig, LawSpec, stability};
-use hil_models::fidelity::{SpeedError, impedance, speed_error, speed_error_window};
+use hil_models::fidelity::{
+    ActuatorSide, RunColumns, SpeedError, impedance, impedance_fidelity, report, speed_error,
+    speed_error_window,
+};
 use hil_models::load::LoadSpec;
 use hil_models::rig::RigParams;
 use hil_models::signal::SignalSpec;
+use hil_models::tf::Complex;
 use std::io::Write;
 use std::sync::OnceLock;
 
@@ -49,10 +54,61 @@ fn harness_reproduces_the_end_to_end_figures() {
     }
 }
 
-/// Errors common to both motors' parameters (±10 % on J, B, Kt, ±20 % on Coulomb) with
-/// differences of ±DIFF between the motors are what the rig can correct for: adaptive model
-/// following keeps the paper's and the fan's pairs within 1 % RMS and 3 % max at the worst
-/// corners the search found, where the original model following is far outside.
+/// Goal 4, the passivity part of the fidelity report: nominal, the adaptive law gives back
+/// less than 0.2 % of the actuator's energy throughput and no warning; at the worst corner
+/// of the issue's box (the load motor's friction over-compensated by a third) the emulated
+/// rotor drives the rig — it delivers more energy than it ever took (strictly active) — and
+/// the report warns.
+#[test]
+fn fidelity_report_warns_where_the_emulation_is_active() {
+    let pair = paper_pair();
+    let act = ActuatorSide {
+        j: 3.2e-6,
+        b: 2.3e-6,
+        coulomb: 4.2e-3,
+    };
+    let cols = |r: &Recording| -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        (r.t.clone(), r.td_tq.clone(), r.vdmf.clone())
+    };
+    let (rt, rq, rw) = cols(&pair.real);
+    let real = RunColumns {
+        t: &rt,
+        torque: &rq,
+        speed: &rw,
+    };
+    for (p, active) in [(Perturbation::none(), false), (pct(WORST_FULL_PAPER), true)] {
+        let r = pair.run(&adaptive(), &p).unwrap();
+        let (t, q, w) = cols(&r);
+        let emu = RunColumns {
+            t: &t,
+            torque: &q,
+            speed: &w,
+        };
+        let rep = report(&real, &emu, &act, 2e-6, 0.01);
+        eprintln!(
+            "{p}: active {:.3e} J of {:.3} J throughput, least absorbed {:.3e} J; {:?}",
+            rep.emulated.active_energy,
+            rep.emulated.throughput,
+            rep.emulated.min_absorbed,
+            rep.warnings
+        );
+        assert!((rep.speed.rms_pct - err(pair, &adaptive(), &p).rms_pct).abs() < 1e-12);
+        if active {
+            assert!(!rep.warnings.is_empty());
+            assert!(rep.emulated.min_absorbed < -0.05 * rep.emulated.throughput);
+        } else {
+            assert!(rep.warnings.is_empty(), "{:?}", rep.warnings);
+            assert!(rep.emulated.active_energy < 2e-3 * rep.emulated.throughput);
+        }
+    }
+}
+
+/// Goal 1 where the rig allows it. Errors common to both motors' parameters (±10 % on J
+/// and B, ±20 % on Coulomb friction) are identified online; Kt measured from the back-EMF
+/// (±2 %, `kt_spread: 0.02`); the two motors within ±1 % of each other (what no sensor
+/// sees). At the worst corners the search found (`common_mode_box`, KT=2 DIFF=1) adaptive
+/// model following keeps the paper's and the fan's pairs within 1 % RMS and 3 % max, where
+/// the original model following is at least twice as far off.
 #[test]
 fn adaptive_meets_the_bound_for_errors_common_to_both_motors() {
     for (name, pair, p) in [
@@ -60,7 +116,7 @@ fn adaptive_meets_the_bound_for_errors_common_to_both_motors() {
         ("fan", fan_pair(), WORST_COMMON_FAN),
     ] {
         let p = pct(p);
-        let a = err(pair, &adaptive(), &p);
+        let a = err(pair, &adaptive_measured_kt(), &p);
         let mf = err(pair, &model_following(), &p);
         show(&format!("{name}, adaptive, {p}"), &a);
         show(&format!("{name}, model following, {p}"), &mf);
@@ -83,7 +139,10 @@ fn issue_box_worst_case_is_the_unobservable_split() {
     show(&format!("adaptive, {p}"), &a);
     show("inverse dynamics, same", &id);
     assert!(a.rms_pct > 2.0 && a.max_pct > 6.0, "{a:?}");
-    assert!((a.rms_pct / id.rms_pct - 1.0).abs() < 0.05, "{a:?} vs {id:?}");
+    assert!(
+        (a.rms_pct / id.rms_pct - 1.0).abs() < 0.05,
+        "{a:?} vs {id:?}"
+    );
 }
 
 /// Goal 2, range: emulated inertia at 0.2× and 20× the load motor's own, each against a
@@ -103,10 +162,12 @@ fn inertia_range_ends() {
     }
 }
 
-/// Goal 2, impedance: under the multisine of graphs/paper_impedance.ron the emulated Parker
-/// rotor presents, relative to the real rotor measured the same way (torque samples
-/// de-skewed by T/2, `fidelity::impedance`), |Z| within 10 % and ∠Z within 10° at 2–50 Hz
-/// (the original model following: beyond 10 % at 50 Hz).
+/// Goal 2, impedance: under the multisine of graphs/paper_impedance_adaptive.ron (8 s, the
+/// last 4 s analysed so that the drift of the mean speed has settled; torque samples
+/// de-skewed by T/2 less the 80 µs lag of the 2 kHz current loop, `fidelity::impedance`)
+/// the emulated Parker rotor's impedance is within 10 % and 10° of J_L·jω + B_L at 2–50 Hz,
+/// and within 10 % and 10° of the real rotor's measured the same way. The real rotor
+/// itself, so measured, is within 2 % and 7° of the target there.
 #[test]
 fn impedance_within_10_percent_and_10_degrees_to_50_hz() {
     let dir = params();
@@ -118,14 +179,10 @@ fn impedance_within_10_percent_and_10_degrees_to_50_hz() {
     let load = LoadSpec::Inertia { j: 2e-6, b: 1e-6 };
     let real = RigParams::load(&dir.join("rig_real_load_noisy.ron")).unwrap();
     let emu = RigParams::load(&dir.join("rig_emulated_load_noisy.ron")).unwrap();
-    let pair = Pair::new(&dir, &real, &emu, &load, &td, 5000, 1e-3).unwrap();
-    let real_run = {
-        let mut sig = td.build(&dir).unwrap();
-        hil_models::emulation::harness::run_lockstep(&real, &dir, &mut sig, None, 5000, 1e-3)
-            .unwrap()
-    };
-    let z = |r: &hil_models::emulation::harness::Recording| {
-        let s = 1000;
+    let pair = Pair::new(&dir, &real, &emu, &load, &td, 8000, 1e-3).unwrap();
+    let skew = 0.5e-3 - 1.0 / (2.0 * std::f64::consts::PI * 2000.0);
+    let z = |r: &Recording| {
+        let s = 4000;
         impedance(
             &r.t[s..],
             &r.td_tq[s..],
@@ -133,31 +190,36 @@ fn impedance_within_10_percent_and_10_degrees_to_50_hz() {
             &freqs,
             3.2e-6,
             2.3e-6,
-            0.5e-3,
+            skew,
         )
     };
-    let zr = z(&real_run);
-    let relative = |law: &LawSpec| -> Vec<(f64, f64, f64)> {
-        let run = pair.run(law, &Perturbation::none()).unwrap();
-        z(&run)
-            .iter()
-            .zip(&zr)
-            .map(|(a, b)| {
-                let q = a.z / b.z;
-                (a.freq_hz, 100.0 * (q.norm() - 1.0), q.arg().to_degrees())
-            })
-            .collect()
-    };
-    let a = relative(&adaptive());
-    let mf = relative(&model_following());
-    for ((f, m, p), (_, m0, p0)) in a.iter().zip(&mf) {
-        eprintln!("{f:5} Hz: adaptive {m:+6.1} % {p:+6.1}°   model following {m0:+6.1} % {p0:+6.1}°");
+    let target = |f: f64| Complex::new(1e-6, 2e-6 * 2.0 * std::f64::consts::PI * f);
+    let zr = z(&pair.real);
+    let za = z(&pair.run(&adaptive(), &Perturbation::none()).unwrap());
+    let real_fid = impedance_fidelity(&zr, target, 2.0, 7.0);
+    let fid = impedance_fidelity(&za, target, 10.0, 10.0);
+    for ((a, r), (q, b)) in fid.points.iter().zip(&real_fid.points).zip(za.iter().zip(&zr)) {
+        let rel = q.z / b.z;
+        eprintln!(
+            "{:5} Hz: adaptive {:+6.1} % {:+6.1}° (relative to the real {:+6.1} % {:+6.1}°); real {:+6.1} % {:+6.1}°",
+            a.freq_hz,
+            a.magnitude_pct,
+            a.phase_deg,
+            100.0 * (rel.norm() - 1.0),
+            rel.arg().to_degrees(),
+            r.magnitude_pct,
+            r.phase_deg
+        );
+        if a.freq_hz <= 50.0 {
+            assert!(r.within, "the measurement itself at {} Hz: {r:?}", a.freq_hz);
+            assert!(
+                (rel.norm() - 1.0).abs() <= 0.1 && rel.arg().to_degrees().abs() <= 10.0,
+                "{} Hz relative: {rel}",
+                a.freq_hz
+            );
+        }
     }
-    for &(f, m, p) in a.iter().filter(|x| x.0 <= 50.0) {
-        assert!(m.abs() <= 10.0 && p.abs() <= 10.0, "{f} Hz: {m} %, {p}°");
-    }
-    let at50 = mf.iter().find(|x| x.0 == 50.0).unwrap();
-    assert!(at50.1.abs() > 10.0 || at50.2.abs() > 10.0, "{at50:?}");
+    assert!(fid.bandwidth_hz >= 50.0, "{fid:?}");
 }
 
 /// Goal 3, friction at reversals: inverse dynamics with the stick–slip friction observer
@@ -208,7 +270,9 @@ fn friction_at_reversals_and_standstill() {
     // first breakaway (where the paper's law errs most in 0–0.5 s) and the speed reversal
     // of the chirp across which its error grows most.
     let e = |k: usize| runs[0].vdmf[k] - pair.real_speed[k];
-    let breakaway = (0..500).max_by(|&a, &b| e(a).abs().total_cmp(&e(b).abs())).unwrap();
+    let breakaway = (0..500)
+        .max_by(|&a, &b| e(a).abs().total_cmp(&e(b).abs()))
+        .unwrap();
     let reversal = (520..5960)
         .filter(|&k| pair.real_speed[k - 1].signum() != pair.real_speed[k].signum())
         .max_by(|&a, &b| {
@@ -234,8 +298,8 @@ fn friction_at_reversals_and_standstill() {
     };
     for (what, k0) in windows {
         let window = k0.saturating_sub(20)..(k0 + 40).min(pair.cycles);
-        let named = std::iter::once(("real", &real_run))
-            .chain(laws.iter().map(|(n, _)| *n).zip(&runs));
+        let named =
+            std::iter::once(("real", &real_run)).chain(laws.iter().map(|(n, _)| *n).zip(&runs));
         for (name, r) in named {
             let path = dir.join(format!("{what}_{name}.csv"));
             let mut f = std::fs::File::create(path).unwrap();
@@ -255,6 +319,31 @@ fn friction_at_reversals_and_standstill() {
 /// Worst corner of the issue's box for adaptive model following on the paper's pair (the
 /// search's result, % in `Perturbation::NAMES` order).
 const WORST_FULL_PAPER: [f64; 9] = [-10.0, -10.0, 10.0, -20.0, 10.0, 10.0, -10.0, 20.0, 0.0];
-/// Worst corners with errors common to both motors and ±2 % between them.
-const WORST_COMMON_PAPER: [f64; 9] = [0.0; 9];
-const WORST_COMMON_FAN: [f64; 9] = [0.0; 9];
+/// Worst corners with errors common to both motors (Kt ±2 %) and ±1 % between them.
+const WORST_COMMON_PAPER: [f64; 9] = [9.0, -11.0, 3.0, -21.0, 11.0, -9.0, 1.0, -19.0, 0.0];
+const WORST_COMMON_FAN: [f64; 9] = [11.0, -9.0, -3.0, 21.0, 9.0, -11.0, -1.0, 19.0, 0.0];
+
+/// The rig files given to the end-to-end graphs are the corners these tests use: each
+/// parameter of params/rig_emulated_load_noisy_{worst,common,common_fan}.ron is the nominal
+/// one off by the corner's error (to the 6 digits the files carry).
+#[test]
+fn perturbed_rig_files_are_the_searched_corners() {
+    let load = |n: &str| {
+        let p = RigParams::load(&params().join(n)).unwrap();
+        EmulatorRig::from_rig(&p, 1e-3).unwrap()
+    };
+    let nominal = load("rig_emulated_load_noisy.ron");
+    for (file, corner) in [
+        ("rig_emulated_load_noisy_worst.ron", WORST_FULL_PAPER),
+        ("rig_emulated_load_noisy_common.ron", WORST_COMMON_PAPER),
+        ("rig_emulated_load_noisy_common_fan.ron", WORST_COMMON_FAN),
+    ] {
+        let got = load(file);
+        let want = pct(corner).apply(&nominal);
+        for (a, b) in [(&got.actuator, &want.actuator), (&got.motor, &want.motor)] {
+            for (x, y) in [(a.j, b.j), (a.b, b.b), (a.kt, b.kt), (a.coulomb, b.coulomb)] {
+                assert!((x / y - 1.0).abs() < 1e-5, "{file}: {x} vs {y}");
+            }
+        }
+    }
+}

@@ -49,7 +49,10 @@ fn the_split_between_the_motors_is_unobservable() {
         rel_b(7, 1.0 - y),
     ];
     for (v, lim) in kb.iter().zip([0.1, 0.1, 0.2, 0.1, 0.1, 0.2]) {
-        assert!(v.abs() <= lim + 1e-9, "K is outside the box of truth B: {kb:?}");
+        assert!(
+            v.abs() <= lim + 1e-9,
+            "K is outside the box of truth B: {kb:?}"
+        );
     }
     let real_diff = speed_error(&pa.real_speed, &pb.real_speed);
     eprintln!(
@@ -60,24 +63,23 @@ fn the_split_between_the_motors_is_unobservable() {
         real_diff.rms_pct > 2.0 && real_diff.max_pct > 6.0,
         "{real_diff:?}"
     );
-    for law in [adaptive()] {
-        // pa's knowledge is K; pb's is K expressed against truth B.
-        let kb_full = Perturbation([kb[0], kb[1], 0.0, kb[2], kb[3], kb[4], 0.0, kb[5], 0.0]);
-        let ra = pa.run(&law, &k).unwrap();
-        let rb = pb.run(&law, &kb_full).unwrap();
-        let same = speed_error(&ra.vdmf, &rb.vdmf);
-        let (ea, eb) = (
-            speed_error(&pa.real_speed, &ra.vdmf),
-            speed_error(&pb.real_speed, &rb.vdmf),
-        );
-        eprintln!(
-            "{law:?}: emulated runs differ by {:.3} % RMS; errors {:.3}/{:.3} % (A), {:.3}/{:.3} % (B)",
-            same.rms_pct, ea.rms_pct, ea.max_pct, eb.rms_pct, eb.max_pct
-        );
-        assert!(same.rms_pct < 0.1 * real_diff.rms_pct, "{same:?}");
-        assert!(
-            ea.rms_pct.max(eb.rms_pct) > 1.0 && ea.max_pct.max(eb.max_pct) > 3.0,
-            "a law beat the bound on both truths: {ea:?} {eb:?}"
-        );
-    }
+    let law = adaptive();
+    // pa's knowledge is K; pb's is K expressed against truth B.
+    let kb_full = Perturbation([kb[0], kb[1], 0.0, kb[2], kb[3], kb[4], 0.0, kb[5], 0.0]);
+    let ra = pa.run(&law, &k).unwrap();
+    let rb = pb.run(&law, &kb_full).unwrap();
+    let same = speed_error(&ra.vdmf, &rb.vdmf);
+    let (ea, eb) = (
+        speed_error(&pa.real_speed, &ra.vdmf),
+        speed_error(&pb.real_speed, &rb.vdmf),
+    );
+    eprintln!(
+        "{law:?}: emulated runs differ by {:.3} % RMS; errors {:.3}/{:.3} % (A), {:.3}/{:.3} % (B)",
+        same.rms_pct, ea.rms_pct, ea.max_pct, eb.rms_pct, eb.max_pct
+    );
+    assert!(same.rms_pct < 0.1 * real_diff.rms_pct, "{same:?}");
+    assert!(
+        ea.rms_pct.max(eb.rms_pct) > 1.0 && ea.max_pct.max(eb.max_pct) > 3.0,
+        "a law beat the bound on both truths: {ea:?} {eb:?}"
+    );
 }

@@ -14,8 +14,20 @@ fn report(name: &str, outs: &[Outcome]) {
     let mut f = std::fs::File::create(dir.join(format!("search_{name}.csv"))).unwrap();
     writeln!(f, "{},rms_pct,max_pct", Perturbation::NAMES.join(",")).unwrap();
     for o in outs {
-        let v: Vec<String> = o.perturbation.0.iter().map(|x| format!("{:.3}", x)).collect();
-        writeln!(f, "{},{:.4},{:.4}", v.join(","), o.error.rms_pct, o.error.max_pct).unwrap();
+        let v: Vec<String> = o
+            .perturbation
+            .0
+            .iter()
+            .map(|x| format!("{:.3}", x))
+            .collect();
+        writeln!(
+            f,
+            "{},{:.4},{:.4}",
+            v.join(","),
+            o.error.rms_pct,
+            o.error.max_pct
+        )
+        .unwrap();
     }
     let mut sorted = outs.to_vec();
     sorted.sort_by(|a, b| goal_score(&b.error).total_cmp(&goal_score(&a.error)));
@@ -50,6 +62,11 @@ fn pairs() -> Vec<(&'static str, Pair)> {
     }
     if only.as_deref().is_none_or(|o| o == "fan") {
         v.push(("fan", fan()));
+    }
+    // The ends of the emulated-inertia range, only when asked for.
+    if only.as_deref() == Some("ends") {
+        v.push(("inertia0.2", inertia(0.2)));
+        v.push(("inertia20", inertia(20.0)));
     }
     v
 }
@@ -96,7 +113,11 @@ fn common_mode_box() {
         for (ln, law) in laws() {
             let outs = pair.worst_case(&law, &cands, None, 0, goal_score).unwrap();
             report(
-                &format!("common_kt{}_d{}_{pn}_{ln}", (kt * 100.0).round(), (d * 100.0).round()),
+                &format!(
+                    "common_kt{}_d{}_{pn}_{ln}",
+                    (kt * 100.0).round(),
+                    (d * 100.0).round()
+                ),
                 &outs,
             );
         }

@@ -200,29 +200,27 @@ impl RigIdentifier {
             return;
         }
         // Recursive least squares, scalar measurement.
-        let mut px = [0.0; 3];
-        for (i, v) in px.iter_mut().enumerate() {
-            *v = (0..3).map(|j| self.p[i][j] * xf[j]).sum();
-        }
-        let s = self.noise_var + (0..3).map(|i| xf[i] * px[i]).sum::<f64>();
-        let err = yf - (0..3).map(|i| xf[i] * self.theta[i]).sum::<f64>();
-        for i in 0..3 {
-            let k = px[i] / s;
-            self.theta[i] += k * err;
-        }
-        for i in 0..3 {
-            for j in 0..3 {
-                self.p[i][j] -= px[i] * px[j] / s;
+        let dot = |a: &[f64; 3], b: &[f64; 3]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let px = self.p.map(|row| dot(&row, &xf));
+        let s = self.noise_var + dot(&xf, &px);
+        let err = yf - dot(&xf, &self.theta);
+        let prior = [
+            self.prior.j1 + self.prior.j2,
+            self.prior.b1 + self.prior.b2,
+            self.prior.tc1 + self.prior.tc2,
+        ];
+        for ((theta, row), (pi, t0)) in self
+            .theta
+            .iter_mut()
+            .zip(self.p.iter_mut())
+            .zip(px.iter().zip(prior))
+        {
+            *theta += pi / s * err;
+            for (pij, pj) in row.iter_mut().zip(&px) {
+                *pij -= pi * pj / s;
             }
-        }
-        // Keep the totals physical (positive) whatever a burst of bad data did.
-        for i in 0..3 {
-            let t0 = [
-                self.prior.j1 + self.prior.j2,
-                self.prior.b1 + self.prior.b2,
-                self.prior.tc1 + self.prior.tc2,
-            ][i];
-            self.theta[i] = self.theta[i].clamp(0.5 * t0, 2.0 * t0);
+            // Keep the totals physical whatever a burst of bad data did.
+            *theta = theta.clamp(0.5 * t0, 2.0 * t0);
         }
         self.updates += 1;
     }

@@ -25,13 +25,15 @@
 //! * **Adaptive model following** ([`LawSpec::AdaptiveModelFollowing`], see
 //!   [`model_following`]): the same structure with (a) the Coulomb compensation taken from
 //!   the reference model's own friction state, so that the load motor breaks away and
-//!   sticks when the real rig would, (b) the feed-forward computed for the coming cycle from
-//!   a one-step prediction of the reference with the actuator current extrapolated, (c) the
-//!   observer told the friction the reference predicts, and (d) online identification
-//!   ([`adaptation`]) of what the emulated rig reveals of itself — its total inertia,
-//!   viscous and Coulomb friction in the emulator's torque scale — so that errors common to
-//!   both motors' parameters cancel. What no sensor of the rig reveals (how the totals split
-//!   between the two motors, and the absolute torque scale) stays the rig file's.
+//!   sticks when the real rig would, (b) the feed-forward computed for the coming cycle and
+//!   the torque the last cycle missed (the actuator current is known only at the end of a
+//!   cycle) repaid in the next, with a slow speed loop on the measured speed for the rest,
+//!   (c) the observer told the friction the reference predicts, and (d) online
+//!   identification ([`adaptation`]) of what the emulated rig reveals of itself — its total
+//!   inertia, viscous and Coulomb friction in the emulator's torque scale — so that errors
+//!   common to both motors' parameters cancel. What no sensor of the rig reveals (how the
+//!   totals split between the two motors, and the absolute torque scale) stays the rig
+//!   file's.
 //!
 //! Timing: the sensors of cycle k carry i₁(t_k), the actuator current over the cycle that
 //! has just ended; the reference model and the observer integrate that interval with it.
@@ -382,13 +384,9 @@ fn smooth_sign(omega: f64, speed: f64) -> f64 {
 impl Emulator {
     /// `law`: the law; `load`: the virtual load; `rig`: what the emulator knows of the rig.
     pub fn new(law: &LawSpec, load: Box<dyn Load + Send>, rig: EmulatorRig) -> Self {
-        let estimator = law.estimator().build(
-            rig.dt,
-            rig.q,
-            ObserverPlant {
-                j: rig.inertia(),
-            },
-        );
+        let estimator = law
+            .estimator()
+            .build(rig.dt, rig.q, ObserverPlant { j: rig.inertia() });
         let state = match *law {
             LawSpec::InverseDynamics {
                 compensate_coulomb,
@@ -418,18 +416,8 @@ impl Emulator {
     /// One step: the current command for the inputs of this cycle, clamped to the limit.
     pub fn step(&mut self, input: &EmulationInput) -> EmulationOutput {
         match &mut self.law {
-            Law::Inverse(l) => l.step(
-                input,
-                &self.rig,
-                &mut self.estimator,
-                self.load.as_mut(),
-            ),
-            Law::Following(l) => l.step(
-                input,
-                &self.rig,
-                &mut self.estimator,
-                self.load.as_mut(),
-            ),
+            Law::Inverse(l) => l.step(input, &self.rig, &mut self.estimator, self.load.as_mut()),
+            Law::Following(l) => l.step(input, &self.rig, &mut self.estimator, self.load.as_mut()),
         }
     }
 
@@ -452,7 +440,10 @@ mod tests {
     fn existing_law_syntax_still_parses() {
         let id: LawSpec =
             ron::from_str("InverseDynamics(estimator: Observer(bandwidth_hz: 40.0))").unwrap();
-        assert_eq!(id, LawSpec::inverse_dynamics(EstimatorSpec::Observer { bandwidth_hz: 40.0 }));
+        assert_eq!(
+            id,
+            LawSpec::inverse_dynamics(EstimatorSpec::Observer { bandwidth_hz: 40.0 })
+        );
         let mf: LawSpec = ron::from_str(
             "ModelFollowing(estimator: Observer(bandwidth_hz: 40.0), bandwidth_hz: 40.0)",
         )
@@ -474,6 +465,10 @@ mod tests {
         assert!(a.validate(1e-3).is_ok());
         let bad: LawSpec =
             ron::from_str("AdaptiveModelFollowing(identification_hz: 400.0)").unwrap();
-        assert!(bad.validate(1e-3).unwrap_err().contains("identification_hz"));
+        assert!(
+            bad.validate(1e-3)
+                .unwrap_err()
+                .contains("identification_hz")
+        );
     }
 }

@@ -13,11 +13,16 @@
 //!    at rest it is the fraction of T_c1 the reference's static friction is holding, so the
 //!    emulated shaft (static friction T_c1 + T_c2) breaks away and sticks exactly when the
 //!    reference does ([`super::friction`] has the algebra).
-//! 2. *Feed-forward for the coming cycle*: the reference is stepped once more, with the
-//!    actuator current extrapolated linearly (`2i₁(t_k) − i₁(t_{k−1})`), and the
-//!    feed-forward is the mean torque of that predicted cycle:
-//!    `((J₂ − J_L)·α̂ + B₂·ω̄ + T_c2·σ̄ − T̄_L)/Kt₂`. The committed reference is integrated
-//!    with the measured current only.
+//! 2. *Feed-forward for the coming cycle, and its debt*: the reference is stepped once more
+//!    (the current held) and the feed-forward is the mean torque of that predicted cycle,
+//!    `((J₂ − J_L)·α̂ + B₂·ω̄ + T_c2·σ̄ − T̄_L)/Kt₂`. The load model learns the actuator
+//!    current of a cycle only at its end, so each cycle's feed-forward misses the change of
+//!    i₁ over it; once the committed reference has integrated that cycle with the measured
+//!    current, the torque it needed minus the feed-forward it got is added to the next
+//!    cycle (a dead-beat correction computed from the model, so it adds no measurement
+//!    noise of the speed). The speed loop on the measured speed is then only for model
+//!    errors and runs slow (10 Hz by default): a fast one acting on the one-cycle-late
+//!    error reads as a phase lag of the emulated impedance.
 //! 3. *Observer*: its known torque is `Kt₁i₁ + Kt₂i₂ − (B₁+B₂)ω̄_ref − (T_c1+T_c2)σ̄_ref`,
 //!    the friction the reference says the shaft had, so that the speed estimate does not
 //!    chatter at rest (where a speed-based friction model is wrong by the whole reaction).
@@ -79,8 +84,7 @@ impl Reference {
             let tl = scale * load.torque(self.t, self.theta, w);
             let f = drive - a.friction(w) - tl;
             let c = (w / a.coulomb_speed).tanh();
-            let slope =
-                a.b + a.coulomb / a.coulomb_speed * (1.0 - c * c) + scale * load.damping(w);
+            let slope = a.b + a.coulomb / a.coulomb_speed * (1.0 - c * c) + scale * load.damping(w);
             let dw = h * f / (j + h * slope);
             let wm = w + 0.5 * dw;
             self.theta += h * wm;
@@ -140,7 +144,14 @@ impl ModelFollowing {
                 coulomb_speed,
                 substeps,
                 ..
-            } => (bandwidth_hz, feedforward, coulomb_speed, substeps, None, (0.0, 0.0)),
+            } => (
+                bandwidth_hz,
+                feedforward,
+                coulomb_speed,
+                substeps,
+                None,
+                (0.0, 0.0),
+            ),
             LawSpec::AdaptiveModelFollowing {
                 bandwidth_hz,
                 adapt,
@@ -357,6 +368,9 @@ impl ModelFollowing {
             let needed = (b.j2 - b.scale * jl) * iv.alpha + b.b2 * iv.omega + b.tc2 * iv.sigma
                 - iv.load_torque;
             self.debt += dt * (needed - b.kt2 * (self.last_i - self.last_i_fb));
+            // What the current limit kept from being paid is not carried on for ever.
+            let most = 2.0 * b.kt2 * lim * dt;
+            self.debt = self.debt.clamp(-most, most);
         } else {
             self.debt = 0.0;
         }

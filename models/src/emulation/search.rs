@@ -23,9 +23,7 @@ pub struct Perturbation(pub [f64; 9]);
 
 impl Perturbation {
     /// Names of the nine errors, in index order.
-    pub const NAMES: [&'static str; 9] = [
-        "J1", "B1", "Kt1", "Tc1", "J2", "B2", "Kt2", "Tc2", "Ks",
-    ];
+    pub const NAMES: [&'static str; 9] = ["J1", "B1", "Kt1", "Tc1", "J2", "B2", "Kt2", "Tc2", "Ks"];
 
     /// The nominal case (no error).
     pub fn none() -> Self {
@@ -63,7 +61,10 @@ impl Perturbation {
         use crate::coupling::CouplingParams as C;
         let mut r = rig.clone();
         r.actuator = Self::motor(&rig.actuator, &self.0[0..4]);
-        r.load_motor = rig.load_motor.as_ref().map(|m| Self::motor(m, &self.0[4..8]));
+        r.load_motor = rig
+            .load_motor
+            .as_ref()
+            .map(|m| Self::motor(m, &self.0[4..8]));
         let s = 1.0 + self.0[8];
         r.coupling = match rig.coupling.clone() {
             C::Rigid => C::Rigid,
@@ -178,6 +179,8 @@ pub struct Pair {
     pub dt: f64,
     /// ω₁ of the real-load run, rad/s, one per cycle.
     pub real_speed: Vec<f64>,
+    /// The whole real-load run.
+    pub real: super::harness::Recording,
 }
 
 /// A judged emulated run.
@@ -209,7 +212,8 @@ impl Pair {
             td: td.clone(),
             cycles,
             dt,
-            real_speed: r.vdmf,
+            real_speed: r.vdmf.clone(),
+            real: r,
         })
     }
 

@@ -34,7 +34,9 @@ pub fn stability(law: &LawSpec, load: &LoadSpec, rig: &EmulatorRig) -> Result<St
         let s = simulate(law, load, rig, js, ks)?;
         let worse = match &worst {
             None => true,
-            Some(w) => (w.stable && !s.stable) || (w.stable == s.stable && s.peak_speed > w.peak_speed),
+            Some(w) => {
+                (w.stable && !s.stable) || (w.stable == s.stable && s.peak_speed > w.peak_speed)
+            }
         };
         if worse {
             worst = Some(s);
@@ -212,4 +214,3 @@ mod tests {
         }
     }
 }
-

@@ -100,8 +100,10 @@ pub fn inverse_dynamics() -> LawSpec {
 
 /// Inverse dynamics with the stick–slip friction observer.
 pub fn inverse_dynamics_stick_slip() -> LawSpec {
-    ron::from_str("InverseDynamics(estimator: Observer(bandwidth_hz: 40.0), coulomb_sign: StickSlip)")
-        .unwrap()
+    ron::from_str(
+        "InverseDynamics(estimator: Observer(bandwidth_hz: 40.0), coulomb_sign: StickSlip)",
+    )
+    .unwrap()
 }
 
 /// Adaptive model following with its defaults.
