@@ -292,6 +292,121 @@ fn emulated_impedance_bandwidth() {
     );
 }
 
+/// `hil compare` with the fidelity flags (the actuator's rotor and the Parker rotor).
+fn compare_fidelity(
+    a: &Path,
+    b: &Path,
+    json: &Path,
+    extra: &[&str],
+) -> (String, serde_json::Value) {
+    let (a, b, j) = (
+        a.display().to_string(),
+        b.display().to_string(),
+        json.display().to_string(),
+    );
+    let mut args = vec![
+        "compare", &a, &b, "--signal", "Vdmf", "--json", &j, "--j1", "3.2e-6", "--b1", "2.3e-6",
+        "--tc1", "4.2e-3", "--jl", "2e-6", "--bl", "1e-6",
+    ];
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    assert!(o.status.success(), "hil compare: {}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let v = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    (text, v)
+}
+
+/// Issue 14 end to end, Parker pair: adaptive model following (rig file exact, and at the
+/// corner of errors common to both motors) and inverse dynamics with the stick–slip friction
+/// observer against the real rotor; `hil compare`'s fidelity section warns of the worst
+/// corner of the ±10/±20 % box (the load motor's friction over-compensated) as active and
+/// of none of the others; under the multisine the adaptive law's impedance is within 10 %
+/// and 10° of the real rotor's and of J_L·jω + B_L up to 50 Hz (torque samples advanced by
+/// 0.42 ms, the last 4 s). Bounds: about 1.5× what the lockstep harness
+/// measures (docs/emulation.md, "For the end-to-end tests").
+#[test]
+fn fidelity_on_a_rig_known_to_a_few_percent() {
+    let dir = scratch("fidelity");
+    let g = |n: &str| root().join("graphs").join(n);
+    let tr = run_all(
+        vec![
+            (g("paper_real_load.ron"), "real".into()),
+            (g("paper_emulated_load_adaptive.ron"), "adaptive".into()),
+            (
+                g("paper_emulated_load_adaptive_common.ron"),
+                "common".into(),
+            ),
+            (g("paper_emulated_load_adaptive_worst.ron"), "worst".into()),
+            (
+                g("paper_emulated_load_inverse_stick_slip.ron"),
+                "idss".into(),
+            ),
+            (g("paper_impedance_real.ron"), "zreal".into()),
+            (g("paper_impedance_adaptive.ron"), "zadaptive".into()),
+        ],
+        &dir,
+        None,
+    );
+    let json = dir.join("cmp.json");
+    let vd = |v: &serde_json::Value, k: &str| v["signals"][0][k].as_f64().unwrap();
+    let (text, v) = compare_fidelity(&tr[0], &tr[1], &json, &[]);
+    eprint!("adaptive:\n{text}");
+    assert!(
+        vd(&v, "rms_error_pct") <= 0.2 && vd(&v, "max_error_pct") <= 0.6,
+        "{text}"
+    );
+    assert!(
+        v["fidelity"]["warnings"].as_array().unwrap().is_empty(),
+        "{text}"
+    );
+    let (text, v) = compare_fidelity(&tr[0], &tr[2], &json, &[]);
+    eprint!("common-mode corner:\n{text}");
+    assert!(
+        vd(&v, "rms_error_pct") <= 1.0 && vd(&v, "max_error_pct") <= 3.0,
+        "{text}"
+    );
+    assert!(
+        v["fidelity"]["warnings"].as_array().unwrap().is_empty(),
+        "{text}"
+    );
+    let (text, v) = compare_fidelity(&tr[0], &tr[3], &json, &[]);
+    eprint!("worst corner of the box:\n{text}");
+    assert!(vd(&v, "rms_error_pct") > 2.0, "{text}");
+    assert!(
+        text.contains("warning: the emulated load was active"),
+        "{text}"
+    );
+    assert!(
+        v["fidelity"]["emulated"]["margin_pct"].as_f64().unwrap() < -5.0,
+        "{text}"
+    );
+    let (text, v) = compare_fidelity(&tr[0], &tr[4], &json, &[]);
+    eprint!("inverse dynamics, stick–slip:\n{text}");
+    assert!(
+        v["fidelity"]["warnings"].as_array().unwrap().is_empty(),
+        "{text}"
+    );
+    let chirp = vdmf_window(&tr[0], &tr[4], 0.0, 6.0);
+    report(
+        "Parker, inverse dynamics + stick–slip, chirp part only",
+        &chirp,
+    );
+    assert!(chirp.rms_error_pct <= 0.3, "{chirp:?}");
+    let skew = ["--skip", "4", "--torque-delay", "0.42e-3"];
+    let (text, v) = compare_fidelity(&tr[5], &tr[6], &json, &skew);
+    eprint!("impedance:\n{text}");
+    let z = &v["fidelity"]["impedance"];
+    // The line search finds 50 Hz to within 1e-12 relative, not exactly.
+    assert!(
+        z["bandwidth_vs_real_hz"].as_f64().unwrap() >= 49.99,
+        "{text}"
+    );
+    assert!(
+        z["bandwidth_vs_target_hz"].as_f64().unwrap() >= 49.99,
+        "{text}"
+    );
+}
+
 /// `hil check` rejects inverse dynamics with raw differencing beyond its stability bound,
 /// positioned at the law, and accepts it within.
 #[test]

@@ -24,7 +24,10 @@ fn laws() -> Vec<(&'static str, LawSpec)> {
             inverse_dynamics_stick_slip(),
         ),
         ("adaptive model following", adaptive()),
-        ("adaptive, Kt measured (kt_spread 0.02)", adaptive_measured_kt()),
+        (
+            "adaptive, Kt measured (kt_spread 0.02)",
+            adaptive_measured_kt(),
+        ),
     ]
 }
 
@@ -146,12 +149,21 @@ fn impedance_tables() {
             .iter()
             .map(|p| format!("{:+.1} % / {:+.1}°", p.magnitude_pct, p.phase_deg))
             .collect();
-        eprintln!("| {name} | {} | {} Hz |", cells.join(" | "), fid.bandwidth_hz);
+        eprintln!(
+            "| {name} | {} | {} Hz |",
+            cells.join(" | "),
+            fid.bandwidth_hz
+        );
     };
     let amp_lag = 1.0 / (2.0 * std::f64::consts::PI * 2000.0);
     for (proto, cycles, skip, skew) in [
         ("original (5 s, skip 1 s, no de-skew)", 5000, 1000, 0.0),
-        ("corrected (8 s, skip 4 s, de-skew 0.42 ms)", 8000, 4000, 0.5e-3 - amp_lag),
+        (
+            "corrected (8 s, skip 4 s, de-skew 0.42 ms)",
+            8000,
+            4000,
+            0.5e-3 - amp_lag,
+        ),
     ] {
         let pair = Pair::new(&dir, &real, &emu, &load, &td, cycles, 1e-3).unwrap();
         let z = |r: &Recording| {
@@ -177,7 +189,11 @@ fn impedance_tables() {
                 .zip(&zr)
                 .map(|(a, b)| {
                     let q = a.z / b.z;
-                    format!("{:+.1} % / {:+.1}°", 100.0 * (q.norm() - 1.0), q.arg().to_degrees())
+                    format!(
+                        "{:+.1} % / {:+.1}°",
+                        100.0 * (q.norm() - 1.0),
+                        q.arg().to_degrees()
+                    )
                 })
                 .collect();
             rel_rows.push(format!("| {ln} | {} |", rel.join(" | ")));

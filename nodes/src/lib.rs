@@ -1,9 +1,9 @@
-//! Built-in processes other than drivers:
+//! Kinds that compute (drivers are in `hil_drivers`, the recorder in `hil_runtime`):
 //!
 //! - [`stimulus`]: the actuator test signal td;
 //! - [`load_model`]: the load emulator (publishes the load-motor current);
-//! - [`recorder`]: writes the CSV trace, off the critical path.
+//! - [`pass`]: copies its input to its output (benchmarks, wiring tests).
 
 pub mod load_model;
-pub mod recorder;
+pub mod pass;
 pub mod stimulus;

@@ -1,25 +1,26 @@
 //! The cycle loop of the supervisor: tick, collect the done reports, close the cycle.
 //!
-//! A node missed cycle k when its report is stamped after t_k + D (a driver that applied
-//! the fallback acted at its deadline and is not late), or when no report for k came at
-//! all. In realtime a cycle whose reports are not all in when the next tick is due stays
-//! open for one more period, so that a report stamped in time but delivered late (the
-//! process was preempted between actuating and reporting) is not taken for a miss. Cycles
-//! are closed in order; each close publishes the [`CycleReport`] the recorder writes.
+//! Who is late and what the overrun policy makes of it is in [`crate::accounting`]; how
+//! processes come and go (swaps, restarts) in [`crate::lifecycle`]. In realtime a cycle
+//! whose reports are not all in when the next tick is due stays open for one more period,
+//! so that a report stamped in time but delivered late (the process was preempted between
+//! actuating and reporting) is not taken for a miss. Cycles are closed in order; each close
+//! publishes the [`CycleReport`] the recorder writes.
 
+use crate::accounting::{Open, Overruns, Rules};
 use crate::bus::{self, Pub, Sub, Waker};
 use crate::clock::{now_ns, wait_until_ns};
-use crate::frame::{CycleReport, Done, MAX_NODES, Tick};
-use crate::graph::{Graph, Mode, OverrunPolicy};
-use crate::process::{ChildProc, first_exited};
+use crate::control::{Request, Server, Status};
+use crate::frame::{CycleReport, Done, ParamSet, Tick};
+use crate::graph::{Graph, Mode};
+use crate::lifecycle::{Lifecycle, Report};
 use crate::summary::{Latency, Summary};
 use crate::wait::WaitStrategy;
 use anyhow::Result;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::ipc;
 use std::io::{IsTerminal, Write};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// The supervisor's ports, as the cycle loop uses them.
 pub(crate) struct Ports<'a> {
@@ -33,27 +34,8 @@ pub(crate) struct Ports<'a> {
     pub waker: &'a Waker,
     /// Wake-ups of the nodes, by index.
     pub wakes: &'a [Notifier<ipc::Service>],
-}
-
-/// A cycle whose reports are being collected.
-struct Open {
-    k: u64,
-    t_k: u64,
-    /// Stamp of each node's report (0: none yet).
-    done_at: Vec<u64>,
-    /// Fallback mask of each node's report.
-    mask: Vec<u64>,
-}
-
-impl Open {
-    fn new(k: u64, t_k: u64, n: usize) -> Open {
-        Open {
-            k,
-            t_k,
-            done_at: vec![0; n],
-            mask: vec![0; n],
-        }
-    }
+    /// The bus, to clean up after dead processes.
+    pub bus: &'a bus::Bus,
 }
 
 /// How a collection ended.
@@ -62,29 +44,59 @@ enum Collected {
     Complete,
     /// The time limit passed first.
     Timeout,
-    /// A node reported a failure, a child exited, or a stop was requested.
+    /// Lockstep: a node died in this cycle, which cannot complete; the loop goes on with
+    /// the next one once the node is back.
+    Crashed,
+    /// A node failed for good, or a stop was requested.
     Aborted(Option<String>),
+}
+
+/// Why the loop stops early.
+pub(crate) struct Stops<'a> {
+    /// The signal that asked to stop (SIGINT, SIGTERM), 0 for none.
+    pub signal: &'a AtomicUsize,
+    /// `hil stop`: a planned end.
+    pub planned: Option<&'a AtomicBool>,
+}
+
+impl Stops<'_> {
+    fn requested(&self) -> bool {
+        self.signal.load(Ordering::Relaxed) != 0
+            || self.planned.is_some_and(|p| p.load(Ordering::Relaxed))
+    }
 }
 
 /// The state of the cycle loop.
 pub(crate) struct Cycles<'a> {
     graph: &'a Graph,
     ports: Ports<'a>,
-    stop: &'a Arc<AtomicBool>,
-    generations: [u32; MAX_NODES],
+    stops: Stops<'a>,
+    control: Option<&'a Server>,
+    /// The processes of the run.
+    pub life: Lifecycle,
     recorder: Vec<bool>,
-    driver: Vec<bool>,
     wake_on_tick: Vec<bool>,
     lockstep: bool,
     period: u64,
     deadline: u64,
     hang_ns: u64,
-    /// Counted misses per node (outside the start-up grace), for the overrun policy.
-    counted: Vec<u64>,
+    rules: Rules,
+    overruns: Overruns,
+    names: Vec<String>,
     hist: hdrhistogram::Histogram<u64>,
+    /// Per node: wake-up after the cycle start and compute time, ns.
+    node_hists: Vec<(hdrhistogram::Histogram<u64>, hdrhistogram::Histogram<u64>)>,
     warned: u32,
+    t_start: u64,
+    last_cycle: u64,
     /// What the run has done so far.
     pub summary: Summary,
+    /// No warning per missed deadline.
+    pub quiet: bool,
+    /// Parameter changes to replay (`--swaps`), in the order of their cycles.
+    pub replay_sets: std::collections::VecDeque<crate::swaplog::SetEntry>,
+    /// Publishers of parameter changes, by node index (made when first needed).
+    params: Vec<Option<Pub<ParamSet>>>,
 }
 
 impl<'a> Cycles<'a> {
@@ -92,26 +104,27 @@ impl<'a> Cycles<'a> {
     pub fn new(
         graph: &'a Graph,
         ports: Ports<'a>,
-        stop: &'a Arc<AtomicBool>,
-        generations: [u32; MAX_NODES],
+        stops: Stops<'a>,
+        control: Option<&'a Server>,
+        life: Lifecycle,
         instance: &str,
     ) -> Cycles<'a> {
         let lockstep = graph.spec.mode == Mode::Lockstep;
         Cycles {
             graph,
             ports,
-            stop,
-            generations,
-            recorder: graph.nodes.iter().map(|n| n.kind.is_recorder()).collect(),
-            driver: graph.nodes.iter().map(|n| n.kind.is_driver()).collect(),
+            stops,
+            control,
+            life,
+            recorder: graph.nodes.iter().map(|n| n.is_recorder()).collect(),
             // A node that needs a frame of this cycle is woken by its producer (and then
             // finds the tick too): waking it with the tick as well only costs a switch.
             wake_on_tick: graph
                 .nodes
                 .iter()
                 .map(|n| {
-                    !n.kind.is_recorder()
-                        && (n.kind.is_driver()
+                    !n.is_recorder()
+                        && (n.is_driver()
                             || n.inputs
                                 .iter()
                                 .all(|i| i.source.as_ref().is_none_or(|s| s.delay > 0)))
@@ -121,27 +134,38 @@ impl<'a> Cycles<'a> {
             period: graph.period_ns(),
             deadline: graph.deadline_ns(),
             hang_ns: (graph.spec.startup_timeout * 1e9) as u64,
-            counted: vec![0; graph.nodes.len()],
-            hist: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
-                .expect("valid histogram bounds"),
+            rules: Rules::new(graph),
+            overruns: Overruns::new(graph),
+            names: graph.nodes.iter().map(|n| n.name.clone()).collect(),
+            hist: histogram(),
+            node_hists: graph
+                .nodes
+                .iter()
+                .map(|_| (histogram(), histogram()))
+                .collect(),
             warned: 0,
+            t_start: now_ns(),
+            last_cycle: 0,
             summary: Summary {
                 instance: instance.to_string(),
                 mode: if lockstep { "lockstep" } else { "realtime" }.into(),
                 misses: graph
                     .nodes
                     .iter()
-                    .filter(|n| !n.kind.is_recorder())
+                    .filter(|n| !n.is_recorder())
                     .map(|n| (n.name.clone(), 0))
                     .collect(),
                 ..Summary::default()
             },
+            quiet: false,
+            replay_sets: Default::default(),
+            params: graph.nodes.iter().map(|_| None).collect(),
         }
     }
 
     /// Runs the cycles until the graph's length, a stop request or a failure. Returns the
     /// failure, if any, and the number of ticks sent.
-    pub fn run(&mut self, children: &mut [ChildProc], status: bool) -> (Option<String>, u64) {
+    pub fn run(&mut self, status: bool) -> (Option<String>, u64) {
         let total = self.graph.cycles();
         let spin_ns = match self.graph.spec.wait {
             WaitStrategy::Block => 0,
@@ -149,16 +173,52 @@ impl<'a> Cycles<'a> {
             WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
         };
         let status = status && std::io::stderr().is_terminal();
-        let t_start = now_ns() + 500_000;
+        self.t_start = now_ns() + 500_000;
         let mut last_status = now_ns();
+        let mut last_snapshot = 0u64;
         let mut pending: Option<Open> = None;
         let mut failure: Option<String> = None;
         let mut k = 0u64;
-        while total.is_none_or(|t| k < t) && !self.stop.load(Ordering::Relaxed) {
+        self.snapshot();
+        while total.is_none_or(|t| k < t) && !self.stops.requested() {
+            if let Some(c) = self.control {
+                while let Ok((req, reply)) = c.requests.try_recv() {
+                    match req {
+                        Request::Swap(r) => self.life.request_swap(r, reply, k),
+                        Request::Set(r) => {
+                            // The change takes effect in a cycle every node sees it before:
+                            // lockstep publishes it before the next tick; realtime leaves a
+                            // period on top of the one under way.
+                            let at = if self.lockstep { k } else { k + 2 };
+                            let _ = reply.send(self.set(&r.node, r.param, r.value, at));
+                        }
+                        _ => {
+                            let _ = reply.send(crate::control::Reply::error("not for the loop"));
+                        }
+                    }
+                }
+            }
+            while self.replay_sets.front().is_some_and(|e| e.cycle <= k) {
+                let e = self.replay_sets.pop_front().expect("checked");
+                let r = self.set(&e.node, e.index, e.value, e.cycle);
+                if let Some(why) = r.error {
+                    failure = Some(format!(
+                        "replaying {}.{} = {}: {why}",
+                        e.node, e.param, e.value
+                    ));
+                }
+            }
+            if failure.is_some() {
+                break;
+            }
+            if let Some(f) = self.life.before_tick(k, self.ports.dones, self.ports.waker) {
+                failure = Some(f);
+                break;
+            }
             let t_k = if self.lockstep {
                 now_ns()
             } else {
-                t_start + k * self.period
+                self.t_start + k * self.period
             };
             if !self.lockstep {
                 wait_until_ns(t_k, spin_ns);
@@ -167,14 +227,15 @@ impl<'a> Cycles<'a> {
                 failure = Some(format!("{e:#}"));
                 break;
             }
+            self.last_cycle = k;
             k += 1;
-            let mut open = Open::new(k - 1, t_k, self.graph.nodes.len());
+            let mut open = Open::new(k - 1, t_k);
             let limit = if self.lockstep {
                 now_ns() + self.hang_ns
             } else {
                 t_k + self.period
             };
-            let collected = self.collect(&mut open, pending.as_mut(), limit, children, false);
+            let collected = self.collect(&mut open, pending.as_mut(), limit, false);
             if let Collected::Aborted(why) = collected {
                 failure = why;
                 break;
@@ -186,21 +247,26 @@ impl<'a> Cycles<'a> {
                 Collected::Timeout if self.lockstep => {
                     failure = Some(self.hang_message(&open));
                 }
-                Collected::Timeout => pending = Some(open),
+                Collected::Timeout | Collected::Crashed => pending = Some(open),
                 _ => {
                     let cycle = open.k;
                     failure = failure.or(self.close(open));
                     if self.lockstep && failure.is_none() {
-                        failure = self.await_recorders(cycle, children);
+                        failure = self.await_recorders(cycle);
                     }
                 }
             }
             if failure.is_some() {
                 break;
             }
-            if status && now_ns() - last_status > 250_000_000 {
-                last_status = now_ns();
-                let wall = (now_ns() - t_start) as f64 * 1e-9;
+            let now = now_ns();
+            if self.control.is_some() && now - last_snapshot > 50_000_000 {
+                last_snapshot = now;
+                self.snapshot();
+            }
+            if status && now - last_status > 250_000_000 {
+                last_status = now;
+                let wall = (now - self.t_start) as f64 * 1e-9;
                 let _ = write!(
                     std::io::stderr(),
                     "\rcycle {k}  {:.0} cycles/s  misses {}  worst latency {:.1} µs   ",
@@ -213,23 +279,114 @@ impl<'a> Cycles<'a> {
         if let Some(mut p) = pending.take() {
             // The last cycle still open: its reports get one more period.
             let limit = now_ns() + self.period;
-            let _ = self.collect(&mut p, None, limit, children, false);
+            let _ = self.collect(&mut p, None, limit, false);
             failure = failure.or(self.close(p));
         }
         if status {
             eprintln!();
         }
-        let wall = now_ns().saturating_sub(t_start) as f64 * 1e-9;
+        let wall = now_ns().saturating_sub(self.t_start) as f64 * 1e-9;
         let s = &mut self.summary;
         s.wall_s = wall;
         s.rate_hz = s.cycles as f64 / wall.max(1e-9);
         s.latency = Latency::of(&self.hist);
-        s.ended = match (&failure, self.stop.load(Ordering::Relaxed)) {
+        s.latency_bins = crate::summary::bins(&self.hist);
+        for (i, (wake, busy)) in self.node_hists.iter().enumerate() {
+            if !wake.is_empty() {
+                s.nodes.insert(
+                    self.names[i].clone(),
+                    crate::summary::NodeTimes {
+                        wake: Latency::of(wake),
+                        compute: Latency::of(busy),
+                    },
+                );
+            }
+        }
+        let signal = self.stops.signal.load(Ordering::Relaxed) as i32;
+        s.ended = match (&failure, signal) {
             (Some(f), _) => f.clone(),
-            (None, true) => "signal".into(),
-            (None, false) => "completed".into(),
+            (None, libc::SIGINT) => "SIGINT".into(),
+            (None, libc::SIGTERM) => "SIGTERM".into(),
+            (None, _) if self.stops.requested() => "stopped".into(),
+            (None, _) => "completed".into(),
         };
         (failure, k)
+    }
+
+    /// Announces that tunable `param` of node `node` takes `value` from cycle `at` on: tells
+    /// the node, records the value and logs the change.
+    fn set(&mut self, node: &str, param: usize, value: f64, at: u64) -> crate::control::Reply {
+        use crate::control::{Reply, SetDone};
+        let Some(i) = self.life.index(node) else {
+            return Reply::error(format!("no node `{node}` in this run"));
+        };
+        if self.params[i].is_none() {
+            match self
+                .ports
+                .bus
+                .publisher::<ParamSet>(&format!("param/{node}"))
+            {
+                Ok(p) => {
+                    bus::connect(&p);
+                    self.params[i] = Some(p);
+                }
+                Err(e) => return Reply::error(format!("{e:#}")),
+            }
+        }
+        let Some(name) = self.life.set_param(i, param, value) else {
+            return Reply::error(format!("node `{node}` has no parameter #{param}"));
+        };
+        let msg = ParamSet {
+            at_cycle: at,
+            value,
+            param: param as u32,
+            reserved: 0,
+        };
+        if let Err(e) = bus::send(self.params[i].as_ref().expect("made above"), msg) {
+            return Reply::error(format!("{e:#}"));
+        }
+        if let Some(log) = self.life.log() {
+            let entry = crate::swaplog::LogEntry::Set(crate::swaplog::SetEntry {
+                node: node.to_string(),
+                param: name.clone(),
+                index: param,
+                value,
+                cycle: at,
+            });
+            if let Err(e) = crate::swaplog::append(log, &entry) {
+                eprintln!("warning: {e:#}");
+            }
+        }
+        // `hil get` reads the status: let it see the new value at once.
+        self.snapshot();
+        let mut r = Reply::ok();
+        r.set = Some(SetDone {
+            node: node.to_string(),
+            param: name,
+            value,
+            cycle: at,
+        });
+        r
+    }
+
+    /// Writes the status the control plane serves.
+    fn snapshot(&self) {
+        let Some(c) = self.control else { return };
+        let s = Status {
+            instance: self.summary.instance.clone(),
+            graph: self.graph.file.display().to_string(),
+            pid: std::process::id(),
+            mode: self.summary.mode.clone(),
+            rate_hz: self.graph.spec.rate_hz,
+            cycle: self.last_cycle,
+            missed_cycles: self.summary.missed_cycles,
+            fallback_cycles: self.summary.fallback_cycles,
+            uptime_s: now_ns().saturating_sub(self.t_start) as f64 * 1e-9,
+            nodes: self.life.status(&self.summary.misses),
+        };
+        if let Ok(mut g) = c.status.lock() {
+            *g = s;
+        }
     }
 
     /// Publishes tick `k` (cycle start `t_k`) and wakes the nodes that wait for it.
@@ -245,7 +402,7 @@ impl<'a> Cycles<'a> {
             period_ns: self.period,
             command: Tick::RUN,
             reserved: 0,
-            generations: self.generations,
+            generations: self.life.gens,
         };
         bus::send(self.ports.ticks, tick)?;
         for (w, _) in self
@@ -263,62 +420,92 @@ impl<'a> Cycles<'a> {
     /// Collects reports into `open` (and the still open previous cycle) until every node
     /// has reported on `open` (the recorders only with `recorders`), or `limit` passes.
     fn collect(
-        &self,
+        &mut self,
         open: &mut Open,
         mut previous: Option<&mut Open>,
         limit: u64,
-        children: &mut [ChildProc],
         recorders: bool,
     ) -> Collected {
         let n = self.graph.nodes.len();
-        let mut failed: Option<usize> = None;
+        let mut failed: Option<(usize, u64)> = None;
         let mut exited: Option<String> = None;
-        let mut checks = 0u32;
-        let complete = self
-            .graph
-            .spec
-            .wait
-            .wait(self.ports.waker, Some(limit), || {
-                let _ = bus::drain(self.ports.dones, |d| {
-                    let i = d.node as usize;
-                    if i >= n {
-                        return;
-                    }
-                    if d.flags & Done::FAILED != 0 {
-                        failed = Some(i);
-                    }
-                    if d.flags != 0 {
-                        return;
-                    }
-                    let target = if d.cycle == open.k {
-                        Some(&mut *open)
-                    } else {
-                        previous.as_deref_mut().filter(|p| p.k == d.cycle)
-                    };
-                    if let Some(o) = target {
-                        o.done_at[i] = d.stamp_ns.max(1);
-                        o.mask[i] = d.fallback_mask;
-                    }
-                });
-                checks += 1;
-                if checks.is_multiple_of(64) {
-                    exited = first_exited(children);
+        let mut crashed = false;
+        let mut last_poll = now_ns();
+        let instance = self.summary.instance.clone();
+        let life = &mut self.life;
+        let (dones, waker) = (self.ports.dones, self.ports.waker);
+        let (recorder, stops, lockstep) = (&self.recorder, &self.stops, self.lockstep);
+        let node_hists = &mut self.node_hists;
+        let complete = self.graph.spec.wait.wait(waker, Some(limit), || {
+            let _ = bus::drain(dones, |d| {
+                let i = d.node as usize;
+                if i >= n {
+                    return;
                 }
-                (0..n).all(|i| open.done_at[i] != 0 || (self.recorder[i] && !recorders))
-                    || failed.is_some()
-                    || exited.is_some()
-                    || self.stop.load(Ordering::Relaxed)
+                if life.report(&d) == Report::Other {
+                    if d.flags == 0
+                        && d.cycle == open.k
+                        && life.awaited_shadow(i, d.cycle) == Some(d.generation)
+                    {
+                        open.shadow[i] = true;
+                    }
+                    return;
+                }
+                if d.flags & Done::FAILED != 0 {
+                    failed = Some((i, d.cycle));
+                    return;
+                }
+                let target = if d.cycle == open.k {
+                    Some(&mut *open)
+                } else {
+                    previous.as_deref_mut().filter(|p| p.k == d.cycle)
+                };
+                if let Some(o) = target {
+                    o.done_at[i] = d.stamp_ns.max(1);
+                    o.mask[i] = d.fallback_mask;
+                    if d.woke_ns != 0 {
+                        let (wake, busy) = &mut node_hists[i];
+                        wake.saturating_record(d.woke_ns.saturating_sub(o.t_k).max(1));
+                        busy.saturating_record(d.busy_ns.max(1));
+                    }
+                }
             });
-        if let Some(i) = failed {
-            return Collected::Aborted(Some(format!(
-                "node `{}` failed in cycle {} (see its error above)",
-                self.graph.nodes[i].name, open.k
-            )));
+            if let Some((i, cycle)) = failed.take() {
+                let cause = crate::process::failure_cause(
+                    &instance,
+                    &life_name(life, i),
+                    life.gens.active(i, cycle),
+                );
+                match life.crashed(i, cycle, cause) {
+                    Some(f) => exited = Some(f),
+                    None => crashed = true,
+                }
+            }
+            let now = now_ns();
+            if now - last_poll > 2_000_000 {
+                last_poll = now;
+                let down_before: Vec<bool> = (0..n).map(|i| life.is_down(i)).collect();
+                if let Some(f) = life.poll_exits(open.k) {
+                    exited = Some(f);
+                }
+                crashed |= (0..n).any(|i| life.is_down(i) && !down_before[i]);
+            }
+            let all = (0..n).all(|i| {
+                (open.done_at[i] != 0 || (recorder[i] && !recorders) || life.is_down(i))
+                    && (recorders || life.awaited_shadow(i, open.k).is_none() || open.shadow[i])
+            });
+            all || exited.is_some() || (crashed && lockstep) || stops.requested()
+        });
+        if let Some(f) = exited {
+            return Collected::Aborted(Some(f));
         }
-        if let Some(msg) = exited.or_else(|| first_exited(children)) {
-            return Collected::Aborted(Some(format!("{msg} in cycle {}", open.k)));
+        if crashed {
+            self.ports.bus.cleanup_dead();
+            if self.lockstep {
+                return Collected::Crashed;
+            }
         }
-        if self.stop.load(Ordering::Relaxed) {
+        if self.stops.requested() {
             return Collected::Aborted(None);
         }
         if complete {
@@ -345,32 +532,24 @@ impl<'a> Cycles<'a> {
     /// policy. Returns the failure the policy calls for.
     fn close(&mut self, o: Open) -> Option<String> {
         let (k, t_k, deadline) = (o.k, o.t_k, self.deadline);
-        let mut miss_mask = 0u64;
-        let mut fallback = false;
+        let verdict = self.rules.judge(&o);
+        for l in self.rules.latencies(&o) {
+            self.hist.saturating_record(l);
+        }
         for i in 0..self.graph.nodes.len() {
-            if self.recorder[i] {
-                continue;
-            }
-            let fell_back = self.driver[i] && o.mask[i] != 0;
-            if self.driver[i] && o.done_at[i] != 0 {
-                self.hist
-                    .saturating_record(o.done_at[i].saturating_sub(t_k));
-                fallback |= fell_back;
-            }
-            // A driver that applied the fallback acted at its deadline: the miss belongs to
-            // the producers of the commands it lacked.
-            if !self.lockstep && !fell_back && (o.done_at[i] == 0 || o.done_at[i] > t_k + deadline)
-            {
-                miss_mask |= 1 << i;
+            if o.done_at[i] != 0 {
+                self.life.latency(i, o.done_at[i].saturating_sub(t_k));
             }
         }
+        self.life.closed(k, t_k);
+        let miss_mask = verdict.miss_mask;
         let report = CycleReport {
             cycle: k,
             t_ns: k * self.period,
             miss_mask,
-            fallback: fallback as u32,
+            fallback: verdict.fallback as u32,
             reserved: 0,
-            generations: self.generations,
+            generations: self.life.gens.resolved(k),
         };
         if let Err(e) = bus::send(self.ports.reports, report) {
             return Some(format!("{e:#}"));
@@ -384,78 +563,70 @@ impl<'a> Cycles<'a> {
                 }
             }
         }
-        let grace = self.graph.spec.overrun.grace_cycles;
         let s = &mut self.summary;
-        s.cycles = k + 1;
-        s.fallback_cycles += fallback as u64;
+        s.cycles = s.cycles.max(k + 1);
+        s.fallback_cycles += verdict.fallback as u64;
         if miss_mask == 0 {
             return None;
         }
         s.missed_cycles += 1;
-        if k < grace {
+        let grace = self.overruns.in_grace(k);
+        if grace {
             s.grace_misses += 1;
         }
-        let mut failure = None;
+        let mut counted = miss_mask;
         for i in (0..self.graph.nodes.len()).filter(|i| miss_mask & (1 << i) != 0) {
-            let name = &self.graph.nodes[i].name;
+            let name = &self.names[i];
             *s.misses.entry(name.clone()).or_default() += 1;
-            if k < grace {
+            if o.done_at[i] != 0 {
+                let late_us = o.done_at[i].saturating_sub(t_k + deadline) as f64 / 1e3;
+                let w = s.worst_late_us.entry(name.clone()).or_insert(0.0);
+                *w = w.max(late_us);
+            }
+            // A node that is restarting has no process to blame.
+            if self.life.is_down(i) && !self.life.is_stopped(i) {
+                counted &= !(1 << i);
                 continue;
             }
-            self.counted[i] += 1;
-            if self.warned < 10 {
-                self.warned += 1;
-                let late = if o.done_at[i] == 0 {
-                    "no report within a period after the next tick".to_string()
+            if grace || self.quiet || self.warned >= 10 {
+                continue;
+            }
+            self.warned += 1;
+            let late = if o.done_at[i] == 0 {
+                "no report within a period after the next tick".to_string()
+            } else {
+                format!(
+                    "done {:.1} µs after the cycle start",
+                    (o.done_at[i] - t_k) as f64 / 1e3
+                )
+            };
+            eprintln!(
+                "warning: node `{name}` missed the deadline of cycle {k} ({late}; deadline {:.1} µs){}",
+                deadline as f64 / 1e3,
+                if self.warned == 10 {
+                    "; further misses are counted in the summary"
                 } else {
-                    format!(
-                        "done {:.1} µs after the cycle start",
-                        (o.done_at[i] - t_k) as f64 / 1e3
-                    )
-                };
-                eprintln!(
-                    "warning: node `{name}` missed the deadline of cycle {k} ({late}; deadline {:.1} µs){}",
-                    deadline as f64 / 1e3,
-                    if self.warned == 10 {
-                        "; further misses are counted in the summary"
-                    } else {
-                        ""
-                    }
-                );
-            }
-            match self.graph.spec.overrun.policy {
-                OverrunPolicy::Warn => {}
-                OverrunPolicy::StopAfter(limit) if self.counted[i] >= limit => {
-                    failure = Some(format!(
-                        "node `{name}` missed {} deadlines (overrun policy StopAfter({limit})); stopped at cycle {k}",
-                        self.counted[i]
-                    ));
+                    ""
                 }
-                OverrunPolicy::StopAfter(_) => {}
-                OverrunPolicy::SafeStop => {
-                    failure = Some(format!(
-                        "node `{name}` missed the deadline of cycle {k} (overrun policy SafeStop); outputs set to the safe state and stopped"
-                    ));
-                }
-            }
+            );
         }
-        failure
+        self.overruns.count(k, counted, &self.names)
     }
 
     /// Lockstep: waits until every recorder has written row `k`.
-    fn await_recorders(&self, k: u64, children: &mut [ChildProc]) -> Option<String> {
+    fn await_recorders(&mut self, k: u64) -> Option<String> {
         if !self.recorder.iter().any(|&r| r) {
             return None;
         }
         let n = self.graph.nodes.len();
-        let mut open = Open::new(k, 0, n);
+        let mut open = Open::new(k, 0);
         // Only the recorders are awaited: mark everyone else as in.
         for i in (0..n).filter(|&i| !self.recorder[i]) {
             open.done_at[i] = 1;
         }
         let limit = now_ns() + self.hang_ns;
-        match self.collect(&mut open, None, limit, children, true) {
-            Collected::Complete => None,
+        match self.collect(&mut open, None, limit, true) {
+            Collected::Complete | Collected::Crashed => None,
             Collected::Aborted(why) => why,
             Collected::Timeout => Some(format!(
                 "the recorder did not write cycle {k} within {} s",
@@ -463,4 +634,12 @@ impl<'a> Cycles<'a> {
             )),
         }
     }
+}
+
+fn life_name(life: &Lifecycle, i: usize) -> String {
+    life.name(i).to_string()
+}
+
+fn histogram() -> hdrhistogram::Histogram<u64> {
+    hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
 }

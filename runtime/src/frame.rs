@@ -1,4 +1,6 @@
-//! The wire formats that travel over iceoryx2.
+//! The wire formats that travel over iceoryx2. Their layout (offsets, types) and their
+//! iceoryx2 type names (`hil::Frame`, ...) are stable: foreign readers (Python, C) rely on
+//! them, and the tests below pin them (docs/architecture.md lists them).
 //!
 //! Every data port carries one universal [`Frame`]: a header (cycle, time stamp, generation,
 //! flags) and a fixed array of `f64` signals whose names come from the port's schema in the
@@ -12,10 +14,13 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const MAX_SIGNALS: usize = 32;
 /// Most nodes one graph can hold.
 pub const MAX_NODES: usize = 32;
+/// Most input (and output) ports one node can have: the width of [`Done::fallback_mask`].
+pub const MAX_PORTS: usize = 64;
 
 /// One sample of one port for one cycle.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::Frame")]
 pub struct Frame {
     /// Cycle number k this frame belongs to.
     pub cycle: u64,
@@ -23,7 +28,7 @@ pub struct Frame {
     pub stamp_ns: u64,
     /// Generation of the producing process (1 for the first).
     pub generation: u32,
-    /// Bit flags, see [`Frame::FALLBACK`].
+    /// Bit flags, see [`Frame::FALLBACK`] and [`Frame::SAFE`].
     pub flags: u32,
     /// Number of valid entries in `values`.
     pub len: u32,
@@ -37,6 +42,9 @@ impl Frame {
     /// Flag: the producer applied the fallback on at least one input in this cycle (the
     /// outputs it computed after that carry the flag).
     pub const FALLBACK: u32 = 1;
+    /// Flag: the producer's outputs in its safe state, published when it entered it
+    /// (cycle `u64::MAX`); no consumer of a cycle takes it, observers (probes, tests) do.
+    pub const SAFE: u32 = 2;
 
     /// A frame of `cycle` stamped `stamp_ns` (CLOCK_MONOTONIC, ns), no signals yet.
     pub fn header(cycle: u64, stamp_ns: u64, generation: u32, flags: u32) -> Self {
@@ -55,6 +63,7 @@ impl Frame {
 /// Start of a cycle, published by the supervisor to every node.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::Tick")]
 pub struct Tick {
     /// Cycle number k.
     pub cycle: u64,
@@ -68,8 +77,70 @@ pub struct Tick {
     pub command: u32,
     /// Padding, always zero.
     pub reserved: u32,
-    /// Active generation of each node, by node index.
-    pub generations: [u32; MAX_NODES],
+    /// Which process of each node is active, and since when.
+    pub generations: Generations,
+}
+
+/// The generations of the nodes of a graph as a tick announces them: node i runs
+/// generation `current[i]` from cycle `since[i]` on and `previous[i]` before it, so a swap
+/// or a restart is announced before it takes effect and every consumer switches at the same
+/// cycle. With `blend[i] = N > 0` consumers ramp from the previous generation's output to
+/// the current one's over cycles `since..since + N`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("hil::Generations")]
+pub struct Generations {
+    /// Generation active from `since` on, by node index.
+    pub current: [u32; MAX_NODES],
+    /// Generation active before `since`.
+    pub previous: [u32; MAX_NODES],
+    /// First cycle of `current`.
+    pub since: [u64; MAX_NODES],
+    /// Blend length in cycles (0: switch at once).
+    pub blend: [u32; MAX_NODES],
+}
+
+impl Generations {
+    /// Every node in generation 1 from cycle 0.
+    pub fn first() -> Generations {
+        Generations {
+            current: [1; MAX_NODES],
+            previous: [1; MAX_NODES],
+            since: [0; MAX_NODES],
+            blend: [0; MAX_NODES],
+        }
+    }
+
+    /// The generation of `node` whose frames count in `cycle`.
+    pub fn active(&self, node: usize, cycle: u64) -> u32 {
+        if cycle >= self.since[node] {
+            self.current[node]
+        } else {
+            self.previous[node]
+        }
+    }
+
+    /// During a blend, the weight of the current generation's output in `cycle`, in (0, 1);
+    /// `None` outside a blend.
+    pub fn blend_weight(&self, node: usize, cycle: u64) -> Option<f64> {
+        let n = self.blend[node] as u64;
+        let since = self.since[node];
+        (n > 0 && cycle >= since && cycle < since + n)
+            .then(|| (cycle - since + 1) as f64 / (n + 1) as f64)
+    }
+
+    /// Announces `generation` for `node` from cycle `since`, blended over `blend` cycles.
+    pub fn switch(&mut self, node: usize, generation: u32, since: u64, blend: u32) {
+        self.previous[node] = self.current[node];
+        self.current[node] = generation;
+        self.since[node] = since;
+        self.blend[node] = blend;
+    }
+
+    /// The active generation of every node in `cycle`.
+    pub fn resolved(&self, cycle: u64) -> [u32; MAX_NODES] {
+        std::array::from_fn(|i| self.active(i, cycle))
+    }
 }
 
 impl Tick {
@@ -85,6 +156,7 @@ impl Tick {
 /// A node's report to the supervisor.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::Done")]
 pub struct Done {
     /// Index of the node in the graph.
     pub node: u32,
@@ -101,6 +173,10 @@ pub struct Done {
     pub flags: u32,
     /// Padding, always zero.
     pub reserved: u32,
+    /// CLOCK_MONOTONIC time at which the node woke for this cycle's tick, ns (0: unknown).
+    pub woke_ns: u64,
+    /// Time the node spent in its own code this cycle (sample and cycle), ns.
+    pub busy_ns: u64,
 }
 
 impl Done {
@@ -114,6 +190,8 @@ impl Done {
             fallback_mask: 0,
             flags,
             reserved: 0,
+            woke_ns: 0,
+            busy_ns: 0,
         }
     }
 
@@ -125,9 +203,26 @@ impl Done {
     pub const CONNECTED: u32 = 4;
 }
 
+/// A change of a node's tunable parameter (`hil set`), supervisor → the node: parameter
+/// `param` (its index among the node's tunables) takes `value` from cycle `at_cycle` on.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("hil::ParamSet")]
+pub struct ParamSet {
+    /// First cycle with the new value.
+    pub at_cycle: u64,
+    /// The new value (SI).
+    pub value: f64,
+    /// Index of the parameter among the node's tunables.
+    pub param: u32,
+    /// Padding, always zero.
+    pub reserved: u32,
+}
+
 /// The supervisor's verdict on a closed cycle, for the recorder.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
+#[type_name("hil::CycleReport")]
 pub struct CycleReport {
     /// Cycle number k.
     pub cycle: u64,
@@ -141,4 +236,85 @@ pub struct CycleReport {
     pub reserved: u32,
     /// Active generation of each node, by node index.
     pub generations: [u32; MAX_NODES],
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{offset_of, size_of};
+
+    #[test]
+    fn the_wire_layout_is_what_the_docs_say() {
+        assert_eq!(size_of::<Frame>(), 288);
+        assert_eq!(
+            [
+                offset_of!(Frame, cycle),
+                offset_of!(Frame, stamp_ns),
+                offset_of!(Frame, generation),
+                offset_of!(Frame, flags),
+                offset_of!(Frame, len),
+                offset_of!(Frame, values)
+            ],
+            [0, 8, 16, 20, 24, 32]
+        );
+        assert_eq!(size_of::<Generations>(), 640);
+        assert_eq!(size_of::<Tick>(), 680);
+        assert_eq!(
+            [
+                offset_of!(Tick, cycle),
+                offset_of!(Tick, t_ns),
+                offset_of!(Tick, deadline_ns),
+                offset_of!(Tick, period_ns),
+                offset_of!(Tick, command),
+                offset_of!(Tick, generations)
+            ],
+            [0, 8, 16, 24, 32, 40]
+        );
+        assert_eq!(
+            [
+                offset_of!(Generations, current),
+                offset_of!(Generations, previous),
+                offset_of!(Generations, since),
+                offset_of!(Generations, blend)
+            ],
+            [0, 128, 256, 512]
+        );
+        assert_eq!(size_of::<Done>(), 56);
+        assert_eq!(
+            [
+                offset_of!(Done, node),
+                offset_of!(Done, generation),
+                offset_of!(Done, cycle),
+                offset_of!(Done, stamp_ns),
+                offset_of!(Done, fallback_mask),
+                offset_of!(Done, flags),
+                offset_of!(Done, woke_ns),
+                offset_of!(Done, busy_ns)
+            ],
+            [0, 4, 8, 16, 24, 32, 40, 48]
+        );
+        assert_eq!(size_of::<CycleReport>(), 160);
+        assert_eq!(offset_of!(CycleReport, generations), 32);
+        // SAFETY: type_name only returns the name given with the derive.
+        unsafe {
+            use iceoryx2::prelude::ZeroCopySend;
+            assert_eq!(Frame::type_name(), "hil::Frame");
+            assert_eq!(Tick::type_name(), "hil::Tick");
+        }
+    }
+
+    #[test]
+    fn generations_switch_at_the_announced_cycle() {
+        let mut g = Generations::first();
+        assert_eq!(g.active(2, 0), 1);
+        g.switch(2, 5, 100, 4);
+        assert_eq!((g.active(2, 99), g.active(2, 100)), (1, 5));
+        assert_eq!(g.blend_weight(2, 99), None);
+        assert_eq!(g.blend_weight(2, 100), Some(0.2));
+        assert_eq!(g.blend_weight(2, 103), Some(0.8));
+        assert_eq!(g.blend_weight(2, 104), None);
+        assert_eq!(g.resolved(99)[2], 1);
+        assert_eq!(g.resolved(100)[2], 5);
+        assert_eq!(g.active(3, 100), 1, "other nodes keep theirs");
+    }
 }

@@ -4,15 +4,23 @@
 use serde::Serialize;
 use std::collections::BTreeMap;
 
-/// Latency figures of a run, µs.
+/// Figures of a distribution of times, µs.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Latency {
     /// Median, µs.
     pub p50_us: f64,
+    /// 90th percentile, µs.
+    pub p90_us: f64,
     /// 99th percentile, µs.
     pub p99_us: f64,
+    /// 99.9th percentile, µs.
+    pub p999_us: f64,
     /// Maximum, µs.
     pub max_us: f64,
+    /// Mean, µs.
+    pub mean_us: f64,
+    /// Standard deviation (jitter), µs.
+    pub stddev_us: f64,
     /// Number of samples.
     pub samples: u64,
 }
@@ -23,13 +31,43 @@ impl Latency {
         if h.is_empty() {
             return Latency::default();
         }
+        let q = |x: f64| h.value_at_quantile(x) as f64 / 1e3;
         Latency {
-            p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
-            p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
+            p50_us: q(0.5),
+            p90_us: q(0.9),
+            p99_us: q(0.99),
+            p999_us: q(0.999),
             max_us: h.max() as f64 / 1e3,
+            mean_us: h.mean() / 1e3,
+            stddev_us: h.stdev() / 1e3,
             samples: h.len(),
         }
     }
+}
+
+/// The log bins of a histogram of nanoseconds: (upper edge, µs; count), empty bins left out.
+pub fn bins(h: &hdrhistogram::Histogram<u64>) -> Vec<(f64, u64)> {
+    if h.is_empty() {
+        return Vec::new();
+    }
+    h.iter_log(1000, 1.25)
+        .map(|v| {
+            (
+                v.value_iterated_to() as f64 / 1e3,
+                v.count_since_last_iteration(),
+            )
+        })
+        .filter(|(_, c)| *c > 0)
+        .collect()
+}
+
+/// Where a node's time went in a run.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct NodeTimes {
+    /// From the cycle start to the node waking for its tick.
+    pub wake: Latency,
+    /// In the node's own code per cycle (sample and cycle).
+    pub compute: Latency,
 }
 
 /// Summary of a run.
@@ -49,14 +87,26 @@ pub struct Summary {
     pub fallback_cycles: u64,
     /// Deadline misses per node.
     pub misses: BTreeMap<String, u64>,
+    /// Per node, the latest a missed report came after the deadline, µs (misses without a
+    /// report in time are not in it).
+    pub worst_late_us: BTreeMap<String, f64>,
     /// Wall time of the cycle loop, s.
     pub wall_s: f64,
     /// Achieved cycle rate, Hz.
     pub rate_hz: f64,
     /// Tick-to-actuate latency of the drivers (realtime: from the scheduled cycle start).
     pub latency: Latency,
+    /// Wake-up and compute times of each node.
+    pub nodes: BTreeMap<String, NodeTimes>,
+    /// The tick-to-actuate histogram's log bins (`hil bench` plots them).
+    #[serde(skip)]
+    pub latency_bins: Vec<(f64, u64)>,
     /// How the run ended: `completed`, `signal`, or the failure.
     pub ended: String,
+    /// Start-up: from spawning the processes until every node had attached and connected, s.
+    pub startup_s: f64,
+    /// The trace the run wrote, if any.
+    pub trace: Option<String>,
 }
 
 impl std::fmt::Display for Summary {
@@ -74,13 +124,35 @@ impl std::fmt::Display for Summary {
         let per: Vec<String> = self
             .misses
             .iter()
-            .map(|(n, m)| format!("{n} {m}"))
+            .map(|(n, m)| match self.worst_late_us.get(n) {
+                Some(l) if *m > 0 => format!("{n} {m} (worst {} late)", duration(*l)),
+                _ => format!("{n} {m}"),
+            })
             .collect();
         writeln!(f, "  misses per node: {}", per.join(", "))?;
         write!(
             f,
             "  tick-to-actuate latency: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs ({} samples)",
             self.latency.p50_us, self.latency.p99_us, self.latency.max_us, self.latency.samples
-        )
+        )?;
+        if self.mode == "realtime" && self.missed_cycles > self.grace_misses {
+            write!(
+                f,
+                "\n  note: misses of a few ms about once a second are this kind of machine, not the graph: `hil bench` runs a plain timer beside the same deadline for comparison"
+            )?;
+        }
+        if let Some(t) = &self.trace {
+            write!(f, "\n  trace: {t}")?;
+        }
+        Ok(())
+    }
+}
+
+/// `850 µs`, `1.9 ms`.
+fn duration(us: f64) -> String {
+    if us < 1000.0 {
+        format!("{us:.0} µs")
+    } else {
+        format!("{:.1} ms", us / 1000.0)
     }
 }

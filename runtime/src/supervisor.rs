@@ -11,16 +11,18 @@
 
 use crate::bus::{self, Bus};
 use crate::clock::now_ns;
-use crate::frame::{CycleReport, Done, MAX_NODES, Tick};
+use crate::frame::{CycleReport, Done, Generations, Tick};
 use crate::graph::Graph;
-use crate::process::{ChildProc, env, find_program, stop_all};
+use crate::instance::InstanceDir;
+use crate::lifecycle::{Lifecycle, Spawner};
+use crate::process::{ChildProc, stop_all};
 use crate::summary::Summary;
+use crate::swaplog::LogEntry;
 use crate::wait::WaitStrategy;
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result};
 use std::path::PathBuf;
-use std::process::Command;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 /// How to run a graph.
@@ -34,6 +36,28 @@ pub struct RunOptions {
     pub status: bool,
     /// The program that runs built-in nodes (`hil node`); default: the current executable.
     pub node_program: Option<PathBuf>,
+    /// Swaps and parameter changes to replay at the cycles they name (`hil run --swaps
+    /// LOG`).
+    pub replay: Vec<LogEntry>,
+    /// Serve the control plane (`hil status`, `hil stop`, `hil swap`).
+    pub control: bool,
+    /// Print no warning per missed deadline (the summary still counts them).
+    pub quiet: bool,
+}
+
+impl RunOptions {
+    /// A run under `instance` with everything else as the graph says.
+    pub fn new(instance: &str) -> RunOptions {
+        RunOptions {
+            instance: instance.to_string(),
+            trace: None,
+            status: false,
+            node_program: None,
+            replay: Vec::new(),
+            control: true,
+            quiet: false,
+        }
+    }
 }
 
 /// A failed run: the cause, and the summary so far when cycles ran.
@@ -43,6 +67,9 @@ pub struct RunFailure {
     pub message: String,
     /// What ran before the failure.
     pub summary: Option<Box<Summary>>,
+    /// The failure is bad input (exit 2: e.g. a trace another run is writing), not a
+    /// runtime failure (exit 1).
+    pub input: bool,
 }
 
 impl std::fmt::Display for RunFailure {
@@ -55,108 +82,60 @@ fn fail(message: impl Into<String>, summary: Option<Summary>) -> RunFailure {
     RunFailure {
         message: message.into(),
         summary: summary.map(Box::new),
+        input: false,
     }
 }
 
-/// Holds an exclusive lock on the instance name for the duration of a run; the lock file
-/// is removed when the run ends.
-struct InstanceLock {
-    _file: std::fs::File,
-    path: PathBuf,
+/// Registers SIGINT and SIGTERM for the supervisor: the flag holds the signal's number.
+pub fn signal_flag() -> Result<Arc<AtomicUsize>> {
+    let flag = Arc::new(AtomicUsize::new(0));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_usize(sig, flag.clone(), sig as usize)
+            .context("registering signal handlers")?;
+    }
+    Ok(flag)
 }
 
-impl Drop for InstanceLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
+/// The trace a graph's first recorder writes (`--trace` wins), for the swap log.
+fn trace_path(graph: &Graph, opts: &RunOptions) -> Option<PathBuf> {
+    let clean = hil_config::path::clean;
+    if let Some(t) = &opts.trace {
+        return Some(clean(&std::path::absolute(t).unwrap_or_else(|_| t.clone())));
     }
-}
-
-impl InstanceLock {
-    fn take(instance: &str) -> Result<InstanceLock> {
-        use std::os::fd::AsRawFd;
-        let dir = std::env::temp_dir().join("hil");
-        std::fs::create_dir_all(&dir)?;
-        let path = dir.join(format!("{instance}.lock"));
-        let file = std::fs::File::create(&path)?;
-        // SAFETY: flock on a file descriptor we own.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            return Err(anyhow!(
-                "instance `{instance}` is already running; choose another name with --instance"
-            ));
-        }
-        Ok(InstanceLock { _file: file, path })
-    }
+    let r = graph.nodes.iter().find(|n| n.is_recorder())?;
+    let c: crate::recorder::RecorderConfig = crate::kind::config_of(r).ok()?;
+    Some(clean(&graph.path(&c.path)))
 }
 
 /// Runs `graph` to the end. Returns the summary, or the failure (exit code 1).
 pub fn run(graph: &Graph, opts: &RunOptions) -> Result<Summary, RunFailure> {
-    let _lock = InstanceLock::take(&opts.instance).map_err(|e| fail(e.to_string(), None))?;
+    let mut dir = InstanceDir::take(&opts.instance).map_err(|e| fail(e.to_string(), None))?;
+    if let Some(t) = trace_path(graph, opts)
+        && let Err(e) = dir.claim_trace(&t)
+    {
+        let mut f = fail(e.to_string(), None);
+        f.input = true;
+        return Err(f);
+    }
     // A previous run under this name that was killed may have left files: nobody uses
     // them now (we hold the lock), so remove them before starting.
     bus::purge(&opts.instance);
-    let stop = crate::node::stop_flag().map_err(|e| fail(e.to_string(), None))?;
-    let mut children = Vec::new();
-    let result = run_inner(graph, opts, &stop, &mut children);
-    stop_all(&mut children, Duration::from_secs(3));
+    let stop = signal_flag().map_err(|e| fail(e.to_string(), None))?;
+    let mut procs = Vec::new();
+    let result = run_inner(graph, opts, &dir, &stop, &mut procs);
+    stop_all(&mut procs, Duration::from_secs(3));
     bus::purge(&opts.instance);
-    let _ = std::fs::remove_file(effective_graph_path(&opts.instance));
+    drop(dir);
     result
-}
-
-/// Where the supervisor writes the effective graph for its children.
-fn effective_graph_path(instance: &str) -> PathBuf {
-    std::env::temp_dir()
-        .join("hil")
-        .join(format!("{instance}.graph.ron"))
-}
-
-fn spawn(graph: &Graph, opts: &RunOptions, children: &mut Vec<ChildProc>) -> Result<()> {
-    let effective = effective_graph_path(&opts.instance);
-    std::fs::write(&effective, graph.effective_source())?;
-    let dir = std::path::absolute(&graph.dir)?;
-    let hil = match &opts.node_program {
-        Some(p) => p.clone(),
-        None => std::env::current_exe()?,
-    };
-    for n in &graph.nodes {
-        let mut cmd = match &n.kind {
-            crate::graph::NodeKind::Exec { program, args, .. } => {
-                let p = find_program(program, &graph.dir)
-                    .ok_or_else(|| anyhow!("program {program:?} of node `{}` not found", n.name))?;
-                let mut c = Command::new(p);
-                c.args(args);
-                c
-            }
-            _ => {
-                let mut c = Command::new(&hil);
-                c.args(["node", "--instance", &opts.instance, &n.name]);
-                c
-            }
-        };
-        cmd.env(env::INSTANCE, &opts.instance)
-            .env(env::GRAPH, &effective)
-            .env(env::GRAPH_DIR, &dir)
-            .env(env::NODE, &n.name)
-            .env(env::GENERATION, "1")
-            .env(env::SUPERVISOR_PID, std::process::id().to_string())
-            .stdin(std::process::Stdio::null());
-        if let Some(t) = &opts.trace {
-            cmd.env(env::TRACE, std::path::absolute(t)?);
-        }
-        children.push(
-            ChildProc::spawn(&n.name, cmd)
-                .map_err(|e| anyhow!("cannot start node `{}`: {e}", n.name))?,
-        );
-    }
-    Ok(())
 }
 
 /// The start-up handshakes: every node reports a flag within the start-up timeout.
 struct StartUp<'a> {
     graph: &'a Graph,
+    instance: &'a str,
     dones: &'a bus::Sub<Done>,
     waker: &'a bus::Waker,
-    stop: &'a Arc<AtomicBool>,
+    stop: &'a AtomicUsize,
 }
 
 impl StartUp<'_> {
@@ -171,6 +150,7 @@ impl StartUp<'_> {
         let n = self.graph.nodes.len();
         let mut seen = vec![false; n];
         let mut failed: Option<String> = None;
+        let stopped = || self.stop.load(Ordering::Relaxed) != 0;
         let until = now_ns() + (self.graph.spec.startup_timeout * 1e9) as u64;
         let all = WaitStrategy::Block.wait(self.waker, Some(until), || {
             let _ = bus::drain(self.dones, |d| {
@@ -184,16 +164,30 @@ impl StartUp<'_> {
             });
             seen.iter().all(|&r| r)
                 || failed.is_some()
-                || self.stop.load(Ordering::Relaxed)
+                || stopped()
                 || children.iter_mut().any(|c| c.poll().is_some())
         });
+        // A node that failed and exited at once: its report may still be on its way when
+        // the exit is seen.
+        if failed.is_none() {
+            let _ = bus::drain(self.dones, |d| {
+                let i = d.node as usize;
+                if i < n && d.flags & Done::FAILED != 0 {
+                    failed = Some(self.graph.nodes[i].name.clone());
+                }
+            });
+        }
         if let Some(name) = failed {
-            return Err(fail(format!("node `{name}` failed at start-up"), None));
+            let cause = crate::process::failure_cause(self.instance, &name, 1);
+            return Err(fail(
+                format!("node `{name}` failed at start-up: {cause}"),
+                None,
+            ));
         }
         if let Some(msg) = crate::process::first_exited(children) {
             return Err(fail(format!("{msg} during start-up"), None));
         }
-        if !all && !self.stop.load(Ordering::Relaxed) {
+        if !all && !stopped() {
             let missing: Vec<_> = self
                 .graph
                 .nodes
@@ -218,13 +212,18 @@ impl StartUp<'_> {
 fn run_inner(
     graph: &Graph,
     opts: &RunOptions,
-    stop: &Arc<AtomicBool>,
-    children: &mut Vec<ChildProc>,
+    dir: &InstanceDir,
+    stop: &Arc<AtomicUsize>,
+    procs_out: &mut Vec<ChildProc>,
 ) -> Result<Summary, RunFailure> {
     let e = |e: anyhow::Error| fail(format!("{e:#}"), None);
     if let Some(rt) = &graph.spec.realtime {
-        for w in crate::rt::apply(rt) {
+        let warnings = crate::rt::apply(rt);
+        for w in &warnings {
             eprintln!("warning: real-time setup not permitted here ({w}); running without it");
+        }
+        if warnings.is_empty() {
+            eprintln!("note: real-time: {}", crate::rt::describe(rt));
         }
     }
     let bus = Bus::attach(&opts.instance, "supervisor").map_err(e)?;
@@ -238,37 +237,106 @@ fn run_inner(
         .map(|n| bus.notifier(&n.name))
         .collect::<Result<_>>()
         .map_err(e)?;
-    spawn(graph, opts, children).map_err(e)?;
-
-    let n = graph.nodes.len();
-    let mut generations = [0u32; MAX_NODES];
-    for g in generations.iter_mut().take(n) {
-        *g = 1;
+    let control = if opts.control {
+        let initial = crate::control::Status {
+            instance: opts.instance.clone(),
+            graph: graph.file.display().to_string(),
+            pid: std::process::id(),
+            mode: format!("{:?}", graph.spec.mode).to_lowercase(),
+            rate_hz: graph.spec.rate_hz,
+            nodes: graph
+                .nodes
+                .iter()
+                .map(|n| crate::control::NodeStatus {
+                    name: n.name.clone(),
+                    kind: n.kind.clone(),
+                    generation: 1,
+                    state: "starting".into(),
+                    ..Default::default()
+                })
+                .collect(),
+            ..Default::default()
+        };
+        Some(crate::control::Server::start(&dir.dir, initial).map_err(e)?)
+    } else {
+        None
+    };
+    let graph_file = dir.graph_file();
+    graph.write_resolved(&graph_file).map_err(|x| e(x.into()))?;
+    graph
+        .write_json(&dir.dir.join("graph.json"))
+        .map_err(|x| e(x.into()))?;
+    let spawner = Spawner {
+        hil: match &opts.node_program {
+            Some(p) => p.clone(),
+            None => std::env::current_exe().map_err(|x| e(x.into()))?,
+        },
+        instance: opts.instance.clone(),
+        graph_file,
+        dir: dir.dir.clone(),
+        trace: opts.trace.clone(),
+    };
+    let swap_log = trace_path(graph, opts).map(|t| crate::swaplog::path_for(&t));
+    if let Some(l) = &swap_log
+        && opts.replay.is_empty()
+    {
+        let _ = std::fs::remove_file(l);
     }
-    // Start-up: every node attaches and reports ready; then every publisher is connected
-    // before cycle 0, so that the first cycle is not slowed down by iceoryx2 setting up
-    // connections lazily on the first send.
-    let phase = StartUp {
-        graph,
-        dones: &dones,
-        waker: &waker,
-        stop,
-    };
-    phase.await_all(children, Done::READY, "come up")?;
-    bus::connect(&ticks);
-    bus::connect(&reports);
-    let connect = Tick {
-        cycle: u64::MAX,
-        t_ns: 0,
-        deadline_ns: 0,
-        period_ns: graph.period_ns(),
-        command: Tick::CONNECT,
-        reserved: 0,
-        generations,
-    };
-    bus::send(&ticks, connect).map_err(e)?;
-    wakes.iter().for_each(bus::wake);
-    phase.await_all(children, Done::CONNECTED, "connect its ports")?;
+    let (swaps, sets): (Vec<LogEntry>, Vec<LogEntry>) = opts
+        .replay
+        .iter()
+        .cloned()
+        .partition(|e| matches!(e, LogEntry::Swap(_)));
+    let swaps = swaps
+        .into_iter()
+        .filter_map(|e| match e {
+            LogEntry::Swap(s) => Some(s),
+            LogEntry::Set(_) => None,
+        })
+        .collect();
+    let sets = sets
+        .into_iter()
+        .filter_map(|e| match e {
+            LogEntry::Set(s) => Some(s),
+            LogEntry::Swap(_) => None,
+        })
+        .collect();
+    let mut life = Lifecycle::new(graph, spawner, swap_log, swaps);
+    let t_spawn = now_ns();
+    let started = life.start_all();
+    // Whatever happens next, the processes are stopped by `run`.
+    let result = started.map_err(e).and_then(|()| {
+        // Start-up: every node attaches and reports ready; then every publisher is
+        // connected before cycle 0, so that the first cycle is not slowed down by iceoryx2
+        // setting up connections lazily on the first send.
+        let phase = StartUp {
+            graph,
+            instance: &opts.instance,
+            dones: &dones,
+            waker: &waker,
+            stop,
+        };
+        phase.await_all(&mut life.procs, Done::READY, "come up")?;
+        bus::connect(&ticks);
+        bus::connect(&reports);
+        let connect = Tick {
+            cycle: u64::MAX,
+            t_ns: 0,
+            deadline_ns: 0,
+            period_ns: graph.period_ns(),
+            command: Tick::CONNECT,
+            reserved: 0,
+            generations: Generations::first(),
+        };
+        bus::send(&ticks, connect).map_err(e)?;
+        wakes.iter().for_each(bus::wake);
+        phase.await_all(&mut life.procs, Done::CONNECTED, "connect its ports")?;
+        Ok(())
+    });
+    if let Err(f) = result {
+        *procs_out = std::mem::take(&mut life.procs);
+        return Err(f);
+    }
 
     // Cycles.
     let ports = crate::cycles::Ports {
@@ -277,10 +345,26 @@ fn run_inner(
         reports: &reports,
         waker: &waker,
         wakes: &wakes,
+        bus: &bus,
     };
-    let mut cycles = crate::cycles::Cycles::new(graph, ports, stop, generations, &opts.instance);
-    let (failure, k) = cycles.run(children, opts.status);
-    let summary = cycles.summary;
+    let stops = crate::cycles::Stops {
+        signal: stop,
+        planned: control.as_ref().map(|c| c.stop.as_ref()),
+    };
+    let startup_s = (now_ns() - t_spawn) as f64 * 1e-9;
+    let mut cycles =
+        crate::cycles::Cycles::new(graph, ports, stops, control.as_ref(), life, &opts.instance);
+    cycles.replay_sets = sets;
+    cycles.summary.startup_s = startup_s;
+    cycles.quiet = opts.quiet;
+    let (failure, k) = cycles.run(opts.status);
+    let mut summary = cycles.summary;
+    summary.trace = trace_path(graph, opts).map(|t| {
+        let cwd = std::env::current_dir().unwrap_or_default();
+        t.strip_prefix(&cwd).unwrap_or(&t).display().to_string()
+    });
+    let generations = cycles.life.gens;
+    *procs_out = std::mem::take(&mut cycles.life.procs);
     let period = graph.period_ns();
 
     // Stop: every node puts its outputs into the safe state and exits.
@@ -295,8 +379,9 @@ fn run_inner(
     };
     let _ = bus::send(&ticks, stop_tick);
     wakes.iter().for_each(bus::wake);
-    stop_all(children, Duration::from_secs(3));
+    stop_all(procs_out, Duration::from_secs(3));
     bus.cleanup_dead();
+    drop(control);
     match failure {
         Some(f) => Err(fail(f, Some(summary))),
         None => Ok(summary),

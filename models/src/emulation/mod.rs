@@ -413,6 +413,13 @@ impl Emulator {
         }
     }
 
+    /// Emulates `load` from the next step on (a parameter changed while running); the
+    /// estimator, the speed loop and the reference model keep their state (the reference's
+    /// inertia is read from the load each cycle).
+    pub fn set_load(&mut self, load: Box<dyn Load + Send>) {
+        self.load = load;
+    }
+
     /// One step: the current command for the inputs of this cycle, clamped to the limit.
     pub fn step(&mut self, input: &EmulationInput) -> EmulationOutput {
         match &mut self.law {

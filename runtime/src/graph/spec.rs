@@ -2,8 +2,6 @@
 //! what to record. [`super::Graph`] is the checked, resolved form.
 
 use crate::wait::WaitStrategy;
-use hil_models::emulation::LawSpec;
-use hil_models::signal::SignalSpec;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -16,6 +14,10 @@ pub struct GraphSpec {
     /// Deadline of the actuate step after the cycle start, s (≤ 1/rate; default 1/rate).
     #[serde(default)]
     pub deadline: Option<f64>,
+    /// The same as a fraction of the period (0 < f ≤ 1), so that it follows the rate;
+    /// exclusive with `deadline`.
+    #[serde(default)]
+    pub deadline_fraction: Option<f64>,
     /// Realtime (wall clock) or lockstep (as fast as possible).
     #[serde(default)]
     pub mode: Mode,
@@ -34,6 +36,9 @@ pub struct GraphSpec {
     /// What a driver applies when a command is missing at the deadline.
     #[serde(default)]
     pub fallback: Fallback,
+    /// What happens when a node's process dies: the graph's policy and per-node overrides.
+    #[serde(default)]
+    pub restart: Restart,
     /// How long every node has to attach at start-up, s.
     #[serde(default = "default_startup_timeout")]
     pub startup_timeout: f64,
@@ -44,13 +49,48 @@ pub struct GraphSpec {
     #[serde(default)]
     pub realtime: Option<RealtimeSetup>,
     /// The processes, by name.
-    pub nodes: BTreeMap<String, NodeKind>,
+    pub nodes: BTreeMap<String, NodeEntry>,
     /// Wiring from output ports to input ports.
     #[serde(default)]
     pub connections: Vec<Connection>,
     /// What the recorder writes.
     #[serde(default)]
     pub record: Record,
+    /// Faults injected on purpose (tests of a safety chain, restart policies, swaps).
+    #[serde(default)]
+    pub faults: Vec<Fault>,
+}
+
+/// A fault injected into a node's cycle: `(node: "rig", cycle: 300, fault: Panic)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    /// Node name.
+    pub node: String,
+    /// Cycle in which it strikes (the first one at or after it that the process runs).
+    pub cycle: u64,
+    /// What happens.
+    pub fault: FaultKind,
+    /// Generation of the node it strikes (default 1, the first process).
+    #[serde(default = "first_generation")]
+    pub generation: u32,
+}
+
+fn first_generation() -> u32 {
+    1
+}
+
+/// What an injected fault does inside the node's cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FaultKind {
+    /// The cycle panics.
+    Panic,
+    /// The cycle returns an error.
+    Error,
+    /// The process exits with code 3 at once, as a crash would (no safe state, no report).
+    Exit,
+    /// The cycle sleeps this long, s (a node that misses its deadline).
+    Sleep(f64),
 }
 
 fn default_startup_timeout() -> f64 {
@@ -93,6 +133,44 @@ pub enum OverrunPolicy {
     StopAfter(u64),
     /// Put every output into the safe state and stop at the first miss (exit 1).
     SafeStop,
+}
+
+/// Restart policies: one for the graph, overridden per node.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Restart {
+    /// The graph's policy.
+    #[serde(default)]
+    pub policy: RestartPolicy,
+    /// Per-node policies, by node name.
+    #[serde(default)]
+    pub nodes: BTreeMap<String, RestartPolicy>,
+}
+
+impl Restart {
+    /// The policy of node `name`.
+    pub fn of(&self, name: &str) -> RestartPolicy {
+        self.nodes.get(name).copied().unwrap_or(self.policy)
+    }
+}
+
+/// What the supervisor does when a node's process dies (kill, panic, exit).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub enum RestartPolicy {
+    /// The run ends with exit 1 naming the node.
+    #[default]
+    Never,
+    /// Start a new generation; after `max` restarts within `within` seconds the node stays
+    /// down and the overrun policy decides (its consumers fall back, its misses count).
+    OnFailure {
+        /// Restarts allowed within the window.
+        max: u32,
+        /// The window, s.
+        within: f64,
+        /// Delay before the first restart, s; it doubles with each restart in the window.
+        #[serde(default)]
+        backoff: f64,
+    },
 }
 
 /// What a driver applies on a missing command.
@@ -144,54 +222,48 @@ pub struct Record {
     pub columns: BTreeMap<String, String>,
 }
 
-/// A process of the graph: a built-in kind with its parameters, or a user executable.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub enum NodeKind {
-    /// Driver: the simulated rig (plant physics of `models::rig`).
-    SimRig {
-        /// Rig parameter file, relative to the graph file.
-        params: String,
-    },
-    /// The actuator test signal td.
-    Stimulus {
-        /// The signal (V at the actuator amplifier input).
-        signal: SignalSpec,
-    },
-    /// Load model: publishes the load-motor current that emulates a load.
-    LoadModel {
-        /// Rig parameter file that describes the emulator motor and the actuator.
-        rig: String,
-        /// Load to emulate (a `LoadSpec` file), relative to the graph file.
-        load: String,
-        /// Emulation law.
-        #[serde(default)]
-        law: LawSpec,
-    },
-    /// Writes the CSV trace of the recorded ports, off the critical path.
-    Recorder {
-        /// Trace path, relative to the graph file (overridden by `hil run --trace`).
-        path: String,
-    },
-    /// A user node: an executable written against the node API of `hil_runtime`.
-    Exec {
-        /// Program: a path relative to the graph file, or a name looked up next to `hil`,
-        /// in its `examples/` folder, then on PATH.
-        program: String,
-        /// Command-line arguments.
-        #[serde(default)]
-        args: Vec<String>,
-        /// Numeric parameters the node reads with `Setup::param`.
-        #[serde(default)]
-        params: BTreeMap<String, f64>,
-        /// Input ports and their signal names.
-        #[serde(default)]
-        inputs: BTreeMap<String, Vec<String>>,
-        /// Output ports and their signal names.
-        #[serde(default)]
-        outputs: BTreeMap<String, Vec<String>>,
-        /// True for a driver: outputs are sampled at the cycle start, inputs are due by the
-        /// deadline.
-        #[serde(default)]
-        driver: bool,
-    },
+/// A node's entry as written in the graph file: a kind and its configuration, e.g.
+/// `SimRig(params: "../params/rig.ron")` or `Exec(program: "gain_node", ...)`. The runtime
+/// does not know the kinds: the registry of the `hil` binary checks and runs them
+/// ([`crate::kind`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeEntry {
+    /// Kind name: the identifier the entry starts with (empty when there is none).
+    pub kind: String,
+    /// The whole entry as RON text, kind name included.
+    pub text: String,
+}
+
+impl NodeEntry {
+    /// An entry from its RON text.
+    pub fn new(text: &str) -> NodeEntry {
+        let text = text.trim();
+        let kind: String = text
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect();
+        let kind = if kind.starts_with(|c: char| c.is_ascii_alphabetic()) {
+            kind
+        } else {
+            String::new()
+        };
+        NodeEntry {
+            kind,
+            text: text.to_string(),
+        }
+    }
+}
+
+impl Serialize for NodeEntry {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let raw = ron::value::RawValue::from_ron(&self.text).map_err(serde::ser::Error::custom)?;
+        raw.serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for NodeEntry {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let raw = Box::<ron::value::RawValue>::deserialize(d)?;
+        Ok(NodeEntry::new(raw.get_ron()))
+    }
 }
