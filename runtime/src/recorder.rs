@@ -1,5 +1,6 @@
-//! The `Recorder` kind: writes the CSV trace of the recorded ports ([`crate::trace`]), off
-//! the critical path.
+//! The `Recorder` kind: writes the trace of the recorded ports ([`crate::trace`]), off the
+//! critical path: CSV (with the sidecar `<trace>.meta.json`), or ASAM MDF 4 when the path
+//! ends with `.mf4` (the same columns and values, see [`crate::trace_file`]).
 //!
 //! A row is written when the supervisor's report for its cycle arrives. In realtime the
 //! recorder is never waited for; if it falls behind, iceoryx2 overwrites the oldest samples,
@@ -15,12 +16,12 @@ use crate::kind::{CheckContext, Declared, Kind, Role, config_of};
 use crate::node_loop::{NodeEnv, Reporter};
 use crate::signals::Ports;
 use crate::trace::TraceLayout;
+use crate::trace_file::TraceFile;
 use crate::wait::WaitStrategy;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use hil_config::ParamError;
 use serde::Deserialize;
 use std::collections::VecDeque;
-use std::io::{BufWriter, Write};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -28,7 +29,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 #[derive(Debug, Clone, Deserialize)]
 #[serde(rename = "Recorder", deny_unknown_fields)]
 pub struct RecorderConfig {
-    /// Trace path, relative to the graph file (overridden by `hil run --trace`).
+    /// Trace path, relative to the graph file (overridden by `hil run --trace`); `.mf4`:
+    /// ASAM MDF 4, else CSV.
     pub path: String,
 }
 
@@ -75,12 +77,8 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
         .trace
         .clone()
         .unwrap_or_else(|| graph.path(&config.path));
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let file = std::fs::File::create(&path)
-        .with_context(|| format!("creating trace {}", path.display()))?;
-    let mut out = BufWriter::with_capacity(1 << 16, file);
+    let layout = TraceLayout::new(graph, info);
+    let mut sink = TraceFile::create(&path, &layout, graph, &env.instance, &info.name)?;
 
     let bus = Bus::attach(&env.instance, &env.name)?;
     let mut ports = Vec::new();
@@ -105,11 +103,6 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     )?;
     let waker = bus.waker(&env.name)?;
 
-    let layout = TraceLayout::new(graph, info);
-    writeln!(out, "{}", layout.header_line())?;
-    let meta = meta_path(&path);
-    std::fs::write(&meta, layout.meta(graph, &env.instance))
-        .with_context(|| format!("writing {}", meta.display()))?;
     reporter.send(u64::MAX, now_ns(), 0, Done::READY)?;
 
     let lockstep = graph.spec.mode == Mode::Lockstep;
@@ -168,7 +161,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
                 lost_values += frames.iter().filter(|f| f.is_none()).count() as u64;
             }
             layout.row(r, &frames, &mut line);
-            writeln!(out, "{line}")?;
+            sink.row(&line)?;
             rows += 1;
             if lockstep {
                 reporter.send(r.cycle, now_ns(), 0, 0)?;
@@ -178,7 +171,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             break;
         }
     }
-    out.flush()?;
+    sink.finish(rows, lost_rows, lost_values)?;
     if lost_rows > 0 || lost_values > 0 {
         eprintln!(
             "warning: recorder `{}` fell behind: {lost_rows} rows and {lost_values} port samples lost (written as NaN)",
