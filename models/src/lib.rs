@@ -9,6 +9,7 @@ pub mod coupling;
 pub mod emulation;
 pub mod encoder;
 pub mod estimate;
+pub mod fidelity;
 pub mod identification;
 pub mod load;
 pub mod motor;

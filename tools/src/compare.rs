@@ -9,6 +9,7 @@ use rustfft::num_complex::Complex;
 use serde::Serialize;
 
 use crate::error::ToolError;
+use crate::fidelity::{self, FidelityArgs, FidelitySection};
 use crate::plot::{self, Panel, Series, sig};
 use crate::trace::{self, Trace};
 
@@ -348,6 +349,9 @@ pub struct Comparison {
     pub dt_s: f64,
     /// Per-signal results, in the order asked.
     pub signals: Vec<NamedComparison>,
+    /// Impedance and passivity of the emulated load (with `--j1` and `--jl`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fidelity: Option<FidelitySection>,
 }
 
 /// Rows of two traces matched up.
@@ -456,6 +460,7 @@ pub fn compare_traces(
         aligned_rows: pairs.len(),
         dt_s: dt,
         signals: out,
+        fidelity: None,
     })
 }
 
@@ -479,6 +484,9 @@ pub struct CompareArgs {
     /// Largest delay searched (s); default: a quarter of the record.
     #[arg(long, value_name = "SECONDS")]
     pub max_delay: Option<f64>,
+    /// The fidelity section: impedance over frequency and passivity of the emulated load.
+    #[command(flatten)]
+    pub fidelity: FidelityArgs,
 }
 
 /// Runs `hil compare`: prints a table and writes the optional JSON and plot.
@@ -503,8 +511,12 @@ pub fn run(args: &CompareArgs) -> Result<(), ToolError> {
             b.path().display()
         )));
     }
-    let cmp = compare_traces(&a, &b, &signals, args.max_delay)?;
+    let mut cmp = compare_traces(&a, &b, &signals, args.max_delay)?;
+    cmp.fidelity = fidelity::section(&args.fidelity, &a, &b, &align(&a, &b)?)?;
     print!("{}", table(&cmp));
+    if let Some(f) = &cmp.fidelity {
+        print!("{}", fidelity::table(f));
+    }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&cmp).map_err(|e| {
             ToolError::Runtime(format!("cannot encode the comparison as JSON ({e})."))
@@ -807,6 +819,7 @@ mod tests {
             plot: Some(png.0.clone()),
             json: Some(json.0.clone()),
             max_delay: Some(0.05),
+            fidelity: FidelityArgs::default(),
         };
         run(&args).unwrap();
         assert_png(&png.0);
@@ -939,6 +952,7 @@ mod tests {
             plot: None,
             json: None,
             max_delay: None,
+            fidelity: FidelityArgs::default(),
         };
         let e = run(&args).unwrap_err();
         assert_eq!(e.exit_code(), 2);

@@ -3,6 +3,8 @@
 //! - [`trace`]: reading CSV traces written by the recorder, with the units of their
 //!   `.meta.json` sidecar.
 //! - [`compare`]: `hil compare A.csv B.csv`, real (A) against emulated (B) runs.
+//! - [`fidelity`]: the fidelity section of `hil compare` (`--j1`, `--jl`): impedance over
+//!   frequency against the real run and the target, passivity margin of the emulated load.
 //! - [`impedance`]: the emulated impedance seen by the actuator, from a multisine run (its
 //!   lines found in the stimulus when not given).
 //! - [`plot`]: `hil plot` and the drawing helpers shared by the other tools.
@@ -36,6 +38,7 @@
 
 pub mod compare;
 pub mod error;
+pub mod fidelity;
 pub mod identify;
 pub mod impedance;
 pub mod latency;
