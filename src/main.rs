@@ -4,6 +4,7 @@ mod bench;
 mod calibrate;
 mod live;
 mod run;
+mod scope;
 
 use clap::{Parser, Subcommand};
 use hil_runtime::graph::{Graph, Overrides};
@@ -48,6 +49,8 @@ enum Cmd {
     List,
     /// Replace a node's process on a running rig: shadow, warm-up, switch at one cycle.
     Swap(live::SwapArgs),
+    /// A live terminal scope of a running instance's signals, or a snapshot to CSV/PNG.
+    Scope(scope::ScopeArgs),
     /// Compare a real (reference) and an emulated trace: RMS/max error, correlation, delay.
     Compare(hil_tools::compare::CompareArgs),
     /// The impedance an emulated load presents to the actuator, from a multisine trace.
@@ -130,6 +133,7 @@ fn main() -> ExitCode {
         Cmd::Stop(a) => live::stop(&a),
         Cmd::List => live::list(),
         Cmd::Swap(a) => live::swap(&a, &kinds()),
+        Cmd::Scope(a) => scope::scope(&a),
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
