@@ -49,6 +49,10 @@ enum Cmd {
     List,
     /// Replace a node's process on a running rig: shadow, warm-up, switch at one cycle.
     Swap(live::SwapArgs),
+    /// Change a parameter of a running node at an announced cycle (`hil set emulator.j 4.5e-6`).
+    Set(live::SetArgs),
+    /// The parameters of a running instance that `hil set` may change.
+    Get(live::GetArgs),
     /// A live terminal scope of a running instance's signals, or a snapshot to CSV/PNG.
     Scope(scope::ScopeArgs),
     /// Compare a real (reference) and an emulated trace: RMS/max error, correlation, delay.
@@ -73,7 +77,7 @@ enum Cmd {
 }
 
 /// The node kinds this binary runs: the generic ones of the runtime and the domain ones.
-fn kinds() -> Registry {
+pub(crate) fn kinds() -> Registry {
     Registry::new()
         .with::<hil_drivers::sim_rig::SimRigKind>()
         .with::<hil_drivers::pa228_rig::Pa228RigKind>()
@@ -133,6 +137,8 @@ fn main() -> ExitCode {
         Cmd::Stop(a) => live::stop(&a),
         Cmd::List => live::list(),
         Cmd::Swap(a) => live::swap(&a, &kinds()),
+        Cmd::Set(a) => live::set(&a, &kinds()),
+        Cmd::Get(a) => live::get(&a),
         Cmd::Scope(a) => scope::scope(&a),
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
