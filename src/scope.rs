@@ -5,7 +5,7 @@
 //! (`hil_runtime::probe::Watch`): it is never notified and never waited for, and the
 //! subscriber buffers overwrite their oldest samples when it lags, so it cannot slow or
 //! block the loop. Cycles are put together by cycle number, with the frame of the
-//! generation the cycle report names (docs/scope.md).
+//! generation the cycle report names (docs/scope.md has the usage).
 
 use hil_runtime::frame::CycleReport;
 use hil_runtime::graph::Graph;
@@ -197,6 +197,14 @@ pub fn scope(a: &ScopeArgs) -> ExitCode {
     }
     let graph = match graph_of(&a.instance, Duration::from_secs_f64(a.wait)) {
         Ok(g) => g,
+        Err(m) if !hil_runtime::instance::is_running(&a.instance) => {
+            return fail(
+                1,
+                format!(
+                    "{m}; the scope attaches to a running `hil run` of the graph's processes (an --in-process run has no bus to attach to)"
+                ),
+            );
+        }
         Err(m) => return fail(1, m),
     };
     let (ports, chosen) = match resolve(&graph, &a.signals) {
@@ -312,6 +320,10 @@ impl Attached<'_> {
             self.instance
         );
         match ended {
+            // Interrupted (SIGINT/SIGTERM): 128 + SIGINT, as `hil run` does.
+            Some(why) if self.stop.load(Ordering::Relaxed) => {
+                fail(130, format!("{why} after {} of {n} cycles", rows.len()))
+            }
             Some(why) => fail(1, format!("{why} after {} of {n} cycles", rows.len())),
             None => ExitCode::SUCCESS,
         }

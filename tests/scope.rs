@@ -1,7 +1,8 @@
 //! `hil scope` against real runs: a snapshot holds the same values as the run's own trace
-//! for the same cycles (across a hot swap too), a PNG snapshot is written, the live view
-//! draws cycles in a terminal and quits on `q`, and bad input is refused (exit 2) while a
-//! missing instance is a runtime failure (exit 1).
+//! for the same cycles (across a hot swap too), a scope attached leaves a lockstep trace
+//! byte-identical, a PNG snapshot is written, the live view draws cycles in a terminal and
+//! quits on Ctrl-C, an interrupted scope leaves none of its iceoryx2 files behind, and bad
+//! input is refused (exit 2) while a missing instance is a runtime failure (exit 1).
 
 mod common;
 use common::*;
@@ -46,14 +47,105 @@ fn wait_cycles(inst: &str, cycles: u64) {
     }
 }
 
+/// The iceoryx2 files of `inst` now, sorted.
+fn files_of(inst: &str) -> Vec<String> {
+    let mut v = hil_runtime::bus::leftovers(inst);
+    v.sort();
+    v
+}
+
+/// Waits until the iceoryx2 files of `inst` differ from `before` (a scope has attached).
+fn wait_attached(inst: &str, before: &[String]) {
+    let until = Instant::now() + Duration::from_secs(30);
+    while files_of(inst) == before {
+        assert!(Instant::now() < until, "the scope never attached to {inst}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Compares a lockstep run's snapshot `s` with its trace `t` cell by cell: the cycles
+/// follow each other, and every cycle the scope got (no `NaN`: it did not fall behind) has
+/// the trace's text in every column. Gives the cycles compared and the emulator
+/// generations seen in them.
+fn compare_with_trace(s: &Trace, t: &Trace) -> (usize, std::collections::BTreeSet<String>) {
+    let (kc, miss, gen_col) = (t.col("cycle"), t.col("flags.miss"), t.col("gen.emulator"));
+    let first: u64 = t.rows[0][kc].parse().unwrap();
+    let c0: u64 = s.rows[0][0].parse().unwrap();
+    let mut compared = 0;
+    let mut generations = std::collections::BTreeSet::new();
+    for (i, row) in s.rows.iter().enumerate() {
+        let c: u64 = row[0].parse().unwrap();
+        assert_eq!(c, c0 + i as u64, "consecutive cycles");
+        let tr = &t.rows[(c - first) as usize];
+        assert_eq!(tr[kc], row[0], "the trace has one row per cycle");
+        assert_eq!(tr[miss], "0", "lockstep misses no cycle");
+        if row.iter().any(|v| v == "NaN") {
+            continue;
+        }
+        generations.insert(tr[gen_col].clone());
+        for (j, name) in s.header.iter().enumerate().skip(1) {
+            assert_eq!(
+                row[j],
+                tr[t.col(name)],
+                "cycle {c}, {name}: snapshot vs trace"
+            );
+        }
+        compared += 1;
+    }
+    (compared, generations)
+}
+
+#[test]
+fn a_scope_attached_leaves_the_lockstep_trace_byte_identical() {
+    let dir = scratch("scope-det");
+    // Without a scope.
+    let inst = instance("scope-det");
+    let alone = dir.join("alone.csv");
+    let o = run_owned(&quickstart("lockstep", "duration", "3", &inst, &alone));
+    assert!(o.status.success(), "run alone: {}", stderr(&o));
+    assert_clean(&inst);
+
+    // With a scope waiting for the instance, attached from its start-up on.
+    let inst = instance("scope-det");
+    let watched = dir.join("watched.csv");
+    let snap = dir.join("snap.csv");
+    let signals = ["Vdmf", "rig.sensors.count1", "emulator.cmd.i", "t1"];
+    let mut args = vec!["--snapshot", "1000", "--out", snap.to_str().unwrap()];
+    args.extend(signals);
+    let scope_child = spawn(&scope(&inst, &args));
+    let o = run_owned(&quickstart("lockstep", "duration", "3", &inst, &watched));
+    assert!(o.status.success(), "run watched: {}", stderr(&o));
+    let so = scope_child.wait_with_output().unwrap();
+    assert!(so.status.success(), "scope: {}", stderr(&so));
+    assert_clean(&inst);
+
+    let (a, b) = (
+        std::fs::read(&alone).unwrap(),
+        std::fs::read(&watched).unwrap(),
+    );
+    assert_eq!(a.len(), b.len(), "trace lengths with and without the scope");
+    assert!(a == b, "the scope changed the lockstep trace");
+
+    // And the scope saw the run's values: consecutive cycles, each as in the trace.
+    let (s, t) = (Trace::read(&snap), Trace::read(&watched));
+    assert_eq!(s.rows.len(), 1000);
+    let (compared, _) = compare_with_trace(&s, &t);
+    assert!(compared > 900, "only {compared} of 1000 cycles compared");
+}
+
 #[test]
 fn a_snapshot_holds_the_traces_values_for_the_same_cycles_across_a_hot_swap() {
-    let _rt = realtime_lock();
     let dir = scratch("scope-csv");
     let inst = instance("scope-csv");
     let trace = dir.join("run.csv");
     let snap = dir.join("snap.csv");
-    let run_child = spawn(&quickstart("realtime", "duration", "600", &inst, &trace));
+    let run_child = spawn(&quickstart(
+        "lockstep",
+        "cycles",
+        "100000000",
+        &inst,
+        &trace,
+    ));
     // Named columns and node.port.signal names; the emulator is swapped during the snapshot.
     let signals = [
         "Vdmf",
@@ -63,7 +155,7 @@ fn a_snapshot_holds_the_traces_values_for_the_same_cycles_across_a_hot_swap() {
         "emulator.cmd.i",
         "drive.out.u",
     ];
-    let mut args = vec!["--snapshot", "3000", "--out", snap.to_str().unwrap()];
+    let mut args = vec!["--snapshot", "20000", "--out", snap.to_str().unwrap()];
     args.extend(signals);
     let scope_child = spawn(&scope(&inst, &args));
     wait_cycles(&inst, 1000);
@@ -91,44 +183,24 @@ fn a_snapshot_holds_the_traces_values_for_the_same_cycles_across_a_hot_swap() {
     let mut header = vec!["cycle", "t"];
     header.extend(signals);
     assert_eq!(s.header, header);
-    assert_eq!(s.rows.len(), 3000);
+    assert_eq!(s.rows.len(), 20000);
     let cycles: Vec<u64> = s.rows.iter().map(|r| r[0].parse().unwrap()).collect();
     assert!(
         cycles.windows(2).all(|w| w[1] == w[0] + 1),
         "consecutive cycles"
     );
     assert!(
-        cycles[0] < k && k < cycles[2999],
+        cycles[0] < k && k < cycles[19999],
         "the swap at cycle {k} falls inside the snapshot {}..={}",
         cycles[0],
-        cycles[2999]
+        cycles[19999]
     );
 
-    let t = Trace::read(&trace);
-    let (kc, miss, gen_col) = (t.col("cycle"), t.col("flags.miss"), t.col("gen.emulator"));
-    let first: u64 = t.rows[0][kc].parse().unwrap();
-    let mut compared = 0;
-    let mut generations = std::collections::BTreeSet::new();
-    for row in &s.rows {
-        let c: u64 = row[0].parse().unwrap();
-        let tr = &t.rows[(c - first) as usize];
-        assert_eq!(tr[kc], row[0], "the trace has one row per cycle");
-        // A node that missed its deadline published late or not at all: the recorder and
-        // the scope may see different frames, so only cycles without a miss are compared.
-        if tr[miss] != "0" {
-            continue;
-        }
-        generations.insert(tr[gen_col].clone());
-        for (j, name) in header.iter().enumerate().skip(1) {
-            assert_eq!(
-                row[j],
-                tr[t.col(name)],
-                "cycle {c}, {name}: snapshot vs trace"
-            );
-        }
-        compared += 1;
-    }
-    assert!(compared > 2900, "only {compared} cycles without a miss");
+    let (compared, generations) = compare_with_trace(&s, &Trace::read(&trace));
+    assert!(
+        compared > 18_000,
+        "only {compared} of 20000 cycles compared"
+    );
     assert_eq!(
         generations.into_iter().collect::<Vec<_>>(),
         ["1", "2"],
@@ -180,6 +252,37 @@ fn against_a_lockstep_run_a_png_is_written_and_bad_names_are_refused() {
             "the valid names are listed: {e}"
         );
     }
+
+    // Interrupted (SIGINT) in the middle of a long snapshot: exit 130, the cycles so far
+    // written, and the run's iceoryx2 files exactly as before the scope attached.
+    let before = files_of(&inst);
+    let part = dir.join("part.csv");
+    let mut long = spawn(&scope(
+        &inst,
+        &[
+            "--snapshot",
+            "100000000",
+            "--out",
+            part.to_str().unwrap(),
+            "Vdmf",
+        ],
+    ));
+    wait_attached(&inst, &before);
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: kill(2) on the pid of a child we started and have not yet waited for.
+    assert_eq!(unsafe { libc::kill(long.id() as i32, libc::SIGINT) }, 0);
+    let status = long.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{status:?}");
+    assert!(
+        Trace::read(&part).rows.len() > 10,
+        "the cycles so far are written"
+    );
+    assert_eq!(
+        files_of(&inst),
+        before,
+        "the scope left iceoryx2 files behind"
+    );
+
     let o = stop(&inst, child);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_clean(&inst);
@@ -260,7 +363,7 @@ fn pty(cols: u16, rows: u16) -> (std::fs::File, OwnedFd) {
 }
 
 #[test]
-fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_q() {
+fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_ctrl_c_leaving_nothing() {
     let dir = scratch("scope-tui");
     let inst = instance("scope-tui");
     let trace = dir.join("run.csv");
@@ -271,6 +374,8 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_q() {
         &inst,
         &trace,
     ));
+    wait_cycles(&inst, 100);
+    let before = files_of(&inst);
     let (mut master, slave) = pty(120, 40);
     let mut view = hil()
         .args(scope(
@@ -296,7 +401,9 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_q() {
     let mut screen = String::new();
     let until = Instant::now() + Duration::from_secs(30);
     // The header names the instance and a cycle; the table the signals with their unit.
-    while !(screen.contains(&inst) && screen.contains("· cycle ") && screen.contains("rad/s")) {
+    // (ratatui moves the cursor over blanks, so words are looked for one by one; `misses`
+    // is drawn only once cycles have come.)
+    while !(screen.contains(&inst) && screen.contains("misses") && screen.contains("rad/s")) {
         assert!(
             Instant::now() < until,
             "the view never showed cycles: {screen:?}"
@@ -305,16 +412,22 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_q() {
             screen.push_str(&String::from_utf8_lossy(&b));
         }
     }
-    master.write_all(b"q").unwrap();
+    // Ctrl-C as the terminal sends it in raw mode.
+    master.write_all(b"\x03").unwrap();
     let until = Instant::now() + Duration::from_secs(10);
     let status = loop {
         if let Some(s) = view.try_wait().unwrap() {
             break s;
         }
-        assert!(Instant::now() < until, "q did not quit the view");
+        assert!(Instant::now() < until, "Ctrl-C did not quit the view");
         std::thread::sleep(Duration::from_millis(20));
     };
     assert!(status.success(), "{status:?}");
+    assert_eq!(
+        files_of(&inst),
+        before,
+        "the scope left iceoryx2 files behind"
+    );
     // The run went on without the scope.
     let o = run(&["status", "--instance", &inst, "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -65,6 +65,9 @@ pub fn meta_path(trace: &std::path::Path) -> std::path::PathBuf {
 struct Port {
     sub: bus::Sub<Frame>,
     queue: VecDeque<Frame>,
+    /// Index of the producing node (its generation in a cycle report says whose frame
+    /// counts: during a swap two generations publish on the port).
+    node: usize,
 }
 
 fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
@@ -93,6 +96,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             sub: bus
                 .subscriber::<Frame>(&format!("port/{}/{}", graph.nodes[s.node].name, s.port))?,
             queue: VecDeque::new(),
+            node: s.node,
         });
     }
     let reports = bus.subscriber::<CycleReport>("cycle")?;
@@ -160,7 +164,14 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
                 while p.queue.front().is_some_and(|f| f.cycle < r.cycle) {
                     p.queue.pop_front();
                 }
-                *slot = p.queue.front().filter(|f| f.cycle == r.cycle).copied();
+                // The frame of the generation active in the cycle (the one its consumers
+                // used), not whichever generation's came first.
+                let g = r.generations[p.node];
+                *slot = p
+                    .queue
+                    .iter()
+                    .find(|f| f.cycle == r.cycle && f.generation == g)
+                    .copied();
             }
             // A value missing in a missed cycle was never produced in time; anywhere else
             // the recorder fell behind and iceoryx2 overwrote it.
