@@ -69,13 +69,13 @@ struct Chosen {
     unit: String,
 }
 
+/// An output port: (node, port).
+type PortName = (String, String);
+
 /// Finds `names` in the running `graph`: the ports to watch (`node`, `port`) and each
 /// signal's place. An unknown name is an error listing the valid ones.
-fn resolve(
-    graph: &Graph,
-    names: &[String],
-) -> Result<(Vec<(String, String)>, Vec<Chosen>), String> {
-    let mut ports: Vec<(String, String)> = Vec::new();
+fn resolve(graph: &Graph, names: &[String]) -> Result<(Vec<PortName>, Vec<Chosen>), String> {
+    let mut ports: Vec<PortName> = Vec::new();
     let mut chosen = Vec::new();
     for name in names {
         let target = graph.spec.record.columns.get(name).unwrap_or(name);
@@ -126,10 +126,19 @@ fn unknown(graph: &Graph, name: &str) -> String {
 }
 
 /// The running graph of `instance`, waiting up to `wait` for it to start (and a moment
-/// more for a run that has just taken its name to write its graph).
-fn graph_of(instance: &str, wait: Duration) -> Result<Graph, String> {
+/// more for a run that has just taken its name to write its graph), or until `stop`.
+fn graph_of(
+    instance: &str,
+    wait: Duration,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Graph, String> {
     let until = Instant::now() + wait;
     loop {
+        if stop.load(Ordering::Relaxed) {
+            return Err(format!(
+                "interrupted while waiting for instance `{instance}`"
+            ));
+        }
         match running_graph(instance) {
             Ok(g) => return Ok(g),
             Err(Refused::Run(m) | Refused::Input(m)) => {
@@ -195,7 +204,12 @@ pub fn scope(a: &ScopeArgs) -> ExitCode {
             ),
         );
     }
-    let graph = match graph_of(&a.instance, Duration::from_secs_f64(a.wait)) {
+    // From here on SIGINT/SIGTERM only set the flag: the scope lets go of the bus itself.
+    let stop = match hil_runtime::node_loop::stop_flag() {
+        Ok(s) => s,
+        Err(e) => return fail(1, format!("{e:#}")),
+    };
+    let graph = match graph_of(&a.instance, Duration::from_secs_f64(a.wait), &stop) {
         Ok(g) => g,
         Err(m) if !hil_runtime::instance::is_running(&a.instance) => {
             return fail(
@@ -231,10 +245,6 @@ pub fn scope(a: &ScopeArgs) -> ExitCode {
     });
     let (probe, watch) = match attached {
         Ok(x) => x,
-        Err(e) => return fail(1, format!("{e:#}")),
-    };
-    let stop = match hil_runtime::node_loop::stop_flag() {
-        Ok(s) => s,
         Err(e) => return fail(1, format!("{e:#}")),
     };
     let run = Attached {
