@@ -12,69 +12,11 @@ use std::path::Path;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-/// A process of a test, ended when dropped so that a failing assertion leaves nothing
-/// running: a `hil run` is stopped with `hil stop` (then killed), anything else killed.
-struct Owned {
-    child: Option<Child>,
-    run_of: Option<String>,
-}
-
-impl Owned {
-    /// `hil run ARGS` of instance `inst` in the background.
-    fn run(inst: &str, args: &[String]) -> Owned {
-        Owned {
-            child: Some(spawn(args)),
-            run_of: Some(inst.to_string()),
-        }
-    }
-
-    /// Any other `hil` command in the background.
-    fn spawn(args: &[String]) -> Owned {
-        Owned::from(spawn(args))
-    }
-
-    fn child(&mut self) -> &mut Child {
-        self.child.as_mut().expect("not yet waited for")
-    }
-
-    /// Waits for the end and gives the output.
-    fn output(mut self) -> std::process::Output {
-        self.child.take().unwrap().wait_with_output().unwrap()
-    }
-
-    /// `hil stop` on the run, then its output.
-    fn stop(mut self) -> std::process::Output {
-        let inst = self.run_of.take().expect("a run");
-        let o = run(&["stop", "--instance", &inst]);
-        assert!(o.status.success(), "stop failed: {}", stderr(&o));
-        self.output()
-    }
-}
-
-impl From<Child> for Owned {
-    fn from(child: Child) -> Owned {
-        Owned {
-            child: Some(child),
-            run_of: None,
-        }
-    }
-}
-
-impl Drop for Owned {
-    fn drop(&mut self) {
-        let Some(mut c) = self.child.take() else {
-            return;
-        };
-        if let Some(inst) = &self.run_of {
-            let _ = run(&["stop", "--instance", inst]);
-        }
-        let until = Instant::now() + Duration::from_secs(10);
-        while c.try_wait().ok().flatten().is_none() && Instant::now() < until {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = c.kill();
-        let _ = c.wait();
-    }
+/// `hil stop` on `inst`, then the run's output.
+fn stop(inst: &str, child: Child) -> std::process::Output {
+    let o = run(&["stop", "--instance", inst]);
+    assert!(o.status.success(), "stop failed: {}", stderr(&o));
+    child.wait_with_output().unwrap()
 }
 
 /// `hil scope --instance INST --wait 30 ARGS...`.
@@ -112,10 +54,17 @@ fn files_of(inst: &str) -> Vec<String> {
     v
 }
 
-/// Waits until the iceoryx2 files of `inst` differ from `before` (a scope has attached).
-fn wait_attached(inst: &str, before: &[String]) {
+/// Waits until `subscriptions` publishers of `inst` have connected to a new subscriber
+/// (iceoryx2 makes one `.connection` file per publisher–subscriber pair): the data flows.
+fn wait_attached(inst: &str, before: &[String], subscriptions: usize) {
     let until = Instant::now() + Duration::from_secs(30);
-    while files_of(inst) == before {
+    let new_connections = || {
+        files_of(inst)
+            .iter()
+            .filter(|f| f.ends_with(".connection") && !before.contains(f))
+            .count()
+    };
+    while new_connections() < subscriptions {
         assert!(Instant::now() < until, "the scope never attached to {inst}");
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -170,10 +119,10 @@ fn a_scope_attached_leaves_the_lockstep_trace_byte_identical() {
     let signals = ["Vdmf", "rig.sensors.count1", "emulator.cmd.i", "t1"];
     let mut args = vec!["--snapshot", "1000", "--out", snap.to_str().unwrap()];
     args.extend(signals);
-    let scope_child = Owned::spawn(&scope(&inst, &args));
+    let scope_child = spawn(&scope(&inst, &args));
     let o = run_owned(&quickstart("lockstep", "duration", "3", &inst, &watched));
     assert!(o.status.success(), "run watched: {}", stderr(&o));
-    let so = scope_child.output();
+    let so = scope_child.wait_with_output().unwrap();
     assert!(so.status.success(), "scope: {}", stderr(&so));
     assert_clean(&inst);
 
@@ -197,10 +146,13 @@ fn a_snapshot_holds_the_traces_values_for_the_same_cycles_across_a_hot_swap() {
     let inst = instance("scope-csv");
     let trace = dir.join("run.csv");
     let snap = dir.join("snap.csv");
-    let run_child = Owned::run(
+    let run_child = spawn(&quickstart(
+        "lockstep",
+        "cycles",
+        "100000000",
         &inst,
-        &quickstart("lockstep", "cycles", "100000000", &inst, &trace),
-    );
+        &trace,
+    ));
     // Named columns and node.port.signal names; the emulator is swapped during the snapshot.
     let signals = [
         "Vdmf",
@@ -212,7 +164,7 @@ fn a_snapshot_holds_the_traces_values_for_the_same_cycles_across_a_hot_swap() {
     ];
     let mut args = vec!["--snapshot", "20000", "--out", snap.to_str().unwrap()];
     args.extend(signals);
-    let scope_child = Owned::spawn(&scope(&inst, &args));
+    let scope_child = spawn(&scope(&inst, &args));
     wait_cycles(&inst, 1000);
     let o = run(&[
         "swap",
@@ -228,9 +180,9 @@ fn a_snapshot_holds_the_traces_values_for_the_same_cycles_across_a_hot_swap() {
     assert!(o.status.success(), "swap: {}", stderr(&o));
     let swap: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     let k = swap["cycle"].as_u64().unwrap();
-    let so = scope_child.output();
+    let so = scope_child.wait_with_output().unwrap();
     assert!(so.status.success(), "scope: {}", stderr(&so));
-    let ro = run_child.stop();
+    let ro = stop(&inst, run_child);
     assert!(ro.status.success(), "run: {}", stderr(&ro));
     assert_clean(&inst);
 
@@ -269,10 +221,13 @@ fn against_a_lockstep_run_a_png_is_written_and_bad_names_are_refused() {
     let inst = instance("scope-png");
     let trace = dir.join("run.csv");
     let png = dir.join("snap.png");
-    let child = Owned::run(
+    let child = spawn(&quickstart(
+        "lockstep",
+        "cycles",
+        "100000000",
         &inst,
-        &quickstart("lockstep", "cycles", "100000000", &inst, &trace),
-    );
+        &trace,
+    ));
     let o = run_owned(&scope(
         &inst,
         &[
@@ -309,7 +264,7 @@ fn against_a_lockstep_run_a_png_is_written_and_bad_names_are_refused() {
     // written, and the run's iceoryx2 files exactly as before the scope attached.
     let before = files_of(&inst);
     let part = dir.join("part.csv");
-    let mut long = Owned::spawn(&scope(
+    let long = spawn(&scope(
         &inst,
         &[
             "--snapshot",
@@ -319,18 +274,17 @@ fn against_a_lockstep_run_a_png_is_written_and_bad_names_are_refused() {
             "Vdmf",
         ],
     ));
-    wait_attached(&inst, &before);
+    // The cycle reports and rig.sensors (Vdmf).
+    wait_attached(&inst, &before, 2);
     std::thread::sleep(Duration::from_millis(300));
     // SAFETY: kill(2) on the pid of a child we started and have not yet waited for.
-    assert_eq!(
-        unsafe { libc::kill(long.child().id() as i32, libc::SIGINT) },
-        0
-    );
-    let status = long.child().wait().unwrap();
-    assert_eq!(status.code(), Some(130), "{status:?}");
+    assert_eq!(unsafe { libc::kill(long.id() as i32, libc::SIGINT) }, 0);
+    let lo = long.wait_with_output().unwrap();
+    assert_eq!(lo.status.code(), Some(130), "{}", stderr(&lo));
     assert!(
         Trace::read(&part).rows.len() > 10,
-        "the cycles so far are written"
+        "the cycles so far are written: {}",
+        stderr(&lo)
     );
     assert_eq!(
         files_of(&inst),
@@ -338,7 +292,7 @@ fn against_a_lockstep_run_a_png_is_written_and_bad_names_are_refused() {
         "the scope left iceoryx2 files behind"
     );
 
-    let o = child.stop();
+    let o = stop(&inst, child);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_clean(&inst);
 }
@@ -431,10 +385,13 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_ctrl_c_leaving_nothing(
     let dir = scratch("scope-tui");
     let inst = instance("scope-tui");
     let trace = dir.join("run.csv");
-    let child = Owned::run(
+    let child = spawn(&quickstart(
+        "lockstep",
+        "cycles",
+        "100000000",
         &inst,
-        &quickstart("lockstep", "cycles", "100000000", &inst, &trace),
-    );
+        &trace,
+    ));
     wait_cycles(&inst, 100);
     let before = files_of(&inst);
     let (mut master, slave) = pty(120, 40);
@@ -448,8 +405,8 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_ctrl_c_leaving_nothing(
         .stdout(Stdio::from(slave.try_clone().unwrap()))
         .stderr(Stdio::from(slave))
         .spawn()
-        .map(Owned::from)
         .unwrap();
+    track(&view);
     let mut reader = master.try_clone().unwrap();
     let (tx, rx) = std::sync::mpsc::channel::<Vec<u8>>();
     std::thread::spawn(move || {
@@ -478,7 +435,7 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_ctrl_c_leaving_nothing(
     master.write_all(b"\x03").unwrap();
     let until = Instant::now() + Duration::from_secs(10);
     let status = loop {
-        if let Some(s) = view.child().try_wait().unwrap() {
+        if let Some(s) = view.try_wait().unwrap() {
             break s;
         }
         assert!(Instant::now() < until, "Ctrl-C did not quit the view");
@@ -493,7 +450,7 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_ctrl_c_leaving_nothing(
     // The run went on without the scope.
     let o = run(&["status", "--instance", &inst, "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = child.stop();
+    let o = stop(&inst, child);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_clean(&inst);
 }
