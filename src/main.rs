@@ -5,6 +5,7 @@ mod calibrate;
 mod identify;
 mod live;
 mod run;
+mod scope;
 
 use clap::{Parser, Subcommand};
 use hil_runtime::graph::{Graph, Overrides};
@@ -53,6 +54,8 @@ enum Cmd {
     Set(live::SetArgs),
     /// The parameters of a running instance that `hil set` may change.
     Get(live::GetArgs),
+    /// A live terminal scope of a running instance's signals, or a snapshot to CSV/PNG.
+    Scope(scope::ScopeArgs),
     /// Compare a real (reference) and an emulated trace: RMS/max error, correlation, delay.
     Compare(hil_tools::compare::CompareArgs),
     /// The impedance an emulated load presents to the actuator, from a multisine trace.
@@ -139,6 +142,7 @@ fn main() -> ExitCode {
         Cmd::Swap(a) => live::swap(&a, &kinds()),
         Cmd::Set(a) => live::set(&a, &kinds()),
         Cmd::Get(a) => live::get(&a),
+        Cmd::Scope(a) => scope::scope(&a),
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
