@@ -8,6 +8,7 @@ docs/python.md describes all of it; runtime/src/frame.rs, runtime/src/bus.rs and
 runtime/src/node_loop.rs are the Rust side this must agree with.
 """
 
+import collections
 import ctypes
 import functools
 import importlib.metadata
@@ -570,6 +571,7 @@ class _NodeProcess:
     def _cycles(self):
         """Ticks until a STOP: CONNECT, then one RUN per cycle."""
         self.pending = None
+        self.queue = collections.deque()
         while True:
             self._wait(self._next_tick)
             tick, self.pending = self.pending, None
@@ -596,14 +598,23 @@ class _NodeProcess:
             self.report(tick.cycle, stamp, 0, woke, stamp - start, mask)
 
     def _next_tick(self):
-        """Drains the ticks, keeping the newest that is not a RUN, or a RUN of a cycle after
-        the last one begun (and not before HIL_FIRST_CYCLE); true when there is one."""
-        for t in drain(self.ticks, Tick):
+        """Takes the next tick to act on: a CONNECT or STOP at once; in lockstep (no
+        deadline) the next RUN of a cycle after the last one begun, in order, so that no
+        cycle is skipped however late this node is; in realtime the newest such RUN (a late
+        node catches up). Ticks before HIL_FIRST_CYCLE are ignored; true when there is one."""
+        self.queue.extend(drain(self.ticks, Tick))
+        while self.queue:
+            t = self.queue.popleft()
+            if t.command != Tick.RUN:
+                self.pending = t
+                return True
             fresh = (
                 self.last_cycle is None or t.cycle > self.last_cycle
             ) and t.cycle >= self.first_cycle
-            if fresh or t.command != Tick.RUN:
+            if fresh:
                 self.pending = t
+                if t.deadline_ns == 0:
+                    return True
         return self.pending is not None
 
     def _inputs_ready(self, tick):
@@ -619,10 +630,11 @@ class _NodeProcess:
             if need >= 0 and recent.lacks(need, tick.generations.active(src["node"], need)):
                 ok = False
         if not ok:
-            for t in drain(self.ticks, Tick):
-                if t.cycle > tick.cycle or t.command == Tick.STOP:
-                    self.pending = t
-        return ok or self.pending is not None
+            # A later tick (a producer crashed, or this node is late) or a STOP ends the
+            # wait: the missing inputs fall back. The tick stays queued for _next_tick.
+            self.queue.extend(drain(self.ticks, Tick))
+            return any(t.cycle > tick.cycle or t.command == Tick.STOP for t in self.queue)
+        return ok
 
     def _read_inputs(self, tick):
         """Writes the inputs of `tick`'s cycle into `io.inputs` through each input's map;
