@@ -237,9 +237,10 @@ fn stop_after_n_misses_exits_1_naming_the_node() {
     assert!(missed.contains(&60) && missed.contains(&70), "{missed:?}");
 }
 
-/// `hil bench` measures lockstep throughput and realtime latency and writes them as JSON.
+/// `hil bench --quick` runs hil, the raw iceoryx2 chain and the timer alone at 1 kHz and
+/// writes the documented JSON (the figures are the machine's; only their sense is checked).
 #[test]
-fn bench_reports_throughput_and_latency() {
+fn bench_quick_reports_hil_the_raw_chain_and_the_timer() {
     let _rt = realtime_lock();
     let dir = scratch("bench");
     let json = dir.join("bench.json");
@@ -247,25 +248,62 @@ fn bench_reports_throughput_and_latency() {
     let o = run(&[
         "bench",
         "graphs/quickstart.ron",
-        "--cycles",
-        "500",
+        "--quick",
         "--instance",
         &inst,
         "--json",
         json.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_clean(&inst);
-    let b = summary(&json);
-    assert!(b["lockstep_cycles_per_s"].as_f64().unwrap() > 100.0, "{b}");
-    let lat = &b["realtime_latency"];
-    assert!(lat["samples"].as_u64().unwrap() > 400, "{b}");
-    let (p50, p99, max) = (
-        lat["p50_us"].as_f64().unwrap(),
-        lat["p99_us"].as_f64().unwrap(),
-        lat["max_us"].as_f64().unwrap(),
+    let out = stdout(&o);
+    assert!(
+        out.contains("raw_iceoryx2") && out.contains("timer"),
+        "{out}"
     );
-    assert!(0.0 < p50 && p50 <= p99 && p99 <= max, "{b}");
+    let b = summary(&json);
+    let results = b["results"].as_array().expect("a results list");
+    let kinds: Vec<&str> = results
+        .iter()
+        .map(|r| r["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["hil", "raw_iceoryx2", "timer"], "{b}");
+    for r in results {
+        assert_eq!(r["strategy"], "block", "{r}");
+        assert_eq!(r["rate_hz"], 1000.0, "{r}");
+        assert_eq!(r["cycles"], 500, "{r}");
+        assert!(r["misses"].as_u64().is_some(), "{r}");
+        let p = |k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"));
+        assert!(
+            0.0 < p("p50_us") && p("p50_us") <= p("p99_us") && p("p99_us") <= p("p999_us"),
+            "{r}"
+        );
+        assert!(p("p999_us") <= p("max_us"), "{r}");
+    }
+    // The overhead is hil's latency over the raw chain's, at p50 and p99.
+    let (hil, raw) = (&results[0], &results[1]);
+    let ratio = hil["p50_us"].as_f64().unwrap() / raw["p50_us"].as_f64().unwrap();
+    assert!(
+        (hil["overhead_p50"].as_f64().unwrap() - ratio).abs() < 1e-9 * ratio,
+        "{b}"
+    );
+    assert!(hil["overhead_p99"].as_f64().unwrap() > 0.0, "{b}");
+    let lockstep = b["lockstep"].as_array().expect("lockstep throughput");
+    assert!(
+        lockstep
+            .iter()
+            .all(|l| l["cycles_per_s"].as_f64().unwrap() > 100.0),
+        "{b}"
+    );
+    assert!(b["highest_rate"].is_object(), "{b}");
+    assert_clean(&inst);
+    // The raw chain's and the bench's instances are gone too.
+    assert!(
+        !std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .any(|e| e.file_name().to_string_lossy().contains(inst.as_str())),
+        "iceoryx2 files of {inst} remain"
+    );
 }
 
 /// `SafeStop` stops at the first miss with exit 1, naming the node and the cycle.

@@ -37,6 +37,12 @@ use std::time::{Duration, Instant};
 /// Misses in warm-up after which a swap fails (a stall of this kind of VM costs up to 5
 /// consecutive misses, so a lone stall in the window does not fail a swap).
 pub const WARMUP_TRIES: u32 = 10;
+/// Cycles the replaced generation runs on (unconsumed) after the switch, or after the end
+/// of a blend, before it is stopped. The exit of a process costs this 2-vCPU VM 1–4 missed
+/// cycles at 1 kHz (measured: misses at exactly the stopping cycle + 0..3, wherever it is
+/// put); stopping it away from the switch keeps the switch window K−5..K+5 clean, and the
+/// cost shows where it is paid.
+pub const RETIRE_AFTER: u64 = 20;
 /// Longest a swap may take from its request to the switch.
 pub const SWAP_TIMEOUT: Duration = Duration::from_secs(20);
 
@@ -524,7 +530,7 @@ impl Lifecycle {
                 self.gens.switch(i, generation, k, blend);
                 let old = self.gens.previous[i];
                 let slot = &mut self.slots[i];
-                slot.retire = Some((old, k + blend as u64 + 1));
+                slot.retire = Some((old, k + blend as u64 + 1 + RETIRE_AFTER));
                 if let Some(s) = &mut slot.swap {
                     s.switched = Some(k);
                 }
@@ -562,6 +568,7 @@ impl Lifecycle {
             }
             if let Some(c) = self.proc(i, old) {
                 c.settled = true;
+                c.deprioritize();
                 c.signal(libc::SIGTERM);
             }
             let slot = &mut self.slots[i];

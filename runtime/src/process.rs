@@ -96,6 +96,16 @@ impl ChildProc {
         self.status
     }
 
+    /// Lowers the process's scheduling weight to the least (nice 19), so that its exit —
+    /// tearing down its mappings takes about a millisecond of CPU — yields to the processes
+    /// that keep the deadlines (raising a child's nice value needs no privilege).
+    pub fn deprioritize(&mut self) {
+        if self.poll().is_none() {
+            // SAFETY: setpriority with a PID we own and have not reaped.
+            unsafe { libc::setpriority(libc::PRIO_PROCESS, self.child.id(), 19) };
+        }
+    }
+
     /// Sends a signal (no effect once reaped).
     pub fn signal(&mut self, sig: i32) {
         if self.poll().is_none() {

@@ -184,6 +184,19 @@ impl StartUp<'_> {
                 None,
             ));
         }
+        // A node that left its cause and exited before its report was seen failed as one
+        // whose report came: say so the same way.
+        for c in children.iter_mut() {
+            if c.poll().is_some()
+                && let Some(cause) =
+                    crate::instance::take_failure(&c.instance, &c.name, c.generation)
+            {
+                return Err(fail(
+                    format!("node `{}` failed at start-up: {cause}", c.name),
+                    None,
+                ));
+            }
+        }
         if let Some(msg) = crate::process::first_exited(children) {
             return Err(fail(format!("{msg} during start-up"), None));
         }
