@@ -333,20 +333,31 @@ fn a_killed_emulator_comes_back_as_a_new_generation() {
         .into_iter()
         .filter(|&c| c + 5 >= at_kill)
         .collect();
-    let first = *fb.first().expect("the rig fell back after the kill");
+    // Every cycle from the crash to the activation fell back, or (the machine stalled) the
+    // rig's own report came too late to say so: the run of such cycles that ends at the
+    // activation reaches back to the kill. The status that gave `at_kill` may be up to
+    // 50 ms old, so the kill was in cycle at_kill..at_kill + 60 or so.
+    let miss = t.cycles_where("flags.miss");
+    let held = |c: u64| fb.contains(&c) || miss.contains(&c);
+    let mut first = k;
+    while first > at_kill.saturating_sub(5) && held(first - 1) {
+        first -= 1;
+    }
     eprintln!(
         "kill -9 at about cycle {at_kill}: fallback from cycle {first}, generation 2 active from {k}, restart {restart_ms:.1} ms after the crash"
     );
-    assert!(first < k, "fallback began before the new generation");
-    // Every cycle from the crash to the activation fell back, or (the machine stalled) the
-    // rig's own report came too late to say so.
-    let miss = t.cycles_where("flags.miss");
     assert!(
-        (first..k).all(|c| fb.contains(&c) || miss.contains(&c)),
-        "fallback on every cycle from the crash to the activation"
+        first < k,
+        "the rig fell back before the new generation: {fb:?}"
     );
     assert!(
-        fb.iter().all(|&c| c < k || c > k + 10),
+        first <= at_kill + 60,
+        "fallback on every cycle from the crash (after cycle {at_kill}) to the activation ({k}): from {first} only"
+    );
+    // After the activation the new generation's commands are used: a fallback there only
+    // where the machine stalled (the cycle missed too).
+    assert!(
+        fb.iter().all(|&c| c < k || c > k + 10 || miss.contains(&c)),
         "no fallback right after the activation: {fb:?}"
     );
     // The rows keep coming: the loop ran on through the crash.

@@ -92,6 +92,9 @@ pub(crate) struct Cycles<'a> {
     pub summary: Summary,
     /// No warning per missed deadline.
     pub quiet: bool,
+    /// When the processes were last polled for exits, ns (every 2 ms across cycles: a
+    /// killed node is found within about a cycle whatever the cycles take).
+    last_exit_poll: u64,
     /// Parameter changes to replay (`--swaps`), in the order of their cycles.
     pub replay_sets: std::collections::VecDeque<crate::swaplog::SetEntry>,
     /// Publishers of parameter changes, by node index (made when first needed).
@@ -157,6 +160,7 @@ impl<'a> Cycles<'a> {
                 ..Summary::default()
             },
             quiet: false,
+            last_exit_poll: 0,
             replay_sets: Default::default(),
             params: graph.nodes.iter().map(|_| None).collect(),
         }
@@ -446,7 +450,7 @@ impl<'a> Cycles<'a> {
         let mut failed: Option<(usize, u64)> = None;
         let mut exited: Option<String> = None;
         let mut crashed = false;
-        let mut last_poll = now_ns();
+        let mut last_poll = self.last_exit_poll;
         let instance = self.summary.instance.clone();
         let life = &mut self.life;
         let (dones, waker) = (self.ports.dones, self.ports.waker);
@@ -498,7 +502,7 @@ impl<'a> Cycles<'a> {
                 }
             }
             let now = now_ns();
-            if now - last_poll > 2_000_000 {
+            if now.saturating_sub(last_poll) > 2_000_000 {
                 last_poll = now;
                 let down_before: Vec<bool> = (0..n).map(|i| life.is_down(i)).collect();
                 if let Some(f) = life.poll_exits(open.k) {
@@ -512,6 +516,7 @@ impl<'a> Cycles<'a> {
             });
             all || exited.is_some() || (crashed && lockstep) || stops.requested()
         });
+        self.last_exit_poll = last_poll;
         if let Some(f) = exited {
             return Collected::Aborted(Some(f));
         }

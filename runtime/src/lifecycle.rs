@@ -6,7 +6,7 @@
 //! announces in the tick that g+1 is active from cycle K ([`Generations::switch`]); every
 //! consumer takes g+1's frames from exactly K (ramping over `blend` cycles if asked), and the
 //! old process is stopped. In realtime the warm-up starts with the first cycle the new
-//! process completes; a miss restarts the window, and after [`WARMUP_TRIES`] misses or
+//! process completes; a miss restarts the window, and when it misses too often ([`WARMUP_TRIES`]) or after
 //! [`SWAP_TIMEOUT`] the swap fails and g runs on. In lockstep the loop waits for the new
 //! process before the next cycle, so the warm-up starts there and K = start + warmup: a
 //! replay of the swap log is byte-identical.
@@ -34,8 +34,11 @@ use std::process::Command;
 use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
-/// Misses in warm-up after which a swap fails (a stall of this kind of VM costs up to 5
-/// consecutive misses, so a lone stall in the window does not fail a swap).
+/// A swap fails when its new process has missed in warm-up at least this many times and
+/// in more than half of the (at least 3 × this many) cycles judged so far: a process that
+/// cannot keep its deadlines fails within 30 cycles, while the stalls of this kind of VM
+/// (up to 5 consecutive misses, rarely more) and a fresh process's slow first cycles only
+/// restart the window.
 pub const WARMUP_TRIES: u32 = 10;
 /// Cycles the replaced generation runs on (unconsumed) after the switch, or after the end
 /// of a blend, before it is stopped. The exit of a process costs this 2-vCPU VM 1–4 missed
@@ -129,7 +132,10 @@ struct Swap {
     first: Option<u64>,
     /// Clean cycles in the current window.
     clean: u64,
+    /// Missed cycles in warm-up, all windows.
     misses: u32,
+    /// Cycles judged in warm-up, all windows.
+    judged: u32,
     /// Reports of the new process not yet judged: (cycle, stamp).
     reports: VecDeque<(u64, u64)>,
     /// Replay: the switch cycle the log names.
@@ -343,6 +349,7 @@ impl Lifecycle {
             let report = s.reports.iter().find(|(rc, _)| *rc == c).copied();
             s.reports.retain(|(rc, _)| *rc > c);
             let in_time = report.is_some_and(|(_, stamp)| lockstep || stamp <= t_c + deadline);
+            s.judged += 1;
             if in_time {
                 s.clean += 1;
             } else {
@@ -418,6 +425,7 @@ impl Lifecycle {
             first,
             clean: 0,
             misses: 0,
+            judged: 0,
             reports: VecDeque::new(),
             forced_switch: forced.map(|e| e.cycle),
             switched: None,
@@ -536,7 +544,7 @@ impl Lifecycle {
                 }
                 continue;
             }
-            if s.misses >= WARMUP_TRIES {
+            if s.misses >= WARMUP_TRIES && 2 * s.misses > s.judged && s.judged >= 3 * WARMUP_TRIES {
                 let why = format!(
                     "its new process missed its deadline {} times in warm-up",
                     s.misses
