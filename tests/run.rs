@@ -142,13 +142,7 @@ fn killed_supervisor_leaves_nothing_that_blocks_the_next_run() {
     let inst = instance("kill");
     let dir = scratch("kill");
     let trace = dir.join("k.csv");
-    let mut child = spawn(&quickstart(
-        "lockstep",
-        "cycles",
-        "100000000",
-        &inst,
-        &trace,
-    ));
+    let mut child = spawn_endless(&inst, &trace);
     std::thread::sleep(std::time::Duration::from_millis(1500));
     child.kill().unwrap();
     child.wait().unwrap();
@@ -246,13 +240,7 @@ fn watchdog_puts_the_driver_in_the_safe_state() {
     let dir = scratch("wd");
     let inst = instance("wd");
     let trace = dir.join("wd.csv");
-    let child = spawn(&quickstart(
-        "lockstep",
-        "cycles",
-        "100000000",
-        &inst,
-        &trace,
-    ));
+    let child = spawn_endless(&inst, &trace);
     std::thread::sleep(std::time::Duration::from_millis(1000));
     let pid = child.id() as i32;
     // SAFETY: signals to the PID of a child we own.

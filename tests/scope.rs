@@ -146,13 +146,7 @@ fn a_snapshot_holds_the_traces_values_for_the_same_cycles_across_a_hot_swap() {
     let inst = instance("scope-csv");
     let trace = dir.join("run.csv");
     let snap = dir.join("snap.csv");
-    let run_child = spawn(&quickstart(
-        "lockstep",
-        "cycles",
-        "100000000",
-        &inst,
-        &trace,
-    ));
+    let run_child = spawn_endless(&inst, &trace);
     // Named columns and node.port.signal names; the emulator is swapped during the snapshot.
     let signals = [
         "Vdmf",
@@ -221,13 +215,7 @@ fn against_a_lockstep_run_a_png_is_written_and_bad_names_are_refused() {
     let inst = instance("scope-png");
     let trace = dir.join("run.csv");
     let png = dir.join("snap.png");
-    let child = spawn(&quickstart(
-        "lockstep",
-        "cycles",
-        "100000000",
-        &inst,
-        &trace,
-    ));
+    let child = spawn_endless(&inst, &trace);
     let o = run_owned(&scope(
         &inst,
         &[
@@ -385,13 +373,7 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_ctrl_c_leaving_nothing(
     let dir = scratch("scope-tui");
     let inst = instance("scope-tui");
     let trace = dir.join("run.csv");
-    let child = spawn(&quickstart(
-        "lockstep",
-        "cycles",
-        "100000000",
-        &inst,
-        &trace,
-    ));
+    let child = spawn_endless(&inst, &trace);
     wait_cycles(&inst, 100);
     let before = files_of(&inst);
     let (mut master, slave) = pty(120, 40);

@@ -6,27 +6,7 @@
 mod common;
 use common::*;
 use serde_json::Value;
-use std::time::{Duration, Instant};
-
-fn wait_running(inst: &str) {
-    let until = Instant::now() + Duration::from_secs(30);
-    loop {
-        let o = run(&["status", "--instance", inst, "--json"]);
-        if o.status.success() {
-            let s: Value = serde_json::from_str(&stdout(&o)).unwrap();
-            if s["nodes"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .all(|n| n["state"] == "active")
-            {
-                return;
-            }
-        }
-        assert!(Instant::now() < until, "instance {inst} never came up");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
+use std::time::Duration;
 
 /// `hil set TARGET VALUE --json` → the cycle it takes effect.
 fn set(inst: &str, target: &str, value: &str) -> u64 {
@@ -41,13 +21,7 @@ fn parameters_change_at_their_cycle_and_replay_byte_identical() {
     let dir = scratch("set");
     let inst = instance("set");
     let trace = dir.join("run.csv");
-    let child = spawn(&quickstart(
-        "lockstep",
-        "cycles",
-        "100000000",
-        &inst,
-        &trace,
-    ));
+    let child = spawn_endless(&inst, &trace);
     wait_running(&inst);
 
     // What can be set, with the load spec's own names.
@@ -187,13 +161,7 @@ fn set_and_swap_act_on_the_node_as_it_runs_now() {
     let dir = scratch("set-now");
     let inst = instance("set-now");
     let trace = dir.join("run.csv");
-    let child = spawn(&quickstart(
-        "lockstep",
-        "cycles",
-        "100000000",
-        &inst,
-        &trace,
-    ));
+    let child = spawn_endless(&inst, &trace);
     wait_running(&inst);
     // The quickstart emulates a fan (j, b1, b2); after a swap to the Parker rotor
     // (j, b), `hil set` knows the rotor's fields and no longer the fan's.

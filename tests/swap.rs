@@ -13,31 +13,6 @@ use std::path::Path;
 use std::process::Child;
 use std::time::{Duration, Instant};
 
-/// Waits until `hil status` answers for `inst`; returns the status.
-fn wait_running(inst: &str) -> Value {
-    let until = Instant::now() + Duration::from_secs(30);
-    loop {
-        let o = run(&["status", "--instance", inst, "--json"]);
-        if o.status.success() {
-            let s: Value = serde_json::from_str(&stdout(&o)).expect("status is JSON");
-            if s["nodes"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .all(|n| n["state"] == "active")
-            {
-                return s;
-            }
-        }
-        assert!(
-            Instant::now() < until,
-            "instance {inst} never came up: {}",
-            stderr(&o)
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 fn status(inst: &str) -> Value {
     let o = run(&["status", "--instance", inst, "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -52,6 +52,37 @@ pub fn quickstart(mode: &str, len: &str, value: &str, inst: &str, trace: &Path) 
     .to_vec()
 }
 
+/// A lockstep quickstart run in the background that goes on until it is stopped (for the
+/// live commands: status, swap, set, scope).
+pub fn spawn_endless(inst: &str, trace: &Path) -> std::process::Child {
+    spawn(&quickstart("lockstep", "cycles", "100000000", inst, trace))
+}
+
+/// Waits up to 30 s until every node of `inst` is active; its `hil status --json`.
+pub fn wait_running(inst: &str) -> serde_json::Value {
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        let o = run(&["status", "--instance", inst, "--json"]);
+        if o.status.success() {
+            let s: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("status is JSON");
+            if s["nodes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|n| n["state"] == "active")
+            {
+                return s;
+            }
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "instance {inst} never came up: {}",
+            stderr(&o)
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
 /// Starts `hil` with `args` in the background, its output piped; a failing test ends it
 /// ([`track`]).
 pub fn spawn(args: &[String]) -> std::process::Child {
