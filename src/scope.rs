@@ -156,10 +156,6 @@ fn graph_of(
 
 /// Runs `hil scope`.
 pub fn scope(a: &ScopeArgs) -> ExitCode {
-    // An observer never competes with the loop it watches: the least scheduling weight
-    // (nice 19) for the scope's own process.
-    // SAFETY: setpriority on this process only.
-    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
     if !(a.window.is_finite() && a.window > 0.0) {
         return fail(
             2,
