@@ -15,7 +15,6 @@ use crate::frame::{CycleReport, Done, ParamSet, Tick};
 use crate::graph::{Graph, Mode};
 use crate::lifecycle::{Lifecycle, Report};
 use crate::summary::{Latency, Summary};
-use crate::wait::WaitStrategy;
 use anyhow::Result;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::ipc;
@@ -170,11 +169,7 @@ impl<'a> Cycles<'a> {
     /// failure, if any, and the number of ticks sent.
     pub fn run(&mut self, status: bool) -> (Option<String>, u64) {
         let total = self.graph.cycles();
-        let spin_ns = match self.graph.spec.wait {
-            WaitStrategy::Block => 0,
-            WaitStrategy::Spin => 200_000,
-            WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
-        };
+        let spin_ns = self.graph.spec.wait.timer_spin_ns();
         let bar = if status {
             crate::progress::Progress::new(total, "cycles")
         } else {

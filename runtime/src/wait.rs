@@ -29,6 +29,16 @@ pub enum WaitStrategy {
 const BLOCK_SLICE: Duration = Duration::from_millis(20);
 
 impl WaitStrategy {
+    /// How long before a cycle start a timer under this strategy spins instead of sleeping,
+    /// ns: none for `Block`, 200 µs for `Spin`, the graph's `spin` for `Hybrid`.
+    pub fn timer_spin_ns(&self) -> u64 {
+        match *self {
+            WaitStrategy::Block => 0,
+            WaitStrategy::Spin => 200_000,
+            WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
+        }
+    }
+
     /// Waits until `ready()` is true or the CLOCK_MONOTONIC time `until_ns` passes
     /// (`None`: no limit). Returns whether `ready()` became true. `ready` is polled after
     /// every wake-up; the waker is drained so that old events do not cause busy loops.

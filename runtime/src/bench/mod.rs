@@ -255,6 +255,21 @@ pub fn bench(
         n += 1;
         format!("{}-{n}", opts.instance)
     };
+    // hil on the graph with `o` (and the real-time setup asked), quietly, no control plane.
+    let run_hil = |o: Overrides, instance: &str| -> Result<crate::summary::Summary> {
+        let o = Overrides {
+            realtime: opts.realtime.clone(),
+            ..o
+        };
+        let g = base
+            .clone()
+            .with_overrides(&o, registry)
+            .map_err(|e| anyhow!("{e}"))?;
+        let mut ro = RunOptions::new(instance);
+        ro.control = false;
+        ro.quiet = true;
+        run(&g, &ro).map_err(|f| anyhow!("{f}"))
+    };
     for w in &opts.strategies {
         let sname = strategy_name(w);
         let mut best: Option<f64> = None;
@@ -264,22 +279,16 @@ pub fn bench(
             // hil.
             step += 1;
             progress(&format!("hil, {sname}, {rate} Hz"), step, total);
-            let o = Overrides {
-                mode: Some(Mode::Realtime),
-                rate_hz: Some(rate),
-                cycles: Some(opts.cycles),
-                wait: Some(*w),
-                realtime: opts.realtime.clone(),
-                ..Overrides::default()
-            };
-            let g = base
-                .clone()
-                .with_overrides(&o, registry)
-                .map_err(|e| anyhow!("{e}"))?;
-            let mut ro = RunOptions::new(&inst());
-            ro.control = false;
-            ro.quiet = true;
-            let s = run(&g, &ro).map_err(|f| anyhow!("{f}"))?;
+            let s = run_hil(
+                Overrides {
+                    mode: Some(Mode::Realtime),
+                    rate_hz: Some(rate),
+                    cycles: Some(opts.cycles),
+                    wait: Some(*w),
+                    ..Overrides::default()
+                },
+                &inst(),
+            )?;
             let mut hil = result("hil", w, rate, s.cycles, s.missed_cycles, &s.latency, None);
             hil.histogram = s.latency_bins.clone();
             hil.nodes = Some(s.nodes.clone());
@@ -320,12 +329,7 @@ pub fn bench(
             // The timer alone.
             step += 1;
             progress(&format!("timer, {sname}, {rate} Hz"), step, total);
-            let spin_ns = match w {
-                WaitStrategy::Block => 0,
-                WaitStrategy::Spin => 200_000,
-                WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
-            };
-            let t = timer::run(rate, opts.cycles, deadline_ns, spin_ns);
+            let t = timer::run(rate, opts.cycles, deadline_ns, w.timer_spin_ns());
             let timer = result(
                 "timer",
                 w,
@@ -348,21 +352,15 @@ pub fn bench(
         // Lockstep throughput.
         step += 1;
         progress(&format!("hil lockstep, {sname}"), step, total);
-        let o = Overrides {
-            mode: Some(Mode::Lockstep),
-            cycles: Some(opts.lockstep_cycles),
-            wait: Some(*w),
-            realtime: opts.realtime.clone(),
-            ..Overrides::default()
-        };
-        let g = base
-            .clone()
-            .with_overrides(&o, registry)
-            .map_err(|e| anyhow!("{e}"))?;
-        let mut ro = RunOptions::new(&inst());
-        ro.control = false;
-        ro.quiet = true;
-        let s = run(&g, &ro).map_err(|f| anyhow!("{f}"))?;
+        let s = run_hil(
+            Overrides {
+                mode: Some(Mode::Lockstep),
+                cycles: Some(opts.lockstep_cycles),
+                wait: Some(*w),
+                ..Overrides::default()
+            },
+            &inst(),
+        )?;
         lockstep.push(LockstepResult {
             kind: "hil".into(),
             strategy: sname.into(),
