@@ -30,7 +30,7 @@ const GPIO: &str = "sys/class/gpio/gpio17/value";
 
 /// A scratch folder and, under it, the example's devices with every DAC channel at
 /// [`BEFORE`].
-fn tree(tag: &str) -> (PathBuf, Tree) {
+fn tree(tag: &str) -> (common::Scratch, Tree) {
     let dir = scratch(tag);
     let t = Tree::under(&dir, "root");
     hardware_example(&t, BEFORE);
@@ -434,7 +434,7 @@ fn the_example_runs_2_s_and_leaves_every_channel_at_zero_current() {
 }
 
 /// A run that drives: its scratch folder, tree, instance and process.
-type Running = (PathBuf, Tree, String, Child);
+type Running = (Scratch, Tree, String, Child);
 
 #[test]
 fn commands_beyond_the_limit_are_clamped() {
@@ -506,7 +506,7 @@ fn fault_mid_run(
     prepare: impl Fn(&Tree),
     file: &str,
     text: &str,
-) -> (PathBuf, Tree, String) {
+) -> (Scratch, Tree, String) {
     let (dir, t, inst, child) = running(tag, config, prepare);
     std::thread::sleep(Duration::from_millis(200));
     t.poke(file, text);

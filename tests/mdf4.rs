@@ -20,7 +20,7 @@ const CYCLES: usize = 2000;
 fn traces() -> &'static (PathBuf, PathBuf, PathBuf) {
     static T: OnceLock<(PathBuf, PathBuf, PathBuf)> = OnceLock::new();
     T.get_or_init(|| {
-        let dir = scratch("mdf4");
+        let dir = scratch("mdf4").keep();
         let csv = dir.join("run.csv");
         let mf4 = dir.join("run.mf4");
         let inproc = dir.join("inproc.mf4");

@@ -42,7 +42,7 @@ fn every_path_a_shell_accepts_works() {
             t("up.csv"),
         ),
         (
-            dir.clone(),
+            dir.to_path_buf(),
             graphs.join("quickstart.ron").display().to_string(),
             t("abs.csv"),
         ),
@@ -126,7 +126,8 @@ fn the_quickstart_runs_at_100_hz_to_5_khz_by_flags_alone() {
     // A deadline as a fraction of the period, or as a time.
     for d in ["50%", "0.4ms", "400us"] {
         let inst = instance("rate");
-        let trace = scratch("deadline").join("t.csv");
+        let dir = scratch("deadline");
+        let trace = dir.join("t.csv");
         let o = run(&[
             "run",
             "graphs/quickstart.ron",
@@ -399,7 +400,8 @@ fn traces_write_whole_numbers_as_such_with_units_beside() {
 #[test]
 fn priority_is_a_flag_and_is_reported() {
     let inst = instance("prio");
-    let trace = scratch("prio").join("t.csv");
+    let dir = scratch("prio");
+    let trace = dir.join("t.csv");
     let o = run(&[
         "run",
         "graphs/quickstart.ron",

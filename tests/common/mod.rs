@@ -27,11 +27,45 @@ pub fn instance(tag: &str) -> String {
     )
 }
 
-/// A fresh scratch folder for this test.
-pub fn scratch(tag: &str) -> PathBuf {
+/// A fresh scratch folder for this test, removed with everything in it when the value is
+/// dropped (also when the test fails), so that test runs do not fill the disk.
+pub struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Scratch {
+    /// The folder, kept after the value is gone (for results shared by several tests).
+    pub fn keep(self) -> PathBuf {
+        let d = self.0.clone();
+        std::mem::forget(self);
+        d
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if std::env::var_os("HIL_KEEP_SCRATCH").is_none() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A fresh scratch folder for this test (see [`Scratch`]; `HIL_KEEP_SCRATCH=1` keeps it).
+pub fn scratch(tag: &str) -> Scratch {
     let d = std::env::temp_dir().join("hil-tests").join(instance(tag));
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 /// `run graphs/quickstart.ron --mode MODE --LEN VALUE --instance INST --trace TRACE`.
