@@ -233,10 +233,14 @@ impl<'a> Cycles<'a> {
             self.last_cycle = k;
             k += 1;
             let mut open = Open::new(k - 1, t_k);
+            // Realtime: stop collecting a quarter period before the next tick, so that the
+            // bookkeeping (closing the cycle, control requests, swaps) is done by then and
+            // the next tick leaves at its time, as the timer alone would send it. Reports
+            // that come later are collected with the next cycle's.
             let limit = if self.lockstep {
                 now_ns() + self.hang_ns
             } else {
-                t_k + self.period
+                t_k + self.period - self.period / 4
             };
             let collected = self.collect(&mut open, pending.as_mut(), limit, false);
             if let Collected::Aborted(why) = collected {
@@ -451,7 +455,14 @@ impl<'a> Cycles<'a> {
         let (dones, waker) = (self.ports.dones, self.ports.waker);
         let (recorder, stops, lockstep) = (&self.recorder, &self.stops, self.lockstep);
         let node_hists = &mut self.node_hists;
-        let complete = self.graph.spec.wait.wait(waker, Some(limit), || {
+        // In realtime the nodes do not wake the supervisor: its wait for reports is a
+        // sleep until `limit`, and spinning there would take a core from the nodes.
+        let wait = if lockstep {
+            self.graph.spec.wait
+        } else {
+            crate::wait::WaitStrategy::Block
+        };
+        let complete = wait.wait(waker, Some(limit), || {
             let _ = bus::drain(dones, |d| {
                 let i = d.node as usize;
                 if i >= n {

@@ -39,6 +39,16 @@ impl WaitStrategy {
         }
     }
 
+    /// One turn of a polling loop: `Spin` keeps the core; `Hybrid` gives it to whatever
+    /// else is runnable there (on a 2-core machine the process it just woke is often queued
+    /// behind it, and would otherwise wait out the whole spin).
+    pub fn pause(&self) {
+        match self {
+            WaitStrategy::Hybrid { .. } => std::thread::yield_now(),
+            _ => std::hint::spin_loop(),
+        }
+    }
+
     /// Waits until `ready()` is true or the CLOCK_MONOTONIC time `until_ns` passes
     /// (`None`: no limit). Returns whether `ready()` became true. `ready` is polled after
     /// every wake-up; the waker is drained so that old events do not cause busy loops.
@@ -65,7 +75,7 @@ impl WaitStrategy {
                 return false;
             }
             if now.saturating_sub(start) < spin_ns {
-                std::hint::spin_loop();
+                self.pause();
                 continue;
             }
             let mut slice = BLOCK_SLICE;

@@ -136,6 +136,8 @@ pub struct BenchReport {
     /// Per strategy, the highest rate at which hil missed no more than twice as often as
     /// the timer alone (`null`: none of the rates).
     pub highest_rate: BTreeMap<String, Option<f64>>,
+    /// Measurements left out, each with the reason.
+    pub skipped: Vec<String>,
 }
 
 /// The benchmark graph: a driver, `nodes` pass-through nodes and a model in a loop back to
@@ -246,6 +248,13 @@ pub fn bench(
         }
     };
     let total = opts.strategies.len() * (opts.rates.len() * 3 + 2);
+    let cpus = opts
+        .realtime
+        .as_ref()
+        .map(|r| r.cpus.len())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let mut skipped = Vec::new();
     let mut step = 0usize;
     let mut results = Vec::new();
     let mut lockstep = Vec::new();
@@ -349,7 +358,17 @@ pub fn bench(
             results.extend([hil, raw, timer]);
         }
         highest.insert(sname.to_string(), best);
-        // Lockstep throughput.
+        // Lockstep throughput. Spinning processes hand the cycle on only when the scheduler
+        // preempts one (every few ms) once there are more of them than CPUs.
+        let processes = base.nodes.len() + 1;
+        if *w == WaitStrategy::Spin && processes > cpus {
+            skipped.push(format!(
+                "lockstep, spin: {processes} spinning processes on {cpus} CPUs hand the cycle \
+                 on only at the scheduler's preemptions"
+            ));
+            step += 2;
+            continue;
+        }
         step += 1;
         progress(&format!("hil lockstep, {sname}"), step, total);
         let s = run_hil(
@@ -396,6 +415,7 @@ pub fn bench(
         results,
         lockstep,
         highest_rate: highest,
+        skipped,
     })
 }
 
@@ -517,6 +537,9 @@ impl std::fmt::Display for BenchReport {
                 "  {:<6} {:<13} {:>10.0} cycles/s ({} cycles)",
                 l.strategy, l.kind, l.cycles_per_s, l.cycles
             )?;
+        }
+        for s in &self.skipped {
+            writeln!(f, "  skipped: {s}")?;
         }
         for (s, r) in &self.highest_rate {
             match r {

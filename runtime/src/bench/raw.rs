@@ -7,7 +7,8 @@
 //! Processes (each `hil bench-raw ROLE ...`): the driver waits for the tick, publishes its
 //! sample to hop 1, waits for the command of the last hop, stamps the actuation and
 //! publishes it to the ticker; hop k waits for hop k−1 and publishes to hop k+1. The ticker
-//! (the bench process) ticks at t₀ + k·T, or as soon as the last actuation came in lockstep.
+//! (the bench process) ticks at t₀ + k·T (sleeping, and spinning the last stretch as hil's
+//! supervisor does under the same strategy), or as soon as the last actuation came in lockstep.
 
 use crate::clock::{now_ns, wait_until_ns};
 use crate::frame::Frame;
@@ -129,7 +130,7 @@ fn next(
             return Ok(*s);
         }
         if now_ns() - start < spin_ns {
-            std::hint::spin_loop();
+            strategy.pause();
             continue;
         }
         listener
@@ -278,7 +279,7 @@ pub fn run(
                 now_ns()
             };
             if period > 0 {
-                wait_until_ns(t_k, 0);
+                wait_until_ns(t_k, strategy.timer_spin_ns());
             }
             starts[k as usize] = t_k;
             send(&tick, k, t_k)?;
