@@ -14,6 +14,10 @@ pub struct RunArgs {
     /// Override the graph's mode.
     #[arg(long, value_parser = ["realtime", "lockstep"])]
     mode: Option<String>,
+    /// Override the graph's wait strategy: block, spin, or hybrid (50 µs of polling that
+    /// yields the core, then block; the fastest lockstep on a 2-core machine).
+    #[arg(long, value_parser = ["block", "spin", "hybrid"])]
+    wait: Option<String>,
     /// Run this many cycles (≥ 1).
     #[arg(long, conflicts_with = "duration", allow_hyphen_values = true, value_parser = cycles)]
     cycles: Option<u64>,
@@ -116,6 +120,7 @@ pub fn run(a: RunArgs) -> ExitCode {
         duration: a.duration,
         priority: a.priority,
         device_root: a.device_root.clone(),
+        wait: a.wait.as_deref().and_then(hil_runtime::bench::strategy),
         ..Overrides::default()
     };
     let graph = match load(&a.graph, &o) {

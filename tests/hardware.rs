@@ -493,7 +493,11 @@ fn running(tag: &str, config: Option<&str>, prepare: impl Fn(&Tree)) -> Running 
     };
     let mut child = start(&g, &t, &inst, &dir.join("t.csv"), &["--duration", "30"]);
     let up = wait_for(30.0, || driving(&t) || child.try_wait().unwrap().is_some());
-    assert!(up && driving(&t), "the run drives the DACs");
+    if !(up && driving(&t)) {
+        let _ = child.kill();
+        let o = child.wait_with_output().unwrap();
+        panic!("the run does not drive the DACs: {}", stderr(&o));
+    }
     (dir, t, inst, child)
 }
 

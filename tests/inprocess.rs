@@ -1,5 +1,6 @@
 //! The in-process lockstep executor gives byte for byte the trace of the graph's processes,
-//! for every graph of built-in kinds in graphs/, and refuses what it cannot run.
+//! for every graph of built-in kinds in graphs/ (and so do the processes under `--wait
+//! hybrid`), and refuses what it cannot run.
 
 mod common;
 use common::*;
@@ -25,11 +26,19 @@ fn in_process_traces_are_byte_identical_to_the_processes() {
             continue;
         }
         let stem = g.file_stem().unwrap().to_string_lossy().to_string();
-        let (a, b) = (
+        let (a, b, c) = (
             dir.join(format!("{stem}.proc.csv")),
             dir.join(format!("{stem}.inproc.csv")),
+            dir.join(format!("{stem}.hybrid.csv")),
         );
-        for (trace, extra) in [(&a, None), (&b, Some("--in-process"))] {
+        // The processes under the graph's own waits, in one process, and under `--wait
+        // hybrid` (how a process waits must not change what it computes).
+        let runs: [(&std::path::PathBuf, &[&str]); 3] = [
+            (&a, &[]),
+            (&b, &["--in-process"]),
+            (&c, &["--wait", "hybrid"]),
+        ];
+        for (trace, extra) in runs {
             let inst = instance("inproc");
             let mut args = vec![
                 "run".to_string(),
@@ -43,7 +52,7 @@ fn in_process_traces_are_byte_identical_to_the_processes() {
                 "--trace".into(),
                 trace.display().to_string(),
             ];
-            args.extend(extra.map(String::from));
+            args.extend(extra.iter().map(|x| x.to_string()));
             let o = run_owned(&args);
             assert!(o.status.success(), "{stem} {extra:?}: {}", stderr(&o));
             assert_clean(&inst);
@@ -51,6 +60,10 @@ fn in_process_traces_are_byte_identical_to_the_processes() {
         assert!(
             std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
             "{stem}: the in-process trace differs"
+        );
+        assert!(
+            std::fs::read(&a).unwrap() == std::fs::read(&c).unwrap(),
+            "{stem}: the trace under --wait hybrid differs"
         );
         compared += 1;
     }
