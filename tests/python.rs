@@ -113,27 +113,7 @@ fn python_gain_node_computes_k_omega_of_the_same_cycle() {
     if !python_ready("python_gain_node_computes_k_omega_of_the_same_cycle") {
         return;
     }
-    let dir = scratch("pynode");
-    let inst = instance("pynode");
-    let trace = dir.join("python_node.csv");
-    let o = run(&[
-        "run",
-        "graphs/python_node.ron",
-        "--instance",
-        &inst,
-        "--trace",
-        trace.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert_clean(&inst);
-    let t = Trace::read(&trace);
-    let w = t.values("rig.sensors.omega1");
-    let y = t.values("gain.out.y");
-    assert_eq!(w.len(), 1000);
-    for (k, (w, y)) in w.iter().zip(&y).enumerate() {
-        assert_eq!(*y, 2.0 * w, "cycle {k}");
-    }
-    assert!(w.last().unwrap().abs() > 1.0, "the step moved the rig");
+    gain_node_doubles_omega1("graphs/python_node.ron", "pynode");
 }
 
 /// A graph with a Python node on the path to the driver: drive (a step of 2 V) → Python

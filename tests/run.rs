@@ -74,28 +74,7 @@ fn two_instances_side_by_side() {
 /// A user node written against the node API runs as an `Exec` node.
 #[test]
 fn user_node_runs_as_exec() {
-    let dir = scratch("user");
-    let inst = instance("user");
-    let trace = dir.join("user.csv");
-    let o = run(&[
-        "run",
-        "graphs/user_node.ron",
-        "--instance",
-        &inst,
-        "--trace",
-        trace.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert_clean(&inst);
-    let t = Trace::read(&trace);
-    let w = t.values("rig.sensors.omega1");
-    let y = t.values("gain.out.y");
-    assert_eq!(w.len(), 1000);
-    // Same cycle, exact arithmetic: y = 2·ω bit for bit.
-    for (k, (w, y)) in w.iter().zip(&y).enumerate() {
-        assert_eq!(*y, 2.0 * w, "cycle {k}");
-    }
-    assert!(w.last().unwrap().abs() > 1.0, "the step moved the rig");
+    gain_node_doubles_omega1("graphs/user_node.ron", "user");
 }
 
 /// A run stopped by SIGTERM or SIGINT shuts down cleanly — summary, complete trace,

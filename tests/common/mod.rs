@@ -340,3 +340,29 @@ pub fn write_graph(dir: &Path, name: &str, text: &str) -> PathBuf {
     std::fs::write(&p, text.replace("@ROOT@", &root().display().to_string())).unwrap();
     p
 }
+
+/// Runs `graph` (a rig stepped for 1000 cycles with a gain node `gain` on ω₁) and checks
+/// that `gain.out.y` is 2·ω₁ of the same cycle, bit for bit (doubling is exact).
+pub fn gain_node_doubles_omega1(graph: &str, tag: &str) {
+    let dir = scratch(tag);
+    let inst = instance(tag);
+    let trace = dir.join(format!("{tag}.csv"));
+    let o = run(&[
+        "run",
+        graph,
+        "--instance",
+        &inst,
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+    let t = Trace::read(&trace);
+    let w = t.values("rig.sensors.omega1");
+    let y = t.values("gain.out.y");
+    assert_eq!(w.len(), 1000);
+    for (k, (w, y)) in w.iter().zip(&y).enumerate() {
+        assert_eq!(*y, 2.0 * w, "cycle {k}");
+    }
+    assert!(w.last().unwrap().abs() > 1.0, "the step moved the rig");
+}

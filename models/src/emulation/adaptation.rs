@@ -274,17 +274,9 @@ impl RigIdentifier {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::motor::MotorParams;
 
     fn rig() -> EmulatorRig {
-        EmulatorRig {
-            actuator: MotorParams::pittman_9232(),
-            motor: MotorParams::pittman_9232(),
-            i_limit: 5.0,
-            q: 2.0 * std::f64::consts::PI / 2000.0,
-            dt: 1e-3,
-            shaft_stiffness: None,
-        }
+        EmulatorRig::pittman_pair()
     }
 
     /// A rigid shaft with totals 15 % above the rig file's inertia, 25 % above its Coulomb

@@ -342,6 +342,20 @@ pub struct EmulatorRig {
 }
 
 impl EmulatorRig {
+    /// Test fixture: two Pittman 9232 motors on a rigid shaft, 5 A, 2000-count encoders,
+    /// 1 kHz.
+    #[cfg(test)]
+    pub(crate) fn pittman_pair() -> EmulatorRig {
+        EmulatorRig {
+            actuator: crate::motor::MotorParams::pittman_9232(),
+            motor: crate::motor::MotorParams::pittman_9232(),
+            i_limit: 5.0,
+            q: 2.0 * std::f64::consts::PI / 2000.0,
+            dt: 1e-3,
+            shaft_stiffness: None,
+        }
+    }
+
     /// What a load model knows of the rig from its rig file, at cycle period `dt` (s):
     /// `None` when the file has no load motor with its amplifier.
     pub fn from_rig(rig: &crate::rig::RigParams, dt: f64) -> Option<EmulatorRig> {

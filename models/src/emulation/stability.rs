@@ -129,17 +129,9 @@ fn simulate(
 mod tests {
     use super::*;
     use crate::estimate::EstimatorSpec;
-    use crate::motor::MotorParams;
 
     fn rig() -> EmulatorRig {
-        EmulatorRig {
-            actuator: MotorParams::pittman_9232(),
-            motor: MotorParams::pittman_9232(),
-            i_limit: 5.0,
-            q: 2.0 * std::f64::consts::PI / 2000.0,
-            dt: 1e-3,
-            shaft_stiffness: None,
-        }
+        EmulatorRig::pittman_pair()
     }
 
     fn raw_id() -> LawSpec {

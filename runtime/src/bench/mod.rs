@@ -254,6 +254,8 @@ pub fn bench(
         .map(|r| r.cpus.len())
         .filter(|&n| n > 0)
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    // The graph's processes and the supervisor.
+    let processes = base.nodes.len() + 1;
     let mut skipped = Vec::new();
     let mut step = 0usize;
     let mut results = Vec::new();
@@ -360,7 +362,6 @@ pub fn bench(
         highest.insert(sname.to_string(), best);
         // Lockstep throughput. Spinning processes hand the cycle on only when the scheduler
         // preempts one (every few ms) once there are more of them than CPUs.
-        let processes = base.nodes.len() + 1;
         if *w == WaitStrategy::Spin && processes > cpus {
             skipped.push(format!(
                 "lockstep, spin: {processes} spinning processes on {cpus} CPUs hand the cycle \

@@ -69,62 +69,9 @@ pub struct ImpedanceFidelity {
 }
 
 /// Complex amplitudes `C_k` (so that `y ≈ Re(C_k e^{jω_k t})`) of the lines `freqs_hz` in
-/// each of `signals`, from one least-squares fit with an offset and a linear drift.
-pub fn line_amplitudes(t: &[f64], signals: &[&[f64]], freqs_hz: &[f64]) -> Vec<Vec<Complex<f64>>> {
-    let n = t.len();
-    let p = 2 + 2 * freqs_hz.len();
-    if n == 0 {
-        return vec![vec![Complex::new(f64::NAN, f64::NAN); freqs_hz.len()]; signals.len()];
-    }
-    let (t0, t1) = (t[0], t[n - 1]);
-    let (mid, half) = (0.5 * (t0 + t1), (0.5 * (t1 - t0)).max(f64::MIN_POSITIVE));
-    let w: Vec<f64> = freqs_hz.iter().map(|f| 2.0 * PI * f).collect();
-    let mut gram = vec![0.0; p * p];
-    let mut rhs = vec![vec![0.0; p]; signals.len()];
-    let mut basis = vec![0.0; p];
-    for i in 0..n {
-        let tt = t[i] - t0;
-        basis[0] = 1.0;
-        basis[1] = (t[i] - mid) / half;
-        for (k, wk) in w.iter().enumerate() {
-            let (s, c) = (wk * tt).sin_cos();
-            basis[2 + 2 * k] = c;
-            basis[3 + 2 * k] = s;
-        }
-        for r in 0..p {
-            let br = basis[r];
-            for c in r..p {
-                gram[r * p + c] += br * basis[c];
-            }
-        }
-        for (acc, y) in rhs.iter_mut().zip(signals) {
-            for r in 0..p {
-                acc[r] += basis[r] * y[i];
-            }
-        }
-    }
-    for r in 0..p {
-        for c in 0..r {
-            gram[r * p + c] = gram[c * p + r];
-        }
-    }
-    let Some(chol) = cholesky(&gram, p) else {
-        return vec![vec![Complex::new(f64::NAN, f64::NAN); freqs_hz.len()]; signals.len()];
-    };
-    rhs.iter()
-        .map(|b| {
-            let x = cholesky_solve(&chol, p, b);
-            (0..freqs_hz.len())
-                .map(|k| {
-                    // a cos(ω(t − t0)) + b sin(ω(t − t0)) = Re((a − jb) e^{jω(t − t0)}),
-                    // referred to t = 0.
-                    let c = Complex::new(x[2 + 2 * k], -x[3 + 2 * k]);
-                    c * Complex::from_polar(1.0, -w[k] * t0)
-                })
-                .collect()
-        })
-        .collect()
-}
+/// each of `signals`, from one least-squares fit with an offset and a linear drift (the
+/// models crate's fit, [`hil_models::fidelity::line_amplitudes`]).
+pub use hil_models::fidelity::line_amplitudes;
 
 /// Lower Cholesky factor of the symmetric `p`×`p` matrix `a` (row-major); `None` unless
 /// it is positive definite.
