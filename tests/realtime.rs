@@ -113,10 +113,12 @@ fn late_graph(dir: &std::path::Path, policy: &str, late: &str) -> std::path::Pat
         "late.ron",
         &format!(
             r#"
-// 100 Hz, deadline 5 ms: the late node sleeps 7 ms (past the deadline, within the period).
-// The margins are wider than the 2–4 ms stalls this VM has about once a second.
+// 50 Hz, deadline 5 ms: the late node sleeps 7 ms (past the deadline, within the period).
+// The supervisor collects a cycle's reports until a quarter period before the next tick
+// (15 ms): the late report comes 8 ms before that, more than the 2–4 ms stalls this VM has
+// about once a second, so a miss is judged before the next tick.
 Graph(
-    rate_hz: 100.0,
+    rate_hz: 50.0,
     deadline: 0.005,
     mode: Realtime,
     cycles: 300,

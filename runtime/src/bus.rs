@@ -199,6 +199,19 @@ pub fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
     Ok(())
 }
 
+/// Receives everything pending, calling `f` with each value in place, in order: a consumer
+/// that needs part of a large value copies only that part (the rest of its cache lines
+/// stay with the publisher's core).
+pub fn drain_ref<T: Debug + ZeroCopySend + 'static>(
+    s: &Sub<T>,
+    mut f: impl FnMut(&T),
+) -> Result<()> {
+    while let Some(sample) = s.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
+        f(&sample);
+    }
+    Ok(())
+}
+
 /// Connects a publisher to every subscriber that exists now (iceoryx2 otherwise connects
 /// on the first send).
 pub fn connect<T: Debug + ZeroCopySend + 'static>(p: &Pub<T>) {

@@ -14,7 +14,7 @@ use crate::control::{Request, Server, Status};
 use crate::frame::{CycleReport, Done, ParamSet, Tick};
 use crate::graph::{Graph, Mode};
 use crate::lifecycle::{Lifecycle, Report};
-use crate::summary::{Latency, Summary};
+use crate::summary::{Latency, Summary, histogram};
 use anyhow::Result;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::ipc;
@@ -297,17 +297,17 @@ impl<'a> Cycles<'a> {
         s.rate_hz = s.cycles as f64 / wall.max(1e-9);
         s.latency = Latency::of(&self.hist);
         s.latency_bins = crate::summary::bins(&self.hist);
-        for (i, (wake, busy)) in self.node_hists.iter().enumerate() {
-            if !wake.is_empty() {
-                s.nodes.insert(
-                    self.names[i].clone(),
-                    crate::summary::NodeTimes {
-                        wake: Latency::of(wake),
-                        compute: Latency::of(busy),
-                    },
-                );
-            }
-        }
+        let h = crate::summary::Histograms {
+            latency: self.hist.clone(),
+            nodes: self
+                .names
+                .iter()
+                .cloned()
+                .zip(self.node_hists.clone())
+                .collect(),
+        };
+        s.nodes = h.node_times();
+        s.histograms = Some(h);
         let signal = self.stops.signal.load(Ordering::Relaxed) as i32;
         s.ended = match (&failure, signal) {
             (Some(f), _) => f.clone(),
@@ -665,8 +665,4 @@ impl<'a> Cycles<'a> {
 
 fn life_name(life: &Lifecycle, i: usize) -> String {
     life.name(i).to_string()
-}
-
-fn histogram() -> hdrhistogram::Histogram<u64> {
-    hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
 }

@@ -58,6 +58,16 @@ impl Frame {
             values: [0.0; MAX_SIGNALS],
         }
     }
+
+    /// A copy of the header and the `len` valid values (the rest zero), reading no more of
+    /// `self` than that.
+    pub fn used(&self) -> Frame {
+        let mut f = Frame::header(self.cycle, self.stamp_ns, self.generation, self.flags);
+        let n = (self.len as usize).min(MAX_SIGNALS);
+        f.len = n as u32;
+        f.values[..n].copy_from_slice(&self.values[..n]);
+        f
+    }
 }
 
 /// Start of a cycle, published by the supervisor to every node.
@@ -144,6 +154,27 @@ impl Generations {
 }
 
 impl Tick {
+    /// A copy that holds the generations of the first `nodes` nodes only (the rest as
+    /// [`Generations::first`]), reading no more of `self` than that.
+    pub fn used(&self, nodes: usize) -> Tick {
+        let n = nodes.min(MAX_NODES);
+        let g = &self.generations;
+        let mut generations = Generations::first();
+        generations.current[..n].copy_from_slice(&g.current[..n]);
+        generations.previous[..n].copy_from_slice(&g.previous[..n]);
+        generations.since[..n].copy_from_slice(&g.since[..n]);
+        generations.blend[..n].copy_from_slice(&g.blend[..n]);
+        Tick {
+            cycle: self.cycle,
+            t_ns: self.t_ns,
+            deadline_ns: self.deadline_ns,
+            period_ns: self.period_ns,
+            command: self.command,
+            reserved: 0,
+            generations,
+        }
+    }
+
     /// Run cycle `cycle`.
     pub const RUN: u32 = 0;
     /// Put outputs into the safe state and exit.
@@ -301,6 +332,39 @@ mod tests {
             assert_eq!(Frame::type_name(), "hil::Frame");
             assert_eq!(Tick::type_name(), "hil::Tick");
         }
+    }
+
+    #[test]
+    fn partial_copies_keep_what_is_used() {
+        let mut f = Frame::header(7, 9, 2, Frame::FALLBACK);
+        f.len = 3;
+        f.values[..5].copy_from_slice(&[1.0, 2.0, 3.0, 4.0, 5.0]);
+        let u = f.used();
+        assert_eq!((u.cycle, u.stamp_ns, u.generation, u.flags), (7, 9, 2, 1));
+        assert_eq!((u.len, &u.values[..4]), (3, &[1.0, 2.0, 3.0, 0.0][..]));
+        let mut g = Generations::first();
+        g.switch(1, 4, 50, 3);
+        g.switch(5, 6, 60, 0);
+        let t = Tick {
+            cycle: 3,
+            t_ns: 30,
+            deadline_ns: 31,
+            period_ns: 10,
+            command: Tick::RUN,
+            reserved: 0,
+            generations: g,
+        };
+        let u = t.used(2);
+        assert_eq!(
+            (u.cycle, u.t_ns, u.deadline_ns, u.period_ns),
+            (3, 30, 31, 10)
+        );
+        assert_eq!(u.generations.active(1, 49), 1);
+        assert_eq!(u.generations.active(1, 50), 4);
+        assert_eq!(u.generations.blend_weight(1, 50), Some(0.25));
+        // Node 5 is beyond the two the copy holds.
+        assert_eq!(u.generations.active(5, 60), 1);
+        assert_eq!(t.used(MAX_NODES).generations, g);
     }
 
     #[test]

@@ -449,6 +449,7 @@ fn cycles<N: Node>(
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
     let mut pending: Option<Tick> = None;
+    let nodes = graph.nodes.len();
     let mut struck = 0u64;
     let mut changes: Vec<ParamSet> = Vec::new();
     let mut last_tick_ns = now_ns();
@@ -456,10 +457,10 @@ fn cycles<N: Node>(
     loop {
         // Wait for the next tick (keep only the newest: a late node catches up).
         let got = wait.wait(waker, Some(now_ns() + watchdog_ns), || {
-            let _ = bus::drain(ticks, |t| {
+            let _ = bus::drain_ref(ticks, |t| {
                 let fresh = last_cycle.is_none_or(|c| t.cycle > c) && t.cycle >= first_cycle;
                 if fresh || t.command != Tick::RUN {
-                    pending = Some(t)
+                    pending = Some(t.used(nodes))
                 }
             });
             pending.is_some() || stop.load(Ordering::Relaxed)
@@ -531,7 +532,7 @@ fn cycles<N: Node>(
             for s in ins.iter_mut() {
                 if let Some(sub) = &s.sub {
                     let recent = &mut s.recent;
-                    let _ = bus::drain(sub, |f| recent.put(f));
+                    let _ = bus::drain_ref(sub, |f: &Frame| recent.put(f.used()));
                     if let Some(need) = tick.cycle.checked_sub(s.delay)
                         && s.recent
                             .lacks(need, tick.generations.active(s.producer, need))
@@ -544,9 +545,9 @@ fn cycles<N: Node>(
                 // A stop ends the wait for every node. A newer cycle means this one is
                 // lost: a node catches up; a driver keeps to its deadline, and in lockstep
                 // (no deadline) the newer tick is its deadline.
-                let _ = bus::drain(ticks, |t| {
+                let _ = bus::drain_ref(ticks, |t| {
                     if t.cycle > tick.cycle || t.command == Tick::STOP {
-                        pending = Some(t)
+                        pending = Some(t.used(nodes))
                     }
                 });
                 newer = pending.is_some_and(|p| p.command == Tick::STOP || !is_driver || lockstep);

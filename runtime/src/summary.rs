@@ -4,6 +4,11 @@
 use serde::Serialize;
 use std::collections::BTreeMap;
 
+/// An empty histogram of nanoseconds, 1 ns to 60 s, 3 significant digits.
+pub fn histogram() -> hdrhistogram::Histogram<u64> {
+    hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
+}
+
 /// Figures of a distribution of times, µs.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Latency {
@@ -70,6 +75,50 @@ pub struct NodeTimes {
     pub compute: Latency,
 }
 
+/// Histograms of a run, ns.
+#[derive(Debug, Clone)]
+pub struct Histograms {
+    /// Tick-to-actuate latency.
+    pub latency: hdrhistogram::Histogram<u64>,
+    /// Per node: wake-up after the cycle start, compute time.
+    pub nodes: BTreeMap<String, (hdrhistogram::Histogram<u64>, hdrhistogram::Histogram<u64>)>,
+}
+
+impl Histograms {
+    /// Adds the samples of `other` (a later run of the same graph).
+    pub fn add(&mut self, other: &Histograms) {
+        let _ = self.latency.add(&other.latency);
+        for (name, (w, b)) in &other.nodes {
+            match self.nodes.get_mut(name) {
+                Some((sw, sb)) => {
+                    let _ = sw.add(w);
+                    let _ = sb.add(b);
+                }
+                None => {
+                    self.nodes.insert(name.clone(), (w.clone(), b.clone()));
+                }
+            }
+        }
+    }
+
+    /// The per-node figures.
+    pub fn node_times(&self) -> BTreeMap<String, NodeTimes> {
+        self.nodes
+            .iter()
+            .filter(|(_, (w, _))| !w.is_empty())
+            .map(|(n, (w, b))| {
+                (
+                    n.clone(),
+                    NodeTimes {
+                        wake: Latency::of(w),
+                        compute: Latency::of(b),
+                    },
+                )
+            })
+            .collect()
+    }
+}
+
 /// Summary of a run.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Summary {
@@ -101,6 +150,10 @@ pub struct Summary {
     /// The tick-to-actuate histogram's log bins (`hil bench` plots them).
     #[serde(skip)]
     pub latency_bins: Vec<(f64, u64)>,
+    /// The histograms behind the figures, for adding runs up (`hil bench`); realtime and
+    /// lockstep runs of processes fill them.
+    #[serde(skip)]
+    pub histograms: Option<Histograms>,
     /// How the run ended: `completed`, `signal`, or the failure.
     pub ended: String,
     /// Start-up: from spawning the processes until every node had attached and connected, s.
@@ -154,5 +207,38 @@ fn duration(us: f64) -> String {
         format!("{us:.0} µs")
     } else {
         format!("{:.1} ms", us / 1000.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histograms_add_up_by_node() {
+        let one = |v: u64| {
+            let mut h = histogram();
+            h.record(v).unwrap();
+            h
+        };
+        let mut a = Histograms {
+            latency: one(10_000),
+            nodes: [("driver".to_string(), (one(1_000), one(100)))].into(),
+        };
+        let b = Histograms {
+            latency: one(30_000),
+            nodes: [
+                ("driver".to_string(), (one(3_000), one(300))),
+                ("model".to_string(), (one(5_000), one(500))),
+            ]
+            .into(),
+        };
+        a.add(&b);
+        assert_eq!(a.latency.len(), 2);
+        // 3 significant digits: 30 µs reads back as 30.0 to 30.015.
+        assert!((Latency::of(&a.latency).max_us - 30.0).abs() < 0.02);
+        let t = a.node_times();
+        assert_eq!(t["driver"].wake.samples, 2);
+        assert_eq!(t["model"].compute.samples, 1);
     }
 }

@@ -17,7 +17,7 @@ pub mod timer;
 
 use crate::graph::{Graph, Mode, Overrides, RealtimeSetup};
 use crate::kind::Registry;
-use crate::summary::{Latency, NodeTimes};
+use crate::summary::{Latency, NodeTimes, histogram};
 use crate::supervisor::{RunOptions, run};
 use crate::wait::WaitStrategy;
 use anyhow::{Result, anyhow};
@@ -158,6 +158,21 @@ pub fn bench_graph(nodes: usize) -> String {
     )
 }
 
+/// Rounds a measurement of `cycles` is split into: one per 2000 cycles, at most 5.
+fn rounds(cycles: u64) -> u64 {
+    (cycles / 2000).clamp(1, 5)
+}
+
+/// The cycles of round `round` (0-based) of `rounds`: equal shares, the rest in the last.
+fn round_cycles(cycles: u64, rounds: u64, round: u64) -> u64 {
+    let share = cycles / rounds;
+    if round + 1 == rounds {
+        cycles - share * (rounds - 1)
+    } else {
+        share
+    }
+}
+
 fn result(
     kind: &str,
     strategy: &WaitStrategy,
@@ -247,7 +262,8 @@ pub fn bench(
             }
         }
     };
-    let total = opts.strategies.len() * (opts.rates.len() * 3 + 2);
+    let rounds = rounds(opts.cycles);
+    let total = opts.strategies.len() * (opts.rates.len() * 3 * rounds as usize + 2);
     let cpus = opts
         .realtime
         .as_ref()
@@ -287,34 +303,49 @@ pub fn bench(
         for &rate in &opts.rates {
             let period_ns = (1e9 / rate).round() as u64;
             let deadline_ns = (deadline_fraction * period_ns as f64).round() as u64;
-            // hil.
-            step += 1;
-            progress(&format!("hil, {sname}, {rate} Hz"), step, total);
-            let s = run_hil(
-                Overrides {
-                    mode: Some(Mode::Realtime),
-                    rate_hz: Some(rate),
-                    cycles: Some(opts.cycles),
-                    wait: Some(*w),
-                    ..Overrides::default()
-                },
-                &inst(),
-            )?;
-            let mut hil = result("hil", w, rate, s.cycles, s.missed_cycles, &s.latency, None);
-            hil.histogram = s.latency_bins.clone();
-            hil.nodes = Some(s.nodes.clone());
-            // The raw chain, same hops.
-            step += 1;
-            progress(&format!("raw iceoryx2, {sname}, {rate} Hz"), step, total);
-            let raw_inst = inst();
-            let r = raw::run(
-                &raw_inst,
-                hops,
-                *w,
-                rate,
-                opts.cycles,
-                deadline_ns,
-                |role| {
+            // hil, the raw chain and the timer take turns in rounds, so that the machine's
+            // slower and quieter spells (on a VM they last seconds) fall on all three alike.
+            let mut hil_h: Option<crate::summary::Histograms> = None;
+            let (mut hil_cycles, mut hil_misses) = (0, 0);
+            let (mut raw_h, mut raw_misses) = (histogram(), 0);
+            let (mut timer_h, mut timer_misses) = (histogram(), 0);
+            for round in 0..rounds {
+                let cycles = round_cycles(opts.cycles, rounds, round);
+                let of = if rounds > 1 {
+                    format!(", round {}/{rounds}", round + 1)
+                } else {
+                    String::new()
+                };
+                step += 1;
+                progress(&format!("hil, {sname}, {rate} Hz{of}"), step, total);
+                let s = run_hil(
+                    Overrides {
+                        mode: Some(Mode::Realtime),
+                        rate_hz: Some(rate),
+                        cycles: Some(cycles),
+                        wait: Some(*w),
+                        ..Overrides::default()
+                    },
+                    &inst(),
+                )?;
+                hil_cycles += s.cycles;
+                hil_misses += s.missed_cycles;
+                let h = s
+                    .histograms
+                    .ok_or_else(|| anyhow!("the run kept no histograms"))?;
+                match &mut hil_h {
+                    Some(all) => all.add(&h),
+                    None => hil_h = Some(h),
+                }
+                // The raw chain, same hops.
+                step += 1;
+                progress(
+                    &format!("raw iceoryx2, {sname}, {rate} Hz{of}"),
+                    step,
+                    total,
+                );
+                let raw_inst = inst();
+                let r = raw::run(&raw_inst, hops, *w, rate, cycles, deadline_ns, |role| {
                     spawn_raw(
                         raw_program,
                         &raw_inst,
@@ -323,32 +354,46 @@ pub fn bench(
                         w,
                         opts.realtime.as_ref(),
                     )
-                },
+                });
+                crate::bus::purge(&raw_inst);
+                let r = r?;
+                let _ = raw_h.add(&r.latency);
+                raw_misses += r.misses;
+                // The timer alone.
+                step += 1;
+                progress(&format!("timer, {sname}, {rate} Hz{of}"), step, total);
+                let t = timer::run(rate, cycles, deadline_ns, w.timer_spin_ns());
+                let _ = timer_h.add(&t.latency);
+                timer_misses += t.misses;
+            }
+            let hil_h = hil_h.ok_or_else(|| anyhow!("no rounds"))?;
+            let mut hil = result(
+                "hil",
+                w,
+                rate,
+                hil_cycles,
+                hil_misses,
+                &Latency::of(&hil_h.latency),
+                Some(&hil_h.latency),
             );
-            crate::bus::purge(&raw_inst);
-            let r = r?;
-            let raw_l = Latency::of(&r.latency);
+            hil.nodes = Some(hil_h.node_times());
             let raw = result(
                 "raw_iceoryx2",
                 w,
                 rate,
                 opts.cycles,
-                r.misses,
-                &raw_l,
-                Some(&r.latency),
+                raw_misses,
+                &Latency::of(&raw_h),
+                Some(&raw_h),
             );
-            // The timer alone.
-            step += 1;
-            progress(&format!("timer, {sname}, {rate} Hz"), step, total);
-            let t = timer::run(rate, opts.cycles, deadline_ns, w.timer_spin_ns());
             let timer = result(
                 "timer",
                 w,
                 rate,
                 opts.cycles,
-                t.misses,
-                &Latency::of(&t.latency),
-                Some(&t.latency),
+                timer_misses,
+                &Latency::of(&timer_h),
+                Some(&timer_h),
             );
             if raw.p50_us > 0.0 {
                 hil.overhead_p50 = Some(hil.p50_us / raw.p50_us);
@@ -555,5 +600,24 @@ impl std::fmt::Display for BenchReport {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rounds_share_the_cycles() {
+        assert_eq!(rounds(500), 1);
+        assert_eq!(rounds(5000), 2);
+        assert_eq!(rounds(100_000), 5);
+        for cycles in [500, 5001, 100_003] {
+            let r = rounds(cycles);
+            let all: u64 = (0..r).map(|k| round_cycles(cycles, r, k)).sum();
+            assert_eq!(all, cycles);
+        }
+        assert_eq!(round_cycles(5001, 2, 0), 2500);
+        assert_eq!(round_cycles(5001, 2, 1), 2501);
     }
 }

@@ -23,6 +23,8 @@ use std::time::Duration;
 
 /// The cycle number of the message that ends a chain.
 const STOP: u64 = u64::MAX;
+/// The cycle number of the ticks that wait for the chain to come up.
+const WARM_UP: u64 = u64::MAX - 1;
 
 /// One process's iceoryx2 node and services.
 struct Raw {
@@ -119,6 +121,20 @@ fn next(
     listener: &Listener<ipc::Service>,
     strategy: WaitStrategy,
 ) -> Result<Frame> {
+    loop {
+        if let Some(f) = next_until(sub, listener, strategy, u64::MAX)? {
+            return Ok(f);
+        }
+    }
+}
+
+/// [`next`] until the CLOCK_MONOTONIC time `until_ns` at the latest (`None` after it).
+fn next_until(
+    sub: &Subscriber<ipc::Service, Frame, ()>,
+    listener: &Listener<ipc::Service>,
+    strategy: WaitStrategy,
+    until_ns: u64,
+) -> Result<Option<Frame>> {
     let spin_ns = match strategy {
         WaitStrategy::Block => 0,
         WaitStrategy::Spin => u64::MAX,
@@ -127,9 +143,13 @@ fn next(
     let start = now_ns();
     loop {
         if let Some(s) = sub.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
-            return Ok(*s);
+            return Ok(Some(*s));
         }
-        if now_ns() - start < spin_ns {
+        let now = now_ns();
+        if now >= until_ns {
+            return Ok(None);
+        }
+        if now - start < spin_ns {
             strategy.pause();
             continue;
         }
@@ -171,7 +191,21 @@ pub fn serve(instance: &str, role: Role, hops: usize, strategy: WaitStrategy) ->
                 if t.cycle == STOP {
                     return Ok(());
                 }
-                let c = next(&cmd, &listener, strategy)?;
+                let c = if t.cycle == WARM_UP {
+                    // A hop that was not up yet lost the sample: the ticker sends another.
+                    match next_until(&cmd, &listener, strategy, now_ns() + 100_000_000)? {
+                        Some(c) => c,
+                        None => continue,
+                    }
+                } else {
+                    // (Replies to warm-up ticks that came late are left behind.)
+                    loop {
+                        let c = next(&cmd, &listener, strategy)?;
+                        if c.cycle == t.cycle {
+                            break c;
+                        }
+                    }
+                };
                 send(&done, c.cycle, now_ns())?;
                 let _ = wake_ticker.notify();
             }
@@ -236,7 +270,7 @@ pub fn run(
         loop {
             use iceoryx2::port::update_connections::UpdateConnections;
             let _ = tick.update_connections();
-            send(&tick, u64::MAX - 1, now_ns())?;
+            send(&tick, WARM_UP, now_ns())?;
             let _ = wake_driver.notify();
             let got = (0..100).any(|_| {
                 std::thread::sleep(Duration::from_millis(1));
@@ -250,8 +284,7 @@ pub fn run(
             }
         }
         while done.receive().ok().flatten().is_some() {}
-        let mut hist =
-            hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
+        let mut hist = crate::summary::histogram();
         let period = if rate_hz > 0.0 {
             (1e9 / rate_hz).round() as u64
         } else {

@@ -16,8 +16,7 @@ pub struct TimerRun {
 /// hybrid or spinning wait strategy would); counts wake-ups later than `deadline_ns`.
 pub fn run(rate_hz: f64, cycles: u64, deadline_ns: u64, spin_ns: u64) -> TimerRun {
     let period = (1e9 / rate_hz).round() as u64;
-    let mut hist =
-        hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
+    let mut hist = crate::summary::histogram();
     let mut misses = 0;
     let t0 = now_ns() + 1_000_000;
     for k in 0..cycles {
