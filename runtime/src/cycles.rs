@@ -296,7 +296,6 @@ impl<'a> Cycles<'a> {
         s.wall_s = wall;
         s.rate_hz = s.cycles as f64 / wall.max(1e-9);
         s.latency = Latency::of(&self.hist);
-        s.latency_bins = crate::summary::bins(&self.hist);
         let h = crate::summary::Histograms {
             latency: self.hist.clone(),
             nodes: self

@@ -147,9 +147,6 @@ pub struct Summary {
     pub latency: Latency,
     /// Wake-up and compute times of each node.
     pub nodes: BTreeMap<String, NodeTimes>,
-    /// The tick-to-actuate histogram's log bins (`hil bench` plots them).
-    #[serde(skip)]
-    pub latency_bins: Vec<(f64, u64)>,
     /// The histograms behind the figures, for adding runs up (`hil bench`); realtime and
     /// lockstep runs of processes fill them.
     #[serde(skip)]
