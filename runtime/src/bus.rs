@@ -193,10 +193,7 @@ pub fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
     s: &Sub<T>,
     mut f: impl FnMut(T),
 ) -> Result<()> {
-    while let Some(sample) = s.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
-        f(*sample);
-    }
-    Ok(())
+    drain_ref(s, |v| f(*v))
 }
 
 /// Receives everything pending, calling `f` with each value in place, in order: a consumer

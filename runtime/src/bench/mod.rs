@@ -179,9 +179,9 @@ fn result(
     rate: f64,
     cycles: u64,
     misses: u64,
-    l: &Latency,
-    h: Option<&hdrhistogram::Histogram<u64>>,
+    h: &hdrhistogram::Histogram<u64>,
 ) -> BenchResult {
+    let l = Latency::of(h);
     BenchResult {
         kind: kind.into(),
         strategy: strategy_name(strategy).into(),
@@ -197,7 +197,7 @@ fn result(
         overhead_p50: None,
         overhead_p99: None,
         nodes: None,
-        histogram: h.map(crate::summary::bins).unwrap_or_default(),
+        histogram: crate::summary::bins(h),
     }
 }
 
@@ -367,34 +367,10 @@ pub fn bench(
                 timer_misses += t.misses;
             }
             let hil_h = hil_h.ok_or_else(|| anyhow!("no rounds"))?;
-            let mut hil = result(
-                "hil",
-                w,
-                rate,
-                hil_cycles,
-                hil_misses,
-                &Latency::of(&hil_h.latency),
-                Some(&hil_h.latency),
-            );
+            let mut hil = result("hil", w, rate, hil_cycles, hil_misses, &hil_h.latency);
             hil.nodes = Some(hil_h.node_times());
-            let raw = result(
-                "raw_iceoryx2",
-                w,
-                rate,
-                opts.cycles,
-                raw_misses,
-                &Latency::of(&raw_h),
-                Some(&raw_h),
-            );
-            let timer = result(
-                "timer",
-                w,
-                rate,
-                opts.cycles,
-                timer_misses,
-                &Latency::of(&timer_h),
-                Some(&timer_h),
-            );
+            let raw = result("raw_iceoryx2", w, rate, opts.cycles, raw_misses, &raw_h);
+            let timer = result("timer", w, rate, opts.cycles, timer_misses, &timer_h);
             if raw.p50_us > 0.0 {
                 hil.overhead_p50 = Some(hil.p50_us / raw.p50_us);
                 hil.overhead_p99 = Some(hil.p99_us / raw.p99_us);

@@ -121,11 +121,7 @@ fn next(
     listener: &Listener<ipc::Service>,
     strategy: WaitStrategy,
 ) -> Result<Frame> {
-    loop {
-        if let Some(f) = next_until(sub, listener, strategy, u64::MAX)? {
-            return Ok(f);
-        }
-    }
+    Ok(next_until(sub, listener, strategy, u64::MAX)?.expect("no time limit: a frame"))
 }
 
 /// [`next`] until the CLOCK_MONOTONIC time `until_ns` at the latest (`None` after it).
