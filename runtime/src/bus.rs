@@ -227,8 +227,8 @@ pub struct Waker {
 }
 
 impl Waker {
-    /// Blocks until notified or `timeout` passes; drains all pending notifications.
-    /// Returns true when a notification came (or was pending), false on the timeout.
+    /// Blocks until notified or `timeout` passes. Returns true when a notification came (or
+    /// was pending), false on the timeout.
     ///
     /// iceoryx2's own `timed_wait` sets SO_RCVTIMEO on its socket, which Linux rounds up to
     /// whole jiffies (4 ms at HZ=250): far too coarse for a deadline. The listener's file
@@ -239,11 +239,28 @@ impl Waker {
     /// state. A notification that lands while the listener drains can leave the state
     /// NOTIFIED with an empty socket, so a bare `ppoll` would sleep through every later
     /// notification. The listener is therefore drained first, which resets a stale state
-    /// (and returns at once when something was pending), and only then polled.
+    /// (and returns at once when something was pending), and only then polled. The
+    /// notification that ends the poll is left in the socket: the process turns to its
+    /// work at once, and the next wait drains it.
     pub fn wait(&self, timeout: Duration) -> bool {
         if self.listener.try_wait(|_| {}).unwrap_or(0) > 0 {
             return true;
         }
+        self.poll(timeout)
+    }
+
+    /// Sleeps until notified, the CLOCK_MONOTONIC time `until_ns` or 20 ms from now, without
+    /// draining first: for a process that is not woken on its critical path (a realtime
+    /// supervisor between a tick and the collection of its reports), so that the process it
+    /// has just woken gets the core at once. A stale listener state can make it miss a
+    /// notification until then; the next [`Waker::wait`] resets it. Returns true when a
+    /// notification came.
+    pub fn sleep_until(&self, until_ns: u64) -> bool {
+        let now = crate::clock::now_ns();
+        until_ns > now && self.poll(Duration::from_nanos(until_ns - now).min(SLEEP_SLICE))
+    }
+
+    fn poll(&self, timeout: Duration) -> bool {
         // SAFETY: the descriptor stays owned by the listener, which outlives this call.
         let fd = unsafe { self.listener.file_descriptor().native_handle() };
         let mut pfd = libc::pollfd {
@@ -257,10 +274,12 @@ impl Waker {
         };
         // SAFETY: one valid pollfd, a valid timespec, no signal mask.
         let n = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-        let _ = self.listener.try_wait(|_| {});
         n > 0
     }
 }
+
+/// The longest single sleep of [`Waker::sleep_until`].
+const SLEEP_SLICE: Duration = Duration::from_millis(20);
 
 /// Removes every iceoryx2 file of `instance` from `/dev/shm` and the iceoryx2 root
 /// (`/tmp/iceoryx2`). Call only when no process of the instance is running. Returns the
@@ -321,6 +340,44 @@ mod tests {
     use super::*;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicU64, Ordering};
+
+    /// `sleep_until` keeps to its limit and to its 20 ms slice, ends on a notification, and
+    /// leaves that notification for the next wait to drain.
+    #[test]
+    fn sleep_until_ends_on_a_notification_or_its_limit() {
+        use crate::clock::now_ns;
+        let inst = format!("sleep-{}", std::process::id());
+        {
+            let bus = Bus::attach(&inst, "sleeper").unwrap();
+            let waker = bus.waker("sleeper").unwrap();
+            let notifier = bus.notifier("sleeper").unwrap();
+            let t = now_ns();
+            assert!(!waker.sleep_until(t + 5_000_000));
+            assert!(now_ns() >= t + 5_000_000, "woke before its limit");
+            let t = now_ns();
+            assert!(!waker.sleep_until(t + 10_000_000_000));
+            let slept = now_ns() - t;
+            assert!(
+                (20_000_000..2_000_000_000).contains(&slept),
+                "slept {slept} ns, not one 20 ms slice"
+            );
+            assert!(
+                !waker.sleep_until(now_ns().saturating_sub(1)),
+                "a limit past"
+            );
+            wake(&notifier);
+            let t = now_ns();
+            assert!(waker.sleep_until(t + 1_000_000_000));
+            assert!(
+                now_ns() - t < 500_000_000,
+                "slept through a pending notification"
+            );
+            // Still pending: the next wait takes it at once, the one after sleeps.
+            assert!(waker.wait(Duration::from_secs(1)));
+            assert!(!waker.wait(Duration::from_millis(1)));
+        }
+        purge(&inst);
+    }
 
     /// A listener woken by two partners at once, as a driver is by the tick and by the
     /// commands of its producers: each partner notifies it, waits for its answer, and

@@ -444,6 +444,12 @@ impl<'a> Cycles<'a> {
         limit: u64,
         recorders: bool,
     ) -> Collected {
+        if !self.lockstep {
+            // In realtime nothing the nodes send needs the supervisor before `limit` (a
+            // failure report wakes it): it sleeps at once, and the driver it has just woken,
+            // queued on its core, runs at once. The reports are drained afterwards.
+            self.ports.waker.sleep_until(limit);
+        }
         let n = self.graph.nodes.len();
         let mut failed: Option<(usize, u64)> = None;
         let mut exited: Option<String> = None;
