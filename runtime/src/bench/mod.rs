@@ -158,9 +158,11 @@ pub fn bench_graph(nodes: usize) -> String {
     )
 }
 
-/// Rounds a measurement of `cycles` is split into: one per 2000 cycles, at most 5.
+/// Rounds a measurement of `cycles` is split into: one per 2000 cycles, at most 20 (at
+/// 1 kHz a quiet or a noisy spell of this VM lasts seconds: shorter turns spread it over
+/// the three kinds more evenly).
 fn rounds(cycles: u64) -> u64 {
-    (cycles / 2000).clamp(1, 5)
+    (cycles / 2000).clamp(1, 20)
 }
 
 /// The cycles of round `round` (0-based) of `rounds`: equal shares, the rest in the last.
@@ -587,7 +589,8 @@ mod tests {
     fn rounds_share_the_cycles() {
         assert_eq!(rounds(500), 1);
         assert_eq!(rounds(5000), 2);
-        assert_eq!(rounds(100_000), 5);
+        assert_eq!(rounds(20_000), 10);
+        assert_eq!(rounds(100_000), 20);
         for cycles in [500, 5001, 100_003] {
             let r = rounds(cycles);
             let all: u64 = (0..r).map(|k| round_cycles(cycles, r, k)).sum();
