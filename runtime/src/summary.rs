@@ -89,15 +89,12 @@ impl Histograms {
     pub fn add(&mut self, other: &Histograms) {
         let _ = self.latency.add(&other.latency);
         for (name, (w, b)) in &other.nodes {
-            match self.nodes.get_mut(name) {
-                Some((sw, sb)) => {
-                    let _ = sw.add(w);
-                    let _ = sb.add(b);
-                }
-                None => {
-                    self.nodes.insert(name.clone(), (w.clone(), b.clone()));
-                }
-            }
+            let (sw, sb) = self
+                .nodes
+                .entry(name.clone())
+                .or_insert_with(|| (histogram(), histogram()));
+            let _ = sw.add(w);
+            let _ = sb.add(b);
         }
     }
 

@@ -39,6 +39,16 @@ impl WaitStrategy {
         }
     }
 
+    /// How long a wait under this strategy polls before it blocks, ns: none for `Block`,
+    /// forever for `Spin`, the graph's `spin` for `Hybrid`.
+    pub fn poll_ns(&self) -> u64 {
+        match *self {
+            WaitStrategy::Block => 0,
+            WaitStrategy::Spin => u64::MAX,
+            WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
+        }
+    }
+
     /// One turn of a polling loop: `Spin` keeps the core; `Hybrid` gives it to whatever
     /// else is runnable there (on a 2-core machine the process it just woke is often queued
     /// behind it, and would otherwise wait out the whole spin).
@@ -59,11 +69,7 @@ impl WaitStrategy {
         mut ready: impl FnMut() -> bool,
     ) -> bool {
         let start = crate::clock::now_ns();
-        let spin_ns = match *self {
-            WaitStrategy::Block => 0,
-            WaitStrategy::Spin => u64::MAX,
-            WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
-        };
+        let spin_ns = self.poll_ns();
         loop {
             if ready() {
                 return true;

@@ -131,11 +131,7 @@ fn next_until(
     strategy: WaitStrategy,
     until_ns: u64,
 ) -> Result<Option<Frame>> {
-    let spin_ns = match strategy {
-        WaitStrategy::Block => 0,
-        WaitStrategy::Spin => u64::MAX,
-        WaitStrategy::Hybrid { spin } => (spin * 1e9) as u64,
-    };
+    let spin_ns = strategy.poll_ns();
     let start = now_ns();
     loop {
         if let Some(s) = sub.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
