@@ -512,7 +512,8 @@ fn fault_mid_run(
     text: &str,
 ) -> (Scratch, Tree, String) {
     let (dir, t, inst, child) = running(tag, config, prepare);
-    std::thread::sleep(Duration::from_millis(200));
+    // The run goes on driving for a while before the fault.
+    common::wait_more_cycles(&inst, 100);
     t.poke(file, text);
     time_to_zero(&t, &format!("{text:?} written to {file}"));
     let o = ends(child);
@@ -538,7 +539,7 @@ fn ends(mut child: Child) -> Output {
 fn sigterm_of_the_supervisor_zeroes_and_exits_143() {
     let _rt = realtime_lock();
     let (_dir, t, inst, child) = running("hw-term", None, |_| ());
-    std::thread::sleep(Duration::from_millis(300));
+    common::wait_more_cycles(&inst, 100);
     kill(&child, libc::SIGTERM);
     time_to_zero(&t, "SIGTERM of the supervisor");
     let o = ends(child);
@@ -551,7 +552,7 @@ fn sigterm_of_the_supervisor_zeroes_and_exits_143() {
 fn sigkill_of_the_supervisor_zeroes_through_the_death_signal() {
     let _rt = realtime_lock();
     let (_dir, t, inst, mut child) = running("hw-kill", None, |_| ());
-    std::thread::sleep(Duration::from_millis(300));
+    common::wait_more_cycles(&inst, 100);
     child.kill().unwrap();
     child.wait().unwrap();
     time_to_zero(&t, "SIGKILL of the supervisor");
@@ -571,7 +572,7 @@ fn sigkill_of_the_supervisor_zeroes_through_the_death_signal() {
 fn a_frozen_supervisor_zeroes_through_the_watchdogs() {
     let _rt = realtime_lock();
     let (_dir, t, inst, child) = running("hw-stop", None, |_| ());
-    std::thread::sleep(Duration::from_millis(300));
+    common::wait_more_cycles(&inst, 100);
     kill(&child, libc::SIGSTOP);
     let frozen = Instant::now();
     let zeroed = time_to_zero(&t, "SIGSTOP of the supervisor") < 1.0;

@@ -201,12 +201,8 @@ fn a_trace_another_run_is_writing_is_refused() {
     let trace = dir.join("shared.csv");
     let a = instance("share-a");
     let first = spawn(&quickstart("realtime", "duration", "30", &a, &trace));
-    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    while !hil_runtime::instance::is_running(&a) {
-        assert!(std::time::Instant::now() < until);
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    std::thread::sleep(std::time::Duration::from_millis(300));
+    // Every node up: the recorder has the trace open.
+    wait_running(&a);
     let b = instance("share-b");
     let o = run_owned(&quickstart("lockstep", "cycles", "20", &b, &trace));
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));

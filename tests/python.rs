@@ -30,6 +30,12 @@ fn python_ready(test: &str) -> bool {
             .to_string(),
         Err(e) => format!("python3 cannot be started: {e}"),
     };
+    // Under CI a missing peer is a broken CI (`.ci/run` installs it), not a green run that
+    // tested nothing.
+    assert!(
+        std::env::var("CI").as_deref() != Ok("true"),
+        "{test}: python3 cannot import iceoryx2 0.10 ({why}) under CI=true; .ci/run installs it"
+    );
     // Straight to the process's stderr: the test harness captures `eprintln!` of tests that
     // pass, and a skip must be seen.
     let _ = writeln!(
@@ -337,6 +343,8 @@ fn python_subscriber_prints_the_values_of_the_trace() {
         &trace,
     ))));
     let (out_a, out_b) = (dir.join("sensors.txt"), dir.join("cmd.txt"));
+    wait_running(&inst);
+    let before = files_of(&inst);
     let mut bounded = subscriber(
         &[
             "--instance",
@@ -361,8 +369,10 @@ fn python_subscriber_prints_the_values_of_the_trace() {
     let bad = subscribe(&["--instance", &inst, "rig", "nosuch"])
         .output()
         .unwrap();
-    // Let the unbounded subscriber see some cycles, then end the run.
-    std::thread::sleep(Duration::from_millis(500));
+    // The unbounded subscriber is connected (the bounded one has left) and sees cycles
+    // flow, then the run ends.
+    wait_attached(&inst, &before, 1);
+    wait_more_cycles(&inst, 1000);
     let pid = run.0.as_ref().unwrap().id();
     // SAFETY: kill on the PID of a child we own and have not reaped.
     unsafe { libc::kill(pid as i32, libc::SIGTERM) };

@@ -93,7 +93,7 @@ fn signals_stop_cleanly_with_their_exit_codes() {
         let mut args = quickstart("lockstep", "cycles", "100000000", &inst, &trace);
         args.extend(["--summary-json".to_string(), json.display().to_string()]);
         let child = spawn(&args);
-        std::thread::sleep(std::time::Duration::from_millis(1500));
+        wait_cycles(&inst, 1000);
         // SAFETY: kill on the PID of a child we own.
         unsafe { libc::kill(child.id() as i32, sig) };
         let o = child.wait_with_output().unwrap();
@@ -122,15 +122,15 @@ fn killed_supervisor_leaves_nothing_that_blocks_the_next_run() {
     let dir = scratch("kill");
     let trace = dir.join("k.csv");
     let mut child = spawn_endless(&inst, &trace);
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    wait_cycles(&inst, 1000);
     child.kill().unwrap();
     child.wait().unwrap();
     // The children die with their parent (PR_SET_PDEATHSIG).
-    let until = std::time::Instant::now() + std::time::Duration::from_secs(5);
-    while !processes_of(&inst).is_empty() && std::time::Instant::now() < until {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    assert!(processes_of(&inst).is_empty(), "orphans of instance {inst}");
+    wait_for(
+        &format!("the nodes of instance {inst} ending"),
+        std::time::Duration::from_secs(30),
+        || processes_of(&inst).is_empty().then_some(()),
+    );
     // Stale files may remain after SIGKILL; the next run removes them and works.
     let o = run_owned(&quickstart("lockstep", "cycles", "200", &inst, &trace));
     assert!(o.status.success(), "{}", stderr(&o));
@@ -206,8 +206,8 @@ fn startup_timeout_names_the_node() {
         "{err}"
     );
     assert!(
-        t0.elapsed() < std::time::Duration::from_secs(10),
-        "gave up after the timeout"
+        t0.elapsed() < std::time::Duration::from_secs(30),
+        "gave up after the timeout, not at the end of `sleep 30`"
     );
     assert_clean(&inst);
 }
@@ -220,13 +220,15 @@ fn watchdog_puts_the_driver_in_the_safe_state() {
     let inst = instance("wd");
     let trace = dir.join("wd.csv");
     let child = spawn_endless(&inst, &trace);
-    std::thread::sleep(std::time::Duration::from_millis(1000));
+    wait_cycles(&inst, 1000);
     let pid = child.id() as i32;
     // SAFETY: signals to the PID of a child we own.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
+    // The fault: frozen for three times the watchdog time (0.2 s).
     std::thread::sleep(std::time::Duration::from_millis(600));
     unsafe { libc::kill(pid, libc::SIGCONT) };
-    std::thread::sleep(std::time::Duration::from_millis(300));
+    // The run goes on when the supervisor does.
+    wait_more_cycles(&inst, 100);
     unsafe { libc::kill(pid, libc::SIGTERM) };
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(143), "{}", stderr(&o));

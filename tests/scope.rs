@@ -9,15 +9,8 @@ use common::*;
 use std::io::{Read, Write};
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::Path;
-use std::process::{Child, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
-
-/// `hil stop` on `inst`, then the run's output.
-fn stop(inst: &str, child: Child) -> std::process::Output {
-    let o = run(&["stop", "--instance", inst]);
-    assert!(o.status.success(), "stop failed: {}", stderr(&o));
-    child.wait_with_output().unwrap()
-}
 
 /// `hil scope --instance INST --wait 30 ARGS...`.
 fn scope(inst: &str, args: &[&str]) -> Vec<String> {
@@ -26,48 +19,6 @@ fn scope(inst: &str, args: &[&str]) -> Vec<String> {
         .to_vec();
     v.extend(args.iter().map(|s| s.to_string()));
     v
-}
-
-/// Waits until `hil status` of `inst` reports at least `cycles` cycles.
-fn wait_cycles(inst: &str, cycles: u64) {
-    let until = Instant::now() + Duration::from_secs(30);
-    loop {
-        let o = run(&["status", "--instance", inst, "--json"]);
-        if o.status.success() {
-            let s: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
-            if s["cycle"].as_u64().unwrap_or(0) >= cycles {
-                return;
-            }
-        }
-        assert!(
-            Instant::now() < until,
-            "{inst} never reached cycle {cycles}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// The iceoryx2 files of `inst` now, sorted.
-fn files_of(inst: &str) -> Vec<String> {
-    let mut v = hil_runtime::bus::leftovers(inst);
-    v.sort();
-    v
-}
-
-/// Waits until `subscriptions` publishers of `inst` have connected to a new subscriber
-/// (iceoryx2 makes one `.connection` file per publisher–subscriber pair): the data flows.
-fn wait_attached(inst: &str, before: &[String], subscriptions: usize) {
-    let until = Instant::now() + Duration::from_secs(30);
-    let new_connections = || {
-        files_of(inst)
-            .iter()
-            .filter(|f| f.ends_with(".connection") && !before.contains(f))
-            .count()
-    };
-    while new_connections() < subscriptions {
-        assert!(Instant::now() < until, "the scope never attached to {inst}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// Compares a lockstep run's snapshot `s` with its trace `t` cell by cell: the cycles
@@ -264,7 +215,8 @@ fn against_a_lockstep_run_a_png_is_written_and_bad_names_are_refused() {
     ));
     // The cycle reports and rig.sensors (Vdmf).
     wait_attached(&inst, &before, 2);
-    std::thread::sleep(Duration::from_millis(300));
+    // Cycles flow past the attached scope before it is interrupted.
+    wait_more_cycles(&inst, 2000);
     // SAFETY: kill(2) on the pid of a child we started and have not yet waited for.
     assert_eq!(unsafe { libc::kill(long.id() as i32, libc::SIGINT) }, 0);
     let lo = long.wait_with_output().unwrap();

@@ -6,7 +6,6 @@
 mod common;
 use common::*;
 use serde_json::Value;
-use std::time::Duration;
 
 /// `hil set TARGET VALUE --json` → the cycle it takes effect.
 fn set(inst: &str, target: &str, value: &str) -> u64 {
@@ -75,7 +74,8 @@ fn parameters_change_at_their_cycle_and_replay_byte_identical() {
     let o = run(&["get", "emulator.j", "--instance", &inst, "--json"]);
     let j: Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(j[0]["value"], 4.5e-6);
-    std::thread::sleep(Duration::from_millis(300));
+    // The run goes on past both announced cycles.
+    wait_cycles(&inst, k2 + 100);
     let o = run(&["stop", "--instance", &inst]);
     assert!(o.status.success(), "{}", stderr(&o));
     let o = child.wait_with_output().unwrap();
@@ -142,7 +142,7 @@ fn a_user_node_takes_its_declared_tunables() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("0 to 10"), "{}", stderr(&o));
     let k = set(&inst, "gain.k", "3");
-    std::thread::sleep(Duration::from_millis(200));
+    wait_cycles(&inst, k + 100);
     let o = run(&["stop", "--instance", &inst]);
     assert!(o.status.success(), "{}", stderr(&o));
     let o = child.wait_with_output().unwrap();

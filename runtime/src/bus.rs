@@ -382,8 +382,11 @@ mod tests {
     /// A listener woken by two partners at once, as a driver is by the tick and by the
     /// commands of its producers: each partner notifies it, waits for its answer, and
     /// notifies again, so notifications land at every point of the listener's waits and
-    /// drains. Every wait that ends by its timeout while a partner's notification was
-    /// pending is a lost wake-up; over a million wake-ups there must be none.
+    /// drains. Every wait that ends by its timeout although a partner's notification had
+    /// been sent before that timeout was due is a lost wake-up; over a million wake-ups
+    /// there must be none. (A notification sent after the timeout was due, which a loaded
+    /// machine can delay that long, is not one: the partner stamps each notification once
+    /// it is sent.)
     #[test]
     fn no_wake_up_is_lost() {
         let inst = format!("wake-{}", std::process::id());
@@ -392,11 +395,14 @@ mod tests {
             .and_then(|r| r.parse().ok())
             .unwrap_or(300_000);
         let timeout = Duration::from_millis(50);
-        // sent[p]: notifications partner p has sent; seen[p]: those the listener answered.
+        // sent[p]: notifications partner p has sent; seen[p]: those the listener answered;
+        // sent_at[p]: when the newest was sent (ns, `u64::MAX` while it is being sent).
         let sent = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
         let seen = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+        let sent_at = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
         let partner = |p: usize| {
-            let (sent, seen, inst) = (sent.clone(), seen.clone(), inst.clone());
+            let (sent, seen, sent_at, inst) =
+                (sent.clone(), seen.clone(), sent_at.clone(), inst.clone());
             std::thread::spawn(move || -> u64 {
                 let mut woken = 0u64;
                 let bus = Bus::attach(&inst, &format!("partner{p}")).unwrap();
@@ -406,9 +412,14 @@ mod tests {
                 // Two notifications a round, the second after a pause of 0 to ~3 µs, so
                 // that it lands anywhere in the listener's handling of the first.
                 let mut rng = 0x9E37_79B9_7F4A_7C15u64 ^ p as u64;
-                for k in 1..=rounds {
-                    sent[p].store(2 * k - 1, Ordering::SeqCst);
+                let notify = |n: u64| {
+                    sent_at[p].store(u64::MAX, Ordering::SeqCst);
+                    sent[p].store(n, Ordering::SeqCst);
                     wake(&listener);
+                    sent_at[p].store(crate::clock::now_ns(), Ordering::SeqCst);
+                };
+                for k in 1..=rounds {
+                    notify(2 * k - 1);
                     rng ^= rng << 13;
                     rng ^= rng >> 7;
                     rng ^= rng << 17;
@@ -416,8 +427,7 @@ mod tests {
                     while std::time::Instant::now() < pause {
                         std::hint::spin_loop();
                     }
-                    sent[p].store(2 * k, Ordering::SeqCst);
-                    wake(&listener);
+                    notify(2 * k);
                     while seen[p].load(Ordering::SeqCst) < 2 * k {
                         woken += waker.wait(Duration::from_millis(20)) as u64;
                     }
@@ -426,7 +436,8 @@ mod tests {
             })
         };
         let listener = {
-            let (sent, seen, inst) = (sent.clone(), seen.clone(), inst.clone());
+            let (sent, seen, sent_at, inst) =
+                (sent.clone(), seen.clone(), sent_at.clone(), inst.clone());
             std::thread::spawn(move || -> (u64, u64) {
                 let bus = Bus::attach(&inst, "listener").unwrap();
                 let waker = bus.waker("listener").unwrap();
@@ -448,12 +459,15 @@ mod tests {
                     if answered {
                         continue;
                     }
+                    let due = crate::clock::now_ns() + timeout.as_nanos() as u64;
                     if waker.wait(timeout) {
                         woken += 1;
-                    } else if (0..2)
-                        .any(|p| sent[p].load(Ordering::SeqCst) > seen[p].load(Ordering::SeqCst))
-                    {
-                        // Slept through the whole timeout with a notification sent.
+                    } else if (0..2).any(|p| {
+                        sent[p].load(Ordering::SeqCst) > seen[p].load(Ordering::SeqCst)
+                            && sent_at[p].load(Ordering::SeqCst) < due
+                    }) {
+                        // Slept through the whole timeout with a notification sent before
+                        // it was due.
                         lost += 1;
                     }
                 }

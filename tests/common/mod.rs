@@ -92,29 +92,116 @@ pub fn spawn_endless(inst: &str, trace: &Path) -> std::process::Child {
     spawn(&quickstart("lockstep", "cycles", "100000000", inst, trace))
 }
 
-/// Waits up to 30 s until every node of `inst` is active; its `hil status --json`.
+/// Waits up to 60 s until every node of `inst` is active; its `hil status --json`.
 pub fn wait_running(inst: &str) -> serde_json::Value {
-    let until = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    wait_for(
+        &format!("instance {inst} coming up"),
+        std::time::Duration::from_secs(60),
+        || {
+            try_status(inst).filter(|s| {
+                s["nodes"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .all(|n| n["state"] == "active")
+            })
+        },
+    )
+}
+
+/// `hil status --instance INST --json` of a running instance.
+pub fn status(inst: &str) -> serde_json::Value {
+    let o = run(&["status", "--instance", inst, "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_str(&stdout(&o)).expect("status is JSON")
+}
+
+/// The entry of `name` in a status, the active generation's (not a shadow).
+pub fn node<'a>(s: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    s["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["name"] == name && n["state"] != "shadow")
+        .unwrap_or_else(|| panic!("no node {name} in {s}"))
+}
+
+/// `hil stop` on `inst`, then the run's output.
+pub fn stop(inst: &str, child: std::process::Child) -> Output {
+    let o = run(&["stop", "--instance", inst]);
+    assert!(o.status.success(), "stop failed: {}", stderr(&o));
+    child.wait_with_output().unwrap()
+}
+
+/// `hil status --instance INST --json`, or `None` while the instance does not answer.
+pub fn try_status(inst: &str) -> Option<serde_json::Value> {
+    let o = run(&["status", "--instance", inst, "--json"]);
+    o.status
+        .success()
+        .then(|| serde_json::from_str(&stdout(&o)).expect("status is JSON"))
+}
+
+/// Polls `probe` every 20 ms until it gives a value; fails the test naming `what` after
+/// `limit` (a limit that only a real hang reaches, not a figure of the machine).
+pub fn wait_for<T>(
+    what: &str,
+    limit: std::time::Duration,
+    mut probe: impl FnMut() -> Option<T>,
+) -> T {
+    let until = std::time::Instant::now() + limit;
     loop {
-        let o = run(&["status", "--instance", inst, "--json"]);
-        if o.status.success() {
-            let s: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("status is JSON");
-            if s["nodes"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .all(|n| n["state"] == "active")
-            {
-                return s;
-            }
+        if let Some(v) = probe() {
+            return v;
         }
         assert!(
             std::time::Instant::now() < until,
-            "instance {inst} never came up: {}",
-            stderr(&o)
+            "{what}: not within {limit:?}"
         );
-        std::thread::sleep(std::time::Duration::from_millis(50));
+        std::thread::sleep(std::time::Duration::from_millis(20));
     }
+}
+
+/// Waits (up to 60 s) until `hil status` of `inst` reports cycle `cycle` or later; that
+/// status.
+pub fn wait_cycles(inst: &str, cycle: u64) -> serde_json::Value {
+    wait_for(
+        &format!("{inst} reaching cycle {cycle}"),
+        std::time::Duration::from_secs(60),
+        || try_status(inst).filter(|s| s["cycle"].as_u64().unwrap_or(0) >= cycle),
+    )
+}
+
+/// Waits until `inst` has run `n` more cycles than now (see [`wait_cycles`]).
+pub fn wait_more_cycles(inst: &str, n: u64) -> serde_json::Value {
+    let now = wait_for(
+        &format!("{inst} answering"),
+        std::time::Duration::from_secs(60),
+        || try_status(inst),
+    );
+    wait_cycles(inst, now["cycle"].as_u64().unwrap_or(0) + n)
+}
+
+/// The iceoryx2 files of `inst` now, sorted.
+pub fn files_of(inst: &str) -> Vec<String> {
+    let mut v = hil_runtime::bus::leftovers(inst);
+    v.sort();
+    v
+}
+
+/// Waits until `subscriptions` publishers of `inst` have connected to a new subscriber
+/// (iceoryx2 makes one `.connection` file per publisher–subscriber pair): the data flows.
+pub fn wait_attached(inst: &str, before: &[String], subscriptions: usize) {
+    wait_for(
+        &format!("{subscriptions} new subscriptions to {inst}"),
+        std::time::Duration::from_secs(60),
+        || {
+            let new = files_of(inst)
+                .iter()
+                .filter(|f| f.ends_with(".connection") && !before.contains(f))
+                .count();
+            (new >= subscriptions).then_some(())
+        },
+    )
 }
 
 /// Starts `hil` with `args` in the background, its output piped; a failing test ends it
@@ -314,6 +401,27 @@ impl Trace {
             })
             .collect()
     }
+}
+
+/// Rows of `t` by cycle number, and a check that the trace holds every cycle that ran:
+/// the cycle column rises by one from row to row, apart from the cycles a stall skipped
+/// (`skipped_cycles` of the summary `s`).
+pub fn rows_by_cycle(t: &Trace, s: &serde_json::Value) -> std::collections::BTreeMap<u64, usize> {
+    let cycles: Vec<u64> = t.values("cycle").iter().map(|&c| c as u64).collect();
+    let skipped = s["skipped_cycles"].as_u64().unwrap_or(0);
+    assert!(cycles.windows(2).all(|w| w[1] > w[0]), "cycles rise");
+    let gaps: u64 = cycles.windows(2).map(|w| w[1] - w[0] - 1).sum();
+    assert_eq!(gaps, skipped, "the only gaps are the skipped cycles");
+    assert_eq!(
+        cycles.len() as u64,
+        s["cycles"].as_u64().unwrap() - skipped,
+        "a row for every cycle run"
+    );
+    cycles
+        .into_iter()
+        .enumerate()
+        .map(|(i, c)| (c, i))
+        .collect()
 }
 
 /// The summary JSON a run wrote.

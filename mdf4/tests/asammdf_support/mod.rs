@@ -8,10 +8,16 @@ use std::process::Command;
 
 /// What asammdf reads from `file` (the JSON of `asammdf_dump.py`), or `None` when asammdf
 /// is not importable by `python3`: the test is then skipped, and this says so on stderr.
+/// Under `CI=true` it fails instead: `.ci/run` installs asammdf, so a CI without it is
+/// broken, not green.
 pub fn dump(file: &Path, test: &str) -> Option<serde_json::Value> {
     let probe = Command::new("python3")
         .args(["-c", "import asammdf"])
         .output();
+    let ci = std::env::var("CI").as_deref() == Ok("true");
+    if ci && !probe.as_ref().is_ok_and(|o| o.status.success()) {
+        panic!("{test}: python3 cannot import asammdf under CI=true; .ci/run installs it");
+    }
     match probe {
         Ok(o) if o.status.success() => {}
         Ok(o) => {
