@@ -1,5 +1,6 @@
 //! `hil run` on the wall clock: cycle accounting, deadlines, fallback and overrun policy.
-//! These tests measure time, so they take a lock and run one at a time.
+//! They assert what holds however loaded the machine is (its figures are `hil bench`'s);
+//! they take a lock and run one at a time, so that they do not load each other.
 
 mod common;
 use common::*;
@@ -42,10 +43,6 @@ fn realtime_10s_records_every_cycle_and_counts_misses() {
     );
     let fallbacks = t.cycles_where("flags.fallback").len() as u64;
     assert_eq!(s["fallback_cycles"].as_u64().unwrap(), fallbacks);
-    eprintln!(
-        "10 s at 1 kHz: {flagged} missed cycles, latency {}",
-        s["latency"]
-    );
 }
 
 /// A realtime run without misses gives the same signal columns as lockstep.
