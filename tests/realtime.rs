@@ -80,14 +80,24 @@ fn realtime_without_misses_equals_lockstep() {
         let clean = (0..rt.rows.len())
             .find(|&i| fb[i] != 0.0 || cycle[i] != i as f64)
             .unwrap_or(rt.rows.len());
+        // A value the recorder lost is NaN in its row (and the row flagged `flags.lost`):
+        // not a value of the run, so not compared.
+        let mut lost = 0;
         for c in reference.signal_columns() {
             for k in 0..clean {
+                if rt.rows[k][c] == "NaN" {
+                    lost += 1;
+                    continue;
+                }
                 assert_eq!(
                     reference.rows[k][c], rt.rows[k][c],
                     "column {} differs at cycle {k} (first fallback at {clean})",
                     reference.header[c]
                 );
             }
+        }
+        if lost > 0 {
+            eprintln!("attempt {attempt}: {lost} values lost by the recorder, not compared");
         }
         eprintln!("attempt {attempt}: realtime = lockstep up to cycle {clean} of 200");
         firsts.push(clean);

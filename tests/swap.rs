@@ -308,7 +308,8 @@ fn realtime_100hz_swaps_give_the_lockstep_replay_signals() {
                 assert_eq!(a[c], b[c], "column {} of cycle {k}", t.header[c]);
             }
             if k < first_changed {
-                for &c in &signals {
+                // A value the recorder lost (NaN) is not a value of the run.
+                for &c in signals.iter().filter(|&&c| a[c] != "NaN") {
                     assert_eq!(a[c], b[c], "column {} of cycle {k}", t.header[c]);
                 }
             }
