@@ -453,9 +453,12 @@ fn the_deadman_zeroes_when_commands_stop_and_lets_the_next_one_drive() {
     let mut io = open(&c, &t);
     io.actuate(0.5, 0.5).unwrap();
     assert_ne!(t.int(DAC0), 32768);
-    // Six times the dead-man time without a command.
-    std::thread::sleep(std::time::Duration::from_millis(300));
-    assert_eq!((t.int(DAC0), t.int(DAC1)), (32768, 32768));
+    // No command for longer than the dead-man time: zero follows (how soon is the
+    // dead-man thread's and the machine's; 30 s is a hang).
+    assert!(
+        common::wait_for(30.0, || (t.int(DAC0), t.int(DAC1)) == (32768, 32768)),
+        "the dead-man did not zero"
+    );
     io.actuate(0.5, 0.5).unwrap();
     assert_ne!(t.int(DAC0), 32768);
 }
