@@ -1,0 +1,337 @@
+//! The fault-injection matrix of the safety chain (docs/architecture.md, "Faults and what
+//! follows"): for each node of the quickstart's wiring and each fault, what the run does —
+//! its exit code and cause, the safe state the rig reaches, a trace complete to its end, and
+//! nothing left behind. The runs are at 100 Hz on the wall clock (a 10 ms period, far
+//! beyond this VM's stalls), so what they assert holds however loaded the machine is.
+
+mod common;
+use common::*;
+use hil_runtime::frame::Frame;
+use hil_runtime::probe::Probe;
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Write};
+use std::path::PathBuf;
+use std::process::{Child, Output};
+use std::time::Duration;
+
+/// The quickstart's wiring at 100 Hz, with `extra` appended to the graph: the emulator is
+/// restarted up to 3 times within 10 s, the rig holds a missing command 20 cycles, ramps it
+/// to zero over 20, then applies zero.
+const GRAPH: &str = r#"Graph(
+    rate_hz: 100.0,
+    mode: Realtime,
+    duration: 600.0,
+    overrun: (policy: Warn, grace_cycles: 20),
+    fallback: Hold,
+    restart: (nodes: {"emulator": OnFailure(max: 3, within: 10.0, backoff: 0.05)}),
+    nodes: {
+        "rig": SimRig(params: "@ROOT@/params/rig_emulated_load.ron"),
+        "drive": Stimulus(signal: Sine(amplitude: 1.0, freq_hz: 0.5, offset: 0.5)),
+        "emulator": LoadModel(
+            rig: "@ROOT@/params/rig_emulated_load.ron",
+            load: "@ROOT@/loads/fan.ron",
+            law: ModelFollowing(estimator: Observer(bandwidth_hz: 10.0), bandwidth_hz: 10.0),
+        ),
+        "recorder": Recorder(path: "run.csv"),
+    },
+    connections: [
+        (from: "drive.out", to: "rig.u1"),
+        (from: "rig.sensors", to: "emulator.sensors"),
+        (from: "emulator.cmd", to: "rig.i2"),
+    ],
+    record: (ports: ["drive.out", "rig.sensors", "rig.applied", "emulator.cmd"]),
+    @EXTRA@
+)"#;
+
+/// A run of [`GRAPH`] under test, with an observer on `rig.applied`.
+struct Run {
+    dir: Scratch,
+    inst: String,
+    child: Option<Child>,
+    probe: Option<Probe>,
+    applied: Option<hil_runtime::bus::Sub<Frame>>,
+    /// The rig's applied frames seen so far: (cycle, u1, u2, i2_cmd, safe).
+    seen: Vec<(u64, [f64; 3], bool)>,
+}
+
+impl Run {
+    /// Starts the graph with `extra` and waits until every node is active and 50 cycles ran.
+    fn start(tag: &str, extra: &str) -> Run {
+        let dir = scratch(tag);
+        let graph = write_graph(&dir, "g.ron", &GRAPH.replace("@EXTRA@", extra));
+        let inst = instance(tag);
+        let child = spawn(&[
+            "run".into(),
+            graph.display().to_string(),
+            "--instance".into(),
+            inst.clone(),
+            "--summary-json".into(),
+            dir.join("summary.json").display().to_string(),
+        ]);
+        let mut child = child;
+        let up = wait_for("the run starting", Duration::from_secs(60), || {
+            if child.try_wait().unwrap().is_some() {
+                return Some(false);
+            }
+            try_status(&inst).map(|_| true)
+        });
+        if !up {
+            let o = child.wait_with_output().unwrap();
+            panic!("the run did not start: {}", stderr(&o));
+        }
+        let probe = Probe::attach(&inst, Duration::from_secs(60)).expect("the run starts");
+        let applied = probe
+            .port("rig", "applied", Duration::from_secs(60))
+            .expect("the rig publishes `applied`");
+        let mut run = Run {
+            dir,
+            inst,
+            child: Some(child),
+            probe: Some(probe),
+            applied: Some(applied),
+            seen: Vec::new(),
+        };
+        run.wait("every node active", |r| {
+            try_status(&r.inst).filter(|s| {
+                s["nodes"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .all(|n| n["state"] == "active")
+            })
+        });
+        run.cycles(50);
+        run
+    }
+
+    /// Takes what the rig published since the last look.
+    fn observe(&mut self) {
+        if let Some(a) = &self.applied {
+            let seen = &mut self.seen;
+            let _ = hil_runtime::bus::drain(a, |f| {
+                seen.push((
+                    f.cycle,
+                    [f.values[0], f.values[1], f.values[2]],
+                    f.flags & Frame::SAFE != 0,
+                ))
+            });
+        }
+    }
+
+    /// Waits (observing, up to 60 s: a hang) until `probe` gives a value.
+    fn wait<T>(&mut self, what: &str, mut probe: impl FnMut(&mut Run) -> Option<T>) -> T {
+        let until = std::time::Instant::now() + Duration::from_secs(60);
+        loop {
+            self.observe();
+            if let Some(v) = probe(self) {
+                return v;
+            }
+            assert!(std::time::Instant::now() < until, "{what}: not within 60 s");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Waits until the run has done `n` more cycles; its status then.
+    fn cycles(&mut self, n: u64) -> Value {
+        let now = status(&self.inst)["cycle"].as_u64().unwrap();
+        self.wait(&format!("cycle {}", now + n), |r| {
+            try_status(&r.inst).filter(|s| s["cycle"].as_u64().unwrap() >= now + n)
+        })
+    }
+
+    /// The pid of node `name`'s active generation.
+    fn pid(&self, name: &str) -> i32 {
+        node(&status(&self.inst), name)["pid"].as_i64().unwrap() as i32
+    }
+
+    /// Sends `sig` to node `name`'s process.
+    fn signal(&self, name: &str, sig: i32) {
+        let pid = self.pid(name);
+        // SAFETY: a signal to a process of this test's run.
+        unsafe { libc::kill(pid, sig) };
+    }
+
+    /// Sends `sig` to the supervisor.
+    fn signal_supervisor(&self, sig: i32) {
+        let pid = self.child.as_ref().unwrap().id() as i32;
+        // SAFETY: a signal to the child this test started.
+        unsafe { libc::kill(pid, sig) };
+    }
+
+    /// Stops `name` for 2 s (SIGSTOP, then SIGCONT), observing meanwhile.
+    fn freeze(&mut self, name: Option<&str>) {
+        match name {
+            Some(n) => self.signal(n, libc::SIGSTOP),
+            None => self.signal_supervisor(libc::SIGSTOP),
+        }
+        let until = std::time::Instant::now() + Duration::from_secs(2);
+        while std::time::Instant::now() < until {
+            self.observe();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        match name {
+            Some(n) => self.signal(n, libc::SIGCONT),
+            None => self.signal_supervisor(libc::SIGCONT),
+        }
+    }
+
+    /// Waits for the run to end by itself; its output.
+    fn ends(&mut self) -> Output {
+        self.wait("the run ending by itself", |r| {
+            r.child.as_mut().unwrap().try_wait().unwrap().map(|_| ())
+        });
+        self.finish()
+    }
+
+    /// `hil stop`, then the run's output.
+    fn stop(&mut self) -> Output {
+        let o = run(&["stop", "--instance", &self.inst]);
+        assert!(o.status.success(), "stop: {}", stderr(&o));
+        self.ends()
+    }
+
+    /// The run's output once it has ended; the observer detached.
+    fn finish(&mut self) -> Output {
+        self.observe();
+        self.applied = None;
+        self.probe = None;
+        self.child.take().unwrap().wait_with_output().unwrap()
+    }
+
+    /// The run's summary JSON.
+    fn summary(&self) -> Value {
+        summary(&self.dir.join("summary.json"))
+    }
+
+    /// The trace, checked complete: a row for every cycle run ([`rows_by_cycle`]).
+    fn trace(&self) -> Trace {
+        let t = Trace::read(&self.dir.join("run.csv"));
+        rows_by_cycle(&t, &self.summary());
+        t
+    }
+
+    /// Whether the rig published its safe state (u1, u2 and i2_cmd zero, flagged) after it
+    /// had driven.
+    fn reached_the_safe_state(&self) -> bool {
+        let driven = self
+            .seen
+            .iter()
+            .position(|(_, v, safe)| !safe && v[0] != 0.0);
+        driven.is_some_and(|d| {
+            self.seen[d..]
+                .iter()
+                .any(|(_, v, safe)| *safe && *v == [0.0; 3])
+        })
+    }
+
+    /// Nothing of the run is left: no process, no iceoryx2 file, no instance folder.
+    fn clean(&self) {
+        assert_clean(&self.inst);
+        assert!(
+            !hil_runtime::instance::dir_of(&self.inst).exists(),
+            "the instance folder remains"
+        );
+    }
+
+    /// Sends `line` to the control socket as a client of its own would; the reply.
+    fn raw(&self, line: &str) -> Value {
+        let path: PathBuf = hil_runtime::control::socket_of(&self.inst);
+        let s = std::os::unix::net::UnixStream::connect(&path).expect("control socket");
+        writeln!(&s, "{line}").unwrap();
+        let mut reply = String::new();
+        BufReader::new(&s).read_line(&mut reply).unwrap();
+        serde_json::from_str(&reply).unwrap_or_else(|e| panic!("{e}: {reply}"))
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        self.applied = None;
+        self.probe = None;
+    }
+}
+
+/// Asserts an exit code and that stderr names `cause`.
+fn ended(o: &Output, code: i32, cause: &str) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(code), "{err}");
+    assert!(err.contains(cause), "stderr names `{cause}`: {err}");
+}
+
+/// One test per node of the quickstart's wiring for the fault `$fault(name)`.
+macro_rules! per_node {
+    ($fault:ident) => {
+        mod $fault {
+            #[test]
+            fn rig() {
+                super::$fault("rig")
+            }
+            #[test]
+            fn drive() {
+                super::$fault("drive")
+            }
+            #[test]
+            fn emulator() {
+                super::$fault("emulator")
+            }
+            #[test]
+            fn recorder() {
+                super::$fault("recorder")
+            }
+        }
+    };
+}
+
+/// The trace of a run whose recorder was killed: readable, its rows the cycles from 0 on
+/// without a gap, up to the last whole row it had flushed (it flushes whole rows every
+/// 0.5 s).
+fn prefix_of(r: &Run) -> Trace {
+    let t = Trace::read(&r.dir.join("run.csv"));
+    assert!(
+        t.rows.iter().all(|row| row.len() == t.header.len()),
+        "whole rows only"
+    );
+    let c = t.values("cycle");
+    assert!(c.len() > 50, "rows flushed before the kill: {}", c.len());
+    assert!(
+        c.iter().enumerate().all(|(i, &k)| k == i as f64),
+        "rows from cycle 0 on"
+    );
+    t
+}
+
+// --- kill -9 ---------------------------------------------------------------------------
+
+/// kill -9 of a node: the emulator comes back as generation 2 (its restart policy) and the
+/// run ends as planned; any other node ends the run with exit 1 naming it, the rig in its
+/// safe state where it is alive to reach it.
+fn kill_9(name: &str) {
+    let mut r = Run::start(&format!("kill9-{name}"), "");
+    // Past the recorder's first flushes (every 0.5 s).
+    r.cycles(100);
+    r.signal(name, libc::SIGKILL);
+    if name == "emulator" {
+        r.wait("generation 2 active", |r| {
+            let s = status(&r.inst);
+            let e = node(&s, "emulator");
+            (e["generation"] == 2 && e["state"] == "active").then_some(())
+        });
+        r.cycles(50);
+        let o = r.stop();
+        ended(&o, 0, "node `emulator` restarted as generation 2");
+        r.trace();
+    } else {
+        let o = r.ends();
+        ended(&o, 1, &format!("node `{name}`"));
+        if name != "rig" {
+            assert!(r.reached_the_safe_state(), "the rig went safe");
+        }
+        if name == "recorder" {
+            prefix_of(&r);
+        } else {
+            r.trace();
+        }
+    }
+    r.clean();
+}
+per_node!(kill_9);
