@@ -251,11 +251,11 @@ impl Drop for Run {
     }
 }
 
-/// Asserts an exit code and that stderr names `cause`.
+/// Asserts an exit code and that the run's output (stdout or stderr) names `cause`.
 fn ended(o: &Output, code: i32, cause: &str) {
-    let err = stderr(o);
-    assert_eq!(o.status.code(), Some(code), "{err}");
-    assert!(err.contains(cause), "stderr names `{cause}`: {err}");
+    let all = format!("{}{}", stdout(o), stderr(o));
+    assert_eq!(o.status.code(), Some(code), "{all}");
+    assert!(all.contains(cause), "the output names `{cause}`: {all}");
 }
 
 /// One test per node of the quickstart's wiring for the fault `$fault(name)`.
@@ -335,3 +335,117 @@ fn kill_9(name: &str) {
     r.clean();
 }
 per_node!(kill_9);
+
+// --- SIGSTOP for 2 s -------------------------------------------------------------------
+
+/// A node stopped for 2 s (SIGSTOP, then SIGCONT), as a slow disk or a busy machine would:
+/// the run goes on and ends as planned. A stopped producer's consumer falls back (flagged),
+/// a stopped recorder loses no row.
+fn sigstop_2s(name: &str) {
+    let mut r = Run::start(&format!("stop2-{name}"), "");
+    r.freeze(Some(name));
+    r.cycles(100);
+    let o = r.stop();
+    ended(&o, 0, "ended: stopped");
+    let t = r.trace();
+    let s = r.summary();
+    match name {
+        "drive" | "emulator" => assert!(
+            !t.cycles_where("flags.fallback").is_empty(),
+            "the rig fell back while {name} was stopped"
+        ),
+        "recorder" => assert_eq!(s["lost_rows"].as_u64().unwrap_or(0), 0, "{s}"),
+        _ => assert!(s["misses"]["rig"].as_u64().unwrap() > 0, "{s}"),
+    }
+    r.clean();
+}
+per_node!(sigstop_2s);
+
+// --- a panic, an exit in a cycle -------------------------------------------------------
+
+/// A fault injected into a node's cycle 150 (`Panic` or `Exit`): the emulator is restarted
+/// (generation 2) and the run ends as planned; any other node ends the run with exit 1
+/// naming it, the rig in its safe state where it is alive to reach it.
+fn injected(name: &str, fault: &str) {
+    let extra = format!("faults: [(node: \"{name}\", cycle: 150, fault: {fault})],");
+    let mut r = Run::start(&format!("{}-{name}", fault.to_lowercase()), &extra);
+    if name == "emulator" {
+        r.wait("generation 2 active", |r| {
+            let s = status(&r.inst);
+            let e = node(&s, "emulator");
+            (e["generation"] == 2 && e["state"] == "active").then_some(())
+        });
+        r.cycles(50);
+        let o = r.stop();
+        ended(&o, 0, "node `emulator` restarted as generation 2");
+        r.trace();
+    } else {
+        let o = r.ends();
+        ended(&o, 1, &format!("node `{name}`"));
+        if name != "rig" || fault == "Panic" {
+            assert!(r.reached_the_safe_state(), "the rig went safe");
+        }
+        if name == "recorder" {
+            prefix_of(&r);
+        } else {
+            r.trace();
+        }
+    }
+    r.clean();
+}
+
+fn panic(name: &str) {
+    injected(name, "Panic")
+}
+per_node!(panic);
+
+fn exit(name: &str) {
+    injected(name, "Exit")
+}
+per_node!(exit);
+
+// --- the supervisor --------------------------------------------------------------------
+
+/// The supervisor stopped for 2 s: the rig's watchdog (0.2 s) puts it into its safe state;
+/// when the supervisor goes on it skips the cycles it missed (never a burst) and the run
+/// ends as planned.
+#[test]
+fn sigstop_2s_of_the_supervisor() {
+    let mut r = Run::start("stop2-sup", "");
+    r.freeze(None);
+    assert!(r.reached_the_safe_state(), "the rig went safe");
+    r.cycles(100);
+    let o = r.stop();
+    ended(
+        &o,
+        0,
+        "node `rig`: no tick for 0.2 s, outputs in the safe state",
+    );
+    r.trace();
+    let skipped = r.summary()["skipped_cycles"].as_u64().unwrap_or(0);
+    assert!(
+        skipped >= 100,
+        "2 s at 100 Hz skipped, not replayed: {skipped}"
+    );
+    r.clean();
+}
+
+/// The supervisor killed (SIGKILL): every node goes with it (their death signal), the rig
+/// through its safe state, and the next run of the instance starts cleanly.
+#[test]
+fn sigkill_of_the_supervisor() {
+    let mut r = Run::start("kill9-sup", "");
+    r.signal_supervisor(libc::SIGKILL);
+    let inst = r.inst.clone();
+    r.wait("the nodes ending", |_| {
+        processes_of(&inst).is_empty().then_some(())
+    });
+    let o = r.finish();
+    assert_eq!(o.status.code(), None, "killed by a signal");
+    assert!(r.reached_the_safe_state(), "the rig went safe");
+    // SIGKILL leaves the supervisor's files; the next run removes them and runs.
+    let trace = r.dir.join("next.csv");
+    let o = run_owned(&quickstart("lockstep", "cycles", "50", &inst, &trace));
+    assert!(o.status.success(), "{}", stderr(&o));
+    r.clean();
+}
