@@ -1,5 +1,7 @@
 //! The subcommands that talk to a running instance: `hil status`, `hil stop`, `hil list`,
-//! `hil swap`. Each is a thin wrapper over `hil_runtime::control` and `hil_runtime::swap`.
+//! `hil swap`, `hil set`, `hil get`. Each is a thin wrapper over `hil_runtime::control` and
+//! `hil_runtime::swap`; the checks of `set` and `swap` are the runtime's, which the
+//! supervisor runs again on every request it gets.
 
 use hil_runtime::control::{self, Request, Status};
 use hil_runtime::kind::{Registry, SwapWith};
@@ -151,6 +153,9 @@ pub fn status(a: &StatusArgs) -> ExitCode {
             n.worst_latency_us,
             n.uptime_s
         );
+        if let Some(c) = &n.cause {
+            println!("  {}: {c}", n.name);
+        }
     }
     ExitCode::SUCCESS
 }
@@ -257,21 +262,8 @@ pub fn set(a: &SetArgs, registry: &Registry) -> ExitCode {
         Ok(g) => g.0,
         Err(e) => return fail(1, e),
     };
-    let Some(info) = graph.node(node).cloned() else {
-        let names: Vec<_> = graph
-            .nodes
-            .iter()
-            .map(|n| format!("`{}`", n.name))
-            .collect();
-        return fail(
-            2,
-            format!(
-                "the running graph has no node `{node}`; its nodes are {}",
-                names.join(", ")
-            ),
-        );
-    };
-    let index = match hil_runtime::kind::check_set(registry, &graph, &info, param, a.value) {
+    // The same check the supervisor runs again on the request.
+    let index = match hil_runtime::swap::check_set(registry, &graph, node, param, a.value) {
         Ok(i) => i,
         Err(e) => return fail(2, e),
     };

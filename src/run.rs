@@ -157,6 +157,7 @@ pub fn run(a: RunArgs) -> ExitCode {
     let mut opts = RunOptions::new(&a.instance);
     opts.trace = a.trace;
     opts.status = true;
+    opts.kinds = Some(std::sync::Arc::new(crate::kinds()));
     if let Some(log) = &a.swaps {
         if graph.spec.mode != Mode::Lockstep {
             return bad("--swaps replays a swap log in lockstep; add `--mode lockstep`".into());

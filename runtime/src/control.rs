@@ -8,7 +8,18 @@
 //!
 //! One JSON request per connection, one JSON reply line. A thread of the supervisor accepts
 //! connections, so the cycle loop never waits on a client: it publishes a status snapshot
-//! every few cycles and polls a channel for the requests it must carry out itself (swaps).
+//! every few cycles and polls a channel for the requests it must carry out itself (swaps,
+//! parameter changes).
+//!
+//! **The supervisor validates.** It trusts no client: every `set` and `swap` is checked
+//! here with the very checks `hil set` and `hil swap` run ([`crate::swap::validate`]:
+//! the parameter exists, the value is finite and in range, the node's kind accepts it, a
+//! new entry passes its kind's check and the stability guard and keeps the node's ports)
+//! before the cycle loop sees it; a refused request changes nothing and is answered
+//! `ok: false` with the reason. A request line is at most [`MAX_REQUEST`] bytes (a longer
+//! one is refused unread), it must arrive within [`REQUEST_TIMEOUT`], and at most
+//! [`MAX_CLIENTS`] connections are served at once, each on a thread of its own: a slow or
+//! silent client holds nothing but its own connection.
 
 use anyhow::{Result, anyhow};
 use serde::{Deserialize, Serialize};
@@ -16,10 +27,17 @@ use std::io::{BufRead, BufReader, Write};
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+/// The longest request line the supervisor reads, bytes (1 MiB).
+pub const MAX_REQUEST: usize = 1 << 20;
+/// How long a client has to send its request line.
+pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(1);
+/// Connections served at once; more are refused at once.
+pub const MAX_CLIENTS: usize = 16;
 
 /// A request to a running instance.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -35,7 +53,7 @@ pub enum Request {
     Set(SetRequest),
 }
 
-/// What `hil set` asks (checked by the client).
+/// What `hil set` asks (checked by the client, and again by the supervisor).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SetRequest {
     /// Node name.
@@ -59,8 +77,9 @@ pub struct SetDone {
     pub cycle: u64,
 }
 
-/// What `hil swap` asks: the node, its new entry (checked by the client) and the protocol's
-/// windows.
+/// What `hil swap` asks: the node, its new entry (checked by the client, and again by the
+/// supervisor, which takes `launch`, `params` and `tunables` from its own check of
+/// `config`) and the protocol's windows.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SwapRequest {
     /// Node name.
@@ -175,7 +194,8 @@ pub struct NodeStatus {
     pub pid: u32,
     /// Its active generation.
     pub generation: u32,
-    /// `starting`, `shadow` (a swap's new process is warming up), `active` or `stopped`.
+    /// `starting` (also while a restart comes up), `shadow` (a swap's new process is
+    /// warming up), `active` or `down` (past its restart budget; see `cause`).
     pub state: String,
     /// Restarts after crashes so far.
     pub restarts: u32,
@@ -191,6 +211,9 @@ pub struct NodeStatus {
     /// Parameters `hil set` may change, with their values now.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub params: Vec<crate::kind::Tunable>,
+    /// Why the node is down or restarting: its last failure.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cause: Option<String>,
 }
 
 /// Where the control socket of `instance` is.
@@ -207,7 +230,7 @@ pub struct Server {
     pub status: Arc<Mutex<Status>>,
     /// Set by `hil stop`: the run ends as planned.
     pub stop: Arc<AtomicBool>,
-    /// Requests for the cycle loop.
+    /// Requests for the cycle loop (validated).
     pub requests: Receiver<Pending>,
     quit: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -216,8 +239,12 @@ pub struct Server {
 
 impl Server {
     /// Listens on the control socket of the instance whose folder is `dir`; `initial` is
-    /// the status served until the cycle loop publishes one.
-    pub fn start(dir: &Path, initial: Status) -> Result<Server> {
+    /// the status served until the cycle loop publishes one; `kinds` check the requests.
+    pub fn start(
+        dir: &Path,
+        initial: Status,
+        kinds: Arc<crate::kind::Registry>,
+    ) -> Result<Server> {
         let path = dir.join("control.sock");
         let _ = std::fs::remove_file(&path);
         let listener = UnixListener::bind(&path)
@@ -232,7 +259,7 @@ impl Server {
             let (status, stop, quit) = (status.clone(), stop.clone(), quit.clone());
             std::thread::Builder::new()
                 .name("control".into())
-                .spawn(move || accept(listener, status, stop, quit, tx))?
+                .spawn(move || accept(listener, status, stop, quit, tx, kinds))?
         };
         Ok(Server {
             status,
@@ -261,14 +288,39 @@ fn accept(
     stop: Arc<AtomicBool>,
     quit: Arc<AtomicBool>,
     tx: Sender<Pending>,
+    kinds: Arc<crate::kind::Registry>,
 ) {
+    let clients = Arc::new(AtomicUsize::new(0));
     while !quit.load(Ordering::Relaxed) {
         match listener.accept() {
             Ok((stream, _)) => {
-                let (status, stop, tx) = (status.clone(), stop.clone(), tx.clone());
-                let _ = std::thread::Builder::new()
+                if clients.load(Ordering::Relaxed) >= MAX_CLIENTS {
+                    let _ = stream.set_nonblocking(true);
+                    answer(
+                        &stream,
+                        &Reply::error(format!(
+                            "the supervisor serves {MAX_CLIENTS} control connections at once; try again"
+                        )),
+                    );
+                    continue;
+                }
+                clients.fetch_add(1, Ordering::Relaxed);
+                let (status, stop, tx, kinds, n) = (
+                    status.clone(),
+                    stop.clone(),
+                    tx.clone(),
+                    kinds.clone(),
+                    clients.clone(),
+                );
+                let spawned = std::thread::Builder::new()
                     .name("control-client".into())
-                    .spawn(move || serve(stream, &status, &stop, &tx));
+                    .spawn(move || {
+                        serve(stream, &status, &stop, &tx, &kinds);
+                        n.fetch_sub(1, Ordering::Relaxed);
+                    });
+                if spawned.is_err() {
+                    clients.fetch_sub(1, Ordering::Relaxed);
+                }
             }
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
                 std::thread::sleep(Duration::from_millis(10));
@@ -278,38 +330,109 @@ fn accept(
     }
 }
 
-fn serve(stream: UnixStream, status: &Mutex<Status>, stop: &AtomicBool, tx: &Sender<Pending>) {
-    let _ = stream.set_nonblocking(false);
-    let _ = stream.set_read_timeout(Some(Duration::from_secs(5)));
-    let mut line = String::new();
-    let mut reader = BufReader::new(&stream);
-    if reader.read_line(&mut line).is_err() {
-        return;
+/// Writes `reply` as one line (within a second, or not at all).
+fn answer(stream: &UnixStream, reply: &Reply) {
+    let _ = stream.set_write_timeout(Some(REQUEST_TIMEOUT));
+    let mut w = stream;
+    let text = serde_json::to_string(reply).unwrap_or_else(|_| "{\"ok\":false}".into());
+    let _ = writeln!(w, "{text}");
+}
+
+/// Reads one request line of at most [`MAX_REQUEST`] bytes within [`REQUEST_TIMEOUT`].
+fn read_request(stream: &UnixStream) -> std::result::Result<Vec<u8>, String> {
+    use std::io::Read;
+    let until = Instant::now() + REQUEST_TIMEOUT;
+    let mut line = Vec::new();
+    let mut buf = [0u8; 8192];
+    loop {
+        let left = until.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(format!(
+                "no request line within {} s",
+                REQUEST_TIMEOUT.as_secs_f64()
+            ));
+        }
+        let _ = stream.set_read_timeout(Some(left));
+        let room = (MAX_REQUEST + 1 - line.len()).min(buf.len());
+        let mut r = stream;
+        match r.read(&mut buf[..room]) {
+            Ok(0) => return Ok(line),
+            Ok(n) => {
+                if let Some(end) = buf[..n].iter().position(|&b| b == b'\n') {
+                    line.extend_from_slice(&buf[..end]);
+                    if line.len() > MAX_REQUEST {
+                        break;
+                    }
+                    return Ok(line);
+                }
+                line.extend_from_slice(&buf[..n]);
+                if line.len() > MAX_REQUEST {
+                    break;
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                return Err(format!(
+                    "no request line within {} s",
+                    REQUEST_TIMEOUT.as_secs_f64()
+                ));
+            }
+            Err(e) => return Err(format!("cannot read the request: {e}")),
+        }
     }
-    let reply = match serde_json::from_str::<Request>(&line) {
-        Err(e) => Reply::error(format!("not a control request: {e}")),
+    Err("request longer than 1 MiB".into())
+}
+
+fn serve(
+    stream: UnixStream,
+    status: &Mutex<Status>,
+    stop: &AtomicBool,
+    tx: &Sender<Pending>,
+    kinds: &crate::kind::Registry,
+) {
+    let _ = stream.set_nonblocking(false);
+    let line = match read_request(&stream) {
+        Ok(l) => l,
+        Err(why) => {
+            answer(&stream, &Reply::error(why));
+            let _ = stream.shutdown(std::net::Shutdown::Both);
+            return;
+        }
+    };
+    let snapshot = || status.lock().map(|s| s.clone()).unwrap_or_default();
+    let reply = match serde_json::from_slice::<Request>(&line) {
+        Err(e) => Reply::error(format!(
+            "not a control request ({e}); send one JSON line such as {{\"cmd\":\"status\"}}"
+        )),
         Ok(Request::Status) => {
             let mut r = Reply::ok();
-            r.status = Some(status.lock().map(|s| s.clone()).unwrap_or_default());
+            r.status = Some(snapshot());
             r
         }
         Ok(Request::Stop) => {
             stop.store(true, Ordering::Relaxed);
             Reply::ok()
         }
-        Ok(req) => {
-            let (rtx, rrx) = channel();
-            if tx.send((req, rtx)).is_err() {
-                Reply::error("the run is ending")
-            } else {
-                rrx.recv()
-                    .unwrap_or_else(|_| Reply::error("the run ended before the request was done"))
+        Ok(req) => match crate::swap::validate(kinds, &snapshot(), req) {
+            Err(why) => Reply::error(why),
+            Ok(req) => {
+                let (rtx, rrx) = channel();
+                if tx.send((req, rtx)).is_err() {
+                    Reply::error("the run is ending")
+                } else {
+                    rrx.recv().unwrap_or_else(|_| {
+                        Reply::error("the run ended before the request was done")
+                    })
+                }
             }
-        }
+        },
     };
-    let mut w = &stream;
-    let text = serde_json::to_string(&reply).unwrap_or_else(|_| "{\"ok\":false}".into());
-    let _ = writeln!(w, "{text}");
+    answer(&stream, &reply);
 }
 
 /// Sends `request` to the running instance `instance` and waits for the reply.

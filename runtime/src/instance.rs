@@ -61,6 +61,12 @@ pub fn failure_file(name: &str, node: &str, generation: u32) -> PathBuf {
     dir_of(name).join(format!("failure.{node}.{generation}"))
 }
 
+/// The entry the supervisor hands generation `generation` of node `node` of instance
+/// `name` (a restart or a swap): it lives as long as that generation's process.
+pub fn node_file(name: &str, node: &str, generation: u32) -> PathBuf {
+    dir_of(name).join(format!("node.{node}.{generation}.ron"))
+}
+
 /// A failure note left by a node, taken (read and removed).
 pub fn take_failure(name: &str, node: &str, generation: u32) -> Option<String> {
     let p = failure_file(name, node, generation);

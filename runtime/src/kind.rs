@@ -432,6 +432,12 @@ pub struct Registry {
     kinds: Vec<Box<dyn Kind>>,
 }
 
+impl std::fmt::Debug for Registry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Registry({})", self.names())
+    }
+}
+
 impl Default for Registry {
     fn default() -> Self {
         Registry::new()

@@ -14,15 +14,25 @@
 //! **Restart**: when the active process of a node dies (kill, panic, exit), its consumers
 //! get no frames and drivers apply the fallback from the next cycle. With `OnFailure` the
 //! supervisor starts a new generation after the backoff and activates it at the first
-//! cycle after it is ready; with `Never`, or past the budget of `max` restarts within
-//! `within` seconds, the run ends (`Never`) or the node stays down and the overrun policy
-//! decides. Drivers are never restarted: a driver's crash ends the run.
+//! cycle after it is ready. A restarted generation that fails at start-up (exits, fails
+//! its config, is not ready within the start-up timeout) is a failure too: every failure
+//! takes one restart of the budget of `max` within `within` seconds, and the backoff
+//! doubles with each (up to [`MAX_BACKOFF`]). With `Never` the run ends at the first
+//! failure; past the budget the node stays down and the restart section's `then` decides:
+//! `SafeStop` ends the run (exit 1, naming the node and its last failure), `Continue` goes
+//! on with the node down (its consumers fall back). A restart starts from the entry the
+//! dead generation ran with (kept in memory, with the values `hil set` gave since), never
+//! from files re-read. Drivers are never restarted: a driver's crash ends the run.
+//!
+//! Each generation started by a restart or a swap reads its entry from
+//! `node.NAME.GEN.ron` in the instance's folder; the file is removed when that generation
+//! ends, so the folder holds at most one per live generation.
 
 use crate::bus::{self, Sub, Waker};
 use crate::clock::now_ns;
 use crate::control::{NodeStatus, Reply, SwapDone, SwapRequest};
 use crate::frame::{Done, Generations};
-use crate::graph::{Graph, Mode, NodeInfo, RestartPolicy};
+use crate::graph::{Graph, MAX_BACKOFF, Mode, NodeInfo, RestartPolicy, RestartThen};
 use crate::kind::Launch;
 use crate::process::{ChildProc, env};
 use crate::swaplog::{self, LogEntry, SwapEntry};
@@ -95,9 +105,7 @@ impl Spawner {
             cmd.env(env::FIRST_CYCLE, c.to_string());
         }
         if own_entry {
-            let p = self
-                .dir
-                .join(format!("node.{}.{generation}.ron", info.name));
+            let p = self.entry_file(&info.name, generation);
             let text = ron::ser::to_string(info).map_err(|e| anyhow!("{e}"))?;
             std::fs::write(&p, text)?;
             cmd.env(env::NODE_INFO, &p);
@@ -108,6 +116,22 @@ impl Spawner {
         ChildProc::spawn(&self.instance, &info.name, generation, cmd)
             .map_err(|e| anyhow!("cannot start node `{}`: {e}", info.name))
     }
+
+    /// The entry file of generation `generation` of node `name`.
+    fn entry_file(&self, name: &str, generation: u32) -> PathBuf {
+        self.dir.join(format!("node.{name}.{generation}.ron"))
+    }
+}
+
+/// The delay before restart `n` (0-based) of a window: `backoff`·2ⁿ (20 ms·2ⁿ⁻¹ after the
+/// first when `backoff` is 0), at most [`MAX_BACKOFF`] and `within`, s.
+pub fn backoff_delay(backoff: f64, within: f64, n: u32) -> f64 {
+    let cap = MAX_BACKOFF.min(within);
+    if n == 0 {
+        return backoff.min(cap);
+    }
+    let base = if backoff > 0.0 { backoff } else { 0.01 };
+    (base * 2f64.powi(n.min(30) as i32)).min(cap)
 }
 
 /// A crashed node waiting for its new generation.
@@ -115,6 +139,8 @@ struct Down {
     crashed: Instant,
     respawn_at: Instant,
     generation: Option<u32>,
+    /// When that generation was started (its start-up timeout runs from here).
+    spawned: Option<Instant>,
     ready: bool,
 }
 
@@ -155,6 +181,8 @@ struct Slot {
     down: Option<Down>,
     /// Past its restart budget: stays down.
     stopped: bool,
+    /// The last failure of the node, for `hil status`.
+    cause: Option<String>,
     swap: Option<Swap>,
     /// The previous generation to stop once this cycle has begun.
     retire: Option<(u32, u64)>,
@@ -183,11 +211,15 @@ pub(crate) struct Lifecycle {
     lockstep: bool,
     deadline_ns: u64,
     startup_timeout: Duration,
+    /// What a node past its restart budget leads to.
+    then: RestartThen,
     swap_log: Option<PathBuf>,
     replay: VecDeque<SwapEntry>,
     /// Replies to swaps that ended in the last [`Lifecycle::before_tick`], held back until
     /// the status the control plane serves shows their outcome ([`Lifecycle::replies`]).
     outbox: Vec<(Sender<Reply>, Reply)>,
+    /// Failures of node processes so far (crashes and failed restarts).
+    pub failures: u32,
 }
 
 impl Lifecycle {
@@ -218,6 +250,7 @@ impl Lifecycle {
                     last_restart_ms: None,
                     down: None,
                     stopped: false,
+                    cause: None,
                     swap: None,
                     retire: None,
                     worst_latency_ns: 0,
@@ -228,9 +261,11 @@ impl Lifecycle {
             lockstep: graph.spec.mode == Mode::Lockstep,
             deadline_ns: graph.deadline_ns(),
             startup_timeout: Duration::from_secs_f64(graph.spec.startup_timeout),
+            then: graph.spec.restart.then,
             swap_log,
             replay: replay.into(),
             outbox: Vec::new(),
+            failures: 0,
         }
     }
 
@@ -445,6 +480,7 @@ impl Lifecycle {
             c.settled = true;
             c.signal(libc::SIGTERM);
         }
+        self.forget_entry(i, s.generation);
         eprintln!(
             "warning: swap of node `{name}` failed: {why}; generation {} runs on",
             self.gens.current[i]
@@ -490,9 +526,28 @@ impl Lifecycle {
                         self.procs.push(c);
                         if let Some(d) = &mut self.slots[i].down {
                             d.generation = Some(generation);
+                            d.spawned = Some(Instant::now());
                         }
                     }
                     Err(e) => return Some(format!("{e:#}")),
+                }
+            }
+        }
+        // Realtime: a restarted generation that is not ready within the start-up timeout
+        // failed at start-up (lockstep waits for it below).
+        if !self.lockstep {
+            for i in 0..self.slots.len() {
+                let late = self.slots[i].down.as_ref().is_some_and(|d| {
+                    !d.ready && d.spawned.is_some_and(|t| t.elapsed() > self.startup_timeout)
+                });
+                if late {
+                    let why = format!(
+                        "was not ready within the start-up timeout of {} s",
+                        self.startup_timeout.as_secs_f64()
+                    );
+                    if let Some(f) = self.restart_failed(i, why) {
+                        return Some(f);
+                    }
                 }
             }
         }
@@ -579,6 +634,7 @@ impl Lifecycle {
                 c.deprioritize();
                 c.signal(libc::SIGTERM);
             }
+            self.forget_entry(i, old);
             let slot = &mut self.slots[i];
             slot.retire = None;
             slot.activated = Instant::now();
@@ -654,10 +710,20 @@ impl Lifecycle {
                         );
                     }
                 }
-                if waiting(self) {
-                    return Some(
-                        "a restarted node did not come up within the start-up timeout".into(),
-                    );
+                for i in 0..self.slots.len() {
+                    let late = self.slots[i]
+                        .down
+                        .as_ref()
+                        .is_some_and(|d| d.generation.is_some() && !d.ready);
+                    if late {
+                        let why = format!(
+                            "was not ready within the start-up timeout of {} s",
+                            self.startup_timeout.as_secs_f64()
+                        );
+                        if let Some(f) = self.restart_failed(i, why) {
+                            return Some(f);
+                        }
+                    }
                 }
             }
         }
@@ -672,19 +738,59 @@ impl Lifecycle {
             c.settled = true;
             c.signal(libc::SIGKILL);
         }
+        self.forget_entry(i, generation);
+        let slot = &self.slots[i];
+        if slot.policy != RestartPolicy::Never && (slot.down.is_some() || slot.stopped) {
+            return None;
+        }
+        // A swap in progress is void: its process belongs to the generation that died.
+        if slot.swap.is_some() {
+            self.fail_swap(i, "the running generation crashed".into());
+        }
+        self.failed(i, format!("failed in cycle {cycle}"), cause)
+    }
+
+    /// The generation started to restart node `i` failed at start-up (`why`: what it did):
+    /// it is stopped and the failure counts against the node's budget; returns the failure
+    /// that ends the run when the budget is spent and the graph says `SafeStop`.
+    fn restart_failed(&mut self, i: usize, why: String) -> Option<String> {
+        let Some(generation) = self.slots[i].down.as_ref().and_then(|d| d.generation) else {
+            return None;
+        };
+        if let Some(c) = self.proc(i, generation) {
+            c.settled = true;
+            c.signal(libc::SIGKILL);
+        }
+        self.forget_entry(i, generation);
+        if let Some(d) = &mut self.slots[i].down {
+            d.generation = None;
+            d.spawned = None;
+            d.ready = false;
+        }
+        self.failed(
+            i,
+            format!("failed again at start-up as generation {generation}"),
+            why,
+        )
+    }
+
+    /// Node `i` failed (`what` it did, `cause`): schedules its next generation after the
+    /// backoff, or (`Never`, budget spent) returns the failure that ends the run, or (budget
+    /// spent, `Continue`) leaves it down.
+    fn failed(&mut self, i: usize, what: String, cause: String) -> Option<String> {
+        let then = self.then;
+        self.failures += 1;
         let slot = &mut self.slots[i];
         let name = slot.info.name.clone();
+        slot.cause = Some(cause.clone());
         let RestartPolicy::OnFailure {
             max,
             within,
             backoff,
         } = slot.policy
         else {
-            return Some(format!("node `{name}` failed in cycle {cycle}: {cause}"));
+            return Some(format!("node `{name}` {what}: {cause}"));
         };
-        if slot.down.is_some() || slot.stopped {
-            return None;
-        }
         let now = Instant::now();
         let window = Duration::from_secs_f64(within);
         while slot
@@ -696,30 +802,49 @@ impl Lifecycle {
         }
         if slot.restarts.len() as u32 >= max {
             slot.stopped = true;
-            eprintln!(
-                "warning: node `{name}` failed in cycle {cycle} ({cause}) and is past its restart budget ({max} within {within} s): it stays down, its consumers fall back and the overrun policy decides"
+            slot.down = None;
+            let msg = format!(
+                "node `{name}` {what} ({cause}) and is past its restart budget ({max} restarts within {within} s)"
             );
-            return None;
+            return match then {
+                RestartThen::SafeStop => Some(format!(
+                    "{msg}: it stays down and the run stops in the safe state"
+                )),
+                RestartThen::Continue => {
+                    eprintln!(
+                        "warning: {msg}: it stays down, its consumers fall back and the run goes on"
+                    );
+                    None
+                }
+            };
         }
-        let n = slot.restarts.len() as i32;
+        let n = slot.restarts.len() as u32;
         slot.restarts.push_back(now);
         slot.restarts_total += 1;
-        let delay = Duration::from_secs_f64(backoff * 2f64.powi(n));
+        let delay = backoff_delay(backoff, within, n);
+        let crashed = slot.down.as_ref().map_or(now, |d| d.crashed);
         slot.down = Some(Down {
-            crashed: now,
-            respawn_at: now + delay,
+            crashed,
+            respawn_at: now + Duration::from_secs_f64(delay),
             generation: None,
+            spawned: None,
             ready: false,
         });
-        // A swap in progress is void: its process belongs to the generation that died.
-        if slot.swap.is_some() {
-            self.fail_swap(i, "the running generation crashed".into());
-        }
         eprintln!(
-            "warning: node `{name}` failed in cycle {cycle} ({cause}); restarting it (restart {} of {max} within {within} s)",
-            self.slots[i].restarts.len()
+            "warning: node `{name}` {what} ({cause}); restarting it in {delay} s (restart {} of {max} within {within} s)",
+            n + 1
         );
         None
+    }
+
+    /// Removes the entry file of generation `generation` of node `i` (it ended).
+    fn forget_entry(&self, i: usize, generation: u32) {
+        if generation > 1 {
+            let _ = std::fs::remove_file(
+                self.spawner
+                    .entry_file(&self.slots[i].info.name, generation),
+            );
+        }
     }
 
     /// Reaps processes that exited: a crash of an active process (restart or failure), a
@@ -755,10 +880,9 @@ impl Lifecycle {
                 .as_ref()
                 .is_some_and(|d| d.generation == Some(generation))
             {
-                // The restarted process died before it was active: try again.
-                if let Some(d) = &mut self.slots[i].down {
-                    d.generation = None;
-                    d.ready = false;
+                // The restarted process died before it was active: a failure of its own.
+                if let Some(f) = self.restart_failed(i, cause) {
+                    return Some(f);
                 }
             } else if generation == self.gens.current[i]
                 && let Some(f) = self.crashed(i, k, cause)
@@ -784,11 +908,17 @@ impl Lifecycle {
                     .map_or(0, |c| c.child.id())
             };
             let state = if s.stopped {
-                "stopped"
+                "down"
             } else if s.down.is_some() {
                 "starting"
             } else {
                 "active"
+            };
+            // A node that is down or restarting: the last generation started for it.
+            let generation = if s.stopped || s.down.is_some() {
+                generation.max(s.next_generation - 1)
+            } else {
+                generation
             };
             out.push(NodeStatus {
                 name: s.info.name.clone(),
@@ -806,6 +936,11 @@ impl Lifecycle {
                 uptime_s: s.activated.elapsed().as_secs_f64(),
                 last_restart_ms: s.last_restart_ms,
                 params: s.info.tunables.clone(),
+                cause: if s.stopped || s.down.is_some() {
+                    s.cause.clone()
+                } else {
+                    None
+                },
             });
             if let Some(w) = &s.swap
                 && w.switched.is_none()
@@ -822,6 +957,7 @@ impl Lifecycle {
                     uptime_s: w.started.elapsed().as_secs_f64(),
                     last_restart_ms: None,
                     params: w.info.tunables.clone(),
+                    cause: None,
                 });
             }
         }

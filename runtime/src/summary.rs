@@ -154,6 +154,9 @@ pub struct Summary {
     pub startup_s: f64,
     /// The trace the run wrote, if any.
     pub trace: Option<String>,
+    /// Failures of node processes in the run (crashes, restarted generations that failed
+    /// at start-up): misses around them are theirs, not the machine's.
+    pub node_failures: u32,
 }
 
 impl std::fmt::Display for Summary {
@@ -182,7 +185,13 @@ impl std::fmt::Display for Summary {
             "  tick-to-actuate latency: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs ({} samples)",
             self.latency.p50_us, self.latency.p99_us, self.latency.max_us, self.latency.samples
         )?;
-        if self.mode == "realtime" && self.missed_cycles > self.grace_misses {
+        if self.node_failures > 0 {
+            write!(
+                f,
+                "\n  note: {} node failure(s) in this run (crashes, restarts): misses around them are theirs",
+                self.node_failures
+            )?;
+        } else if self.mode == "realtime" && self.missed_cycles > self.grace_misses {
             write!(
                 f,
                 "\n  note: misses of a few ms about once a second are this kind of machine, not the graph: `hil bench` runs a plain timer beside the same deadline for comparison"

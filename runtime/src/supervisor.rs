@@ -43,6 +43,9 @@ pub struct RunOptions {
     pub control: bool,
     /// Print no warning per missed deadline (the summary still counts them).
     pub quiet: bool,
+    /// The node kinds the control plane checks `hil set` and `hil swap` requests with
+    /// (default: the runtime's generic kinds only).
+    pub kinds: Option<Arc<crate::kind::Registry>>,
 }
 
 impl RunOptions {
@@ -56,6 +59,7 @@ impl RunOptions {
             replay: Vec::new(),
             control: true,
             quiet: false,
+            kinds: None,
         }
     }
 }
@@ -270,7 +274,11 @@ fn run_inner(
                 .collect(),
             ..Default::default()
         };
-        Some(crate::control::Server::start(&dir.dir, initial).map_err(e)?)
+        let kinds = opts
+            .kinds
+            .clone()
+            .unwrap_or_else(|| Arc::new(crate::kind::Registry::new()));
+        Some(crate::control::Server::start(&dir.dir, initial, kinds).map_err(e)?)
     } else {
         None
     };
@@ -376,6 +384,7 @@ fn run_inner(
         let cwd = std::env::current_dir().unwrap_or_default();
         t.strip_prefix(&cwd).unwrap_or(&t).display().to_string()
     });
+    summary.node_failures = cycles.life.failures;
     let generations = cycles.life.gens;
     *procs_out = std::mem::take(&mut cycles.life.procs);
     let period = graph.period_ns();

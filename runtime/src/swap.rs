@@ -1,9 +1,13 @@
-//! `hil swap`, the client's part: builds the node's new entry from what the user gives
-//! (`--spec`, `--law`, `--exec`), checks it with the node's kind exactly as `hil check`
-//! would, and makes sure it keeps the node's ports — all before the running instance is
-//! asked anything, so that an invalid spec starts nothing and touches nothing.
+//! `hil swap` and `hil set`, the checks: builds the node's new entry from what the user
+//! gives (`--spec`, `--law`, `--exec`), checks it with the node's kind exactly as `hil
+//! check` would, and makes sure it keeps the node's ports; checks a new parameter value
+//! against its range and the kind (e.g. the stability guard). The client runs them before
+//! the running instance is asked anything, so that an invalid spec starts nothing and
+//! touches nothing; the supervisor runs the same ones again on every request it gets
+//! ([`validate`]), so that a request written straight to `control.sock` is held to them
+//! too.
 
-use crate::control::SwapRequest;
+use crate::control::{Request, Status, SwapRequest};
 use crate::graph::Graph;
 use crate::kind::{Registry, SwapWith, check_entry};
 use std::path::{Path, PathBuf};
@@ -42,13 +46,12 @@ pub fn running_graph(instance: &str) -> Result<Graph, Refused> {
 /// `node.NAME.GEN.ron` the supervisor handed it), with the values `hil set` gave since.
 pub fn running_now(instance: &str, status: &crate::control::Status) -> Result<Graph, Refused> {
     let mut graph = running_graph(instance)?;
-    let dir = crate::instance::dir_of(instance);
     for info in graph.nodes.iter_mut() {
         // The first entry of a node is its active generation (a shadow one follows it).
         let Some(now) = status.nodes.iter().find(|n| n.name == info.name) else {
             continue;
         };
-        let own = dir.join(format!("node.{}.{}.ron", info.name, now.generation));
+        let own = crate::instance::node_file(instance, &info.name, now.generation);
         if now.generation > 1
             && let Ok(text) = std::fs::read_to_string(&own)
         {
@@ -76,17 +79,7 @@ pub fn prepare(
     warmup: u64,
     blend: u32,
 ) -> Result<SwapRequest, Refused> {
-    let info = graph.node(node).ok_or_else(|| {
-        let names: Vec<_> = graph
-            .nodes
-            .iter()
-            .map(|n| format!("`{}`", n.name))
-            .collect();
-        Refused::Input(format!(
-            "the running graph has no node `{node}`; its nodes are {}",
-            names.join(", ")
-        ))
-    })?;
+    let info = node_of(graph, node).map_err(Refused::Input)?;
     let kind = registry.get(&info.kind).ok_or_else(|| {
         Refused::Input(format!(
             "node `{node}` has the unknown kind `{}`",
@@ -115,6 +108,57 @@ pub fn prepare(
     let entry = kind
         .swap(&info.config, &with)
         .map_err(|e| Refused::Input(format!("cannot swap node `{node}`: {e}")))?;
+    let spec = match (&with.spec, &with.exec) {
+        (Some(s), _) => s.display().to_string(),
+        (None, Some(cmd)) => cmd.join(" "),
+        (None, None) => with.law.clone().unwrap_or_default(),
+    };
+    check_swap(registry, graph, node, entry, spec, warmup, blend)
+}
+
+/// The node `node` of the running `graph`, or why there is none (naming those there are).
+fn node_of<'g>(graph: &'g Graph, node: &str) -> Result<&'g crate::graph::NodeInfo, String> {
+    graph.node(node).ok_or_else(|| {
+        let names: Vec<_> = graph
+            .nodes
+            .iter()
+            .map(|n| format!("`{}`", n.name))
+            .collect();
+        format!(
+            "the running graph has no node `{node}`; its nodes are {}",
+            names.join(", ")
+        )
+    })
+}
+
+/// Checks the new entry `entry` (RON) of node `node` of the running `graph`: a node that
+/// computes, an entry of the node's own kind that passes the kind's check (files, ranges,
+/// the stability guard) and keeps the node's ports and role. The request to send, with
+/// what the kind declares (launch, parameters, tunables); `spec` is what the swap log
+/// records, `warmup` and `blend` are cycles.
+pub fn check_swap(
+    registry: &Registry,
+    graph: &Graph,
+    node: &str,
+    entry: String,
+    spec: String,
+    warmup: u64,
+    blend: u32,
+) -> Result<SwapRequest, Refused> {
+    let info = node_of(graph, node).map_err(Refused::Input)?;
+    if info.role != crate::kind::Role::Compute {
+        return Err(Refused::Input(format!(
+            "node `{node}` is a {:?}: only nodes that compute can be swapped",
+            info.role
+        )));
+    }
+    let kind = crate::graph::NodeEntry::new(&entry).kind;
+    if kind != info.kind {
+        return Err(Refused::Input(format!(
+            "the new entry of node `{node}` is of kind `{kind}`; a swap keeps the node's kind `{}`",
+            info.kind
+        )));
+    }
     let what = PathBuf::from(format!("<hil swap {node}>"));
     let (declared, _warnings) =
         check_entry(registry, node, &entry, &graph.dir, graph.period(), &what)
@@ -137,11 +181,6 @@ pub fn prepare(
             "the new spec changes the ports or the role of node `{node}`; a swapped process must take the same inputs and publish the same outputs"
         )));
     }
-    let spec = match (&with.spec, &with.exec) {
-        (Some(s), _) => s.display().to_string(),
-        (None, Some(cmd)) => cmd.join(" "),
-        (None, None) => with.law.clone().unwrap_or_default(),
-    };
     Ok(SwapRequest {
         node: node.to_string(),
         config: entry,
@@ -152,4 +191,58 @@ pub fn prepare(
         blend,
         tunables: declared.tunables,
     })
+}
+
+/// Checks `hil set NODE.PARAM VALUE` on the running `graph`: the node exists, the
+/// parameter is one of its tunables, the value is finite and in its range, and the node's
+/// kind accepts it. The parameter's index, or why not (one sentence).
+pub fn check_set(
+    registry: &Registry,
+    graph: &Graph,
+    node: &str,
+    param: &str,
+    value: f64,
+) -> Result<usize, String> {
+    let info = node_of(graph, node)?;
+    crate::kind::check_set(registry, graph, info, param, value)
+}
+
+/// The supervisor's check of a request that changes the run (`set`, `swap`), against the
+/// graph of `status`'s instance as it runs now: the same checks as `hil set` and `hil
+/// swap` ([`check_set`], [`check_swap`]). The request to carry out (a swap with what the
+/// node's kind declares for its entry, not what the client said), or why it is refused.
+pub fn validate(registry: &Registry, status: &Status, request: Request) -> Result<Request, String> {
+    let graph = || {
+        running_now(&status.instance, status).map_err(|e| match e {
+            Refused::Input(m) | Refused::Run(m) => m,
+        })
+    };
+    match request {
+        Request::Set(r) => {
+            let graph = graph()?;
+            let info = node_of(&graph, &r.node)?;
+            let name = match info.tunables.get(r.param) {
+                Some(t) => t.name.clone(),
+                None if info.tunables.is_empty() => String::new(),
+                None => {
+                    let list: Vec<_> = info.tunables.iter().map(|t| t.describe()).collect();
+                    return Err(format!(
+                        "node `{}` has no parameter #{}; its parameters are {}",
+                        r.node,
+                        r.param,
+                        list.join(", ")
+                    ));
+                }
+            };
+            let index = check_set(registry, &graph, &r.node, &name, r.value)?;
+            Ok(Request::Set(crate::control::SetRequest { param: index, ..r }))
+        }
+        Request::Swap(r) => {
+            let graph = graph()?;
+            check_swap(registry, &graph, &r.node, r.config, r.spec, r.warmup, r.blend)
+                .map(Request::Swap)
+                .map_err(|e| e.to_string())
+        }
+        other => Ok(other),
+    }
 }

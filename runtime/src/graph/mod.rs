@@ -17,6 +17,7 @@ pub use spec::{
     Connection, Fallback, Fault, FaultKind, GraphSpec, Mode, NodeEntry, Overrun, OverrunPolicy,
     RealtimeSetup, Record, Restart, RestartPolicy,
 };
+pub use spec::{MAX_BACKOFF, RestartThen};
 
 use crate::kind::{Launch, Registry, Role};
 use hil_config::ParamError;

@@ -145,6 +145,21 @@ pub struct Restart {
     /// Per-node policies, by node name.
     #[serde(default)]
     pub nodes: BTreeMap<String, RestartPolicy>,
+    /// What happens when a node is past its restart budget (default: [`RestartThen::SafeStop`]).
+    #[serde(default)]
+    pub then: RestartThen,
+}
+
+/// What a node past its restart budget (`max` failures within `within`) leads to: it stays
+/// down either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum RestartThen {
+    /// The run ends with exit 1 naming the node and its last failure; every output goes
+    /// to the safe state.
+    #[default]
+    SafeStop,
+    /// The run goes on with the node down: its consumers apply their fallback.
+    Continue,
 }
 
 impl Restart {
@@ -160,18 +175,24 @@ pub enum RestartPolicy {
     /// The run ends with exit 1 naming the node.
     #[default]
     Never,
-    /// Start a new generation; after `max` restarts within `within` seconds the node stays
-    /// down and the overrun policy decides (its consumers fall back, its misses count).
+    /// Start a new generation; a generation that fails at start-up counts as a failure as
+    /// well. After `max` restarts within `within` seconds the node stays down and the
+    /// restart section's `then` decides (default: the run ends, exit 1).
     OnFailure {
         /// Restarts allowed within the window.
         max: u32,
         /// The window, s.
         within: f64,
-        /// Delay before the first restart, s; it doubles with each restart in the window.
+        /// Delay before the first restart, s; it doubles with each restart in the window,
+        /// up to [`MAX_BACKOFF`] (and never beyond `within`); a zero backoff restarts at
+        /// once the first time, then after 20 ms, 40 ms, ...
         #[serde(default)]
         backoff: f64,
     },
 }
+
+/// The longest delay between two restarts of a node, s.
+pub const MAX_BACKOFF: f64 = 5.0;
 
 /// What a driver applies on a missing command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
