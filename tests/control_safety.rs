@@ -392,3 +392,97 @@ fn with_continue_the_run_goes_on_with_the_node_down() {
     assert!(stderr(&o).contains("the run goes on"), "{}", stderr(&o));
     assert_clean(&inst);
 }
+
+/// Kills the active process of `name` and waits until generation `generation` is active.
+fn kill_and_await(inst: &str, name: &str, generation: u64) -> Value {
+    let s = status(inst);
+    let pid = node(&s, name)["pid"].as_i64().unwrap() as i32;
+    assert!(pid > 0, "{s}");
+    // SAFETY: a signal to a process of this test's run.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let s = status(inst);
+        let n = node(&s, name);
+        if n["state"] == "active" && n["generation"] == generation {
+            return s;
+        }
+        assert!(
+            Instant::now() < until && n["state"] != "down",
+            "{name} did not come back as generation {generation}: {s}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn param(s: &Value, node_name: &str, p: &str) -> f64 {
+    node(s, node_name)["params"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"] == p)
+        .unwrap_or_else(|| panic!("no {p} in {s}"))["value"]
+        .as_f64()
+        .unwrap()
+}
+
+#[test]
+fn a_restart_runs_the_last_checked_load_whatever_the_file_says_now() {
+    let dir = scratch("frozen");
+    let inst = instance("frozen");
+    let fan = dir.join("fan.ron");
+    std::fs::write(&fan, "Fan(j: 3.0e-6, b1: 1.0e-6, b2: 2.0e-6)").unwrap();
+    let text = std::fs::read_to_string(root().join("graphs/quickstart.ron"))
+        .unwrap()
+        .replace("../params/", "@ROOT@/params/")
+        .replace("../loads/fan.ron", fan.to_str().unwrap())
+        .replace("../out/quickstart.csv", "t.csv");
+    let graph = write_graph(&dir, "g.ron", &text);
+    let child = spawn(
+        &[
+            "run",
+            graph.to_str().unwrap(),
+            "--mode",
+            "lockstep",
+            "--cycles",
+            "100000000",
+            "--instance",
+            &inst,
+        ]
+        .map(String::from),
+    );
+    wait_running(&inst);
+    let invalid = "Fan(j: -1.0, b1: 1.0e-6, b2: 2.0e-6)";
+
+    // The file the graph names goes bad: the restarted emulator runs the load it was
+    // checked with.
+    std::fs::write(&fan, invalid).unwrap();
+    let s = kill_and_await(&inst, "emulator", 2);
+    assert_eq!(param(&s, "emulator", "j"), 3.0e-6, "{s}");
+
+    // A swap's load goes bad after the swap: the same.
+    let other = dir.join("other.ron");
+    std::fs::write(&other, "Fan(j: 4.0e-6, b1: 1.0e-6, b2: 2.0e-6)").unwrap();
+    let o = run(&[
+        "swap",
+        "emulator",
+        "--spec",
+        other.to_str().unwrap(),
+        "--warmup",
+        "5",
+        "--instance",
+        &inst,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::write(&other, invalid).unwrap();
+    let s = kill_and_await(&inst, "emulator", 4);
+    assert_eq!(param(&s, "emulator", "j"), 4.0e-6, "{s}");
+    assert_eq!(node(&s, "emulator")["restarts"], 2, "{s}");
+    // Only the live generation's entry is left in the instance's folder.
+    assert_eq!(node_files(&inst), ["node.emulator.4.ron"]);
+
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("failed again"), "{}", stderr(&o));
+    assert_clean(&inst);
+}

@@ -12,7 +12,7 @@
 use anyhow::{Result, anyhow};
 use hil_config::ParamError;
 use hil_models::emulation::{EmulationInput, Emulator, EmulatorRig, LawSpec, stability};
-use hil_models::load::load_spec_file;
+use hil_models::load::{LoadSpec, load_spec_file};
 use hil_models::rig::RigParams;
 use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role, SwapWith, Tunable};
 use hil_runtime::node::{Input, Io, Node, Output, Setup};
@@ -65,6 +65,25 @@ pub struct LoadModelConfig {
     /// Emulation law.
     #[serde(default)]
     pub law: LawSpec,
+    /// The load itself, as `load` held it when the supervisor checked the node (its table
+    /// paths absolute): a restart runs this instead of re-reading `load`, which may have
+    /// changed on disk since. Not written in graph files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spec: Option<LoadSpec>,
+}
+
+impl LoadModelConfig {
+    /// The load spec to run: the one taken in, or the file `load` (resolved with `path`),
+    /// its table paths made absolute.
+    fn load_spec(&self, path: impl Fn(&str) -> std::path::PathBuf) -> Result<LoadSpec, ParamError> {
+        if let Some(s) = &self.spec {
+            return Ok(s.clone());
+        }
+        let load_path = path(&self.load);
+        let mut spec = load_spec_file(&load_path)?;
+        spec.rebase(load_path.parent().unwrap_or(Path::new(".")));
+        Ok(spec)
+    }
 }
 
 /// The `LoadModel` kind.
@@ -92,9 +111,10 @@ impl BuiltIn for LoadModelKind {
             return Err(ctx.at_literal(&c.rig, format!(
                 "rig file {:?} of load model `{name}` has no `load_motor`; a load model needs the emulator motor's parameters", c.rig)));
         };
-        let load_path = ctx.file(&c.load, "load file")?;
-        let mut spec = load_spec_file(&load_path)?;
-        spec.rebase(load_path.parent().unwrap_or(Path::new(".")));
+        if c.spec.is_none() {
+            ctx.file(&c.load, "load file")?;
+        }
+        let spec = c.load_spec(|p| ctx.path(p))?;
         guard(&c.law, &spec, &er, ctx)
             .map_err(|(msg, at_law)| {
                 if at_law {
@@ -109,8 +129,7 @@ impl BuiltIn for LoadModelKind {
     }
 
     fn tunables(c: &LoadModelConfig, dir: &Path) -> Vec<Tunable> {
-        let path = hil_config::resolve(dir, Path::new(&c.load));
-        let Ok(spec) = load_spec_file(&path) else {
+        let Ok(spec) = c.load_spec(|p| hil_config::resolve(dir, Path::new(p))) else {
             return Vec::new();
         };
         spec.fields()
@@ -125,15 +144,24 @@ impl BuiltIn for LoadModelKind {
         name: &str,
         value: f64,
     ) -> Result<(), String> {
-        let load_path = ctx.path(&c.load);
-        let mut spec = load_spec_file(&load_path).map_err(|e| e.to_string())?;
-        spec.rebase(load_path.parent().unwrap_or(Path::new(".")));
+        let spec = c.load_spec(|p| ctx.path(p)).map_err(|e| e.to_string())?;
         let spec = spec.with_field(name, value)?;
         let rp = RigParams::load(&ctx.path(&c.rig)).map_err(|e| e.to_string())?;
         let er = EmulatorRig::from_rig(&rp, ctx.period).ok_or("the rig file has no load motor")?;
         guard(&c.law, &spec, &er, ctx)
             .map(|_| ())
             .map_err(|(m, _)| m)
+    }
+
+    fn freeze(c: &LoadModelConfig, dir: &Path) -> Option<Result<LoadModelConfig, String>> {
+        Some(
+            c.load_spec(|p| hil_config::resolve(dir, Path::new(p)))
+                .map(|spec| LoadModelConfig {
+                    spec: Some(spec),
+                    ..c.clone()
+                })
+                .map_err(|e| e.to_string()),
+        )
     }
 
     fn swap(mut c: LoadModelConfig, with: &SwapWith) -> Result<LoadModelConfig, String> {
@@ -147,6 +175,7 @@ impl BuiltIn for LoadModelKind {
         }
         if let Some(spec) = &with.spec {
             c.load = spec.display().to_string();
+            c.spec = None;
         }
         if let Some(law) = &with.law {
             c.law = hil_config::ron_options()
@@ -166,7 +195,9 @@ impl BuiltIn for LoadModelKind {
             )
         })?;
         let load_path = setup.path(&c.load);
-        let spec = load_spec_file(&load_path).map_err(|e| anyhow!("{e}"))?;
+        let spec = c
+            .load_spec(|p| setup.path(p))
+            .map_err(|e| anyhow!("{e}"))?;
         let dir = load_path.parent().unwrap_or(Path::new("."));
         let load = spec.build(dir).map_err(|e| anyhow!("{e}"))?;
         Ok(LoadModel {

@@ -257,6 +257,13 @@ pub trait Kind: Send + Sync {
     fn check_set(&self, _ctx: &mut CheckContext, _name: &str, _value: f64) -> Result<(), String> {
         Ok(())
     }
+    /// The checked entry `entry` (RON) with what its node reads from files at start-up
+    /// taken in (a load model's load spec), so that a process started from it later (a
+    /// restart) runs what was checked whatever happens to the files meanwhile; `dir`
+    /// resolves relative paths. Default: the entry as it is.
+    fn freeze(&self, entry: &str, _dir: &Path) -> Result<String, String> {
+        Ok(entry.to_string())
+    }
 }
 
 /// A node kind with a typed config and a [`Node`]: the way to add one.
@@ -289,6 +296,11 @@ pub trait BuiltIn: Send + Sync + 'static {
         _value: f64,
     ) -> Result<(), String> {
         Ok(())
+    }
+    /// The config with what the node reads from files at start-up taken in ([`Kind::freeze`]),
+    /// `dir` resolving relative paths; `None` (the default): nothing to take in.
+    fn freeze(_config: &Self::Config, _dir: &Path) -> Option<Result<Self::Config, String>> {
+        None
     }
     /// The config after `hil swap` with `with`, or why it cannot be (default: the kind is
     /// not swappable).
@@ -328,6 +340,20 @@ impl<K: BuiltIn> Kind for Typed<K> {
                 .and_then(|c| K::build(c, setup))
                 .map(|n| Box::new(n) as Box<dyn Node>),
         )
+    }
+
+    fn freeze(&self, entry: &str, dir: &Path) -> Result<String, String> {
+        let config: K::Config = hil_config::ron_options()
+            .from_str(entry)
+            .map_err(|e| format!("the node's entry is unreadable: {e}"))?;
+        match K::freeze(&config, dir) {
+            None => Ok(entry.to_string()),
+            Some(frozen) => ron::ser::to_string_pretty(
+                &frozen?,
+                ron::ser::PrettyConfig::new().struct_names(true),
+            )
+            .map_err(|e| format!("cannot write the entry: {e}")),
+        }
     }
 
     fn swap(&self, entry: &str, with: &SwapWith) -> Result<String, String> {

@@ -269,6 +269,27 @@ impl Lifecycle {
         }
     }
 
+    /// Takes in what every node that may be restarted reads from files at start-up
+    /// ([`crate::kind::Kind::freeze`]), so that a restart runs the entry that was checked
+    /// and ran, whatever happens to the files meanwhile.
+    pub fn freeze(&mut self, kinds: &crate::kind::Registry, dir: &std::path::Path) {
+        for s in &mut self.slots {
+            if s.policy == RestartPolicy::Never {
+                continue;
+            }
+            let Some(kind) = kinds.get(&s.info.kind) else {
+                continue;
+            };
+            match kind.freeze(&s.info.config, dir) {
+                Ok(entry) => s.info.config = entry,
+                Err(e) => eprintln!(
+                    "warning: node `{}`: {e}; a restart reads its files again",
+                    s.info.name
+                ),
+            }
+        }
+    }
+
     /// Starts generation 1 of every node.
     pub fn start_all(&mut self) -> Result<()> {
         for s in &self.slots {

@@ -323,6 +323,9 @@ fn run_inner(
         })
         .collect();
     let mut life = Lifecycle::new(graph, spawner, swap_log, swaps);
+    if let Some(kinds) = &opts.kinds {
+        life.freeze(kinds, &graph.dir);
+    }
     let t_spawn = now_ns();
     let started = life.start_all();
     // Whatever happens next, the processes are stopped by `run`.

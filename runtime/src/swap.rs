@@ -210,7 +210,8 @@ pub fn check_set(
 /// The supervisor's check of a request that changes the run (`set`, `swap`), against the
 /// graph of `status`'s instance as it runs now: the same checks as `hil set` and `hil
 /// swap` ([`check_set`], [`check_swap`]). The request to carry out (a swap with what the
-/// node's kind declares for its entry, not what the client said), or why it is refused.
+/// node's kind declares for its entry, not what the client said, and the entry frozen
+/// with [`crate::kind::Kind::freeze`]), or why it is refused.
 pub fn validate(registry: &Registry, status: &Status, request: Request) -> Result<Request, String> {
     let graph = || {
         running_now(&status.instance, status).map_err(|e| match e {
@@ -239,9 +240,15 @@ pub fn validate(registry: &Registry, status: &Status, request: Request) -> Resul
         }
         Request::Swap(r) => {
             let graph = graph()?;
-            check_swap(registry, &graph, &r.node, r.config, r.spec, r.warmup, r.blend)
-                .map(Request::Swap)
-                .map_err(|e| e.to_string())
+            let mut r = check_swap(registry, &graph, &r.node, r.config, r.spec, r.warmup, r.blend)
+                .map_err(|e| e.to_string())?;
+            // The new generation (and any restart of it) runs what was checked now.
+            if let Some(kind) = graph.node(&r.node).and_then(|n| registry.get(&n.kind)) {
+                r.config = kind
+                    .freeze(&r.config, &graph.dir)
+                    .map_err(|e| format!("cannot swap node `{}`: {e}", r.node))?;
+            }
+            Ok(Request::Swap(r))
         }
         other => Ok(other),
     }
