@@ -236,7 +236,8 @@ fn huge_and_silent_clients_hold_nothing() {
         .map(|_| UnixStream::connect(hil_runtime::control::socket_of(&inst)).unwrap())
         .collect();
     let last = &many[39];
-    last.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    last.set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
     let mut reply = String::new();
     BufReader::new(last).read_line(&mut reply).unwrap();
     let r: Value = serde_json::from_str(&reply).unwrap();
@@ -342,7 +343,11 @@ fn a_restart_storm_stops_the_run_after_the_allowed_restarts() {
     );
     let s = summary(&json);
     assert_eq!(s["node_failures"], 4, "{s}");
-    assert!(!stdout(&o).contains("this kind of machine"), "{}", stdout(&o));
+    assert!(
+        !stdout(&o).contains("this kind of machine"),
+        "{}",
+        stdout(&o)
+    );
     assert!(!hil_runtime::instance::dir_of(&inst).exists());
     assert_clean(&inst);
 }
@@ -352,9 +357,7 @@ fn with_continue_the_run_goes_on_with_the_node_down() {
     let dir = scratch("stormc");
     let inst = instance("stormc");
     let graph = storm_graph(&dir, ", then: Continue");
-    let child = spawn(
-        &["run", graph.to_str().unwrap(), "--instance", &inst].map(String::from),
-    );
+    let child = spawn(&["run", graph.to_str().unwrap(), "--instance", &inst].map(String::from));
     let until = Instant::now() + Duration::from_secs(60);
     let s = loop {
         let o = run(&["status", "--instance", &inst, "--json"]);

@@ -195,9 +195,7 @@ impl BuiltIn for LoadModelKind {
             )
         })?;
         let load_path = setup.path(&c.load);
-        let spec = c
-            .load_spec(|p| setup.path(p))
-            .map_err(|e| anyhow!("{e}"))?;
+        let spec = c.load_spec(|p| setup.path(p)).map_err(|e| anyhow!("{e}"))?;
         let dir = load_path.parent().unwrap_or(Path::new("."));
         let load = spec.build(dir).map_err(|e| anyhow!("{e}"))?;
         Ok(LoadModel {

@@ -240,11 +240,7 @@ pub struct Server {
 impl Server {
     /// Listens on the control socket of the instance whose folder is `dir`; `initial` is
     /// the status served until the cycle loop publishes one; `kinds` check the requests.
-    pub fn start(
-        dir: &Path,
-        initial: Status,
-        kinds: Arc<crate::kind::Registry>,
-    ) -> Result<Server> {
+    pub fn start(dir: &Path, initial: Status, kinds: Arc<crate::kind::Registry>) -> Result<Server> {
         let path = dir.join("control.sock");
         let _ = std::fs::remove_file(&path);
         let listener = UnixListener::bind(&path)

@@ -559,7 +559,9 @@ impl Lifecycle {
         if !self.lockstep {
             for i in 0..self.slots.len() {
                 let late = self.slots[i].down.as_ref().is_some_and(|d| {
-                    !d.ready && d.spawned.is_some_and(|t| t.elapsed() > self.startup_timeout)
+                    !d.ready
+                        && d.spawned
+                            .is_some_and(|t| t.elapsed() > self.startup_timeout)
                 });
                 if late {
                     let why = format!(

@@ -236,12 +236,17 @@ pub fn validate(registry: &Registry, status: &Status, request: Request) -> Resul
                 }
             };
             let index = check_set(registry, &graph, &r.node, &name, r.value)?;
-            Ok(Request::Set(crate::control::SetRequest { param: index, ..r }))
+            Ok(Request::Set(crate::control::SetRequest {
+                param: index,
+                ..r
+            }))
         }
         Request::Swap(r) => {
             let graph = graph()?;
-            let mut r = check_swap(registry, &graph, &r.node, r.config, r.spec, r.warmup, r.blend)
-                .map_err(|e| e.to_string())?;
+            let mut r = check_swap(
+                registry, &graph, &r.node, r.config, r.spec, r.warmup, r.blend,
+            )
+            .map_err(|e| e.to_string())?;
             // The new generation (and any restart of it) runs what was checked now.
             if let Some(kind) = graph.node(&r.node).and_then(|n| registry.get(&n.kind)) {
                 r.config = kind

@@ -145,9 +145,17 @@ pub struct Restart {
     /// Per-node policies, by node name.
     #[serde(default)]
     pub nodes: BTreeMap<String, RestartPolicy>,
-    /// What happens when a node is past its restart budget (default: [`RestartThen::SafeStop`]).
-    #[serde(default)]
+    /// What happens when a node is past its restart budget (default: [`RestartThen::SafeStop`];
+    /// not written when it is the default, so that the resolved graph of a graph without it
+    /// reads as before).
+    #[serde(default, skip_serializing_if = "RestartThen::is_default")]
     pub then: RestartThen,
+}
+
+impl RestartThen {
+    fn is_default(&self) -> bool {
+        *self == RestartThen::default()
+    }
 }
 
 /// What a node past its restart budget (`max` failures within `within`) leads to: it stays
