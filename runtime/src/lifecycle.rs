@@ -777,9 +777,8 @@ impl Lifecycle {
     /// it is stopped and the failure counts against the node's budget; returns the failure
     /// that ends the run when the budget is spent and the graph says `SafeStop`.
     fn restart_failed(&mut self, i: usize, why: String) -> Option<String> {
-        let Some(generation) = self.slots[i].down.as_ref().and_then(|d| d.generation) else {
-            return None;
-        };
+        // No restarted generation: nothing failed.
+        let generation = self.slots[i].down.as_ref().and_then(|d| d.generation)?;
         if let Some(c) = self.proc(i, generation) {
             c.settled = true;
             c.signal(libc::SIGKILL);
