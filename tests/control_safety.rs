@@ -175,9 +175,19 @@ fn raw_swap_requests_are_checked_by_the_supervisor() {
         &inst,
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    // A swap to another kind is refused too.
+    // A swap to another kind is refused too, and of a kind that cannot be swapped.
     let why = refused(&raw(&inst, &swap_request("Pass()", json!("BuiltIn"))));
     assert!(why.contains("keeps the node's kind"), "{why}");
+    let drive = json!({
+        "cmd": "swap", "node": "drive", "launch": "BuiltIn", "params": {}, "spec": "raw",
+        "warmup": 5, "blend": 0,
+        "config": "Stimulus(signal: Constant(value: 0.5))",
+    });
+    let why = refused(&raw(&inst, &drive.to_string()));
+    assert!(
+        why.contains("nodes of kind `Stimulus` cannot be swapped"),
+        "{why}"
+    );
     let s = status(&inst);
     assert_eq!(node(&s, "emulator")["generation"], 1, "{s}");
     assert_eq!(node(&s, "emulator")["state"], "active", "{s}");

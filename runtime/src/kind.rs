@@ -250,7 +250,7 @@ pub trait Kind: Send + Sync {
     }
     /// The node's entry after `hil swap` with `with` (RON), or why it cannot be.
     fn swap(&self, _entry: &str, _with: &SwapWith) -> Result<String, String> {
-        Err(format!("nodes of kind `{}` cannot be swapped", self.name()))
+        Err(not_swappable(self.name()))
     }
     /// Checks `hil set NODE.name value` beyond the tunable's range (e.g. that the emulation
     /// stays stable): `Ok` or why not. The range was checked before.
@@ -305,7 +305,7 @@ pub trait BuiltIn: Send + Sync + 'static {
     /// The config after `hil swap` with `with`, or why it cannot be (default: the kind is
     /// not swappable).
     fn swap(_config: Self::Config, _with: &SwapWith) -> Result<Self::Config, String> {
-        Err(format!("nodes of kind `{}` cannot be swapped", Self::NAME))
+        Err(not_swappable(Self::NAME))
     }
 }
 
@@ -364,6 +364,11 @@ impl<K: BuiltIn> Kind for Typed<K> {
         ron::ser::to_string_pretty(&new, ron::ser::PrettyConfig::new().struct_names(true))
             .map_err(|e| format!("cannot write the new entry: {e}"))
     }
+}
+
+/// What a kind that cannot be swapped says when asked ([`Kind::swap`]'s default).
+pub fn not_swappable(kind: &str) -> String {
+    format!("nodes of kind `{kind}` cannot be swapped")
 }
 
 /// Checks `hil set` of `name` to `value` on node `info` of `graph`: the tunable exists, the

@@ -159,6 +159,13 @@ pub fn check_swap(
             info.kind
         )));
     }
+    // A kind that cannot be swapped says so whatever it is asked.
+    if let Some(k) = registry.get(&info.kind)
+        && let Err(e) = k.swap(&info.config, &SwapWith::default())
+        && e == crate::kind::not_swappable(&info.kind)
+    {
+        return Err(Refused::Input(format!("cannot swap node `{node}`: {e}")));
+    }
     let what = PathBuf::from(format!("<hil swap {node}>"));
     let (declared, _warnings) =
         check_entry(registry, node, &entry, &graph.dir, graph.period(), &what)
