@@ -250,12 +250,19 @@ pub trait Kind: Send + Sync {
     }
     /// The node's entry after `hil swap` with `with` (RON), or why it cannot be.
     fn swap(&self, _entry: &str, _with: &SwapWith) -> Result<String, String> {
-        Err(format!("nodes of kind `{}` cannot be swapped", self.name()))
+        Err(not_swappable(self.name()))
     }
     /// Checks `hil set NODE.name value` beyond the tunable's range (e.g. that the emulation
     /// stays stable): `Ok` or why not. The range was checked before.
     fn check_set(&self, _ctx: &mut CheckContext, _name: &str, _value: f64) -> Result<(), String> {
         Ok(())
+    }
+    /// The checked entry `entry` (RON) with what its node reads from files at start-up
+    /// taken in (a load model's load spec), so that a process started from it later (a
+    /// restart) runs what was checked whatever happens to the files meanwhile; `dir`
+    /// resolves relative paths. Default: the entry as it is.
+    fn freeze(&self, entry: &str, _dir: &Path) -> Result<String, String> {
+        Ok(entry.to_string())
     }
 }
 
@@ -290,10 +297,15 @@ pub trait BuiltIn: Send + Sync + 'static {
     ) -> Result<(), String> {
         Ok(())
     }
+    /// The config with what the node reads from files at start-up taken in ([`Kind::freeze`]),
+    /// `dir` resolving relative paths; `None` (the default): nothing to take in.
+    fn freeze(_config: &Self::Config, _dir: &Path) -> Option<Result<Self::Config, String>> {
+        None
+    }
     /// The config after `hil swap` with `with`, or why it cannot be (default: the kind is
     /// not swappable).
     fn swap(_config: Self::Config, _with: &SwapWith) -> Result<Self::Config, String> {
-        Err(format!("nodes of kind `{}` cannot be swapped", Self::NAME))
+        Err(not_swappable(Self::NAME))
     }
 }
 
@@ -330,6 +342,20 @@ impl<K: BuiltIn> Kind for Typed<K> {
         )
     }
 
+    fn freeze(&self, entry: &str, dir: &Path) -> Result<String, String> {
+        let config: K::Config = hil_config::ron_options()
+            .from_str(entry)
+            .map_err(|e| format!("the node's entry is unreadable: {e}"))?;
+        match K::freeze(&config, dir) {
+            None => Ok(entry.to_string()),
+            Some(frozen) => ron::ser::to_string_pretty(
+                &frozen?,
+                ron::ser::PrettyConfig::new().struct_names(true),
+            )
+            .map_err(|e| format!("cannot write the entry: {e}")),
+        }
+    }
+
     fn swap(&self, entry: &str, with: &SwapWith) -> Result<String, String> {
         let config: K::Config = hil_config::ron_options()
             .from_str(entry)
@@ -338,6 +364,11 @@ impl<K: BuiltIn> Kind for Typed<K> {
         ron::ser::to_string_pretty(&new, ron::ser::PrettyConfig::new().struct_names(true))
             .map_err(|e| format!("cannot write the new entry: {e}"))
     }
+}
+
+/// What a kind that cannot be swapped says when asked ([`Kind::swap`]'s default).
+pub fn not_swappable(kind: &str) -> String {
+    format!("nodes of kind `{kind}` cannot be swapped")
 }
 
 /// Checks `hil set` of `name` to `value` on node `info` of `graph`: the tunable exists, the
@@ -430,6 +461,12 @@ pub fn config_of<T: DeserializeOwned>(info: &NodeInfo) -> anyhow::Result<T> {
 /// The node kinds a `hil` binary knows.
 pub struct Registry {
     kinds: Vec<Box<dyn Kind>>,
+}
+
+impl std::fmt::Debug for Registry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Registry({})", self.names())
+    }
 }
 
 impl Default for Registry {
