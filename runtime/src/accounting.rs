@@ -20,6 +20,10 @@ pub(crate) struct Open {
     pub done_at: [u64; MAX_NODES],
     /// Fallback mask of each node's report.
     pub mask: [u64; MAX_NODES],
+    /// Fallback phase of each node's report (0 none, 1 hold, 2 ramp, 3 zero).
+    pub phase: [u32; MAX_NODES],
+    /// Realtime: cycles skipped right before this one (a stalled supervisor).
+    pub skipped: u32,
     /// Whether a swap's new process (lockstep awaits it) has reported, by node.
     pub shadow: [bool; MAX_NODES],
 }
@@ -32,6 +36,8 @@ impl Open {
             t_k,
             done_at: [0; MAX_NODES],
             mask: [0; MAX_NODES],
+            phase: [0; MAX_NODES],
+            skipped: 0,
             shadow: [false; MAX_NODES],
         }
     }
@@ -44,6 +50,9 @@ pub(crate) struct Verdict {
     pub miss_mask: u64,
     /// Whether a driver applied the fallback.
     pub fallback: bool,
+    /// The highest fallback phase of the drivers that applied one (1 hold, 2 ramp,
+    /// 3 zero; 1 for a driver that does not say), 0 without a fallback.
+    pub phase: u32,
 }
 
 /// Who is late: the deadline and the role of every node.
@@ -70,6 +79,7 @@ impl Rules {
     pub fn judge(&self, o: &Open) -> Verdict {
         let mut miss_mask = 0u64;
         let mut fallback = false;
+        let mut phase = 0u32;
         for i in 0..self.driver.len() {
             if self.recorder[i] {
                 continue;
@@ -77,6 +87,9 @@ impl Rules {
             let fell_back = self.driver[i] && o.mask[i] != 0;
             if self.driver[i] && o.done_at[i] != 0 {
                 fallback |= fell_back;
+                if fell_back {
+                    phase = phase.max(o.phase[i].max(1));
+                }
             }
             let late = o.done_at[i] == 0 || o.done_at[i] > o.t_k + self.deadline;
             if !self.lockstep && !fell_back && late {
@@ -86,6 +99,7 @@ impl Rules {
         Verdict {
             miss_mask,
             fallback,
+            phase,
         }
     }
 

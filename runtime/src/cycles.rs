@@ -218,6 +218,25 @@ impl<'a> Cycles<'a> {
                 break;
             }
             self.send_replies();
+            // Realtime: a supervisor that wakes more than a period late (stopped, starved)
+            // does not run the cycles it missed back to back: it skips to the next period
+            // boundary, and the skipped cycles keep their numbers (model time k·T follows
+            // the wall clock).
+            let mut skipped = 0u64;
+            if !self.lockstep {
+                let now = now_ns();
+                let due = self.t_start + k * self.period;
+                if now > due + self.period {
+                    let next = (now - self.t_start) / self.period + 1;
+                    let next = total.map_or(next, |t| next.min(t));
+                    skipped = next - k;
+                    k = next;
+                    self.summary.skipped_cycles += skipped;
+                    if total.is_some_and(|t| k >= t) {
+                        break;
+                    }
+                }
+            }
             let t_k = if self.lockstep {
                 now_ns()
             } else {
@@ -233,6 +252,7 @@ impl<'a> Cycles<'a> {
             self.last_cycle = k;
             k += 1;
             let mut open = Open::new(k - 1, t_k);
+            open.skipped = skipped.min(u32::MAX as u64) as u32;
             // Realtime: stop collecting a quarter period before the next tick, so that the
             // bookkeeping (closing the cycle, control requests, swaps) is done by then and
             // the next tick leaves at its time, as the timer alone would send it. Reports
@@ -409,6 +429,17 @@ impl<'a> Cycles<'a> {
 
     /// Publishes tick `k` (cycle start `t_k`) and wakes the nodes that wait for it.
     fn tick(&self, k: u64, t_k: u64) -> Result<()> {
+        let mut generations = self.life.gens;
+        if self.lockstep {
+            // Lockstep has no deadline to end a wait: a node that is down is announced as
+            // generation 0 (no process), so that its consumers apply the fallback at once
+            // instead of waiting for frames that cannot come.
+            for i in (0..self.graph.nodes.len()).filter(|&i| self.life.is_down(i)) {
+                generations.current[i] = 0;
+                generations.since[i] = 0;
+                generations.blend[i] = 0;
+            }
+        }
         let tick = Tick {
             cycle: k,
             t_ns: k * self.period,
@@ -420,7 +451,7 @@ impl<'a> Cycles<'a> {
             period_ns: self.period,
             command: Tick::RUN,
             reserved: 0,
-            generations: self.life.gens,
+            generations,
         };
         bus::send(self.ports.ticks, tick)?;
         for (w, _) in self
@@ -494,6 +525,7 @@ impl<'a> Cycles<'a> {
                 if let Some(o) = target {
                     o.done_at[i] = d.stamp_ns.max(1);
                     o.mask[i] = d.fallback_mask;
+                    o.phase[i] = d.fallback_phase;
                     if d.woke_ns != 0 {
                         let (wake, busy) = &mut node_hists[i];
                         wake.saturating_record(d.woke_ns.saturating_sub(o.t_k).max(1));
@@ -579,8 +611,8 @@ impl<'a> Cycles<'a> {
             cycle: k,
             t_ns: k * self.period,
             miss_mask,
-            fallback: verdict.fallback as u32,
-            reserved: 0,
+            fallback: verdict.phase,
+            skipped: o.skipped,
             generations: self.life.gens.resolved(k),
         };
         if let Err(e) = bus::send(self.ports.reports, report) {

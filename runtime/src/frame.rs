@@ -202,8 +202,9 @@ pub struct Done {
     pub fallback_mask: u64,
     /// Bit flags, see [`Done::READY`].
     pub flags: u32,
-    /// Padding, always zero.
-    pub reserved: u32,
+    /// Phase of the fallback the node applied in this cycle (drivers): 0 none, 1 hold,
+    /// 2 ramp, 3 zero ([`crate::graph::FallbackPhase`]); the highest of its inputs'.
+    pub fallback_phase: u32,
     /// CLOCK_MONOTONIC time at which the node woke for this cycle's tick, ns (0: unknown).
     pub woke_ns: u64,
     /// Time the node spent in its own code this cycle (sample and cycle), ns.
@@ -220,7 +221,7 @@ impl Done {
             stamp_ns,
             fallback_mask: 0,
             flags,
-            reserved: 0,
+            fallback_phase: 0,
             woke_ns: 0,
             busy_ns: 0,
         }
@@ -261,10 +262,13 @@ pub struct CycleReport {
     pub t_ns: u64,
     /// Bit mask of nodes (by index) that missed the deadline in this cycle.
     pub miss_mask: u64,
-    /// 1 when a driver applied a fallback in this cycle.
+    /// 0 when no driver applied a fallback in this cycle, else the phase of the fallback
+    /// (the highest among the drivers): 1 hold, 2 ramp, 3 zero
+    /// ([`crate::graph::FallbackPhase`]).
     pub fallback: u32,
-    /// Padding, always zero.
-    pub reserved: u32,
+    /// Realtime: cycles skipped right before this one after the supervisor woke more than
+    /// a period late (their numbers are not run; 0 otherwise, always 0 in lockstep).
+    pub skipped: u32,
     /// Active generation of each node, by node index.
     pub generations: [u32; MAX_NODES],
 }
@@ -319,13 +323,21 @@ mod tests {
                 offset_of!(Done, stamp_ns),
                 offset_of!(Done, fallback_mask),
                 offset_of!(Done, flags),
+                offset_of!(Done, fallback_phase),
                 offset_of!(Done, woke_ns),
                 offset_of!(Done, busy_ns)
             ],
-            [0, 4, 8, 16, 24, 32, 40, 48]
+            [0, 4, 8, 16, 24, 32, 36, 40, 48]
         );
         assert_eq!(size_of::<CycleReport>(), 160);
-        assert_eq!(offset_of!(CycleReport, generations), 32);
+        assert_eq!(
+            [
+                offset_of!(CycleReport, fallback),
+                offset_of!(CycleReport, skipped),
+                offset_of!(CycleReport, generations)
+            ],
+            [24, 28, 32]
+        );
         // SAFETY: type_name only returns the name given with the derive.
         unsafe {
             use iceoryx2::prelude::ZeroCopySend;

@@ -216,7 +216,7 @@ pub fn run(
                     t_ns: k * period,
                     miss_mask: 0,
                     fallback: 0,
-                    reserved: 0,
+                    skipped: 0,
                     generations,
                 };
                 r.layout.row(&report, &frames, &mut r.line);

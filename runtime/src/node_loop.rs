@@ -7,7 +7,7 @@
 use crate::bus::{self, Bus, Pub, Sub};
 use crate::clock::now_ns;
 use crate::frame::{Done, Frame, Generations, ParamSet, Tick};
-use crate::graph::{Fallback, FaultKind, Graph, NodeInfo};
+use crate::graph::{FallbackPhase, FaultKind, Graph, NodeInfo};
 use crate::node::{Io, Node, Setup, exit_code};
 use crate::process::env;
 use anyhow::{Context, Result, anyhow};
@@ -242,23 +242,31 @@ impl Reporter {
     /// Sends a report on `cycle` stamped `stamp` (ns) with the inputs that fell back
     /// (`mask`) and `flags`, and wakes the supervisor.
     pub(crate) fn send(&self, cycle: u64, stamp: u64, mask: u64, flags: u32) -> Result<()> {
-        self.send_timed(cycle, stamp, mask, flags, 0, 0)
+        let d = Done::new(self.node, self.generation, cycle, stamp, flags);
+        self.send_done(d, mask)
     }
 
-    /// [`Reporter::send`] with when the node woke (ns) and how long it was busy (ns).
+    /// A cycle's report (no flags) with the fallback phase the node applied (0 none), when
+    /// it woke (ns) and how long it was busy (ns).
     pub(crate) fn send_timed(
         &self,
         cycle: u64,
         stamp: u64,
         mask: u64,
-        flags: u32,
+        phase: u32,
         woke: u64,
         busy: u64,
     ) -> Result<()> {
-        let mut d = Done::new(self.node, self.generation, cycle, stamp, flags);
-        d.fallback_mask = mask;
+        let mut d = Done::new(self.node, self.generation, cycle, stamp, 0);
+        d.fallback_phase = phase;
         d.woke_ns = woke;
         d.busy_ns = busy;
+        self.send_done(d, mask)
+    }
+
+    fn send_done(&self, mut d: Done, mask: u64) -> Result<()> {
+        let flags = d.flags;
+        d.fallback_mask = mask;
         bus::send(&self.done, d)?;
         if flags != 0 || self.wake_on_cycle {
             bus::wake(&self.wake);
@@ -280,6 +288,10 @@ struct InState {
     producer: usize,
     map: Vec<usize>,
     delay: u64,
+    /// Consecutive cycles without a fresh frame (0: the last cycle had one).
+    fallen: u64,
+    /// The values of the last fresh frame, which the fallback holds and ramps down.
+    last: [f64; crate::frame::MAX_SIGNALS],
 }
 
 /// The loop of one node process, with an explicit environment and stop flag.
@@ -332,6 +344,8 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             producer,
             map,
             delay,
+            fallen: 0,
+            last: [0.0; crate::frame::MAX_SIGNALS],
         });
     }
     let pubs: Vec<Pub<Frame>> = info
@@ -533,9 +547,11 @@ fn cycles<N: Node>(
                 if let Some(sub) = &s.sub {
                     let recent = &mut s.recent;
                     let _ = bus::drain_ref(sub, |f: &Frame| recent.put(f.used()));
+                    // Generation 0: the producer is down (lockstep), nothing will come.
                     if let Some(need) = tick.cycle.checked_sub(s.delay)
-                        && s.recent
-                            .lacks(need, tick.generations.active(s.producer, need))
+                        && let g = tick.generations.active(s.producer, need)
+                        && g != 0
+                        && s.recent.lacks(need, g)
                     {
                         all = false;
                     }
@@ -557,11 +573,15 @@ fn cycles<N: Node>(
         if stop.load(Ordering::Relaxed) {
             return Ok(());
         }
-        if newer && !ready {
+        // A lockstep driver whose producer died in this cycle: the newer tick is its
+        // deadline, it applies the fallback in this cycle and goes on with the next.
+        let passed = is_driver && lockstep && pending.is_some_and(|p| p.command == Tick::RUN);
+        if newer && !ready && !passed {
             continue;
         }
         let mut mask = 0u64;
-        for (k, s) in ins.iter().enumerate() {
+        let mut phase = FallbackPhase::None;
+        for (k, s) in ins.iter_mut().enumerate() {
             if s.sub.is_none() {
                 continue;
             }
@@ -577,11 +597,25 @@ fn cycles<N: Node>(
                 &s.map,
                 &mut port.values,
             ) {
+                // The bounded fallback: hold the last fresh values, ramp them to zero,
+                // then zero (`Fallback::at`), counted in consecutive cycles.
                 port.fell_back = true;
                 mask |= 1 << k;
-                if fallback == Fallback::Zero {
-                    port.values.iter_mut().for_each(|v| *v = 0.0);
+                s.fallen += 1;
+                let (p, factor) = fallback.at(s.fallen);
+                phase = phase.max(p);
+                for (v, &l) in port.values.iter_mut().zip(&s.last) {
+                    *v = match p {
+                        FallbackPhase::Hold => l,
+                        // (+ 0.0: the ramp's last cycle is 0, not −0.)
+                        FallbackPhase::Ramp => l * factor + 0.0,
+                        _ => 0.0,
+                    };
                 }
+            } else {
+                s.fallen = 0;
+                let n = port.values.len().min(s.last.len());
+                s.last[..n].copy_from_slice(&port.values[..n]);
             }
         }
         // A driver actuates now (its commands are resolved); anything else is done when
@@ -595,7 +629,7 @@ fn cycles<N: Node>(
         let stamp = if is_driver { actuated } else { now_ns() };
         let flags = if mask != 0 { Frame::FALLBACK } else { 0 };
         outputs.publish(io, info, false, tick.cycle, stamp, flags)?;
-        reporter.send_timed(tick.cycle, stamp, mask, 0, woke, busy)?;
+        reporter.send_timed(tick.cycle, stamp, mask, phase as u32, woke, busy)?;
     }
 }
 

@@ -303,7 +303,7 @@ mod tests {
             t_ns: k * T,
             miss_mask: 0,
             fallback: 0,
-            reserved: 0,
+            skipped: 0,
             generations,
         }
     }

@@ -149,8 +149,10 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             })?;
         }
         for r in &pending {
-            if r.cycle > next_cycle {
-                lost_rows += r.cycle - next_cycle;
+            // Cycles the supervisor skipped (a stall) were never run: no row is lost.
+            let first = r.cycle.saturating_sub(r.skipped as u64);
+            if first > next_cycle {
+                lost_rows += first - next_cycle;
             }
             next_cycle = r.cycle + 1;
             for (slot, p) in frames.iter_mut().zip(ports.iter_mut()) {

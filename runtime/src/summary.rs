@@ -131,6 +131,9 @@ pub struct Summary {
     pub grace_misses: u64,
     /// Cycles in which a driver applied the fallback.
     pub fallback_cycles: u64,
+    /// Realtime: cycles skipped (not run) because the supervisor woke more than a period
+    /// late; they count in `cycles`, and the trace has no row for them.
+    pub skipped_cycles: u64,
     /// Deadline misses per node.
     pub misses: BTreeMap<String, u64>,
     /// Per node, the latest a missed report came after the deadline, µs (misses without a
@@ -168,6 +171,13 @@ impl std::fmt::Display for Summary {
             "  missed cycles: {} ({} in start-up grace), fallback cycles: {}",
             self.missed_cycles, self.grace_misses, self.fallback_cycles
         )?;
+        if self.skipped_cycles > 0 {
+            writeln!(
+                f,
+                "  skipped cycles: {} (the supervisor woke more than a period late; not run, no rows)",
+                self.skipped_cycles
+            )?;
+        }
         let per: Vec<String> = self
             .misses
             .iter()

@@ -3,7 +3,9 @@
 //!
 //! Columns: `cycle`, `t` (s of model time), one column `node.port.signal` per signal of
 //! each recorded port, the named extra columns (e.g. the paper's `Vdmf`), then `flags.miss`,
-//! `flags.fallback` and `gen.NODE` for every node but the recorders.
+//! `flags.fallback`, `flags.fallback_phase` (0 none, 1 hold, 2 ramp, 3 zero),
+//! `flags.skipped` (realtime: cycles skipped right before this row after a stall of the
+//! supervisor) and `gen.NODE` for every node but the recorders.
 //!
 //! Values are written in the shortest form that reads back to the same `f64`: whole
 //! numbers (counts, flags, generations) without a decimal point, everything else as Rust's
@@ -79,6 +81,8 @@ impl TraceLayout {
         }
         header.push("flags.miss".into());
         header.push("flags.fallback".into());
+        header.push("flags.fallback_phase".into());
+        header.push("flags.skipped".into());
         let gen_nodes: Vec<usize> = graph
             .nodes
             .iter()
@@ -106,6 +110,12 @@ impl TraceLayout {
                 "t" => "model time k·T".into(),
                 "flags.miss" => "1 when a node missed the deadline in this cycle".into(),
                 "flags.fallback" => "1 when a driver applied the fallback in this cycle".into(),
+                "flags.fallback_phase" => {
+                    "phase of the fallback: 0 none, 1 hold the last command, 2 ramp it to zero, 3 zero".into()
+                }
+                "flags.skipped" => {
+                    "cycles skipped right before this one (the supervisor woke more than a period late)".into()
+                }
                 n if n.starts_with("gen.") => format!(
                     "active generation (process) of node `{}`: rises by one at a swap or a restart",
                     &n[4..]
@@ -151,7 +161,14 @@ impl TraceLayout {
                 None => line.push_str("NaN"),
             }
         }
-        let _ = write!(line, ",{},{}", (r.miss_mask != 0) as u8, r.fallback);
+        let _ = write!(
+            line,
+            ",{},{},{},{}",
+            (r.miss_mask != 0) as u8,
+            (r.fallback != 0) as u8,
+            r.fallback,
+            r.skipped
+        );
         for &g in &self.gen_nodes {
             let _ = write!(line, ",{}", r.generations[g]);
         }

@@ -14,8 +14,9 @@ mod record;
 mod spec;
 
 pub use spec::{
-    Connection, Fallback, Fault, FaultKind, GraphSpec, Mode, NodeEntry, Overrun, OverrunPolicy,
-    RealtimeSetup, Record, Restart, RestartPolicy,
+    Connection, DEFAULT_HOLD_CYCLES, DEFAULT_RAMP_CYCLES, Fallback, FallbackPhase, Fault,
+    FaultKind, GraphSpec, Mode, NodeEntry, Overrun, OverrunPolicy, RealtimeSetup, Record, Restart,
+    RestartPolicy,
 };
 
 use crate::kind::{Launch, Registry, Role};

@@ -173,14 +173,134 @@ pub enum RestartPolicy {
     },
 }
 
-/// What a driver applies on a missing command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+/// What a driver applies on a missing command. Bounded: no fallback holds a command for
+/// ever.
+///
+/// `Hold` (the same as `Hold(cycles: 20, ramp: 20)`): for the first `cycles` consecutive
+/// cycles without a fresh command the last one received is held, over the next `ramp`
+/// cycles it ramps linearly to zero (cycle j of the ramp applies last·(1 − j/ramp), the
+/// last ramp cycle 0), then zero until a fresh command comes, which resets the count.
+/// `Zero` applies zero at once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Fallback {
-    /// Hold the last command received.
-    #[default]
-    Hold,
+    /// Hold the last command received, then ramp it to zero.
+    Hold {
+        /// Consecutive fallback cycles that hold the last command.
+        cycles: u32,
+        /// Cycles of the linear ramp to zero after the hold.
+        ramp: u32,
+    },
     /// Zero the command.
     Zero,
+}
+
+impl Default for Fallback {
+    fn default() -> Fallback {
+        Fallback::Hold {
+            cycles: DEFAULT_HOLD_CYCLES,
+            ramp: DEFAULT_RAMP_CYCLES,
+        }
+    }
+}
+
+/// Cycles a plain `Hold` holds the last command.
+pub const DEFAULT_HOLD_CYCLES: u32 = 20;
+/// Cycles a plain `Hold` ramps the command to zero after the hold.
+pub const DEFAULT_RAMP_CYCLES: u32 = 20;
+
+/// The phase of a fallback in one cycle, as the trace's `flags.fallback_phase` writes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum FallbackPhase {
+    /// A fresh command: no fallback (0).
+    None = 0,
+    /// The last command is held (1).
+    Hold = 1,
+    /// The last command ramps to zero (2).
+    Ramp = 2,
+    /// Zero is applied (3).
+    Zero = 3,
+}
+
+impl Fallback {
+    /// The phase and the factor on the last command in the `n`-th consecutive cycle
+    /// without a fresh command (n ≥ 1; n = 0: a fresh command, phase `None`, factor 1).
+    pub fn at(&self, n: u64) -> (FallbackPhase, f64) {
+        if n == 0 {
+            return (FallbackPhase::None, 1.0);
+        }
+        match *self {
+            Fallback::Zero => (FallbackPhase::Zero, 0.0),
+            Fallback::Hold { cycles, ramp } => {
+                let (hold, ramp) = (cycles as u64, ramp as u64);
+                if n <= hold {
+                    (FallbackPhase::Hold, 1.0)
+                } else if n <= hold + ramp {
+                    let j = n - hold;
+                    (FallbackPhase::Ramp, 1.0 - j as f64 / ramp as f64)
+                } else {
+                    (FallbackPhase::Zero, 0.0)
+                }
+            }
+        }
+    }
+}
+
+/// `Hold(cycles: N, ramp: M)` as written; both default.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, rename = "Hold")]
+struct HoldSpec {
+    #[serde(default = "default_hold_cycles")]
+    cycles: u32,
+    #[serde(default = "default_ramp_cycles")]
+    ramp: u32,
+}
+
+fn default_hold_cycles() -> u32 {
+    DEFAULT_HOLD_CYCLES
+}
+
+fn default_ramp_cycles() -> u32 {
+    DEFAULT_RAMP_CYCLES
+}
+
+impl Serialize for Fallback {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStructVariant;
+        match *self {
+            Fallback::Hold { cycles, ramp } => {
+                let mut v = s.serialize_struct_variant("Fallback", 0, "Hold", 2)?;
+                v.serialize_field("cycles", &cycles)?;
+                v.serialize_field("ramp", &ramp)?;
+                v.end()
+            }
+            Fallback::Zero => s.serialize_unit_variant("Fallback", 1, "Zero"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Fallback {
+    /// `Zero`, `Hold` (the defaults) or `Hold(cycles: N, ramp: M)`: RON cannot say whether
+    /// a variant has fields before it reads them, so the entry is read as raw RON text.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let raw = Box::<ron::value::RawValue>::deserialize(d)?;
+        let text = raw.get_ron().trim();
+        let valid = "valid: `Zero`, `Hold` or `Hold(cycles: N, ramp: M)` (cycles, ≥ 0)";
+        match text {
+            "Zero" => Ok(Fallback::Zero),
+            "Hold" => Ok(Fallback::default()),
+            t if t.starts_with("Hold") && t[4..].trim_start().starts_with('(') => {
+                let h: HoldSpec = hil_config::ron_options().from_str(t).map_err(|e| {
+                    D::Error::custom(format!("fallback `{t}`: {}; {valid}", e.code))
+                })?;
+                Ok(Fallback::Hold {
+                    cycles: h.cycles,
+                    ramp: h.ramp,
+                })
+            }
+            t => Err(D::Error::custom(format!("unknown fallback `{t}`; {valid}"))),
+        }
+    }
 }
 
 /// Real-time setup of every process of the graph; a clear warning where not permitted.
