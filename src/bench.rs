@@ -119,6 +119,12 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
             cpus: a.cpus.clone(),
             lock_memory: a.lock_memory,
         });
+    if a.cycles == Some(0) {
+        return bad("--cycles 0 measures nothing: give at least 1 cycle per measurement".into());
+    }
+    if rates.is_empty() || strategies.is_empty() {
+        return bad("nothing to measure: give at least one --rate and one --wait".into());
+    }
     let cycles = a.cycles.unwrap_or(if a.quick { 500 } else { 5000 });
     let opts = BenchOptions {
         graph: a.graph.clone(),

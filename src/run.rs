@@ -127,6 +127,25 @@ pub fn run(a: RunArgs) -> ExitCode {
         Ok(g) => g,
         Err(code) => return code,
     };
+    // The trace is checked before any process starts: never an input, a known format,
+    // a path that can be written.
+    let traces: Vec<(PathBuf, &str)> = match &a.trace {
+        Some(t) => vec![(t.clone(), "--trace")],
+        None => graph
+            .nodes
+            .iter()
+            .filter(|n| n.is_recorder())
+            .filter_map(|n| {
+                hil_runtime::kind::config_of::<hil_runtime::recorder::RecorderConfig>(n).ok()
+            })
+            .map(|c| (graph.path(&c.path), "the recorder's `path`"))
+            .collect(),
+    };
+    for (t, what) in &traces {
+        if let Err(e) = hil_runtime::trace_file::check_path(t, &graph, what) {
+            return bad(e);
+        }
+    }
     if a.in_process {
         if a.swaps.is_some() {
             return bad("--in-process replays no swap log: run the graph's processes".into());

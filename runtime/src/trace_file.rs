@@ -202,3 +202,158 @@ fn mdf(
         flushed: now_ns(),
     })
 }
+
+/// The extensions a trace may have: `.csv` and `.mf4` (any case).
+pub fn known_extension(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv") || e.eq_ignore_ascii_case("mf4"))
+}
+
+/// The string literals of a RON (or any) text: the candidates for file names in it.
+fn strings(src: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut chars = src.chars();
+    while let Some(c) = chars.next() {
+        if c != '"' {
+            continue;
+        }
+        let mut s = String::new();
+        while let Some(c) = chars.next() {
+            match c {
+                '\\' => {
+                    if let Some(n) = chars.next() {
+                        s.push(n);
+                    }
+                }
+                '"' => break,
+                c => s.push(c),
+            }
+        }
+        if !s.is_empty() && s.len() < 4096 {
+            out.push(s);
+        }
+    }
+    out
+}
+
+/// The canonical form of `path`, also for a file that does not exist yet (its folder's
+/// canonical form and its name); `None` when neither exists.
+fn canonical(path: &Path) -> Option<PathBuf> {
+    if let Ok(p) = path.canonicalize() {
+        return Some(p);
+    }
+    let name = path.file_name()?;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    dir.canonicalize().ok().map(|d| d.join(name))
+}
+
+/// Every file `graph` reads, canonical: the graph file and each existing file that a
+/// string in a node's entry names (relative to the graph's folder), and so on in those
+/// files (rig, load and parameter files naming others, relative to their own folder), at
+/// most four levels and 256 files deep. A recorder's `path` is an output, not an input.
+pub fn input_files(graph: &Graph) -> Vec<PathBuf> {
+    let mut found: Vec<PathBuf> = Vec::new();
+    let mut queue: Vec<(PathBuf, usize)> = Vec::new();
+    let add = |queue: &mut Vec<(PathBuf, usize)>, text: &str, dir: &Path, depth: usize| {
+        for s in strings(text) {
+            for base in [dir, graph.dir.as_path()] {
+                let p = hil_config::resolve(base, Path::new(&s));
+                if p.is_file()
+                    && let Some(c) = canonical(&p)
+                {
+                    queue.push((c, depth));
+                }
+            }
+        }
+    };
+    for (name, entry) in &graph.spec.nodes {
+        if graph.node(name).is_none_or(|n| !n.is_recorder()) {
+            add(&mut queue, &entry.text, &graph.dir, 1);
+        }
+    }
+    if let Some(g) = canonical(&graph.file) {
+        found.push(g);
+    }
+    while let Some((file, depth)) = queue.pop() {
+        if found.contains(&file) || found.len() >= 256 {
+            continue;
+        }
+        found.push(file.clone());
+        let small = std::fs::metadata(&file).is_ok_and(|m| m.is_file() && m.len() < 1 << 20);
+        if depth >= 4 || !small {
+            continue;
+        }
+        let Ok(src) = std::fs::read_to_string(&file) else {
+            continue;
+        };
+        let dir = file.parent().unwrap_or(Path::new("/")).to_path_buf();
+        add(&mut queue, &src, &dir, depth + 1);
+    }
+    found
+}
+
+/// Checks, before anything starts, that a trace can be written at `path` (`what` names
+/// where the path came from, e.g. `--trace`): it is none of the files the graph reads
+/// (nor is its CSV sidecar), it ends with `.csv` or `.mf4`, and it can be created (its
+/// folder made, the file opened for writing, not a folder). The error is one sentence.
+pub fn check_path(path: &Path, graph: &Graph, what: &str) -> std::result::Result<(), String> {
+    let shown = path.display();
+    let inputs = input_files(graph);
+    let graph_file = canonical(&graph.file);
+    let mut written = vec![path.to_path_buf()];
+    if !is_mdf_path(path) {
+        written.push(crate::recorder::meta_path(path));
+    }
+    for w in &written {
+        if let Some(c) = canonical(w)
+            && inputs.contains(&c)
+        {
+            let which = if Some(&c) == graph_file.as_ref() {
+                "the graph file itself".to_string()
+            } else {
+                format!("{}, a file the graph reads", c.display())
+            };
+            return Err(format!(
+                "{what} {shown} would overwrite {which}; a trace never replaces an input: give another path"
+            ));
+        }
+    }
+    if path.is_dir() {
+        return Err(format!(
+            "{what} {shown} is a folder: give a file name ending with `.csv` or `.mf4`"
+        ));
+    }
+    if !known_extension(path) {
+        return Err(format!(
+            "{what} {shown} has an unknown extension: a trace is `.csv` (CSV) or `.mf4` (ASAM MDF 4)"
+        ));
+    }
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+        && let Err(e) = std::fs::create_dir_all(dir)
+    {
+        return Err(format!(
+            "{what} {shown} cannot be created: its folder {} cannot be made ({e})",
+            dir.display()
+        ));
+    }
+    let opened = if path.exists() {
+        // Opened for appending and written nothing: the check changes nothing, and a file
+        // that takes no data (`/proc/version`, even for root) fails here.
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .and_then(|mut f| f.write(&[]).map(drop))
+    } else {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map(drop)
+            .and_then(|()| std::fs::remove_file(path))
+    };
+    opened.map_err(|e| format!("{what} {shown} cannot be written ({e})"))
+}

@@ -104,6 +104,24 @@ fn settings(loc: &Locator, spec: &GraphSpec) -> Result<(), ParamError> {
             format!("`duration` must be a positive number of seconds, got {d}"),
         ));
     }
+    // An empty run is no run: at least one cycle.
+    if spec.cycles == Some(0) {
+        return Err(loc.at_key(
+            "cycles",
+            "`cycles` must be a whole number of cycles, at least 1, got 0".to_string(),
+        ));
+    }
+    if let Some(d) = spec.duration
+        && (d * spec.rate_hz).round() < 1.0
+    {
+        return Err(loc.at_key(
+            "duration",
+            format!(
+                "`duration` {d} s is no cycle at {} Hz: give at least one period, 1/rate_hz = {period} s",
+                spec.rate_hz
+            ),
+        ));
+    }
     for (key, v) in [
         ("startup_timeout", spec.startup_timeout),
         ("watchdog", spec.watchdog),
