@@ -404,7 +404,9 @@ fn the_example_runs_2_s_and_leaves_every_channel_at_zero_current() {
     assert_clean(&inst);
 
     let tr = Trace::read(&trace);
-    assert_eq!(tr.rows.len(), 2000, "2 s at 1 kHz");
+    // One row per cycle run (a stalled supervisor skips cycles and flags the gap).
+    let skipped: f64 = tr.values("flags.skipped").iter().sum();
+    assert_eq!(tr.rows.len() + skipped as usize, 2000, "2 s at 1 kHz");
     for c in ["rig.sensors.count1", "rig.sensors.count2"] {
         let v = tr.values(c);
         let max = v.iter().cloned().fold(f64::MIN, f64::max);

@@ -387,3 +387,67 @@ impl<'de> Deserialize<'de> for NodeEntry {
         Ok(NodeEntry::new(raw.get_ron()))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Fallback, String> {
+        #[derive(Deserialize)]
+        struct W {
+            fallback: Fallback,
+        }
+        hil_config::ron_options()
+            .from_str::<W>(&format!("(fallback: {text})"))
+            .map(|w| w.fallback)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn hold_parses_plain_and_with_fields_and_round_trips() {
+        let d = Fallback::Hold {
+            cycles: 20,
+            ramp: 20,
+        };
+        assert_eq!(parse("Hold"), Ok(d));
+        assert_eq!(parse("Zero"), Ok(Fallback::Zero));
+        assert_eq!(
+            parse("Hold(cycles: 3)"),
+            Ok(Fallback::Hold {
+                cycles: 3,
+                ramp: 20
+            })
+        );
+        let h = Fallback::Hold { cycles: 0, ramp: 5 };
+        assert_eq!(parse("Hold ( cycles: 0, ramp: 5 )"), Ok(h));
+        let text = ron::to_string(&h).unwrap();
+        assert_eq!(parse(&text), Ok(h), "{text}");
+        assert!(parse("Hold(cycle: 3)").unwrap_err().contains("Hold(cycles: N, ramp: M)"));
+        assert!(parse("Keep").unwrap_err().contains("unknown fallback `Keep`"));
+    }
+
+    #[test]
+    fn hold_then_ramp_then_zero() {
+        let f = Fallback::Hold { cycles: 2, ramp: 4 };
+        let at: Vec<_> = (0..=8).map(|n| f.at(n)).collect();
+        use FallbackPhase::*;
+        assert_eq!(
+            at,
+            [
+                (None, 1.0),
+                (Hold, 1.0),
+                (Hold, 1.0),
+                (Ramp, 0.75),
+                (Ramp, 0.5),
+                (Ramp, 0.25),
+                (Ramp, 0.0),
+                (Zero, 0.0),
+                (Zero, 0.0)
+            ]
+        );
+        assert_eq!(Fallback::Zero.at(1), (Zero, 0.0));
+        // No ramp: from the hold straight to zero.
+        let f = Fallback::Hold { cycles: 1, ramp: 0 };
+        assert_eq!((f.at(1).0, f.at(2).0), (Hold, Zero));
+    }
+}
