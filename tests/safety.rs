@@ -85,8 +85,10 @@ fn run_watching(graph: &std::path::Path, inst: &str) -> (std::process::Output, S
 
 fn assert_zero_after_nonzero(seen: &Seen) {
     let last = seen.last_cycle.expect("cycles were observed");
+    // (i2_cmd may be 0 already when the rig was on its fallback, values[3] = 1: the bounded
+    // fallback ramps it to zero within 40 cycles of the emulator's failure.)
     assert!(
-        last.values[0] != 0.0 && last.values[2] != 0.0,
+        last.values[0] != 0.0 && (last.values[2] != 0.0 || last.values[3] == 1.0),
         "u1 and i2_cmd were applied before: {:?}",
         &last.values[..4]
     );

@@ -422,8 +422,16 @@ mod tests {
         assert_eq!(parse("Hold ( cycles: 0, ramp: 5 )"), Ok(h));
         let text = ron::to_string(&h).unwrap();
         assert_eq!(parse(&text), Ok(h), "{text}");
-        assert!(parse("Hold(cycle: 3)").unwrap_err().contains("Hold(cycles: N, ramp: M)"));
-        assert!(parse("Keep").unwrap_err().contains("unknown fallback `Keep`"));
+        assert!(
+            parse("Hold(cycle: 3)")
+                .unwrap_err()
+                .contains("Hold(cycles: N, ramp: M)")
+        );
+        assert!(
+            parse("Keep")
+                .unwrap_err()
+                .contains("unknown fallback `Keep`")
+        );
     }
 
     #[test]
