@@ -278,6 +278,18 @@ fn huge_and_silent_clients_hold_nothing() {
 /// A graph whose Exec node `gain` (examples/gain_node behind a script) exits in cycle 100
 /// of its first generation and fails at start-up in every later one.
 fn storm_graph(dir: &Path, then: &str) -> PathBuf {
+    storm_graph_with(
+        dir,
+        then,
+        "echo \"generation $HIL_GENERATION refuses to start\" >&2; exit 7",
+        "Lockstep, cycles: 100000000",
+        3,
+    )
+}
+
+/// [`storm_graph`] with the later generations doing `later` (shell), `mode` (and length)
+/// and `max` restarts.
+fn storm_graph_with(dir: &Path, then: &str, later: &str, mode: &str, max: u32) -> PathBuf {
     let gain = Path::new(env!("CARGO_BIN_EXE_hil"))
         .parent()
         .unwrap()
@@ -291,7 +303,7 @@ fn storm_graph(dir: &Path, then: &str) -> PathBuf {
     std::fs::write(
         &script,
         format!(
-            "#!/bin/sh\nif [ \"$HIL_GENERATION\" != 1 ]; then echo \"generation $HIL_GENERATION refuses to start\" >&2; exit 7; fi\nexec {} \"$@\"\n",
+            "#!/bin/sh\nif [ \"$HIL_GENERATION\" != 1 ]; then {later}; fi\nexec {} \"$@\"\n",
             gain.display()
         ),
     )
@@ -303,10 +315,10 @@ fn storm_graph(dir: &Path, then: &str) -> PathBuf {
         "storm.ron",
         &format!(
             r#"Graph(
-    rate_hz: 1000.0,
-    mode: Lockstep,
-    cycles: 100000000,
-    restart: (nodes: {{"gain": OnFailure(max: 3, within: 30.0, backoff: 0.05)}}{then}),
+    rate_hz: 100.0,
+    mode: {mode},
+    startup_timeout: 3.0,
+    restart: (nodes: {{"gain": OnFailure(max: {max}, within: 30.0, backoff: 0.05)}}{then}),
     nodes: {{
         "rig": SimRig(params: "@ROOT@/params/rig_real_load.ron"),
         "drive": Stimulus(signal: Step(time: 0.01, amplitude: 0.5)),
@@ -316,7 +328,7 @@ fn storm_graph(dir: &Path, then: &str) -> PathBuf {
         (from: "drive.out", to: "rig.u1"),
         (from: "rig.sensors", to: "gain.in"),
     ],
-    faults: [(node: "gain", cycle: 100, fault: Exit)],
+    faults: [(node: "gain", cycle: 50, fault: Exit)],
 )"#,
             script.display()
         ),
@@ -406,24 +418,51 @@ fn with_continue_the_run_goes_on_with_the_node_down() {
     assert_clean(&inst);
 }
 
-/// Kills the active process of `name` and waits until generation `generation` is active.
-fn kill_and_await(inst: &str, name: &str, generation: u64) -> Value {
-    let s = status(inst);
+/// Kills the active process of `name` and waits until generation `generation` is active;
+/// the run's output when it is not.
+fn kill_and_await(
+    inst: &str,
+    name: &str,
+    generation: u64,
+    child: &mut Option<std::process::Child>,
+) -> Value {
+    let mut give_up = |why: String| -> ! {
+        let mut c = child.take().unwrap();
+        let until = Instant::now() + Duration::from_secs(10);
+        while c.try_wait().unwrap().is_none() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = c.kill();
+        let o = c.wait_with_output().unwrap();
+        panic!("{why}; the run said: {}{}", stderr(&o), stdout(&o));
+    };
+    let try_status = || {
+        let o = run(&["status", "--instance", inst, "--json"]);
+        o.status
+            .success()
+            .then(|| serde_json::from_str::<Value>(&stdout(&o)).unwrap())
+    };
+    let Some(s) = try_status() else {
+        give_up("no status".into())
+    };
     let pid = node(&s, name)["pid"].as_i64().unwrap() as i32;
     assert!(pid > 0, "{s}");
     // SAFETY: a signal to a process of this test's run.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     let until = Instant::now() + Duration::from_secs(30);
     loop {
-        let s = status(inst);
+        let Some(s) = try_status() else {
+            give_up(format!("no status after the kill of {name}"))
+        };
         let n = node(&s, name);
         if n["state"] == "active" && n["generation"] == generation {
             return s;
         }
-        assert!(
-            Instant::now() < until && n["state"] != "down",
-            "{name} did not come back as generation {generation}: {s}"
-        );
+        if Instant::now() > until || n["state"] == "down" {
+            give_up(format!(
+                "{name} did not come back as generation {generation}: {s}"
+            ));
+        }
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -451,7 +490,7 @@ fn a_restart_runs_the_last_checked_load_whatever_the_file_says_now() {
         .replace("../loads/fan.ron", fan.to_str().unwrap())
         .replace("../out/quickstart.csv", "t.csv");
     let graph = write_graph(&dir, "g.ron", &text);
-    let child = spawn(
+    let mut child = Some(spawn(
         &[
             "run",
             graph.to_str().unwrap(),
@@ -463,14 +502,14 @@ fn a_restart_runs_the_last_checked_load_whatever_the_file_says_now() {
             &inst,
         ]
         .map(String::from),
-    );
+    ));
     wait_running(&inst);
     let invalid = "Fan(j: -1.0, b1: 1.0e-6, b2: 2.0e-6)";
 
     // The file the graph names goes bad: the restarted emulator runs the load it was
     // checked with.
     std::fs::write(&fan, invalid).unwrap();
-    let s = kill_and_await(&inst, "emulator", 2);
+    let s = kill_and_await(&inst, "emulator", 2, &mut child);
     assert_eq!(param(&s, "emulator", "j"), 3.0e-6, "{s}");
 
     // A swap's load goes bad after the swap: the same.
@@ -488,14 +527,40 @@ fn a_restart_runs_the_last_checked_load_whatever_the_file_says_now() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     std::fs::write(&other, invalid).unwrap();
-    let s = kill_and_await(&inst, "emulator", 4);
+    let s = kill_and_await(&inst, "emulator", 4, &mut child);
     assert_eq!(param(&s, "emulator", "j"), 4.0e-6, "{s}");
     assert_eq!(node(&s, "emulator")["restarts"], 2, "{s}");
     // Only the live generation's entry is left in the instance's folder.
     assert_eq!(node_files(&inst), ["node.emulator.4.ron"]);
 
-    let o = stop(&inst, child);
+    let o = stop(&inst, child.take().unwrap());
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("failed again"), "{}", stderr(&o));
     assert_clean(&inst);
+}
+
+#[test]
+fn a_restart_that_never_comes_up_counts_as_a_failure() {
+    // Realtime (the supervisor times the new process out between cycles) and lockstep (it
+    // waits for it before the next cycle): the same outcome.
+    for mode in ["Realtime, duration: 600.0", "Lockstep, cycles: 100000000"] {
+        let dir = scratch("late");
+        let inst = instance("late");
+        let graph = storm_graph_with(&dir, "", "exec sleep 60", mode, 1);
+        let o = run(&["run", graph.to_str().unwrap(), "--instance", &inst]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{mode}: {err}");
+        assert_eq!(err.matches("restarting it in").count(), 1, "{mode}: {err}");
+        let last = err
+            .lines()
+            .find(|l| l.starts_with("error: "))
+            .expect("an error line");
+        assert!(
+            last.contains("node `gain` failed again at start-up as generation 2")
+                && last.contains("was not ready within the start-up timeout of 3 s")
+                && last.contains("past its restart budget (1 restarts within 30 s)"),
+            "{mode}: {last}"
+        );
+        assert_clean(&inst);
+    }
 }

@@ -531,6 +531,20 @@ impl Lifecycle {
                 return Some(format!("replaying the swap of `{}`: {err:#}", e.node));
             }
         }
+        // Lockstep: a cycle waits for the restart of a node that is down (its consumers
+        // would wait for its frames), so the backoff passes before the tick.
+        if self.lockstep {
+            let due = self
+                .slots
+                .iter()
+                .filter_map(|s| s.down.as_ref())
+                .filter(|d| d.generation.is_none())
+                .map(|d| d.respawn_at)
+                .max();
+            if let Some(at) = due {
+                std::thread::sleep(at.saturating_duration_since(Instant::now()));
+            }
+        }
         // Restarts whose backoff has passed.
         for i in 0..self.slots.len() {
             let due = self.slots[i]
