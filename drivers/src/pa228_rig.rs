@@ -27,6 +27,11 @@
 //! torque. The emulation laws do not read these signals, and a NaN command is applied as
 //! zero current. See the table in [`crate::pa228::frame`].
 //!
+//! Limits: the node loop's limit monitor ([`hil_runtime::limits`]), the same as the
+//! simulated rig's, checks the sampled signals right after `sample` and `applied` right
+//! after the actuation. Defaults: the speeds at 90 % of `max_speed`, and each amplifier's
+//! `i_limit` on a wired current sense. A `Passive` trip holds `i2` at zero current.
+//!
 //! Lockstep is refused at start-up: the hardware runs on the wall clock.
 
 use crate::pa228::{self, Pa228Config, Pa228Io};
@@ -81,6 +86,29 @@ impl BuiltIn for Pa228RigKind {
                     3.0 * ctx.period
                 ),
             ));
+        }
+        // Default limits, as the simulated rig's: the speeds at 90 % of `max_speed` (the
+        // count-jump fault's bound) and, where a current sense is wired, each amplifier's
+        // `i_limit` on the measured current.
+        for (k, (which, axis)) in cfg.axes().into_iter().enumerate() {
+            let n = k + 1;
+            ctx.default_limit(rig_ports::default_limit(
+                &format!("sensors.omega{n}"),
+                rig_ports::OVERSPEED_FRACTION * cfg.max_speed,
+                format!(
+                    "{:.0} % of `max_speed` {} rad/s in {}",
+                    rig_ports::OVERSPEED_FRACTION * 100.0,
+                    cfg.max_speed,
+                    c.config
+                ),
+            ));
+            if axis.current_sense.is_some() {
+                ctx.default_limit(rig_ports::default_limit(
+                    &format!("sensors.i{n}"),
+                    axis.amplifier.i_limit,
+                    format!("`i_limit` of the {which} in {}", c.config),
+                ));
+            }
         }
         let root = root(ctx.device_root);
         let problems = pa228::check(&cfg, root, ctx.period);
@@ -149,7 +177,12 @@ impl Node for Pa228Rig {
 
     fn cycle(&mut self, io: &mut Io) -> Result<()> {
         let u1 = io.read(self.u1).u;
-        let i2 = io.read(self.i2).i;
+        // A `Passive` limit holds the emulated load's command at zero.
+        let i2 = if io.passive() {
+            0.0
+        } else {
+            io.read(self.i2).i
+        };
         let fell_back = io.fell_back(self.u1) || io.fell_back(self.i2);
         let a = self.hw.actuate(u1, i2)?;
         io.write(self.applied, &a.frame(fell_back));

@@ -83,3 +83,15 @@ pub fn ports() -> hil_runtime::signals::Ports {
         .sampled::<Sensors>(names::SENSORS)
         .output::<Applied>(names::APPLIED)
 }
+
+/// A rig driver's default limit on `port.signal`: `abs_max`, tripping after `for_cycles`,
+/// `SafeStop`; `origin` says what it is (see [`hil_runtime::limits`]).
+pub fn default_limit(signal: &str, abs_max: f64, origin: String) -> hil_runtime::limits::LimitSpec {
+    let mut l = hil_runtime::limits::LimitSpec::new(signal);
+    l.abs_max = Some(abs_max);
+    l.origin = origin;
+    l
+}
+
+/// The fraction of a motor's no-load speed (supply/Ke) beyond which it overspeeds.
+pub const OVERSPEED_FRACTION: f64 = 0.9;

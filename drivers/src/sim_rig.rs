@@ -8,6 +8,10 @@
 //! Actuate: reads `u1` (V at the actuator amplifier input) and `i2` (A, load-motor current
 //! command), converts the current to the amplifier's input volts (gain A/V), clamps both
 //! to the amplifier limits, and integrates the plant over [t_k, t_k + T) with them held.
+//!
+//! Default limits ([`hil_runtime::limits`], `SafeStop`): `sensors.omega1` (and `omega2`
+//! with a load motor) at 90 % of supply/Ke, `sensors.i1` (and `i2`) at the amplifier's
+//! `i_limit`. A `Passive` trip holds the load-motor command `i2` at zero.
 
 use crate::rig_ports::{self, Applied, Current, Sensors, Voltage, names};
 use anyhow::Result;
@@ -38,7 +42,41 @@ impl BuiltIn for SimRigKind {
     }
 
     fn check(c: &SimRigConfig, ctx: &mut CheckContext) -> Result<(), ParamError> {
-        RigParams::load(&ctx.file(&c.params, "rig parameter file")?)?;
+        let p = RigParams::load(&ctx.file(&c.params, "rig parameter file")?)?;
+        // Default limits (a graph may tighten them, see `hil_runtime::limits`): each motor's
+        // speed at 90 % of its no-load speed supply/Ke, each amplifier's current limit on
+        // the measured current.
+        let f = rig_ports::OVERSPEED_FRACTION;
+        let a = &p.actuator_amp;
+        let speed = |v: f64, ke: f64, which: &str| {
+            format!(
+                "{:.0} % of supply/Ke = {v} V / {ke} V·s/rad of the {which} in {}",
+                f * 100.0,
+                c.params
+            )
+        };
+        ctx.default_limit(rig_ports::default_limit(
+            "sensors.omega1",
+            f * a.supply_v / p.actuator.ke,
+            speed(a.supply_v, p.actuator.ke, "actuator"),
+        ));
+        ctx.default_limit(rig_ports::default_limit(
+            "sensors.i1",
+            a.i_limit,
+            format!("i_limit of the actuator's amplifier in {}", c.params),
+        ));
+        if let (Some(m), Some(a2)) = (&p.load_motor, &p.load_motor_amp) {
+            ctx.default_limit(rig_ports::default_limit(
+                "sensors.omega2",
+                f * a2.supply_v / m.ke,
+                speed(a2.supply_v, m.ke, "load motor"),
+            ));
+            ctx.default_limit(rig_ports::default_limit(
+                "sensors.i2",
+                a2.i_limit,
+                format!("i_limit of the load motor's amplifier in {}", c.params),
+            ));
+        }
         Ok(())
     }
 
@@ -119,7 +157,12 @@ impl Node for SimRig {
 
     fn cycle(&mut self, io: &mut Io) -> Result<()> {
         let u1 = io.read(self.u1).u;
-        let i2_cmd = io.read(self.i2).i;
+        // A `Passive` limit holds the emulated load's command at zero.
+        let i2_cmd = if io.passive() {
+            0.0
+        } else {
+            io.read(self.i2).i
+        };
         let fell_back = io.fell_back(self.u1) || io.fell_back(self.i2);
         self.applied = RigInput {
             u1: clamp(u1, self.u1_max),

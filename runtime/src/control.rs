@@ -162,6 +162,9 @@ pub struct Status {
     pub uptime_s: f64,
     /// The nodes.
     pub nodes: Vec<NodeStatus>,
+    /// The limits that tripped so far ([`crate::limits`]).
+    #[serde(default)]
+    pub trips: Vec<crate::limits::Trip>,
 }
 
 /// One node in [`Status`].
@@ -290,7 +293,9 @@ fn serve(stream: UnixStream, status: &Mutex<Status>, stop: &AtomicBool, tx: &Sen
         Err(e) => Reply::error(format!("not a control request: {e}")),
         Ok(Request::Status) => {
             let mut r = Reply::ok();
-            r.status = Some(status.lock().map(|s| s.clone()).unwrap_or_default());
+            let mut s = status.lock().map(|s| s.clone()).unwrap_or_default();
+            s.trips = crate::limits::read(&crate::instance::dir_of(&s.instance));
+            r.status = Some(s);
             r
         }
         Ok(Request::Stop) => {

@@ -401,6 +401,8 @@ impl<'a> Cycles<'a> {
             fallback_cycles: self.summary.fallback_cycles,
             uptime_s: now_ns().saturating_sub(self.t_start) as f64 * 1e-9,
             nodes: self.life.status(&self.summary.misses),
+            // Filled by the control thread from the drivers' trips when it answers.
+            trips: Vec::new(),
         };
         if let Ok(mut g) = c.status.lock() {
             *g = s;

@@ -45,6 +45,9 @@ impl Frame {
     /// Flag: the producer's outputs in its safe state, published when it entered it
     /// (cycle `u64::MAX`); no consumer of a cycle takes it, observers (probes, tests) do.
     pub const SAFE: u32 = 2;
+    /// Flag: a driver's limit tripped in this cycle ([`crate::limits`]); the trace's
+    /// `flags.limit` column.
+    pub const LIMIT: u32 = 4;
 
     /// A frame of `cycle` stamped `stamp_ns` (CLOCK_MONOTONIC, ns), no signals yet.
     pub fn header(cycle: u64, stamp_ns: u64, generation: u32, flags: u32) -> Self {

@@ -90,6 +90,11 @@ pub fn run(
             "the in-process executor injects no faults; run the graph's processes"
         ));
     }
+    if !graph.spec.limits.is_empty() {
+        return Err(anyhow!(
+            "the in-process executor monitors no limits; run the graph's processes (without `--in-process`)"
+        ));
+    }
     let n = graph.nodes.len();
     let mut nodes: Vec<Option<Box<dyn Node>>> = Vec::with_capacity(n);
     let mut ios: Vec<Io> = Vec::with_capacity(n);

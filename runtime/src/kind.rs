@@ -136,6 +136,8 @@ pub struct CheckContext<'a> {
     pub device_root: Option<&'a Path>,
     locator: &'a Locator<'a>,
     warnings: &'a mut Vec<String>,
+    /// The kind's default limits on its signals ([`CheckContext::default_limit`]).
+    pub(crate) limits: Vec<crate::limits::LimitSpec>,
 }
 
 impl<'a> CheckContext<'a> {
@@ -156,6 +158,7 @@ impl<'a> CheckContext<'a> {
             device_root: None,
             locator,
             warnings,
+            limits: Vec::new(),
         }
     }
 
@@ -207,6 +210,15 @@ impl<'a> CheckContext<'a> {
                 ),
             ))
         }
+    }
+
+    /// A default limit of a driver on its own signal `port.signal` (`limit.signal` is that
+    /// part; the node's name is put in front), with what it is in `limit.origin` (e.g.
+    /// "90 % of supply/Ke of the actuator"). A graph may tighten it, or replace it with
+    /// `override: true`; see [`crate::limits`].
+    pub fn default_limit(&mut self, mut limit: crate::limits::LimitSpec) {
+        limit.signal = format!("{}.{}", self.name, limit.signal);
+        self.limits.push(limit);
     }
 
     /// A warning for `hil check` and `hil run` to print (valid, but worth a look).

@@ -16,6 +16,7 @@
 //! - [`instance`]: the per-user folder of a running instance;
 //! - [`trace`]: the trace's columns and rows; [`trace_file`]: the file they go to, CSV or
 //!   MDF 4.
+//! - [`limits`]: limit monitoring in the drivers;
 //! - [`probe`]: observers of a running instance from outside the run.
 
 mod accounting;
@@ -31,6 +32,7 @@ pub mod inprocess;
 pub mod instance;
 pub mod kind;
 mod lifecycle;
+pub mod limits;
 pub mod node;
 pub mod node_loop;
 pub mod probe;

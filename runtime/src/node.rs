@@ -279,6 +279,7 @@ pub struct Io {
     pub(crate) dt: f64,
     pub(crate) inputs: Vec<PortValues>,
     pub(crate) outputs: Vec<PortValues>,
+    pub(crate) passive: bool,
 }
 
 impl Io {
@@ -298,6 +299,7 @@ impl Io {
                 .iter()
                 .map(|p| PortValues::new(p.signals.len()))
                 .collect(),
+            passive: false,
         }
     }
     /// Cycle number k.
@@ -328,6 +330,11 @@ impl Io {
     /// Sets output signal `h`.
     pub fn set(&mut self, h: OutSignal, value: f64) {
         self.outputs[h.port].values[h.signal] = value;
+    }
+    /// Drivers: whether a `Passive` limit has tripped ([`crate::limits`]): the driver
+    /// forces its emulated load's command to zero from then on, until the run ends.
+    pub fn passive(&self) -> bool {
+        self.passive
     }
     /// Whether the input missed the deadline this cycle and holds the fallback.
     pub fn fell_back(&self, h: impl InputPort) -> bool {

@@ -8,6 +8,7 @@ use crate::bus::{self, Bus, Pub, Sub};
 use crate::clock::now_ns;
 use crate::frame::{Done, Frame, Generations, ParamSet, Tick};
 use crate::graph::{Fallback, FaultKind, Graph, NodeInfo};
+use crate::limits::{LimitAction, LimitMonitor, Stage, Trip};
 use crate::node::{Io, Node, Setup, exit_code};
 use crate::process::env;
 use anyhow::{Context, Result, anyhow};
@@ -454,6 +455,15 @@ fn cycles<N: Node>(
     let mut changes: Vec<ParamSet> = Vec::new();
     let mut last_tick_ns = now_ns();
     let mut safe = true;
+    // Limits on this driver's signals, checked where each is made (no extra hop).
+    let mut limits = if is_driver {
+        limit_monitor(env, info)?
+    } else {
+        LimitMonitor::default()
+    };
+    // A `SafeStop` trip: the cause, returned as a failure at the next tick (once the trip
+    // cycle's row is closed and written).
+    let mut tripped: Option<String> = None;
     loop {
         // Wait for the next tick (keep only the newest: a late node catches up).
         let got = wait.wait(waker, Some(now_ns() + watchdog_ns), || {
@@ -488,6 +498,11 @@ fn cycles<N: Node>(
             continue;
         }
         let tick = pending.take().expect("ready implies a tick");
+        if let Some(cause) = &tripped
+            && tick.command != Tick::CONNECT
+        {
+            return Err(anyhow!("{cause}"));
+        }
         if tick.command == Tick::STOP {
             return Ok(());
         }
@@ -523,7 +538,20 @@ fn cycles<N: Node>(
         let t0 = now_ns();
         guarded("sample", || node.sample(io))?;
         let mut busy = now_ns() - t0;
-        outputs.publish(io, info, true, tick.cycle, now_ns(), 0)?;
+        let mut limit_flag = 0u32;
+        if !limits.is_empty() {
+            let trips = limits.check(Stage::Sampled, |p, s| io.outputs[p].values[s], tick.cycle);
+            if !trips.is_empty() {
+                limit_flag = Frame::LIMIT;
+                tripped = on_trips(env, io, &trips);
+            }
+        }
+        outputs.publish(io, info, true, tick.cycle, now_ns(), limit_flag)?;
+        if tripped.is_some() {
+            // SafeStop at sample time: no actuation this cycle, the safe state instead.
+            safe_stop_cycle(node, io, info, outputs, reporter, tick.cycle, woke, busy)?;
+            continue;
+        }
         // Await the inputs of this cycle; drivers only until the deadline.
         let until = (is_driver && tick.deadline_ns != 0).then_some(tick.deadline_ns);
         let mut newer = false;
@@ -584,6 +612,17 @@ fn cycles<N: Node>(
                 }
             }
         }
+        if !limits.is_empty() {
+            let trips = limits.check(Stage::Input, |p, s| io.inputs[p].values[s], tick.cycle);
+            if !trips.is_empty() {
+                limit_flag = Frame::LIMIT;
+                tripped = on_trips(env, io, &trips);
+                if tripped.is_some() {
+                    safe_stop_cycle(node, io, info, outputs, reporter, tick.cycle, woke, busy)?;
+                    continue;
+                }
+            }
+        }
         // A driver actuates now (its commands are resolved); anything else is done when
         // its outputs are computed.
         let actuated = now_ns();
@@ -593,10 +632,99 @@ fn cycles<N: Node>(
         })?;
         busy += now_ns() - actuated;
         let stamp = if is_driver { actuated } else { now_ns() };
-        let flags = if mask != 0 { Frame::FALLBACK } else { 0 };
+        if !limits.is_empty() {
+            let trips = limits.check(Stage::Output, |p, s| io.outputs[p].values[s], tick.cycle);
+            if !trips.is_empty() {
+                limit_flag = Frame::LIMIT;
+                tripped = on_trips(env, io, &trips);
+                if tripped.is_some() {
+                    // Checked after the actuation: the safe state at once, in this cycle.
+                    guarded("safe_state", || {
+                        node.safe_state(io);
+                        Ok(())
+                    })?;
+                }
+            }
+        }
+        let flags = if mask != 0 { Frame::FALLBACK } else { 0 } | limit_flag;
         outputs.publish(io, info, false, tick.cycle, stamp, flags)?;
         reporter.send_timed(tick.cycle, stamp, mask, 0, woke, busy)?;
     }
+}
+
+/// The limit monitor of driver `info`: the graph's limits on its signals.
+fn limit_monitor(env: &NodeEnv, info: &NodeInfo) -> Result<LimitMonitor> {
+    LimitMonitor::new(&env.name, &env.graph.limits, |port, signal| {
+        if let Some((k, o)) = info
+            .outputs
+            .iter()
+            .enumerate()
+            .find(|(_, o)| o.name == port)
+        {
+            let stage = if o.sampled {
+                Stage::Sampled
+            } else {
+                Stage::Output
+            };
+            return Some((stage, k, o.signals.iter().position(|s| s == signal)?));
+        }
+        let (k, i) = info
+            .inputs
+            .iter()
+            .enumerate()
+            .find(|(_, i)| i.name == port)?;
+        Some((Stage::Input, k, i.signals.iter().position(|s| s == signal)?))
+    })
+}
+
+/// Carries out the trips of one stage: each is recorded in the instance's folder (for the
+/// supervisor's status, summary and swap log); `Warn` and `Passive` are said on stderr,
+/// `Passive` latches [`Io::passive`]. Returns the cause of a `SafeStop`, if one tripped.
+fn on_trips(env: &NodeEnv, io: &mut Io, trips: &[Trip]) -> Option<String> {
+    let dir = crate::instance::dir_of(&env.instance);
+    let mut stop = None;
+    for t in trips {
+        let _ = crate::limits::record(&dir, t);
+        match t.action {
+            LimitAction::Warn => eprintln!("warning: node `{}`: {t}; the run goes on", env.name),
+            LimitAction::Passive => {
+                io.passive = true;
+                eprintln!(
+                    "warning: node `{}`: {t}; the load command is held at zero until the run ends",
+                    env.name
+                );
+            }
+            LimitAction::SafeStop => {
+                stop.get_or_insert_with(|| {
+                    format!("{t}; every output went to the safe state in that cycle")
+                });
+            }
+        }
+    }
+    stop
+}
+
+/// A `SafeStop` trip before the actuation: the node's safe state instead of its cycle, its
+/// outputs (now safe) published as this cycle's, flagged [`Frame::LIMIT`], and the cycle
+/// reported done, so that its row is written before the run ends.
+#[allow(clippy::too_many_arguments)]
+fn safe_stop_cycle<N: Node>(
+    node: &mut N,
+    io: &mut Io,
+    info: &NodeInfo,
+    outputs: &Outputs,
+    reporter: &Reporter,
+    cycle: u64,
+    woke: u64,
+    busy: u64,
+) -> Result<()> {
+    guarded("safe_state", || {
+        node.safe_state(io);
+        Ok(())
+    })?;
+    let stamp = now_ns();
+    outputs.publish(io, info, false, cycle, stamp, Frame::LIMIT)?;
+    reporter.send_timed(cycle, stamp, 0, 0, woke, busy)
 }
 
 /// A node's output ports and the consumers to wake when they are published.

@@ -154,6 +154,8 @@ pub struct Summary {
     pub startup_s: f64,
     /// The trace the run wrote, if any.
     pub trace: Option<String>,
+    /// The limits that tripped, in order ([`crate::limits`]).
+    pub trips: Vec<crate::limits::Trip>,
 }
 
 impl std::fmt::Display for Summary {
@@ -187,6 +189,9 @@ impl std::fmt::Display for Summary {
                 f,
                 "\n  note: misses of a few ms about once a second are this kind of machine, not the graph: `hil bench` runs a plain timer beside the same deadline for comparison"
             )?;
+        }
+        for t in &self.trips {
+            write!(f, "\n  {t}")?;
         }
         if let Some(t) = &self.trace {
             write!(f, "\n  trace: {t}")?;

@@ -304,17 +304,17 @@ fn run_inner(
         .into_iter()
         .filter_map(|e| match e {
             LogEntry::Swap(s) => Some(s),
-            LogEntry::Set(_) => None,
+            _ => None,
         })
         .collect();
     let sets = sets
         .into_iter()
         .filter_map(|e| match e {
             LogEntry::Set(s) => Some(s),
-            LogEntry::Swap(_) => None,
+            _ => None,
         })
         .collect();
-    let mut life = Lifecycle::new(graph, spawner, swap_log, swaps);
+    let mut life = Lifecycle::new(graph, spawner, swap_log.clone(), swaps);
     let t_spawn = now_ns();
     let started = life.start_all();
     // Whatever happens next, the processes are stopped by `run`.
@@ -393,6 +393,13 @@ fn run_inner(
     let _ = bus::send(&ticks, stop_tick);
     wakes.iter().for_each(bus::wake);
     stop_all(procs_out, Duration::from_secs(3));
+    // The drivers' limit trips: into the summary and the swap log.
+    summary.trips = crate::limits::read(&dir.dir);
+    if let Some(log) = &swap_log {
+        for t in &summary.trips {
+            let _ = crate::swaplog::append(log, &LogEntry::Limit(t.into()));
+        }
+    }
     bus.cleanup_dead();
     drop(control);
     match failure {

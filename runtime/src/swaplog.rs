@@ -17,6 +17,35 @@ pub enum LogEntry {
     Swap(SwapEntry),
     /// A parameter change.
     Set(SetEntry),
+    /// A limit that tripped ([`crate::limits`]): an outcome of the run, not replayed.
+    Limit(LimitEntry),
+}
+
+/// A tripped limit as the swap log has it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LimitEntry {
+    /// The signal, `node.port.signal`.
+    pub signal: String,
+    /// Its bounds, e.g. `max 300`.
+    pub limit: String,
+    /// The value in the trip cycle (SI units of the signal).
+    pub value: f64,
+    /// The trip cycle.
+    pub cycle: u64,
+    /// What it did: `Warn`, `Passive` or `SafeStop`.
+    pub action: crate::limits::LimitAction,
+}
+
+impl From<&crate::limits::Trip> for LimitEntry {
+    fn from(t: &crate::limits::Trip) -> LimitEntry {
+        LimitEntry {
+            signal: t.signal.clone(),
+            limit: t.limit.clone(),
+            value: t.value,
+            cycle: t.cycle,
+            action: t.action,
+        }
+    }
 }
 
 impl LogEntry {
@@ -25,6 +54,7 @@ impl LogEntry {
         match self {
             LogEntry::Swap(s) => s.warmup_start,
             LogEntry::Set(s) => s.cycle,
+            LogEntry::Limit(l) => l.cycle,
         }
     }
 }
@@ -106,7 +136,8 @@ pub fn append(path: &Path, entry: &LogEntry) -> Result<()> {
     Ok(())
 }
 
-/// Reads a swap log; errors name the file and the line.
+/// Reads a swap log for a replay (its `limit` entries, outcomes of the run, are left out);
+/// errors name the file and the line.
 pub fn read(path: &Path) -> Result<Vec<LogEntry>, hil_config::ParamError> {
     let text = std::fs::read_to_string(path).map_err(|e| {
         hil_config::ParamError::new(path, 1, 1, format!("cannot read the swap log ({e}); give the `.swaps.jsonl` file a run wrote next to its trace"))
@@ -124,6 +155,9 @@ pub fn read(path: &Path) -> Result<Vec<LogEntry>, hil_config::ParamError> {
                 format!("not a swap log entry ({e}); each line is a JSON object a run wrote"),
             )
         })?;
+        if matches!(e, LogEntry::Limit(_)) {
+            continue;
+        }
         if let Some(prev) = out.last()
             && e.cycle() < prev.cycle()
         {

@@ -3,7 +3,7 @@
 //!
 //! Columns: `cycle`, `t` (s of model time), one column `node.port.signal` per signal of
 //! each recorded port, the named extra columns (e.g. the paper's `Vdmf`), then `flags.miss`,
-//! `flags.fallback` and `gen.NODE` for every node but the recorders.
+//! `flags.fallback`, `gen.NODE` for every node but the recorders, then `flags.limit`.
 //!
 //! Values are written in the shortest form that reads back to the same `f64`: whole
 //! numbers (counts, flags, generations) without a decimal point, everything else as Rust's
@@ -88,6 +88,7 @@ impl TraceLayout {
         for &g in &gen_nodes {
             header.push(format!("gen.{}", graph.nodes[g].name));
         }
+        header.push("flags.limit".into());
         units.resize(header.len(), String::new());
         TraceLayout {
             header,
@@ -106,6 +107,10 @@ impl TraceLayout {
                 "t" => "model time k·T".into(),
                 "flags.miss" => "1 when a node missed the deadline in this cycle".into(),
                 "flags.fallback" => "1 when a driver applied the fallback in this cycle".into(),
+                "flags.limit" => {
+                    "1 when a driver's limit tripped in this cycle (on a recorded port of the driver)"
+                        .into()
+                }
                 n if n.starts_with("gen.") => format!(
                     "active generation (process) of node `{}`: rises by one at a swap or a restart",
                     &n[4..]
@@ -155,6 +160,8 @@ impl TraceLayout {
         for &g in &self.gen_nodes {
             let _ = write!(line, ",{}", r.generations[g]);
         }
+        let limit = frames.iter().flatten().any(|f| f.flags & Frame::LIMIT != 0);
+        let _ = write!(line, ",{}", limit as u8);
     }
 }
 

@@ -30,6 +30,7 @@ pub(super) fn resolve(
     let dir = folder(file);
     settings(&loc, &spec)?;
     let mut warnings = Vec::new();
+    let mut defaults = Vec::new();
     let device_root =
         device_root.map(|r| std::path::absolute(r).unwrap_or_else(|_| r.to_path_buf()));
     let mut nodes = self::nodes(
@@ -39,8 +40,10 @@ pub(super) fn resolve(
         device_root.as_deref(),
         registry,
         &mut warnings,
+        &mut defaults,
     )?;
     faults(&loc, &spec)?;
+    let limits = self::limits(&loc, &spec, &nodes, defaults)?;
     restarts(&loc, &spec, &nodes)?;
     super::connect::connect(&loc, &spec, &mut nodes)?;
     super::record::record(&loc, &spec, &mut nodes)?;
@@ -51,6 +54,7 @@ pub(super) fn resolve(
         nodes,
         device_root,
         warnings,
+        limits,
     })
 }
 
@@ -224,6 +228,7 @@ fn nodes(
     device_root: Option<&Path>,
     registry: &Registry,
     warnings: &mut Vec<String>,
+    defaults: &mut Vec<crate::limits::LimitSpec>,
 ) -> Result<Vec<NodeInfo>, ParamError> {
     if spec.nodes.is_empty() {
         return Err(loc.at_key("nodes", "`nodes` is empty; a graph needs at least one node, e.g. `\"rig\": SimRig(params: \"rig.ron\")`"));
@@ -264,6 +269,7 @@ fn nodes(
         let mut ctx = CheckContext::new(name, fragment, dir, period, loc, warnings);
         ctx.device_root = device_root;
         let declared = kind.check(&mut ctx)?;
+        defaults.append(&mut ctx.limits);
         let too_many = |what: &str, n: usize| {
             fragment.error(format!(
                 "node `{name}` has {n} {what} ports; a node holds at most {MAX_PORTS}"
@@ -324,4 +330,200 @@ fn nodes(
         });
     }
     Ok(nodes)
+}
+
+/// The `limits` section: every entry names a driver's signal (`node.port.signal`, an
+/// output or an input of the driver) and sensible bounds, and none loosens a default of
+/// the driver on the same signal unless it says `override: true`. Returns the limits in
+/// force: the graph's, then the defaults not overridden.
+fn limits(
+    loc: &Locator,
+    spec: &GraphSpec,
+    nodes: &[NodeInfo],
+    defaults: Vec<crate::limits::LimitSpec>,
+) -> Result<Vec<crate::limits::LimitSpec>, ParamError> {
+    let section = loc.key("limits").unwrap_or(0);
+    let list = |v: &mut dyn Iterator<Item = &String>| {
+        v.map(|s| format!("`{s}`")).collect::<Vec<_>>().join(", ")
+    };
+    for (n, l) in spec.limits.iter().enumerate() {
+        let same = spec.limits[..n]
+            .iter()
+            .filter(|m| m.signal == l.signal)
+            .count();
+        let at_signal = loc
+            .literal_in(&l.signal, section, loc.src.len(), same)
+            .unwrap_or(section);
+        // The next entry's start bounds the search for this one's keys.
+        let end = spec.limits[n + 1..]
+            .first()
+            .and_then(|m| loc.literal_in(&m.signal, at_signal + 1, loc.src.len(), 0))
+            .unwrap_or(loc.src.len());
+        let at_key = |k: &str| loc.key_in(k, at_signal, end).unwrap_or(at_signal);
+        let err = |offset: usize, m: String| loc.at(offset, m);
+        let mut parts = l.signal.splitn(3, '.');
+        let (Some(node), Some(port), Some(signal)) = (parts.next(), parts.next(), parts.next())
+        else {
+            return Err(err(
+                at_signal,
+                format!(
+                    "limit signal {:?} must be `node.port.signal`, e.g. \"rig.sensors.omega1\"",
+                    l.signal
+                ),
+            ));
+        };
+        let drivers: Vec<&NodeInfo> = nodes.iter().filter(|n| n.is_driver()).collect();
+        let Some(info) = drivers.iter().find(|n| n.name == node) else {
+            return Err(err(
+                at_signal,
+                format!(
+                    "limit on {:?}: no driver `{node}` in this graph; limits are checked by drivers, which are {}",
+                    l.signal,
+                    if drivers.is_empty() {
+                        "none here".to_string()
+                    } else {
+                        list(&mut drivers.iter().map(|n| &n.name))
+                    }
+                ),
+            ));
+        };
+        let signals = info
+            .outputs
+            .iter()
+            .find(|o| o.name == port)
+            .map(|o| &o.signals)
+            .or_else(|| {
+                info.inputs
+                    .iter()
+                    .find(|i| i.name == port)
+                    .map(|i| &i.signals)
+            });
+        let Some(signals) = signals else {
+            return Err(err(
+                at_signal,
+                format!(
+                    "limit on {:?}: driver `{node}` has no port `{port}`; its ports are {}",
+                    l.signal,
+                    list(
+                        &mut info
+                            .outputs
+                            .iter()
+                            .map(|o| &o.name)
+                            .chain(info.inputs.iter().map(|i| &i.name))
+                    )
+                ),
+            ));
+        };
+        if !signals.iter().any(|s| s == signal) {
+            return Err(err(
+                at_signal,
+                format!(
+                    "limit on {:?}: port `{node}.{port}` has no signal `{signal}`; its signals are {}",
+                    l.signal,
+                    list(&mut signals.iter())
+                ),
+            ));
+        }
+        if l.min.is_none() && l.max.is_none() && l.abs_max.is_none() {
+            return Err(err(
+                at_signal,
+                format!(
+                    "limit on {:?} has no bound; give `min`, `max` or `abs_max` (SI units)",
+                    l.signal
+                ),
+            ));
+        }
+        for (k, v) in [("min", l.min), ("max", l.max), ("abs_max", l.abs_max)] {
+            if let Some(v) = v
+                && !v.is_finite()
+            {
+                return Err(err(
+                    at_key(k),
+                    format!(
+                        "limit on {:?}: `{k}` must be a finite number, got {v}",
+                        l.signal
+                    ),
+                ));
+            }
+        }
+        if let Some(a) = l.abs_max
+            && a <= 0.0
+        {
+            return Err(err(
+                at_key("abs_max"),
+                format!(
+                    "limit on {:?}: `abs_max` must be above 0, got {a}",
+                    l.signal
+                ),
+            ));
+        }
+        if let (Some(lo), Some(hi)) = (l.lower(), l.upper())
+            && lo >= hi
+        {
+            return Err(err(
+                at_key(if l.min.is_some() { "min" } else { "max" }),
+                format!(
+                    "limit on {:?}: the lower bound {lo} must be below the upper bound {hi}; no value could be within them",
+                    l.signal
+                ),
+            ));
+        }
+        if l.for_cycles < 1 {
+            return Err(err(
+                at_key("for_cycles"),
+                format!(
+                    "limit on {:?}: `for_cycles` must be at least 1 (consecutive cycles beyond the bounds before it trips), got 0",
+                    l.signal
+                ),
+            ));
+        }
+        if !l.origin.is_empty() {
+            return Err(err(
+                at_key("origin"),
+                "`origin` is written by the check for a driver's default limits; leave it out"
+                    .to_string(),
+            ));
+        }
+        if l.override_defaults {
+            continue;
+        }
+        for d in defaults.iter().filter(|d| d.signal == l.signal) {
+            let looser_up = matches!((l.upper(), d.upper()), (Some(g), Some(d)) if g > d);
+            let looser_down = matches!((l.lower(), d.lower()), (Some(g), Some(d)) if g < d);
+            // Waiting longer is looser unless a bound is tighter (which trips earlier).
+            let tighter_up = matches!((l.upper(), d.upper()), (Some(g), Some(d)) if g < d);
+            let tighter_down = matches!((l.lower(), d.lower()), (Some(g), Some(d)) if g > d);
+            let looser_wait = l.for_cycles > d.for_cycles && !tighter_up && !tighter_down;
+            if looser_up || looser_down || looser_wait {
+                let key = if looser_wait {
+                    "for_cycles"
+                } else if looser_up && l.max.is_some() {
+                    "max"
+                } else if looser_down && l.min.is_some() {
+                    "min"
+                } else {
+                    "abs_max"
+                };
+                return Err(err(
+                    at_key(key),
+                    format!(
+                        "limit {} for_cycles {} is looser than the default limit {} for_cycles {} of driver `{node}` ({}); tighten it, or write `override: true` to replace the default",
+                        l.describe(),
+                        l.for_cycles,
+                        d.describe(),
+                        d.for_cycles,
+                        d.origin
+                    ),
+                ));
+            }
+        }
+    }
+    let mut out = spec.limits.clone();
+    out.extend(defaults.into_iter().filter(|d| {
+        !spec
+            .limits
+            .iter()
+            .any(|l| l.override_defaults && l.signal == d.signal)
+    }));
+    Ok(out)
 }

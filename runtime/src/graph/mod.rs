@@ -119,6 +119,10 @@ pub struct Graph {
     /// Warnings of the check (valid, but worth a look); `hil check` and `hil run` print them.
     #[serde(skip)]
     pub warnings: Vec<String>,
+    /// The limits in force: the graph's `limits` and the drivers' defaults that no entry
+    /// overrides ([`crate::limits`]).
+    #[serde(default)]
+    pub limits: Vec<crate::limits::LimitSpec>,
 }
 
 impl Graph {

@@ -59,6 +59,10 @@ pub struct GraphSpec {
     /// Faults injected on purpose (tests of a safety chain, restart policies, swaps).
     #[serde(default)]
     pub faults: Vec<Fault>,
+    /// Limits on driver signals, checked by the driver at sample time
+    /// ([`crate::limits`]).
+    #[serde(default)]
+    pub limits: Vec<crate::limits::LimitSpec>,
 }
 
 /// A fault injected into a node's cycle: `(node: "rig", cycle: 300, fault: Panic)`.

@@ -1,0 +1,389 @@
+//! Limit monitoring, in the driver at sample time.
+//!
+//! A graph's `limits` section names driver signals and their bounds:
+//!
+//! ```ron
+//! limits: [
+//!     (signal: "rig.sensors.omega1", max: 300.0, for_cycles: 1, action: SafeStop),
+//!     (signal: "rig.applied.i2_cmd", abs_max: 1.5, action: Passive),
+//! ],
+//! ```
+//!
+//! A driver kind adds its own defaults at check time ([`crate::kind::CheckContext::default_limit`],
+//! e.g. the rig's overspeed at 90 % of supply/Ke); a graph may add tighter limits on the same
+//! signal but not looser ones unless it writes `override: true`, which replaces the
+//! defaults of that signal. The checked list is [`crate::graph::Graph::limits`].
+//!
+//! Every driver process builds one [`LimitMonitor`] from the limits on its own ports and the
+//! node loop feeds it the values where they are made: the sampled outputs right after
+//! `sample`, the inputs once they are resolved, the other outputs right after `cycle`. No
+//! frame makes an extra hop, no other process is waited for. A value beyond a bound (NaN is
+//! beyond every bound) for `for_cycles` consecutive cycles trips the limit:
+//!
+//! - `Warn`: the trip is logged and flagged, the run goes on; it trips again after the
+//!   value came back within the bounds;
+//! - `Passive`: the driver forces its emulated load's command to zero from then on
+//!   ([`crate::node::Io::passive`]), latched until the run ends; the actuator goes on;
+//! - `SafeStop`: every output of the driver goes to the safe state in that cycle, the
+//!   cycle's row is written, and the run ends with exit 1 naming the limit, the value and
+//!   the cycle.
+//!
+//! Every trip goes to `limits.jsonl` in the instance's folder, from which the supervisor
+//! puts it into `hil status`, the summary and the swap log.
+
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// What a tripped limit does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum LimitAction {
+    /// Logged and flagged; the run goes on.
+    Warn,
+    /// The emulated load's command is forced to zero until the run ends.
+    Passive,
+    /// Every output to the safe state; the run ends with exit 1.
+    #[default]
+    SafeStop,
+}
+
+/// One entry of a graph's `limits` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitSpec {
+    /// The signal, `node.port.signal` (a driver's output or input).
+    pub signal: String,
+    /// Lower bound (SI units of the signal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min: Option<f64>,
+    /// Upper bound (SI units of the signal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max: Option<f64>,
+    /// Bound on the magnitude (SI units of the signal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub abs_max: Option<f64>,
+    /// Consecutive cycles beyond a bound before the limit trips (≥ 1).
+    #[serde(default = "one")]
+    pub for_cycles: u32,
+    /// What a trip does.
+    #[serde(default)]
+    pub action: LimitAction,
+    /// Replaces the driver's default limits on this signal, even with looser bounds.
+    #[serde(default, rename = "override")]
+    pub override_defaults: bool,
+    /// Where the limit comes from: empty for the graph's own, else what the default is
+    /// (written by the check, not by hand).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub origin: String,
+}
+
+fn one() -> u32 {
+    1
+}
+
+impl LimitSpec {
+    /// A limit on `signal` with the default `for_cycles` (1) and action (`SafeStop`).
+    pub fn new(signal: impl Into<String>) -> LimitSpec {
+        LimitSpec {
+            signal: signal.into(),
+            min: None,
+            max: None,
+            abs_max: None,
+            for_cycles: 1,
+            action: LimitAction::SafeStop,
+            override_defaults: false,
+            origin: String::new(),
+        }
+    }
+
+    /// Whether `v` is beyond a bound (NaN always is).
+    pub fn beyond(&self, v: f64) -> bool {
+        v.is_nan()
+            || self.min.is_some_and(|m| v < m)
+            || self.max.is_some_and(|m| v > m)
+            || self.abs_max.is_some_and(|m| v.abs() > m)
+    }
+
+    /// The highest value within the bounds, if bounded above.
+    pub fn upper(&self) -> Option<f64> {
+        match (self.max, self.abs_max) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// The lowest value within the bounds, if bounded below.
+    pub fn lower(&self) -> Option<f64> {
+        match (self.min, self.abs_max.map(|m| -m)) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// The bounds as written, e.g. `max 300` or `min -1, abs_max 2`.
+    pub fn bounds(&self) -> String {
+        let mut v = Vec::new();
+        for (k, b) in [
+            ("min", self.min),
+            ("max", self.max),
+            ("abs_max", self.abs_max),
+        ] {
+            if let Some(b) = b {
+                v.push(format!("{k} {b}"));
+            }
+        }
+        v.join(", ")
+    }
+
+    /// The limit in a message: `` `rig.sensors.omega1` max 300 ``.
+    pub fn describe(&self) -> String {
+        format!("`{}` {}", self.signal, self.bounds())
+    }
+}
+
+/// A tripped limit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Trip {
+    /// The driver node.
+    pub node: String,
+    /// The signal, `node.port.signal`.
+    pub signal: String,
+    /// The bounds, as [`LimitSpec::bounds`].
+    pub limit: String,
+    /// The value in the trip cycle (SI units of the signal).
+    pub value: f64,
+    /// The trip cycle: the `for_cycles`-th consecutive one beyond the bounds.
+    pub cycle: u64,
+    /// What it did.
+    pub action: LimitAction,
+    /// Index of the limit in [`crate::graph::Graph::limits`].
+    pub index: usize,
+}
+
+impl std::fmt::Display for Trip {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "limit `{}` {} ({:?}) tripped in cycle {}: value {}",
+            self.signal, self.limit, self.action, self.cycle, self.value
+        )
+    }
+}
+
+/// Where in a driver's cycle a signal is made, and so checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// A sampled output, right after `sample`.
+    Sampled,
+    /// An input, once the cycle's commands are resolved (before `cycle`).
+    Input,
+    /// Another output, right after `cycle` (the actuation).
+    Output,
+}
+
+#[derive(Debug, Clone)]
+struct Watch {
+    index: usize,
+    spec: LimitSpec,
+    stage: Stage,
+    port: usize,
+    signal: usize,
+    count: u32,
+    /// Tripped and not re-armed: a `Warn` re-arms once the value is back within the
+    /// bounds, the other actions never.
+    tripped: bool,
+}
+
+/// The limits on one driver's ports, resolved to port and signal indices at start-up.
+/// Plain data, no IPC: the node loop calls [`LimitMonitor::check`] at each stage.
+#[derive(Debug, Clone, Default)]
+pub struct LimitMonitor {
+    node: String,
+    watches: Vec<Watch>,
+}
+
+impl LimitMonitor {
+    /// The monitor of node `node` over `limits` (all of the graph's; those of other nodes
+    /// are left out). `locate` finds a port and signal by name: `(stage, port, signal)`,
+    /// `None` when the node has no such signal.
+    pub fn new(
+        node: &str,
+        limits: &[LimitSpec],
+        locate: impl Fn(&str, &str) -> Option<(Stage, usize, usize)>,
+    ) -> anyhow::Result<LimitMonitor> {
+        let mut watches = Vec::new();
+        for (index, l) in limits.iter().enumerate() {
+            let mut parts = l.signal.splitn(3, '.');
+            let (Some(n), Some(p), Some(s)) = (parts.next(), parts.next(), parts.next()) else {
+                anyhow::bail!("limit {} names no node.port.signal", l.describe());
+            };
+            if n != node {
+                continue;
+            }
+            let (stage, port, signal) = locate(p, s).ok_or_else(|| {
+                anyhow::anyhow!("limit {}: node `{node}` has no such signal", l.describe())
+            })?;
+            watches.push(Watch {
+                index,
+                spec: l.clone(),
+                stage,
+                port,
+                signal,
+                count: 0,
+                tripped: false,
+            });
+        }
+        Ok(LimitMonitor {
+            node: node.to_string(),
+            watches,
+        })
+    }
+
+    /// Whether no limit concerns this node.
+    pub fn is_empty(&self) -> bool {
+        self.watches.is_empty()
+    }
+
+    /// Checks the limits of `stage` in `cycle`; `value(port, signal)` gives the values of
+    /// that stage. Returns the limits that trip in this cycle (none, mostly: nothing is
+    /// allocated then).
+    pub fn check(
+        &mut self,
+        stage: Stage,
+        value: impl Fn(usize, usize) -> f64,
+        cycle: u64,
+    ) -> Vec<Trip> {
+        let mut trips = Vec::new();
+        for w in self.watches.iter_mut().filter(|w| w.stage == stage) {
+            let v = value(w.port, w.signal);
+            if !w.spec.beyond(v) {
+                w.count = 0;
+                if w.spec.action == LimitAction::Warn {
+                    w.tripped = false;
+                }
+                continue;
+            }
+            w.count = w.count.saturating_add(1);
+            if w.count >= w.spec.for_cycles.max(1) && !w.tripped {
+                w.tripped = true;
+                trips.push(Trip {
+                    node: self.node.clone(),
+                    signal: w.spec.signal.clone(),
+                    limit: w.spec.bounds(),
+                    value: v,
+                    cycle,
+                    action: w.spec.action,
+                    index: w.index,
+                });
+            }
+        }
+        trips
+    }
+}
+
+/// The file of an instance's trips, in its folder `dir`.
+pub fn trips_file(dir: &Path) -> PathBuf {
+    dir.join("limits.jsonl")
+}
+
+/// Appends `trip` to the trips of the instance whose folder is `dir`.
+pub fn record(dir: &Path, trip: &Trip) -> std::io::Result<()> {
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(trips_file(dir))?;
+    let line = serde_json::to_string(trip).map_err(std::io::Error::other)?;
+    // One write per line: two drivers appending at once do not interleave.
+    f.write_all(format!("{line}\n").as_bytes())
+}
+
+/// The trips of the instance whose folder is `dir`, in the order they were recorded.
+pub fn read(dir: &Path) -> Vec<Trip> {
+    std::fs::read_to_string(trips_file(dir))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn monitor(l: LimitSpec) -> LimitMonitor {
+        LimitMonitor::new("rig", &[l], |p, s| match (p, s) {
+            ("sensors", "omega1") => Some((Stage::Sampled, 0, 1)),
+            _ => None,
+        })
+        .unwrap()
+    }
+
+    fn run(m: &mut LimitMonitor, values: &[f64]) -> Vec<u64> {
+        let mut cycles = Vec::new();
+        for (k, &v) in values.iter().enumerate() {
+            for t in m.check(Stage::Sampled, |_, _| v, k as u64) {
+                assert_eq!(t.value.to_bits(), v.to_bits());
+                cycles.push(t.cycle);
+            }
+            // Another stage never trips a sampled limit.
+            assert!(m.check(Stage::Output, |_, _| f64::NAN, k as u64).is_empty());
+        }
+        cycles
+    }
+
+    #[test]
+    fn min_max_and_abs_max_bound_the_value() {
+        let mut l = LimitSpec::new("rig.sensors.omega1");
+        l.max = Some(3.0);
+        assert!(!l.beyond(3.0) && l.beyond(3.5) && !l.beyond(-100.0));
+        l.min = Some(-1.0);
+        assert!(l.beyond(-1.5) && !l.beyond(-1.0));
+        let mut a = LimitSpec::new("rig.sensors.omega1");
+        a.abs_max = Some(2.0);
+        assert!(a.beyond(-2.1) && a.beyond(2.1) && !a.beyond(-2.0) && !a.beyond(2.0));
+        assert_eq!(a.upper(), Some(2.0));
+        assert_eq!(a.lower(), Some(-2.0));
+        assert_eq!(l.bounds(), "min -1, max 3");
+    }
+
+    #[test]
+    fn nan_is_beyond_every_bound() {
+        let mut l = LimitSpec::new("rig.sensors.omega1");
+        l.min = Some(-1e300);
+        assert!(l.beyond(f64::NAN));
+        let mut m = monitor(l);
+        assert_eq!(run(&mut m, &[0.0, f64::NAN]), vec![1]);
+    }
+
+    #[test]
+    fn for_cycles_counts_consecutive_cycles_and_resets() {
+        let mut l = LimitSpec::new("rig.sensors.omega1");
+        l.max = Some(1.0);
+        l.for_cycles = 3;
+        let mut m = monitor(l);
+        // Two beyond, one within (reset), then three beyond: trips on the third (cycle 5).
+        assert_eq!(run(&mut m, &[2.0, 2.0, 0.0, 2.0, 2.0, 2.0, 2.0]), vec![5]);
+    }
+
+    #[test]
+    fn a_warning_rearms_and_the_other_actions_latch() {
+        let mut l = LimitSpec::new("rig.sensors.omega1");
+        l.max = Some(1.0);
+        l.action = LimitAction::Warn;
+        let values = [2.0, 2.0, 0.0, 2.0];
+        assert_eq!(run(&mut monitor(l.clone()), &values), vec![0, 3]);
+        l.action = LimitAction::Passive;
+        assert_eq!(run(&mut monitor(l), &values), vec![0]);
+    }
+
+    #[test]
+    fn limits_of_other_nodes_are_left_out() {
+        let mut l = LimitSpec::new("emulator.cmd.i");
+        l.max = Some(1.0);
+        let m = LimitMonitor::new("rig", &[l], |_, _| None).unwrap();
+        assert!(m.is_empty());
+        let mut l = LimitSpec::new("rig.sensors.nothing");
+        l.max = Some(1.0);
+        assert!(LimitMonitor::new("rig", &[l], |_, _| None).is_err());
+    }
+}
