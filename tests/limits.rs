@@ -154,8 +154,9 @@ fn safe_stop_with_for_cycles_trips_at_the_fifth_consecutive_cycle() {
 
 /// `Passive` on the load current: the load command is zero from the trip to the end, the
 /// actuator goes on following the stimulus. Without the load the actuator speeds up toward
-/// its no-load speed, past the rig's default overspeed limit (90 % of supply/Ke, SafeStop):
-/// the graph replaces those defaults (`override: true`) with warnings at 700 rad/s.
+/// its no-load speed, past the rig's default overspeed limit (90 % of supply/Ke, a warning):
+/// the graph replaces those defaults (`override: true`) with warnings at 700 rad/s, which
+/// it does not reach.
 #[test]
 fn passive_holds_the_load_command_at_zero_and_the_actuator_goes_on() {
     let r = reference();

@@ -29,7 +29,7 @@
 //!
 //! Limits: the node loop's limit monitor ([`hil_runtime::limits`]), the same as the
 //! simulated rig's, checks the sampled signals right after `sample` and `applied` right
-//! after the actuation. Defaults: the speeds at 90 % of `max_speed`, and each amplifier's
+//! after the actuation. Defaults (`SafeStop`): the speeds at 90 % of `max_speed`, and each amplifier's
 //! `i_limit` on a wired current sense. A `Passive` trip holds `i2` at zero current.
 //!
 //! Lockstep is refused at start-up: the hardware runs on the wall clock.
@@ -95,6 +95,7 @@ impl BuiltIn for Pa228RigKind {
             ctx.default_limit(rig_ports::default_limit(
                 &format!("sensors.omega{n}"),
                 rig_ports::OVERSPEED_FRACTION * cfg.max_speed,
+                hil_runtime::limits::LimitAction::SafeStop,
                 format!(
                     "{:.0} % of `max_speed` {} rad/s in {}",
                     rig_ports::OVERSPEED_FRACTION * 100.0,
@@ -106,6 +107,7 @@ impl BuiltIn for Pa228RigKind {
                 ctx.default_limit(rig_ports::default_limit(
                     &format!("sensors.i{n}"),
                     axis.amplifier.i_limit,
+                    hil_runtime::limits::LimitAction::SafeStop,
                     format!("`i_limit` of the {which} in {}", c.config),
                 ));
             }

@@ -84,11 +84,17 @@ pub fn ports() -> hil_runtime::signals::Ports {
         .output::<Applied>(names::APPLIED)
 }
 
-/// A rig driver's default limit on `port.signal`: `abs_max`, tripping after `for_cycles`,
-/// `SafeStop`; `origin` says what it is (see [`hil_runtime::limits`]).
-pub fn default_limit(signal: &str, abs_max: f64, origin: String) -> hil_runtime::limits::LimitSpec {
+/// A rig driver's default limit on `port.signal`: `abs_max`, tripping at once with
+/// `action`; `origin` says what it is (see [`hil_runtime::limits`]).
+pub fn default_limit(
+    signal: &str,
+    abs_max: f64,
+    action: hil_runtime::limits::LimitAction,
+    origin: String,
+) -> hil_runtime::limits::LimitSpec {
     let mut l = hil_runtime::limits::LimitSpec::new(signal);
     l.abs_max = Some(abs_max);
+    l.action = action;
     l.origin = origin;
     l
 }

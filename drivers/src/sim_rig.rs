@@ -9,7 +9,7 @@
 //! command), converts the current to the amplifier's input volts (gain A/V), clamps both
 //! to the amplifier limits, and integrates the plant over [t_k, t_k + T) with them held.
 //!
-//! Default limits ([`hil_runtime::limits`], `SafeStop`): `sensors.omega1` (and `omega2`
+//! Default limits ([`hil_runtime::limits`], `Warn`): `sensors.omega1` (and `omega2`
 //! with a load motor) at 90 % of supply/Ke, `sensors.i1` (and `i2`) at the amplifier's
 //! `i_limit`. A `Passive` trip holds the load-motor command `i2` at zero.
 
@@ -18,6 +18,7 @@ use anyhow::Result;
 use hil_config::ParamError;
 use hil_models::rig::{Rig, RigInput, RigParams};
 use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
+use hil_runtime::limits::LimitAction;
 use hil_runtime::node::{Input, Io, Node, Output, Setup};
 use serde::{Deserialize, Serialize};
 
@@ -45,7 +46,9 @@ impl BuiltIn for SimRigKind {
         let p = RigParams::load(&ctx.file(&c.params, "rig parameter file")?)?;
         // Default limits (a graph may tighten them, see `hil_runtime::limits`): each motor's
         // speed at 90 % of its no-load speed supply/Ke, each amplifier's current limit on
-        // the measured current.
+        // the measured current. `Warn` on the simulated rig, which nothing can break: a
+        // simulation study may run the motors near their no-load speed (a graph makes them
+        // `SafeStop` with a limit of its own at the same bound); `SafeStop` on hardware.
         let f = rig_ports::OVERSPEED_FRACTION;
         let a = &p.actuator_amp;
         let speed = |v: f64, ke: f64, which: &str| {
@@ -58,22 +61,26 @@ impl BuiltIn for SimRigKind {
         ctx.default_limit(rig_ports::default_limit(
             "sensors.omega1",
             f * a.supply_v / p.actuator.ke,
+            LimitAction::Warn,
             speed(a.supply_v, p.actuator.ke, "actuator"),
         ));
         ctx.default_limit(rig_ports::default_limit(
             "sensors.i1",
             a.i_limit,
+            LimitAction::Warn,
             format!("i_limit of the actuator's amplifier in {}", c.params),
         ));
         if let (Some(m), Some(a2)) = (&p.load_motor, &p.load_motor_amp) {
             ctx.default_limit(rig_ports::default_limit(
                 "sensors.omega2",
                 f * a2.supply_v / m.ke,
+                LimitAction::Warn,
                 speed(a2.supply_v, m.ke, "load motor"),
             ));
             ctx.default_limit(rig_ports::default_limit(
                 "sensors.i2",
                 a2.i_limit,
+                LimitAction::Warn,
                 format!("i_limit of the load motor's amplifier in {}", c.params),
             ));
         }

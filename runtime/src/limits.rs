@@ -21,7 +21,7 @@
 //! beyond every bound) for `for_cycles` consecutive cycles trips the limit:
 //!
 //! - `Warn`: the trip is logged and flagged, the run goes on; it trips again after the
-//!   value came back within the bounds;
+//!   value came back within the bounds, up to [`MAX_WARNINGS`] times;
 //! - `Passive`: the driver forces its emulated load's command to zero from then on
 //!   ([`crate::node::Io::passive`]), latched until the run ends; the actuator goes on;
 //! - `SafeStop`: every output of the driver goes to the safe state in that cycle, the
@@ -170,6 +170,10 @@ impl std::fmt::Display for Trip {
     }
 }
 
+/// The most trips of one `Warn` limit in a run (it re-arms until then): a value that
+/// wanders about its bound does not flood stderr and the logs.
+pub const MAX_WARNINGS: u32 = 10;
+
 /// Where in a driver's cycle a signal is made, and so checked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
@@ -189,6 +193,8 @@ struct Watch {
     port: usize,
     signal: usize,
     count: u32,
+    /// Trips so far.
+    trips: u32,
     /// Tripped and not re-armed: a `Warn` re-arms once the value is back within the
     /// bounds, the other actions never.
     tripped: bool,
@@ -230,6 +236,7 @@ impl LimitMonitor {
                 port,
                 signal,
                 count: 0,
+                trips: 0,
                 tripped: false,
             });
         }
@@ -258,7 +265,7 @@ impl LimitMonitor {
             let v = value(w.port, w.signal);
             if !w.spec.beyond(v) {
                 w.count = 0;
-                if w.spec.action == LimitAction::Warn {
+                if w.spec.action == LimitAction::Warn && w.trips < MAX_WARNINGS {
                     w.tripped = false;
                 }
                 continue;
@@ -266,6 +273,7 @@ impl LimitMonitor {
             w.count = w.count.saturating_add(1);
             if w.count >= w.spec.for_cycles.max(1) && !w.tripped {
                 w.tripped = true;
+                w.trips += 1;
                 trips.push(Trip {
                     node: self.node.clone(),
                     signal: w.spec.signal.clone(),
@@ -372,6 +380,12 @@ mod tests {
         l.action = LimitAction::Warn;
         let values = [2.0, 2.0, 0.0, 2.0];
         assert_eq!(run(&mut monitor(l.clone()), &values), vec![0, 3]);
+        // Up to MAX_WARNINGS times.
+        let wander: Vec<f64> = (0..100).map(|k| (k % 2) as f64 * 2.0).collect();
+        assert_eq!(
+            run(&mut monitor(l.clone()), &wander).len(),
+            MAX_WARNINGS as usize
+        );
         l.action = LimitAction::Passive;
         assert_eq!(run(&mut monitor(l), &values), vec![0]);
     }

@@ -121,7 +121,7 @@ pub struct Graph {
     pub warnings: Vec<String>,
     /// The limits in force: the graph's `limits` and the drivers' defaults that no entry
     /// overrides ([`crate::limits`]).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub limits: Vec<crate::limits::LimitSpec>,
 }
 

@@ -61,7 +61,7 @@ pub struct GraphSpec {
     pub faults: Vec<Fault>,
     /// Limits on driver signals, checked by the driver at sample time
     /// ([`crate::limits`]).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub limits: Vec<crate::limits::LimitSpec>,
 }
 
