@@ -474,3 +474,62 @@ fn the_pa228_driver_trips_the_same_limit() {
     );
     assert_eq!(tr.cycles_where("flags.limit"), vec![k as u64]);
 }
+
+/// The in-process executor runs the same monitor: the same trips, the same exit code and a
+/// byte-identical trace.
+#[test]
+fn in_process_trips_give_the_same_trace_as_the_processes() {
+    let dir = scratch("lim-inproc");
+    for (name, limits, code) in [
+        (
+            "stop",
+            "[(signal: \"rig.sensors.omega1\", max: 100.0, for_cycles: 3)]",
+            1,
+        ),
+        (
+            "passive",
+            "[(signal: \"rig.applied.i2_cmd\", abs_max: 0.5, action: Passive)]",
+            0,
+        ),
+    ] {
+        let g = graph(&dir, &format!("{name}.ron"), limits);
+        let mut traces = Vec::new();
+        let mut said = Vec::new();
+        for extra in [None, Some("--in-process")] {
+            let inst = instance("lim-inproc");
+            let trace = dir.join(format!("{name}-{}.csv", extra.is_some()));
+            let mut args: Vec<String> = [
+                "run",
+                g.to_str().unwrap(),
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "400",
+                "--instance",
+                &inst,
+                "--trace",
+                trace.to_str().unwrap(),
+            ]
+            .map(String::from)
+            .to_vec();
+            args.extend(extra.map(String::from));
+            let o = run_owned(&args);
+            let err = stderr(&o);
+            assert_eq!(o.status.code(), Some(code), "{name} {extra:?}: {err}");
+            assert_clean(&inst);
+            said.push(
+                err.lines()
+                    .filter(|l| l.contains("tripped in cycle") && !l.starts_with("  "))
+                    .map(String::from)
+                    .collect::<Vec<_>>(),
+            );
+            traces.push(std::fs::read(&trace).unwrap());
+        }
+        assert!(
+            traces[0] == traces[1],
+            "{name}: the in-process trace differs"
+        );
+        assert_eq!(said[0], said[1], "{name}: the same trips said");
+        assert!(!said[0].is_empty());
+    }
+}

@@ -9,11 +9,14 @@
 //! formatted by the same [`TraceLayout`], so the trace is byte-identical to the
 //! multi-process lockstep run's (a test holds it to that). Not for graphs with `Exec`
 //! nodes (they are programs of their own), swaps, parameter changes or injected faults.
+//! The drivers' limits are checked as the node loop checks them ([`crate::limits`]); the
+//! trips go to stderr, the summary and the trace (`flags.limit`), not to a swap log.
 
 use crate::clock::now_ns;
 use crate::frame::{CycleReport, Frame, Generations};
 use crate::graph::{Graph, Mode};
 use crate::kind::Registry;
+use crate::limits::{LimitAction, LimitMonitor, Stage, Trip};
 use crate::node::{Io, Node, Setup};
 use crate::recorder::RecorderConfig;
 use crate::summary::Summary;
@@ -21,6 +24,31 @@ use crate::trace::TraceLayout;
 use crate::trace_file::TraceFile;
 use anyhow::{Context, Result, anyhow};
 use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Carries out the trips of one stage of a driver, as the node loop does: said on stderr
+/// (`Warn`, `Passive`), `Passive` latched, the cycle's frames flagged, and a `SafeStop`'s
+/// cause kept in `failure`.
+fn on_trips(
+    t: &[Trip],
+    io: &mut Io,
+    flags: &mut u32,
+    failure: &mut Option<String>,
+    trips: &mut Vec<Trip>,
+) {
+    for trip in t {
+        *flags |= Frame::LIMIT;
+        if trip.action == LimitAction::Passive {
+            io.passive = true;
+        }
+        match trip.say() {
+            Ok(w) => eprintln!("{w}"),
+            Err(cause) => {
+                failure.get_or_insert(cause);
+            }
+        }
+        trips.push(trip.clone());
+    }
+}
 
 /// One recorder's file.
 struct Recording {
@@ -90,11 +118,6 @@ pub fn run(
             "the in-process executor injects no faults; run the graph's processes"
         ));
     }
-    if !graph.spec.limits.is_empty() {
-        return Err(anyhow!(
-            "the in-process executor monitors no limits; run the graph's processes (without `--in-process`)"
-        ));
-    }
     let n = graph.nodes.len();
     let mut nodes: Vec<Option<Box<dyn Node>>> = Vec::with_capacity(n);
     let mut ios: Vec<Io> = Vec::with_capacity(n);
@@ -157,6 +180,23 @@ pub fn run(
         .map(|n| vec![[0.0; crate::frame::MAX_SIGNALS]; n.outputs.len()])
         .collect();
     let generations = Generations::first().resolved(0);
+    // The drivers' limits, checked where the node loop checks them.
+    let mut monitors: Vec<LimitMonitor> = graph
+        .nodes
+        .iter()
+        .map(|n| {
+            if n.is_driver() {
+                LimitMonitor::for_node(graph, n)
+            } else {
+                Ok(LimitMonitor::default())
+            }
+        })
+        .collect::<Result<_>>()?;
+    let mut trips: Vec<Trip> = Vec::new();
+    // Per node, this cycle: the frame flags (LIMIT) and whether a SafeStop stopped it.
+    let mut flags = vec![0u32; n];
+    let mut stopped = vec![false; n];
+    let mut failure: Option<String> = None;
     let total = graph.cycles();
     let period = graph.period_ns();
     let t_start = now_ns();
@@ -168,10 +208,18 @@ pub fn run(
                 io.cycle = k;
                 io.t = (k * period) as f64 * 1e-9;
             }
+            flags.iter_mut().for_each(|f| *f = 0);
             for &d in &drivers {
                 if let Some(node) = &mut nodes[d] {
                     node.sample(&mut ios[d])
                         .with_context(|| format!("node `{}` in cycle {k}", graph.nodes[d].name))?;
+                    let io = &mut ios[d];
+                    let t = monitors[d].check(Stage::Sampled, |p, s| io.outputs[p].values[s], k);
+                    on_trips(&t, io, &mut flags[d], &mut failure, &mut trips);
+                    if failure.is_some() && !stopped[d] {
+                        stopped[d] = true;
+                        node.safe_state(io);
+                    }
                 }
             }
             for &v in &order {
@@ -196,8 +244,25 @@ pub fn run(
                         dst.values[m] = values[src];
                     }
                 }
-                node.cycle(&mut ios[v])
+                if stopped[v] {
+                    continue;
+                }
+                let io = &mut ios[v];
+                let t = monitors[v].check(Stage::Input, |p, s| io.inputs[p].values[s], k);
+                on_trips(&t, io, &mut flags[v], &mut failure, &mut trips);
+                if failure.is_some() && graph.nodes[v].is_driver() {
+                    stopped[v] = true;
+                    node.safe_state(io);
+                    continue;
+                }
+                node.cycle(io)
                     .with_context(|| format!("node `{}` in cycle {k}", graph.nodes[v].name))?;
+                let t = monitors[v].check(Stage::Output, |p, s| io.outputs[p].values[s], k);
+                on_trips(&t, io, &mut flags[v], &mut failure, &mut trips);
+                if failure.is_some() && graph.nodes[v].is_driver() {
+                    stopped[v] = true;
+                    node.safe_state(io);
+                }
             }
             for r in recordings.iter_mut() {
                 let info = &graph.nodes[r.node];
@@ -211,7 +276,7 @@ pub fn run(
                             .iter()
                             .position(|o| o.name == s.port)
                             .expect("resolved");
-                        let mut f = Frame::header(k, 0, 1, 0);
+                        let mut f = Frame::header(k, 0, 1, flags[s.node]);
                         f.values = ios[s.node].outputs[port].values;
                         Some(f)
                     })
@@ -226,6 +291,13 @@ pub fn run(
                 };
                 r.layout.row(&report, &frames, &mut r.line);
                 r.file.row(&r.line)?;
+            }
+            if let Some(f) = &failure {
+                // The trip cycle's row is written; the run ends as the processes' does.
+                let node = trips.last().map(|t| t.node.clone()).unwrap_or_default();
+                return Err(anyhow!(
+                    "node `{node}` failed in cycle {k}: node `{node}`: {f}"
+                ));
             }
             for (v, p) in previous.iter_mut().enumerate() {
                 for (port, out) in p.iter_mut().enumerate() {
@@ -272,6 +344,7 @@ pub fn run(
             .map(|n| (n.name.clone(), 0))
             .collect(),
         trace: first_trace,
+        trips,
         ..Summary::default()
     })
 }

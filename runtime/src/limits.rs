@@ -174,6 +174,26 @@ impl std::fmt::Display for Trip {
 /// wanders about its bound does not flood stderr and the logs.
 pub const MAX_WARNINGS: u32 = 10;
 
+impl Trip {
+    /// What the trip says: `Ok` a warning for stderr (`Warn`, `Passive`: the run goes on),
+    /// `Err` the cause of the failure (`SafeStop`: the run ends).
+    pub fn say(&self) -> Result<String, String> {
+        match self.action {
+            LimitAction::Warn => Ok(format!(
+                "warning: node `{}`: {self}; the run goes on",
+                self.node
+            )),
+            LimitAction::Passive => Ok(format!(
+                "warning: node `{}`: {self}; the load command is held at zero until the run ends",
+                self.node
+            )),
+            LimitAction::SafeStop => Err(format!(
+                "{self}; every output went to the safe state in that cycle"
+            )),
+        }
+    }
+}
+
 /// Where in a driver's cycle a signal is made, and so checked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
@@ -243,6 +263,34 @@ impl LimitMonitor {
         Ok(LimitMonitor {
             node: node.to_string(),
             watches,
+        })
+    }
+
+    /// The monitor of driver `info` in `graph`: the limits in force on its signals.
+    pub fn for_node(
+        graph: &crate::graph::Graph,
+        info: &crate::graph::NodeInfo,
+    ) -> anyhow::Result<LimitMonitor> {
+        LimitMonitor::new(&info.name, &graph.limits, |port, signal| {
+            if let Some((k, o)) = info
+                .outputs
+                .iter()
+                .enumerate()
+                .find(|(_, o)| o.name == port)
+            {
+                let stage = if o.sampled {
+                    Stage::Sampled
+                } else {
+                    Stage::Output
+                };
+                return Some((stage, k, o.signals.iter().position(|s| s == signal)?));
+            }
+            let (k, i) = info
+                .inputs
+                .iter()
+                .enumerate()
+                .find(|(_, i)| i.name == port)?;
+            Some((Stage::Input, k, i.signals.iter().position(|s| s == signal)?))
         })
     }
 

@@ -457,7 +457,7 @@ fn cycles<N: Node>(
     let mut safe = true;
     // Limits on this driver's signals, checked where each is made (no extra hop).
     let mut limits = if is_driver {
-        limit_monitor(env, info)?
+        LimitMonitor::for_node(graph, info)?
     } else {
         LimitMonitor::default()
     };
@@ -652,31 +652,6 @@ fn cycles<N: Node>(
     }
 }
 
-/// The limit monitor of driver `info`: the graph's limits on its signals.
-fn limit_monitor(env: &NodeEnv, info: &NodeInfo) -> Result<LimitMonitor> {
-    LimitMonitor::new(&env.name, &env.graph.limits, |port, signal| {
-        if let Some((k, o)) = info
-            .outputs
-            .iter()
-            .enumerate()
-            .find(|(_, o)| o.name == port)
-        {
-            let stage = if o.sampled {
-                Stage::Sampled
-            } else {
-                Stage::Output
-            };
-            return Some((stage, k, o.signals.iter().position(|s| s == signal)?));
-        }
-        let (k, i) = info
-            .inputs
-            .iter()
-            .enumerate()
-            .find(|(_, i)| i.name == port)?;
-        Some((Stage::Input, k, i.signals.iter().position(|s| s == signal)?))
-    })
-}
-
 /// Carries out the trips of one stage: each is recorded in the instance's folder (for the
 /// supervisor's status, summary and swap log); `Warn` and `Passive` are said on stderr,
 /// `Passive` latches [`Io::passive`]. Returns the cause of a `SafeStop`, if one tripped.
@@ -685,19 +660,13 @@ fn on_trips(env: &NodeEnv, io: &mut Io, trips: &[Trip]) -> Option<String> {
     let mut stop = None;
     for t in trips {
         let _ = crate::limits::record(&dir, t);
-        match t.action {
-            LimitAction::Warn => eprintln!("warning: node `{}`: {t}; the run goes on", env.name),
-            LimitAction::Passive => {
-                io.passive = true;
-                eprintln!(
-                    "warning: node `{}`: {t}; the load command is held at zero until the run ends",
-                    env.name
-                );
-            }
-            LimitAction::SafeStop => {
-                stop.get_or_insert_with(|| {
-                    format!("{t}; every output went to the safe state in that cycle")
-                });
+        if t.action == LimitAction::Passive {
+            io.passive = true;
+        }
+        match t.say() {
+            Ok(warning) => eprintln!("{warning}"),
+            Err(cause) => {
+                stop.get_or_insert(cause);
             }
         }
     }
