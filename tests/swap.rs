@@ -104,7 +104,12 @@ fn lockstep_swaps_switch_at_their_cycle_and_replay_byte_identical() {
         "gen.emulator rises at exactly the K each swap printed"
     );
     let log = std::fs::read_to_string(dir.join("run.csv.swaps.jsonl")).unwrap();
-    assert_eq!(log.lines().count(), 5, "{log}");
+    // The log holds the swaps (and any limit trips of the run, which a replay skips).
+    let swaps = log
+        .lines()
+        .filter(|l| l.contains("\"type\":\"swap\""))
+        .count();
+    assert_eq!(swaps, 5, "{log}");
 
     // The replay of the log: byte-identical.
     let replay = dir.join("replay.csv");

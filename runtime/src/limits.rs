@@ -438,6 +438,36 @@ mod tests {
         assert_eq!(run(&mut monitor(l), &values), vec![0]);
     }
 
+    /// Measurement, not a check: the cost of one stage's check with the rig's four default
+    /// limits (`cargo test -p hil-runtime --lib limits -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn cost_of_a_check() {
+        let limits: Vec<LimitSpec> = (0..4)
+            .map(|k| {
+                let mut l = LimitSpec::new(format!("rig.sensors.s{k}"));
+                l.abs_max = Some(1e9);
+                l
+            })
+            .collect();
+        let mut m = LimitMonitor::new("rig", &limits, |_, s| {
+            Some((Stage::Sampled, 0, s[1..].parse().ok()?))
+        })
+        .unwrap();
+        let values = [1.0, 2.0, 3.0, 4.0];
+        let n = 1_000_000u64;
+        let t0 = std::time::Instant::now();
+        let mut tripped = 0;
+        for k in 0..n {
+            tripped += m
+                .check(Stage::Sampled, |_, s| std::hint::black_box(values[s]), k)
+                .len();
+        }
+        let ns = t0.elapsed().as_nanos() as f64 / n as f64;
+        assert_eq!(tripped, 0);
+        println!("one check of 4 limits: {ns:.1} ns");
+    }
+
     #[test]
     fn limits_of_other_nodes_are_left_out() {
         let mut l = LimitSpec::new("emulator.cmd.i");
