@@ -181,6 +181,9 @@ pub struct Status {
     pub uptime_s: f64,
     /// The nodes.
     pub nodes: Vec<NodeStatus>,
+    /// The limits that tripped so far ([`crate::limits`]).
+    #[serde(default)]
+    pub trips: Vec<crate::limits::Trip>,
 }
 
 /// One node in [`Status`].
@@ -407,7 +410,9 @@ fn serve(
         )),
         Ok(Request::Status) => {
             let mut r = Reply::ok();
-            r.status = Some(snapshot());
+            let mut s = snapshot();
+            s.trips = crate::limits::read(&crate::instance::dir_of(&s.instance));
+            r.status = Some(s);
             r
         }
         Ok(Request::Stop) => {

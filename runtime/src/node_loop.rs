@@ -8,6 +8,7 @@ use crate::bus::{self, Bus, Pub, Sub};
 use crate::clock::now_ns;
 use crate::frame::{Done, Frame, Generations, ParamSet, Tick};
 use crate::graph::{FallbackPhase, FaultKind, Graph, NodeInfo};
+use crate::limits::{LimitAction, LimitMonitor, Stage, Trip};
 use crate::node::{Io, Node, Setup, exit_code};
 use crate::process::env;
 use anyhow::{Context, Result, anyhow};
@@ -468,6 +469,15 @@ fn cycles<N: Node>(
     let mut changes: Vec<ParamSet> = Vec::new();
     let mut last_tick_ns = now_ns();
     let mut safe = true;
+    // Limits on this driver's signals, checked where each is made (no extra hop).
+    let mut limits = if is_driver {
+        LimitMonitor::for_node(graph, info)?
+    } else {
+        LimitMonitor::default()
+    };
+    // A `SafeStop` trip: the cause, returned as a failure at the next tick (once the trip
+    // cycle's row is closed and written).
+    let mut tripped: Option<String> = None;
     loop {
         // Wait for the next tick (keep only the newest: a late node catches up).
         let got = wait.wait(waker, Some(now_ns() + watchdog_ns), || {
@@ -502,6 +512,11 @@ fn cycles<N: Node>(
             continue;
         }
         let tick = pending.take().expect("ready implies a tick");
+        if let Some(cause) = &tripped
+            && tick.command != Tick::CONNECT
+        {
+            return Err(anyhow!("{cause}"));
+        }
         if tick.command == Tick::STOP {
             return Ok(());
         }
@@ -537,7 +552,20 @@ fn cycles<N: Node>(
         let t0 = now_ns();
         guarded("sample", || node.sample(io))?;
         let mut busy = now_ns() - t0;
-        outputs.publish(io, info, true, tick.cycle, now_ns(), 0)?;
+        let mut limit_flag = 0u32;
+        if !limits.is_empty() {
+            let trips = limits.check(Stage::Sampled, |p, s| io.outputs[p].values[s], tick.cycle);
+            if !trips.is_empty() {
+                limit_flag = Frame::LIMIT;
+                tripped = on_trips(env, io, &trips);
+            }
+        }
+        outputs.publish(io, info, true, tick.cycle, now_ns(), limit_flag)?;
+        if tripped.is_some() {
+            // SafeStop at sample time: no actuation this cycle, the safe state instead.
+            safe_stop_cycle(node, io, info, outputs, reporter, tick.cycle, woke, busy)?;
+            continue;
+        }
         // Await the inputs of this cycle; drivers only until the deadline.
         let until = (is_driver && tick.deadline_ns != 0).then_some(tick.deadline_ns);
         let mut newer = false;
@@ -618,6 +646,17 @@ fn cycles<N: Node>(
                 s.last[..n].copy_from_slice(&port.values[..n]);
             }
         }
+        if !limits.is_empty() {
+            let trips = limits.check(Stage::Input, |p, s| io.inputs[p].values[s], tick.cycle);
+            if !trips.is_empty() {
+                limit_flag = Frame::LIMIT;
+                tripped = on_trips(env, io, &trips);
+                if tripped.is_some() {
+                    safe_stop_cycle(node, io, info, outputs, reporter, tick.cycle, woke, busy)?;
+                    continue;
+                }
+            }
+        }
         // A driver actuates now (its commands are resolved); anything else is done when
         // its outputs are computed.
         let actuated = now_ns();
@@ -627,10 +666,68 @@ fn cycles<N: Node>(
         })?;
         busy += now_ns() - actuated;
         let stamp = if is_driver { actuated } else { now_ns() };
-        let flags = if mask != 0 { Frame::FALLBACK } else { 0 };
+        if !limits.is_empty() {
+            let trips = limits.check(Stage::Output, |p, s| io.outputs[p].values[s], tick.cycle);
+            if !trips.is_empty() {
+                limit_flag = Frame::LIMIT;
+                tripped = on_trips(env, io, &trips);
+                if tripped.is_some() {
+                    // Checked after the actuation: the safe state at once, in this cycle.
+                    guarded("safe_state", || {
+                        node.safe_state(io);
+                        Ok(())
+                    })?;
+                }
+            }
+        }
+        let flags = if mask != 0 { Frame::FALLBACK } else { 0 } | limit_flag;
         outputs.publish(io, info, false, tick.cycle, stamp, flags)?;
         reporter.send_timed(tick.cycle, stamp, mask, phase as u32, woke, busy)?;
     }
+}
+
+/// Carries out the trips of one stage: each is recorded in the instance's folder (for the
+/// supervisor's status, summary and swap log); `Warn` and `Passive` are said on stderr,
+/// `Passive` latches [`Io::passive`]. Returns the cause of a `SafeStop`, if one tripped.
+fn on_trips(env: &NodeEnv, io: &mut Io, trips: &[Trip]) -> Option<String> {
+    let dir = crate::instance::dir_of(&env.instance);
+    let mut stop = None;
+    for t in trips {
+        let _ = crate::limits::record(&dir, t);
+        if t.action == LimitAction::Passive {
+            io.passive = true;
+        }
+        match t.say() {
+            Ok(warning) => eprintln!("{warning}"),
+            Err(cause) => {
+                stop.get_or_insert(cause);
+            }
+        }
+    }
+    stop
+}
+
+/// A `SafeStop` trip before the actuation: the node's safe state instead of its cycle, its
+/// outputs (now safe) published as this cycle's, flagged [`Frame::LIMIT`], and the cycle
+/// reported done, so that its row is written before the run ends.
+#[allow(clippy::too_many_arguments)]
+fn safe_stop_cycle<N: Node>(
+    node: &mut N,
+    io: &mut Io,
+    info: &NodeInfo,
+    outputs: &Outputs,
+    reporter: &Reporter,
+    cycle: u64,
+    woke: u64,
+    busy: u64,
+) -> Result<()> {
+    guarded("safe_state", || {
+        node.safe_state(io);
+        Ok(())
+    })?;
+    let stamp = now_ns();
+    outputs.publish(io, info, false, cycle, stamp, Frame::LIMIT)?;
+    reporter.send_timed(cycle, stamp, 0, 0, woke, busy)
 }
 
 /// A node's output ports and the consumers to wake when they are published.

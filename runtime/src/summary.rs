@@ -160,6 +160,8 @@ pub struct Summary {
     /// Failures of node processes in the run (crashes, restarted generations that failed
     /// at start-up): misses around them are theirs, not the machine's.
     pub node_failures: u32,
+    /// The limits that tripped, in order ([`crate::limits`]).
+    pub trips: Vec<crate::limits::Trip>,
 }
 
 impl std::fmt::Display for Summary {
@@ -206,6 +208,9 @@ impl std::fmt::Display for Summary {
                 f,
                 "\n  note: misses of a few ms about once a second are this kind of machine, not the graph: `hil bench` runs a plain timer beside the same deadline for comparison"
             )?;
+        }
+        for t in &self.trips {
+            write!(f, "\n  {t}")?;
         }
         if let Some(t) = &self.trace {
             write!(f, "\n  trace: {t}")?;

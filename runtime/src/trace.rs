@@ -5,7 +5,7 @@
 //! each recorded port, the named extra columns (e.g. the paper's `Vdmf`), then `flags.miss`,
 //! `flags.fallback`, `flags.fallback_phase` (0 none, 1 hold, 2 ramp, 3 zero),
 //! `flags.skipped` (realtime: cycles skipped right before this row after a stall of the
-//! supervisor) and `gen.NODE` for every node but the recorders.
+//! supervisor), `gen.NODE` for every node but the recorders, then `flags.limit`.
 //!
 //! Values are written in the shortest form that reads back to the same `f64`: whole
 //! numbers (counts, flags, generations) without a decimal point, everything else as Rust's
@@ -92,6 +92,7 @@ impl TraceLayout {
         for &g in &gen_nodes {
             header.push(format!("gen.{}", graph.nodes[g].name));
         }
+        header.push("flags.limit".into());
         units.resize(header.len(), String::new());
         TraceLayout {
             header,
@@ -115,6 +116,10 @@ impl TraceLayout {
                 }
                 "flags.skipped" => {
                     "cycles skipped right before this one (the supervisor woke more than a period late)".into()
+                }
+                "flags.limit" => {
+                    "1 when a driver's limit tripped in this cycle (on a recorded port of the driver)"
+                        .into()
                 }
                 n if n.starts_with("gen.") => format!(
                     "active generation (process) of node `{}`: rises by one at a swap or a restart",
@@ -172,6 +177,8 @@ impl TraceLayout {
         for &g in &self.gen_nodes {
             let _ = write!(line, ",{}", r.generations[g]);
         }
+        let limit = frames.iter().flatten().any(|f| f.flags & Frame::LIMIT != 0);
+        let _ = write!(line, ",{}", limit as u8);
     }
 }
 

@@ -121,6 +121,10 @@ pub struct Graph {
     /// Warnings of the check (valid, but worth a look); `hil check` and `hil run` print them.
     #[serde(skip)]
     pub warnings: Vec<String>,
+    /// The limits in force: the graph's `limits` and the drivers' defaults that no entry
+    /// overrides ([`crate::limits`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub limits: Vec<crate::limits::LimitSpec>,
 }
 
 impl Graph {
