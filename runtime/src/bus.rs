@@ -11,6 +11,13 @@
 //! - `hil/I/cycle` ([`CycleReport`](crate::frame::CycleReport)), supervisor → recorder;
 //! - `hil/I/port/NODE/PORT` ([`Frame`](crate::frame::Frame)), one per output port;
 //! - `hil/I/wake/NODE` (event), notified when something for NODE was published.
+//!
+//! Every subscriber buffers [`BUFFER`] samples, but a recorder's: in realtime the services a
+//! recorder reads (its ports and `cycle`) let it buffer its `buffer` seconds of cycles
+//! ([`Bus::recording`]), so that a recorder stalled that long loses nothing. Their
+//! publishers preallocate for that one large buffer and [`BUFFER`] for every other
+//! subscriber, not the large buffer for each; a full buffer overwrites its oldest sample
+//! (safe overflow, never a wait of the publisher).
 
 use crate::frame::MAX_NODES;
 use anyhow::{Result, anyhow};
@@ -19,6 +26,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use std::collections::HashMap;
 use std::fmt::Debug;
 use std::path::Path;
 use std::time::Duration;
@@ -52,6 +60,10 @@ pub(crate) fn config(instance: &str) -> Result<Config> {
 pub struct Bus {
     node: Node<ipc::Service>,
     instance: String,
+    /// The services recorders read (relative names) and how many recorders read each.
+    recorded: HashMap<String, usize>,
+    /// Samples a recorder's subscriber buffers on those services (others: [`BUFFER`]).
+    record_buffer: usize,
 }
 
 impl Bus {
@@ -75,7 +87,27 @@ impl Bus {
         Ok(Bus {
             node,
             instance: instance.to_string(),
+            recorded: HashMap::new(),
+            record_buffer: BUFFER,
         })
+    }
+
+    /// This bus with the recorders' buffers of `graph` ([`crate::recorder::buffers`]): every
+    /// process of a run attaches so, so that whichever creates a service sizes it alike.
+    pub fn recording(mut self, graph: &crate::graph::Graph) -> Bus {
+        let (recorded, samples) = crate::recorder::buffers(graph);
+        self.recorded = recorded;
+        self.record_buffer = samples;
+        self
+    }
+
+    /// The most samples a subscriber of service `rel` may buffer.
+    fn max_buffer(&self, rel: &str) -> usize {
+        if self.recorded.contains_key(rel) {
+            self.record_buffer.max(BUFFER)
+        } else {
+            BUFFER
+        }
     }
 
     fn service_name(&self, rel: &str) -> Result<ServiceName> {
@@ -101,7 +133,7 @@ impl Bus {
             .node
             .service_builder(&self.service_name(rel)?)
             .publish_subscribe::<T>()
-            .subscriber_max_buffer_size(BUFFER)
+            .subscriber_max_buffer_size(self.max_buffer(rel))
             .history_size(0)
             .enable_safe_overflow(true)
             .max_publishers(MAX_NODES + 2)
@@ -119,25 +151,74 @@ impl Bus {
             .open()
             .map_err(|e| anyhow!("service {rel} is not open: {e:?}"))?
             .subscriber_builder()
+            .buffer_size(BUFFER)
             .create()
             .map_err(|e| anyhow!("cannot subscribe to {rel}: {e:?}"))
     }
 
-    /// A publisher on service `rel` (relative to `hil/<instance>/`).
+    /// A publisher on service `rel` (relative to `hil/<instance>/`). It never waits for a
+    /// subscriber: a full buffer overwrites its oldest sample.
+    ///
+    /// On a service a recorder reads with its large buffer, the publisher preallocates
+    /// samples for the recorders' buffers and [`BUFFER`] for every other subscriber (all of
+    /// them buffer [`BUFFER`]: [`Bus::subscriber`], [`Bus::subscriber_existing`]), instead
+    /// of iceoryx2's worst case of the large buffer for every subscriber. A process that does
+    /// not know the recorders ([`Bus::recording`]) preallocates for that worst case.
     pub fn publisher<T: Debug + ZeroCopySend + 'static>(&self, rel: &str) -> Result<Pub<T>> {
-        self.pubsub::<T>(rel)?
+        const LOANED: usize = 4;
+        let factory = self.pubsub::<T>(rel)?;
+        let c = factory.static_config();
+        let (max, subs, borrowed) = (
+            c.subscriber_max_buffer_size(),
+            c.max_subscribers(),
+            c.subscriber_max_borrowed_samples(),
+        );
+        let history = c.history_size();
+        let mut builder = factory
             .publisher_builder()
-            .max_loaned_samples(4)
+            .max_loaned_samples(LOANED)
+            .backpressure_strategy(BackpressureStrategy::DiscardData);
+        if let Some(&k) = self.recorded.get(rel)
+            && max > BUFFER
+        {
+            let k = k.min(subs);
+            let need = k * (max + borrowed) + (subs - k) * (BUFFER + borrowed) + history + LOANED;
+            builder = builder.override_sample_preallocation(move |_| need);
+        }
+        builder
             .create()
             .map_err(|e| anyhow!("cannot publish on {rel}: {e:?}"))
     }
 
-    /// A subscriber on service `rel`.
+    /// A subscriber on service `rel`, buffering [`BUFFER`] samples.
     pub fn subscriber<T: Debug + ZeroCopySend + 'static>(&self, rel: &str) -> Result<Sub<T>> {
         self.pubsub::<T>(rel)?
             .subscriber_builder()
+            .buffer_size(BUFFER)
             .create()
             .map_err(|e| anyhow!("cannot subscribe to {rel}: {e:?}"))
+    }
+
+    /// A recorder's subscriber on service `rel`: it buffers the recorders' buffer of cycles
+    /// ([`Bus::recording`]; [`BUFFER`] without one), at most what the service allows.
+    /// Returns it and that number.
+    pub fn recorder_subscriber<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        rel: &str,
+    ) -> Result<(Sub<T>, usize)> {
+        let factory = self.pubsub::<T>(rel)?;
+        let n = if self.recorded.contains_key(rel) {
+            self.record_buffer
+        } else {
+            BUFFER
+        }
+        .min(factory.static_config().subscriber_max_buffer_size());
+        let sub = factory
+            .subscriber_builder()
+            .buffer_size(n)
+            .create()
+            .map_err(|e| anyhow!("cannot subscribe to {rel}: {e:?}"))?;
+        Ok((sub, n))
     }
 
     fn event(

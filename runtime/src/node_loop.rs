@@ -311,7 +311,7 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
         // permitted; the nodes follow silently.
         let _ = crate::rt::apply(rt);
     }
-    let bus = Bus::attach(&env.instance, &env.name)?;
+    let bus = Bus::attach(&env.instance, &env.name)?.recording(graph);
     let mut ins: Vec<InState> = Vec::new();
     for i in &info.inputs {
         let (sub, producer, map, delay) = match &i.source {

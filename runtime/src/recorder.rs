@@ -3,10 +3,14 @@
 //! ends with `.mf4` (the same columns and values, see [`crate::trace_file`]).
 //!
 //! A row is written when the supervisor's report for its cycle arrives. In realtime the
-//! recorder is never waited for; if it falls behind, iceoryx2 overwrites the oldest samples,
-//! and the recorder counts and reports what it lost (missing values are written `NaN`). In
-//! lockstep it acknowledges every row, so nothing is lost and two runs give byte-identical
-//! files.
+//! recorder is never waited for: its subscribers buffer `buffer` seconds of cycle reports
+//! and frames (default [`DEFAULT_BUFFER_S`], see [`crate::bus`]), so a recorder stalled
+//! (a slow disk, a busy machine) that long loses nothing. Stalled longer, iceoryx2
+//! overwrites the oldest samples: every cycle still gets its row, with `flags.lost` = 1 and
+//! `NaN` for what was lost, and the counts go to stderr, the summary, the MDF comment and
+//! the CSV sidecar. It runs at a low priority (nice 19, `SCHED_BATCH`) and writes in batches of at most [`BATCH`] rows, yielding between them, so that
+//! catching up after a stall does not take the cycle path's cores. In lockstep it
+//! acknowledges every row, so nothing is lost and two runs give byte-identical files.
 
 use crate::bus::{self, Bus};
 use crate::clock::now_ns;
@@ -21,7 +25,7 @@ use crate::wait::WaitStrategy;
 use anyhow::Result;
 use hil_config::ParamError;
 use serde::Deserialize;
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -32,6 +36,51 @@ pub struct RecorderConfig {
     /// Trace path, relative to the graph file (overridden by `hil run --trace`); `.mf4`:
     /// ASAM MDF 4, else CSV.
     pub path: String,
+    /// How long the recorder may stall in realtime without losing a cycle, s of cycles at
+    /// the graph's rate (its input buffers hold that many cycle reports and frames).
+    #[serde(default = "default_buffer")]
+    pub buffer: f64,
+}
+
+/// The recorder's buffer when its entry names none, s.
+pub const DEFAULT_BUFFER_S: f64 = 10.0;
+
+/// The most cycles a recorder's buffer may hold (each recorded port costs about 300 bytes
+/// of shared memory per cycle buffered).
+pub const MAX_BUFFER_CYCLES: f64 = 200_000.0;
+
+/// The most rows the recorder writes before it yields the CPU (while catching up).
+pub const BATCH: usize = 250;
+
+fn default_buffer() -> f64 {
+    DEFAULT_BUFFER_S
+}
+
+/// The services the recorders of `graph` read, with the number of recorder subscribers
+/// on each, and the cycles each of them buffers (the largest `buffer` of the recorders, at
+/// least 1). Nothing in lockstep: there the supervisor waits for the recorder.
+pub fn buffers(graph: &crate::graph::Graph) -> (HashMap<String, usize>, usize) {
+    let mut recorded = HashMap::new();
+    let mut cycles = 1usize;
+    if graph.spec.mode == Mode::Lockstep {
+        return (recorded, cycles);
+    }
+    for n in graph.nodes.iter().filter(|n| n.is_recorder()) {
+        let secs = config_of::<RecorderConfig>(n).map_or(DEFAULT_BUFFER_S, |c| c.buffer);
+        cycles = cycles.max(
+            (secs * graph.spec.rate_hz)
+                .ceil()
+                .clamp(1.0, MAX_BUFFER_CYCLES) as usize,
+        );
+        *recorded.entry("cycle".to_string()).or_insert(0) += 1;
+        for i in &n.inputs {
+            if let Some(s) = &i.source {
+                let rel = format!("port/{}/{}", graph.nodes[s.node].name, s.port);
+                *recorded.entry(rel).or_insert(0) += 1;
+            }
+        }
+    }
+    (recorded, cycles)
 }
 
 /// The `Recorder` kind.
@@ -43,7 +92,18 @@ impl Kind for RecorderKind {
     }
 
     fn check(&self, ctx: &mut CheckContext) -> Result<Declared, ParamError> {
-        let _: RecorderConfig = ctx.entry.parse()?;
+        let c: RecorderConfig = ctx.entry.parse()?;
+        let cycles = c.buffer / ctx.period;
+        if !c.buffer.is_finite() || c.buffer <= 0.0 || cycles > MAX_BUFFER_CYCLES {
+            return Err(ctx.at_key(
+                "buffer",
+                format!(
+                    "`buffer` is {} s, but it must be above 0 and hold at most {MAX_BUFFER_CYCLES} cycles ({} s at this rate); e.g. `buffer: 10.0`",
+                    c.buffer,
+                    MAX_BUFFER_CYCLES * ctx.period
+                ),
+            ));
+        }
         // Its inputs come from the graph's `record` section.
         Ok(Declared::new(Role::Recorder, Ports::new()))
     }
@@ -72,6 +132,55 @@ struct Port {
     node: usize,
 }
 
+/// Puts the calling process at a low priority: nice 19 and `SCHED_BATCH` (never preempts
+/// a waking process), so that it runs on time the cycle path leaves. Not `SCHED_IDLE`:
+/// that gets a process about 0.3 % of a core on a machine busy with other work, so the
+/// recorder would fall more than its buffer behind within a minute. Returns what was
+/// applied.
+fn low_priority() -> String {
+    let mut applied = Vec::new();
+    // SAFETY: plain syscalls on the calling thread with valid arguments; lowering one's own
+    // priority is always permitted.
+    unsafe {
+        let param = libc::sched_param { sched_priority: 0 };
+        if libc::sched_setscheduler(0, libc::SCHED_BATCH, &param) == 0 {
+            applied.push("SCHED_BATCH");
+        }
+        if libc::setpriority(libc::PRIO_PROCESS, 0, 19) == 0 {
+            applied.push("nice 19");
+        }
+    }
+    applied.join(", ")
+}
+
+/// Back to the default priority where permitted (CAP_SYS_NICE or RLIMIT_NICE), once the
+/// cycles have ended: the rows still to write are then nobody's delay, and the supervisor
+/// gives the processes 3 s to exit.
+fn normal_priority() {
+    // SAFETY: as in `low_priority`; a refusal leaves the priority as it was.
+    unsafe {
+        let param = libc::sched_param { sched_priority: 0 };
+        let _ = libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+        let _ = libc::setpriority(libc::PRIO_PROCESS, 0, 0);
+    }
+}
+
+/// Where recorder `name` of instance `instance` leaves its counts for the supervisor's
+/// summary.
+fn counts_file(instance: &str, name: &str) -> std::path::PathBuf {
+    crate::instance::dir_of(instance).join(format!("recorded.{name}"))
+}
+
+/// The counts recorder `name` of `instance` left when it finished: (rows, lost rows, lost
+/// port samples); taken (the file is removed).
+pub fn take_counts(instance: &str, name: &str) -> Option<(u64, u64, u64)> {
+    let p = counts_file(instance, name);
+    let text = std::fs::read_to_string(&p).ok()?;
+    let _ = std::fs::remove_file(&p);
+    let mut n = text.split_whitespace().map(|w| w.parse().ok());
+    Some((n.next()??, n.next()??, n.next()??))
+}
+
 fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     let graph = &env.graph;
     let info = env.info();
@@ -80,24 +189,25 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
         .trace
         .clone()
         .unwrap_or_else(|| graph.path(&config.path));
+    let _ = low_priority();
     let layout = TraceLayout::new(graph, info);
     let mut sink = TraceFile::create(&path, &layout, graph, &env.instance, &info.name)?;
 
-    let bus = Bus::attach(&env.instance, &env.name)?;
+    let bus = Bus::attach(&env.instance, &env.name)?.recording(graph);
     let mut ports = Vec::new();
     for i in &info.inputs {
         let s = i
             .source
             .as_ref()
             .expect("recorder inputs are always connected");
+        let rel = format!("port/{}/{}", graph.nodes[s.node].name, s.port);
         ports.push(Port {
-            sub: bus
-                .subscriber::<Frame>(&format!("port/{}/{}", graph.nodes[s.node].name, s.port))?,
+            sub: bus.recorder_subscriber::<Frame>(&rel)?.0,
             queue: VecDeque::new(),
             node: s.node,
         });
     }
-    let reports = bus.subscriber::<CycleReport>("cycle")?;
+    let reports = bus.recorder_subscriber::<CycleReport>("cycle")?.0;
     let ticks = bus.subscriber::<Tick>("tick")?;
     let reporter = Reporter::new(
         &bus,
@@ -119,10 +229,13 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     let mut line = String::with_capacity(1024);
     let mut pending: Vec<CycleReport> = Vec::new();
     let mut frames: Vec<Option<Frame>> = vec![None; ports.len()];
+    // Rows written since the recorder last slept or yielded the CPU.
+    let mut batch;
     loop {
         pending.clear();
-        // Realtime: nobody wakes the recorder per cycle; it polls every 20 ms (the subscriber
-        // buffers hold 512 cycles) and writes what came in a batch.
+        batch = 0;
+        // Realtime: nobody wakes the recorder per cycle; it polls every 20 ms (its
+        // subscribers buffer `buffer` s of cycles) and writes what came in batches.
         WaitStrategy::Block.wait(&waker, Some(now_ns() + 20_000_000), || {
             let _ = bus::drain(&reports, |r| pending.push(r));
             let _ = bus::drain(&ticks, |t| {
@@ -139,6 +252,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
         if stopping {
             // Reports published before the stop tick are already queued.
             let _ = bus::drain(&reports, |r| pending.push(r));
+            normal_priority();
         }
         for p in &mut ports {
             let q = &mut p.queue;
@@ -148,11 +262,29 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
                 }
             })?;
         }
-        for r in &pending {
-            if r.cycle > next_cycle {
-                lost_rows += r.cycle - next_cycle;
+        let yield_now = |batch: &mut usize, sink: &mut TraceFile| -> Result<()> {
+            *batch += 1;
+            if *batch >= BATCH && !lockstep && !stopping {
+                // Catching up: hand the CPU back before the next batch.
+                *batch = 0;
+                sink.flush()?;
+                std::thread::sleep(std::time::Duration::from_micros(500));
             }
-            next_cycle = r.cycle + 1;
+            Ok(())
+        };
+        for r in &pending {
+            // Cycles whose report was overwritten before the recorder read it: their rows,
+            // every value NaN, flags.lost = 1.
+            while next_cycle < r.cycle {
+                layout.lost_row(next_cycle, &mut line);
+                sink.row(&line)?;
+                lost_rows += 1;
+                lost_values += ports.len() as u64;
+                rows += 1;
+                next_cycle += 1;
+                yield_now(&mut batch, &mut sink)?;
+            }
+            next_cycle = next_cycle.max(r.cycle + 1);
             for (slot, p) in frames.iter_mut().zip(ports.iter_mut()) {
                 while p.queue.front().is_some_and(|f| f.cycle < r.cycle) {
                     p.queue.pop_front();
@@ -168,25 +300,34 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             }
             // A value missing in a missed cycle was never produced in time; anywhere else
             // the recorder fell behind and iceoryx2 overwrote it.
-            if r.miss_mask == 0 {
-                lost_values += frames.iter().filter(|f| f.is_none()).count() as u64;
-            }
-            layout.row(r, &frames, &mut line);
+            let lost = if r.miss_mask == 0 {
+                frames.iter().filter(|f| f.is_none()).count() as u64
+            } else {
+                0
+            };
+            lost_values += lost;
+            lost_rows += (lost > 0) as u64;
+            layout.row_lost(r, &frames, lost > 0, &mut line);
             sink.row(&line)?;
             rows += 1;
             if lockstep {
                 reporter.send(r.cycle, now_ns(), 0, 0)?;
             }
+            yield_now(&mut batch, &mut sink)?;
         }
         if stopping || stop.load(Ordering::Relaxed) {
             break;
         }
     }
     sink.finish(rows, lost_rows, lost_values)?;
-    if lost_rows > 0 || lost_values > 0 {
+    let _ = std::fs::write(
+        counts_file(&env.instance, &info.name),
+        format!("{rows} {lost_rows} {lost_values}"),
+    );
+    if lost_rows > 0 {
         eprintln!(
-            "warning: recorder `{}` fell behind: {lost_rows} rows and {lost_values} port samples lost (written as NaN)",
-            info.name
+            "warning: recorder `{}` fell behind by more than its buffer ({} s): {lost_rows} rows lost, written with flags.lost = 1 and NaN for the {lost_values} port samples lost",
+            info.name, config.buffer
         );
     }
     eprintln!(

@@ -154,6 +154,11 @@ pub struct Summary {
     pub startup_s: f64,
     /// The trace the run wrote, if any.
     pub trace: Option<String>,
+    /// Rows the recorders lost (fell behind by more than their buffer): written with
+    /// `flags.lost` = 1 and NaN values.
+    pub lost_rows: u64,
+    /// Port samples missing in those rows.
+    pub lost_samples: u64,
 }
 
 impl std::fmt::Display for Summary {
@@ -190,6 +195,13 @@ impl std::fmt::Display for Summary {
         }
         if let Some(t) = &self.trace {
             write!(f, "\n  trace: {t}")?;
+        }
+        if self.lost_rows > 0 {
+            write!(
+                f,
+                "\n  lost by the recorder: {} rows ({} port samples), written with flags.lost = 1 and NaN values",
+                self.lost_rows, self.lost_samples
+            )?;
         }
         Ok(())
     }

@@ -239,7 +239,9 @@ fn run_inner(
             eprintln!("note: real-time: {}", crate::rt::describe(rt));
         }
     }
-    let bus = Bus::attach(&opts.instance, "supervisor").map_err(e)?;
+    let bus = Bus::attach(&opts.instance, "supervisor")
+        .map_err(e)?
+        .recording(graph);
     let ticks = bus.publisher::<Tick>("tick").map_err(e)?;
     let dones = bus.subscriber::<Done>("done").map_err(e)?;
     let reports = bus.publisher::<CycleReport>("cycle").map_err(e)?;
@@ -393,6 +395,12 @@ fn run_inner(
     let _ = bus::send(&ticks, stop_tick);
     wakes.iter().for_each(bus::wake);
     stop_all(procs_out, Duration::from_secs(3));
+    for r in graph.nodes.iter().filter(|n| n.is_recorder()) {
+        if let Some((_, rows, samples)) = crate::recorder::take_counts(&opts.instance, &r.name) {
+            summary.lost_rows += rows;
+            summary.lost_samples += samples;
+        }
+    }
     bus.cleanup_dead();
     drop(control);
     match failure {

@@ -3,7 +3,12 @@
 //!
 //! Columns: `cycle`, `t` (s of model time), one column `node.port.signal` per signal of
 //! each recorded port, the named extra columns (e.g. the paper's `Vdmf`), then `flags.miss`,
-//! `flags.fallback` and `gen.NODE` for every node but the recorders.
+//! `flags.fallback`, `flags.lost` and `gen.NODE` for every node but the recorders.
+//!
+//! Every cycle has its row, also one the recorder could not record (it fell behind by more
+//! than its buffer): `flags.lost` is 1 there, and every value the recorder lost is `NaN`
+//! (all but `cycle`, `t` and `flags.lost` when the whole cycle was lost, see
+//! [`TraceLayout::lost_row`]).
 //!
 //! Values are written in the shortest form that reads back to the same `f64`: whole
 //! numbers (counts, flags, generations) without a decimal point, everything else as Rust's
@@ -25,6 +30,10 @@ pub struct TraceLayout {
     cells: Vec<(usize, usize)>,
     /// Nodes whose generation is written, by index.
     gen_nodes: Vec<usize>,
+    /// Index of the `flags.lost` column.
+    lost_column: usize,
+    /// Cycle period, ns (the `t` of a lost row).
+    period_ns: u64,
 }
 
 impl TraceLayout {
@@ -79,6 +88,8 @@ impl TraceLayout {
         }
         header.push("flags.miss".into());
         header.push("flags.fallback".into());
+        let lost_column = header.len();
+        header.push("flags.lost".into());
         let gen_nodes: Vec<usize> = graph
             .nodes
             .iter()
@@ -94,6 +105,8 @@ impl TraceLayout {
             units,
             cells,
             gen_nodes,
+            lost_column,
+            period_ns: graph.period_ns(),
         }
     }
 
@@ -106,6 +119,10 @@ impl TraceLayout {
                 "t" => "model time k·T".into(),
                 "flags.miss" => "1 when a node missed the deadline in this cycle".into(),
                 "flags.fallback" => "1 when a driver applied the fallback in this cycle".into(),
+                "flags.lost" => {
+                    "1 when the recorder fell behind and lost this cycle's values (written NaN)"
+                        .into()
+                }
                 n if n.starts_with("gen.") => format!(
                     "active generation (process) of node `{}`: rises by one at a swap or a restart",
                     &n[4..]
@@ -139,8 +156,48 @@ impl TraceLayout {
     }
 
     /// Formats the row of cycle `r` into `line` (cleared first, no newline); `frames[k]` is
-    /// the frame of the recorder's input k for that cycle (`None`: written `NaN`).
+    /// the frame of the recorder's input k for that cycle (`None`: written `NaN`);
+    /// `flags.lost` 0.
     pub fn row(&self, r: &CycleReport, frames: &[Option<Frame>], line: &mut String) {
+        self.row_lost(r, frames, false, line);
+    }
+
+    /// Formats the row of cycle `cycle`, which the recorder lost (its report was
+    /// overwritten before the recorder read it): `cycle`, `t` = cycle·T and `flags.lost` = 1,
+    /// every other cell `NaN`.
+    pub fn lost_row(&self, cycle: u64, line: &mut String) {
+        let r = CycleReport {
+            cycle,
+            t_ns: cycle * self.period_ns,
+            miss_mask: 0,
+            fallback: 0,
+            reserved: 0,
+            generations: [0; crate::frame::MAX_NODES],
+        };
+        let frames = vec![None; self.cells.iter().map(|c| c.0 + 1).max().unwrap_or(0)];
+        self.row_lost(&r, &frames, true, line);
+        let cells: Vec<String> = line
+            .split(',')
+            .enumerate()
+            .map(|(i, c)| {
+                if i < 2 || i == self.lost_column {
+                    c.to_string()
+                } else {
+                    "NaN".to_string()
+                }
+            })
+            .collect();
+        *line = cells.join(",");
+    }
+
+    /// [`TraceLayout::row`] with `flags.lost` = `lost` (some of the values were lost).
+    pub fn row_lost(
+        &self,
+        r: &CycleReport,
+        frames: &[Option<Frame>],
+        lost: bool,
+        line: &mut String,
+    ) {
         line.clear();
         let _ = write!(line, "{},", r.cycle);
         value(line, r.t_ns as f64 * 1e-9);
@@ -152,6 +209,7 @@ impl TraceLayout {
             }
         }
         let _ = write!(line, ",{},{}", (r.miss_mask != 0) as u8, r.fallback);
+        let _ = write!(line, ",{}", lost as u8);
         for &g in &self.gen_nodes {
             let _ = write!(line, ",{}", r.generations[g]);
         }

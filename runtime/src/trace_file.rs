@@ -29,7 +29,8 @@ const MDF_FLUSH_NS: u64 = 500_000_000;
 
 /// Where the rows go.
 enum Sink {
-    Csv(BufWriter<File>),
+    /// The rows, and the sidecar's path and text (rewritten with the counts at the end).
+    Csv(BufWriter<File>, PathBuf, String),
     Mdf {
         writer: hil_mdf4::Writer<BufWriter<File>>,
         values: Vec<f64>,
@@ -68,9 +69,9 @@ impl TraceFile {
             writeln!(out, "{}", layout.header_line())
                 .with_context(|| format!("writing trace {}", path.display()))?;
             let meta = crate::recorder::meta_path(path);
-            std::fs::write(&meta, layout.meta(graph, instance))
-                .with_context(|| format!("writing {}", meta.display()))?;
-            Sink::Csv(out)
+            let text = layout.meta(graph, instance);
+            std::fs::write(&meta, &text).with_context(|| format!("writing {}", meta.display()))?;
+            Sink::Csv(out, meta, text)
         };
         Ok(TraceFile {
             path: path.to_path_buf(),
@@ -83,10 +84,24 @@ impl TraceFile {
         &self.path
     }
 
-    /// Writes the row `line` (formatted by [`TraceLayout::row`]).
+    /// Writes the row `line` (formatted by [`TraceLayout::row`]); an error names the file.
     pub fn row(&mut self, line: &str) -> Result<()> {
+        let result = self.write_row(line);
+        result.with_context(|| format!("writing trace {}", self.path.display()))
+    }
+
+    /// Flushes the rows written so far to the file; an error names the file.
+    pub fn flush(&mut self) -> Result<()> {
         match &mut self.sink {
-            Sink::Csv(out) => writeln!(out, "{line}")?,
+            Sink::Csv(out, ..) => out.flush().map_err(anyhow::Error::from),
+            Sink::Mdf { writer, .. } => writer.flush().map_err(anyhow::Error::from),
+        }
+        .with_context(|| format!("writing trace {}", self.path.display()))
+    }
+
+    fn write_row(&mut self, line: &str) -> Result<()> {
+        match &mut self.sink {
+            Sink::Csv(out, ..) => writeln!(out, "{line}")?,
             Sink::Mdf {
                 writer,
                 values,
@@ -108,12 +123,19 @@ impl TraceFile {
         Ok(())
     }
 
-    /// Ends the trace after `rows` rows, `lost_rows` of them lost and `lost_samples` port
-    /// samples missing: CSV flushed; MDF finalized with this run summary in its comment.
+    /// Ends the trace after `rows` rows, `lost_rows` of them lost (`flags.lost` = 1) and
+    /// `lost_samples` port samples missing in them: CSV flushed and these counts added to
+    /// its sidecar; MDF finalized with this run summary in its comment.
     pub fn finish(self, rows: u64, lost_rows: u64, lost_samples: u64) -> Result<()> {
         let path = self.path;
         match self.sink {
-            Sink::Csv(mut out) => out.flush(),
+            Sink::Csv(mut out, meta, text) => out.flush().and_then(|()| {
+                let mut v: serde_json::Value = serde_json::from_str(&text).expect("meta is JSON");
+                v["rows"] = rows.into();
+                v["lost_rows"] = lost_rows.into();
+                v["lost_samples"] = lost_samples.into();
+                std::fs::write(&meta, serde_json::to_string_pretty(&v).expect("JSON"))
+            }),
             Sink::Mdf {
                 writer,
                 mut comment,

@@ -28,6 +28,9 @@ use crate::error::ToolError;
 pub const TIME: &str = "t";
 /// Name of the cycle-counter column (integer).
 pub const CYCLE: &str = "cycle";
+/// Name of the column the recorder sets to 1 in a cycle whose values it lost (fell behind
+/// by more than its buffer); those values are NaN.
+pub const LOST: &str = "flags.lost";
 /// The paper's six Real-time Trace signals, in the order of its Figures 2 and 3
 /// (row-major over a 3×2 grid: actuator on the left, load motor and velocity on the right).
 pub const PAPER_SIGNALS: [&str; 6] = ["td", "t1", "td_tq", "t1_tq", "pdm", "Vdmf"];
@@ -122,6 +125,7 @@ pub struct Trace {
     header_line: u64,
     row_lines: Vec<u64>,
     meta: Option<TraceMeta>,
+    skipped_lost: usize,
 }
 
 impl Trace {
@@ -234,7 +238,7 @@ impl Trace {
             )));
         }
         let meta = read_sidecar(path, &names, header_line)?;
-        Ok(Trace {
+        Trace {
             path: path.to_path_buf(),
             names,
             columns,
@@ -242,7 +246,9 @@ impl Trace {
             header_line,
             row_lines,
             meta,
-        })
+            skipped_lost: 0,
+        }
+        .without_lost_rows()
     }
 
     /// Reads an MDF 4 trace: its one channel group's channels as columns (units and
@@ -302,7 +308,7 @@ impl Trace {
             .into_iter()
             .map(|c| (c.name, c.values))
             .unzip();
-        Ok(Trace {
+        Trace {
             path: path.to_path_buf(),
             names,
             columns,
@@ -310,7 +316,56 @@ impl Trace {
             header_line: 1,
             row_lines: (2..rows as u64 + 2).collect(),
             meta: Some(meta),
-        })
+            skipped_lost: 0,
+        }
+        .without_lost_rows()
+    }
+
+    /// The trace without the rows the recorder lost (`flags.lost` = 1, their values NaN),
+    /// said on stderr with their number, so that no tool computes with them; the others
+    /// keep their file lines. An input error when fewer than [`Trace::MIN_ROWS`] remain.
+    fn without_lost_rows(mut self) -> Result<Trace, ToolError> {
+        let Some(&c) = self.index.get(LOST) else {
+            return Ok(self);
+        };
+        let keep: Vec<bool> = self.columns[c].iter().map(|&v| v != 1.0).collect();
+        let n = keep.iter().filter(|k| !**k).count();
+        if n == 0 {
+            return Ok(self);
+        }
+        for col in &mut self.columns {
+            let mut i = 0;
+            col.retain(|_| {
+                i += 1;
+                keep[i - 1]
+            });
+        }
+        let mut i = 0;
+        self.row_lines.retain(|_| {
+            i += 1;
+            keep[i - 1]
+        });
+        self.skipped_lost = n;
+        eprintln!(
+            "note: {}: skipped {n} rows the recorder lost (`{LOST}` = 1, their values NaN); {} rows remain",
+            self.path.display(),
+            self.row_lines.len()
+        );
+        if self.row_lines.len() < Self::MIN_ROWS {
+            return Err(ToolError::Input(format!(
+                "{}:{}:1: the trace has {} data row(s) the recorder did not lose, but at least {} are needed; record again (a larger recorder `buffer:`).",
+                self.path.display(),
+                self.header_line,
+                self.row_lines.len(),
+                Self::MIN_ROWS
+            )));
+        }
+        Ok(self)
+    }
+
+    /// Rows left out because the recorder lost them (`flags.lost` = 1).
+    pub fn skipped_lost(&self) -> usize {
+        self.skipped_lost
     }
 
     /// Builds a trace from named columns of equal length (for tests and synthetic data).
@@ -344,6 +399,7 @@ impl Trace {
             header_line: 1,
             row_lines: (2..rows as u64 + 2).collect(),
             meta: None,
+            skipped_lost: 0,
         })
     }
 
