@@ -333,3 +333,80 @@ fn a_full_disk_ends_the_run_naming_the_recorder_and_the_trace() {
     assert!(err.contains(trace.to_str().unwrap()), "{err}");
     assert_clean(&inst);
 }
+
+/// Misses per node of `inst` (its `hil status --json`).
+fn misses(inst: &str) -> std::collections::BTreeMap<String, u64> {
+    let o = run(&["status", "--instance", inst, "--json"]);
+    let s: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("status is JSON");
+    s["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|n| n["name"] != "recorder")
+        .map(|n| {
+            (
+                n["name"].as_str().unwrap().to_string(),
+                n["misses"].as_u64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// Measurement, not a check (`--ignored`, prints): the misses of the other nodes of the
+/// quickstart (realtime, 1 kHz) in the 3 s after its recorder was stopped for 2 s, with the
+/// `hil` of `HIL_BEFORE` (e.g. main's build) and this one in rotation, 3 pairs:
+/// `HIL_BEFORE=/path/to/main/target/debug/hil cargo test --test recorder -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn measure_misses_after_a_recorder_stall() {
+    let _rt = realtime_lock();
+    let dir = scratch("rec-measure");
+    let this = env!("CARGO_BIN_EXE_hil").to_string();
+    let before = std::env::var("HIL_BEFORE").ok();
+    let builds: Vec<(&str, String)> = match &before {
+        Some(b) => vec![("before", b.clone()), ("after", this)],
+        None => vec![("after", this)],
+    };
+    let mut totals: std::collections::BTreeMap<&str, Vec<u64>> = Default::default();
+    for round in 0..3 {
+        for (label, bin) in &builds {
+            let inst = instance("rec-measure");
+            let trace = dir.join(format!("{label}-{round}.csv"));
+            let child = std::process::Command::new(bin)
+                .args(quickstart("realtime", "duration", "10", &inst, &trace))
+                .current_dir(root())
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap();
+            track(&child);
+            let pid = pid_of(&inst, "recorder");
+            std::thread::sleep(Duration::from_secs(2));
+            let m0 = misses(&inst);
+            // SAFETY: signals to the recorder process of the run this test started.
+            unsafe { libc::kill(pid, libc::SIGSTOP) };
+            std::thread::sleep(Duration::from_secs(2));
+            let m1 = misses(&inst);
+            unsafe { libc::kill(pid, libc::SIGCONT) };
+            std::thread::sleep(Duration::from_secs(3));
+            let m2 = misses(&inst);
+            let mut child = child;
+            child.wait().unwrap();
+            assert_clean(&inst);
+            let during: u64 = m1.iter().map(|(n, v)| v - m0[n]).sum();
+            let after: u64 = m2.iter().map(|(n, v)| v - m1[n]).sum();
+            let per: Vec<String> = m2
+                .iter()
+                .map(|(n, v)| format!("{n} {}", v - m1[n]))
+                .collect();
+            println!(
+                "round {round} {label:6}: misses in the 2 s stall {during}, in the 3 s after {after} ({})",
+                per.join(", ")
+            );
+            totals.entry(label).or_default().push(after);
+        }
+    }
+    for (label, v) in &totals {
+        println!("{label}: misses in the 3 s after the stall, per round: {v:?}");
+    }
+}
