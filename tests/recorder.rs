@@ -410,3 +410,26 @@ fn measure_misses_after_a_recorder_stall() {
         println!("{label}: misses in the 3 s after the stall, per round: {v:?}");
     }
 }
+
+/// A recorder `buffer` that holds nothing, or more than 200 000 cycles, is refused (exit 2)
+/// at its place in the graph file, saying what is valid.
+#[test]
+fn a_bad_buffer_is_refused_at_its_place() {
+    let dir = scratch("rec-bad");
+    for bad in ["0.0", "-1.0", "1000.0"] {
+        let g = graph(&dir, 1000.0, 1.0, 0.0);
+        let text = std::fs::read_to_string(&g)
+            .unwrap()
+            .replace("buffer: 0.0", &format!("buffer: {bad}"));
+        std::fs::write(&g, &text).unwrap();
+        let o = run(&["check", g.to_str().unwrap()]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {err}");
+        let line = text.lines().position(|l| l.contains("buffer:")).unwrap() + 1;
+        assert!(err.contains(&format!("stall.ron:{line}:")), "{bad}: {err}");
+        assert!(
+            err.contains("must be above 0 and hold at most 200000 cycles"),
+            "{err}"
+        );
+    }
+}

@@ -8,8 +8,10 @@
 //! (a slow disk, a busy machine) that long loses nothing. Stalled longer, iceoryx2
 //! overwrites the oldest samples: every cycle still gets its row, with `flags.lost` = 1 and
 //! `NaN` for what was lost, and the counts go to stderr, the summary, the MDF comment and
-//! the CSV sidecar. It runs at a low priority (nice 19, `SCHED_BATCH`) and writes in batches of at most [`BATCH`] rows, yielding between them, so that
-//! catching up after a stall does not take the cycle path's cores. In lockstep it
+//! the CSV sidecar. It runs at a low priority (nice 19, `SCHED_BATCH`; the default priority,
+//! where permitted, while more than half its buffer is behind) and writes in batches of at
+//! most [`BATCH`] rows, yielding between them, so that catching up after a stall does not
+//! take the cycle path's cores. In lockstep it
 //! acknowledges every row, so nothing is lost and two runs give byte-identical files.
 
 use crate::bus::{self, Bus};
@@ -207,7 +209,10 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             node: s.node,
         });
     }
-    let reports = bus.recorder_subscriber::<CycleReport>("cycle")?.0;
+    let (reports, buffered) = bus.recorder_subscriber::<CycleReport>("cycle")?;
+    // Whether the recorder runs at the default priority: only while its buffer is more
+    // than half full (a backlog of more than half its `buffer`), where that is permitted.
+    let mut raised = false;
     let ticks = bus.subscriber::<Tick>("tick")?;
     let reporter = Reporter::new(
         &bus,
@@ -253,6 +258,16 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             // Reports published before the stop tick are already queued.
             let _ = bus::drain(&reports, |r| pending.push(r));
             normal_priority();
+        } else if (pending.len() > buffered / 2) != raised {
+            // Losing cycles would be worse than slowing others: a recorder that the
+            // machine's load (not a stall) keeps more than half its buffer behind catches up
+            // at the default priority, then goes back down.
+            raised = !raised;
+            if raised {
+                normal_priority();
+            } else {
+                let _ = low_priority();
+            }
         }
         for p in &mut ports {
             let q = &mut p.queue;

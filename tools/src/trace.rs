@@ -695,6 +695,26 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn rows_the_recorder_lost_are_skipped_and_the_rest_keep_their_lines() {
+        let f = TempFile::with(
+            "lost.csv",
+            "cycle,t,td,flags.lost\n0,0,0.5,0\n1,0.001,NaN,1\n2,0.002,NaN,1\n3,0.003,0.25,0\n4,0.004,0.125,0\n",
+        );
+        let t = Trace::read(&f.0).unwrap();
+        assert_eq!(t.skipped_lost(), 2);
+        assert_eq!(t.len(), 3);
+        assert_eq!(t.col("cycle").unwrap(), &[0.0, 3.0, 4.0]);
+        assert_eq!(t.col("td").unwrap(), &[0.5, 0.25, 0.125]);
+        assert_eq!(t.line_of_row(1), 5);
+        let all = TempFile::with(
+            "all-lost.csv",
+            "cycle,t,flags.lost\n0,0,1\n1,0.001,1\n2,0.002,0\n",
+        );
+        let e = Trace::read(&all.0).unwrap_err().to_string();
+        assert!(e.contains("did not lose"), "{e}");
+    }
+
+    #[test]
     fn ragged_row_names_line_and_column() {
         let m = input_err("cycle,t,td\n0,0,1\n1,0.001\n");
         assert!(m.contains(":3:3:"), "{m}");
