@@ -126,7 +126,7 @@ fn guarded<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
 /// A fault strikes once, in the first cycle at or after the one it names that this process
 /// runs (a late process may skip cycles to catch up; the fault is not lost with them).
 /// `struck` holds a bit per fault of the graph.
-fn inject(graph: &Graph, env: &NodeEnv, cycle: u64, struck: &mut u64) -> Result<()> {
+pub(crate) fn inject(graph: &Graph, env: &NodeEnv, cycle: u64, struck: &mut u64) -> Result<()> {
     for (n, f) in graph.spec.faults.iter().enumerate().take(64) {
         if f.node != env.name
             || cycle < f.cycle

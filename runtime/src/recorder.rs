@@ -234,6 +234,8 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     let mut line = String::with_capacity(1024);
     let mut pending: Vec<CycleReport> = Vec::new();
     let mut frames: Vec<Option<Frame>> = vec![None; ports.len()];
+    // The graph's faults injected into the recorder that have struck (a bit per fault).
+    let mut struck = 0u64;
     // Rows written since the recorder last slept or yielded the CPU.
     let mut batch;
     loop {
@@ -300,6 +302,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
                 yield_now(&mut batch, &mut sink)?;
             }
             next_cycle = next_cycle.max(r.cycle + 1);
+            crate::node_loop::inject(graph, env, r.cycle, &mut struck)?;
             for (slot, p) in frames.iter_mut().zip(ports.iter_mut()) {
                 while p.queue.front().is_some_and(|f| f.cycle < r.cycle) {
                     p.queue.pop_front();
