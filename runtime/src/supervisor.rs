@@ -243,7 +243,9 @@ fn run_inner(
             eprintln!("note: real-time: {}", crate::rt::describe(rt));
         }
     }
-    let bus = Bus::attach(&opts.instance, "supervisor").map_err(e)?;
+    let bus = Bus::attach(&opts.instance, "supervisor")
+        .map_err(e)?
+        .recording(graph);
     let ticks = bus.publisher::<Tick>("tick").map_err(e)?;
     let dones = bus.subscriber::<Done>("done").map_err(e)?;
     let reports = bus.publisher::<CycleReport>("cycle").map_err(e)?;
@@ -410,6 +412,12 @@ fn run_inner(
     if let Some(log) = &swap_log {
         for t in &summary.trips {
             let _ = crate::swaplog::append(log, &LogEntry::Limit(t.into()));
+        }
+    }
+    for r in graph.nodes.iter().filter(|n| n.is_recorder()) {
+        if let Some((_, rows, samples)) = crate::recorder::take_counts(&opts.instance, &r.name) {
+            summary.lost_rows += rows;
+            summary.lost_samples += samples;
         }
     }
     bus.cleanup_dead();

@@ -5,7 +5,13 @@
 //! each recorded port, the named extra columns (e.g. the paper's `Vdmf`), then `flags.miss`,
 //! `flags.fallback`, `flags.fallback_phase` (0 none, 1 hold, 2 ramp, 3 zero),
 //! `flags.skipped` (realtime: cycles skipped right before this row after a stall of the
-//! supervisor), `gen.NODE` for every node but the recorders, then `flags.limit`.
+//! supervisor), `flags.lost`, `gen.NODE` for every node but the recorders, then
+//! `flags.limit`.
+//!
+//! Every cycle that ran has its row, also one the recorder could not record (it fell behind
+//! by more than its buffer): `flags.lost` is 1 there, and every value the recorder lost is
+//! `NaN` (all but `cycle`, `t` and `flags.lost` when the whole cycle was lost, see
+//! [`TraceLayout::lost_row`]).
 //!
 //! Values are written in the shortest form that reads back to the same `f64`: whole
 //! numbers (counts, flags, generations) without a decimal point, everything else as Rust's
@@ -27,6 +33,10 @@ pub struct TraceLayout {
     cells: Vec<(usize, usize)>,
     /// Nodes whose generation is written, by index.
     gen_nodes: Vec<usize>,
+    /// Index of the `flags.lost` column.
+    lost_column: usize,
+    /// Cycle period, ns (the `t` of a lost row).
+    period_ns: u64,
 }
 
 impl TraceLayout {
@@ -83,6 +93,8 @@ impl TraceLayout {
         header.push("flags.fallback".into());
         header.push("flags.fallback_phase".into());
         header.push("flags.skipped".into());
+        let lost_column = header.len();
+        header.push("flags.lost".into());
         let gen_nodes: Vec<usize> = graph
             .nodes
             .iter()
@@ -99,6 +111,8 @@ impl TraceLayout {
             units,
             cells,
             gen_nodes,
+            lost_column,
+            period_ns: graph.period_ns(),
         }
     }
 
@@ -119,6 +133,10 @@ impl TraceLayout {
                 }
                 "flags.limit" => {
                     "1 when a driver's limit tripped in this cycle (on a recorded port of the driver)"
+                        .into()
+                }
+                "flags.lost" => {
+                    "1 when the recorder fell behind and lost this cycle's values (written NaN)"
                         .into()
                 }
                 n if n.starts_with("gen.") => format!(
@@ -154,8 +172,48 @@ impl TraceLayout {
     }
 
     /// Formats the row of cycle `r` into `line` (cleared first, no newline); `frames[k]` is
-    /// the frame of the recorder's input k for that cycle (`None`: written `NaN`).
+    /// the frame of the recorder's input k for that cycle (`None`: written `NaN`);
+    /// `flags.lost` 0.
     pub fn row(&self, r: &CycleReport, frames: &[Option<Frame>], line: &mut String) {
+        self.row_lost(r, frames, false, line);
+    }
+
+    /// Formats the row of cycle `cycle`, which the recorder lost (its report was
+    /// overwritten before the recorder read it): `cycle`, `t` = cycle·T and `flags.lost` = 1,
+    /// every other cell `NaN`.
+    pub fn lost_row(&self, cycle: u64, line: &mut String) {
+        let r = CycleReport {
+            cycle,
+            t_ns: cycle * self.period_ns,
+            miss_mask: 0,
+            fallback: 0,
+            reserved: 0,
+            generations: [0; crate::frame::MAX_NODES],
+        };
+        let frames = vec![None; self.cells.iter().map(|c| c.0 + 1).max().unwrap_or(0)];
+        self.row_lost(&r, &frames, true, line);
+        let cells: Vec<String> = line
+            .split(',')
+            .enumerate()
+            .map(|(i, c)| {
+                if i < 2 || i == self.lost_column {
+                    c.to_string()
+                } else {
+                    "NaN".to_string()
+                }
+            })
+            .collect();
+        *line = cells.join(",");
+    }
+
+    /// [`TraceLayout::row`] with `flags.lost` = `lost` (some of the values were lost).
+    pub fn row_lost(
+        &self,
+        r: &CycleReport,
+        frames: &[Option<Frame>],
+        lost: bool,
+        line: &mut String,
+    ) {
         line.clear();
         let _ = write!(line, "{},", r.cycle);
         value(line, r.t_ns as f64 * 1e-9);
@@ -168,11 +226,12 @@ impl TraceLayout {
         }
         let _ = write!(
             line,
-            ",{},{},{},{}",
+            ",{},{},{},{},{}",
             (r.miss_mask != 0) as u8,
             (r.fallback != 0) as u8,
             r.fallback,
-            r.skipped
+            r.skipped,
+            lost as u8
         );
         for &g in &self.gen_nodes {
             let _ = write!(line, ",{}", r.generations[g]);
