@@ -187,7 +187,7 @@ impl TraceLayout {
             t_ns: cycle * self.period_ns,
             miss_mask: 0,
             fallback: 0,
-            reserved: 0,
+            skipped: 0,
             generations: [0; crate::frame::MAX_NODES],
         };
         let frames = vec![None; self.cells.iter().map(|c| c.0 + 1).max().unwrap_or(0)];
