@@ -627,7 +627,9 @@ class _NodeProcess:
             for f in drain(sub, Frame):
                 recent.put(f)
             need = tick.cycle - src["delay"]
-            if need >= 0 and recent.lacks(need, tick.generations.active(src["node"], need)):
+            # Generation 0: the producer is down (lockstep); nothing will come.
+            gen = tick.generations.active(src["node"], need) if need >= 0 else 0
+            if gen != 0 and recent.lacks(need, gen):
                 ok = False
         if not ok:
             # A later tick (a producer crashed, or this node is late) or a STOP ends the

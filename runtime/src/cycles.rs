@@ -231,7 +231,6 @@ impl<'a> Cycles<'a> {
                     let next = total.map_or(next, |t| next.min(t));
                     skipped = next - k;
                     k = next;
-                    self.summary.skipped_cycles += skipped;
                     if total.is_some_and(|t| k >= t) {
                         break;
                     }
@@ -632,6 +631,9 @@ impl<'a> Cycles<'a> {
         let s = &mut self.summary;
         s.cycles = s.cycles.max(k + 1);
         s.fallback_cycles += verdict.fallback as u64;
+        // Counted with the row that says so: skipped cycles are in `cycles` and in the
+        // trace's gaps together, or (a run that ended first) in neither.
+        s.skipped_cycles += o.skipped as u64;
         if miss_mask == 0 {
             return None;
         }
