@@ -615,7 +615,14 @@ fn status_stop_and_two_instances_side_by_side() {
         .and_then(|s| s.split(' ').next())
         .and_then(|n| n.parse().ok())
         .expect("summary line");
-    assert_eq!(Trace::read(&dir.join("a.csv")).rows.len(), cycles);
+    // A row per cycle run: cycles skipped after a stall of the machine have none.
+    let skipped: usize = out
+        .split("skipped cycles: ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert_eq!(Trace::read(&dir.join("a.csv")).rows.len() + skipped, cycles);
     assert_clean(&a);
     assert!(status(&b)["cycle"].as_u64().unwrap() > 0);
     let ob = stop(&b, cb);
