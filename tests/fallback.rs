@@ -68,9 +68,19 @@ fn expected(last: f64, n: u64, hold: u64, ramp: u64) -> (f64, f64) {
 #[test]
 fn a_plain_hold_holds_20_cycles_ramps_over_20_then_applies_zero() {
     let dir = scratch("fb-hold");
-    // The restart comes long after the run's end: the emulator stays down from cycle 300.
-    let t = run_graph(&graph(&dir, "Hold", 60.0, 500), "fb-hold");
+    // The restart comes 5 s after the crash (the longest backoff), normally after the
+    // run's end: the emulator stays down from cycle 300.
+    let t = run_graph(&graph(&dir, "Hold", 5.0, 500), "fb-hold");
     assert_eq!(t.rows.len(), 500);
+    let back = t
+        .values("gen.emulator")
+        .iter()
+        .position(|&g| g != 1.0)
+        .unwrap_or(500);
+    assert!(
+        back > 360,
+        "the emulator was down for the hold and the ramp: {back}"
+    );
     let i2 = t.values("rig.applied.i2_cmd");
     let cmd = t.values("emulator.cmd.i");
     let fb = t.values("flags.fallback");
@@ -83,7 +93,7 @@ fn a_plain_hold_holds_20_cycles_ramps_over_20_then_applies_zero() {
     }
     let last = cmd[299];
     assert!(last.abs() > 0.1, "a load current to hold: {last}");
-    for k in 300..500 {
+    for k in 300..back {
         let n = (k - 299) as u64;
         let (want, p) = expected(last, n, 20, 20);
         assert!(cmd[k].is_nan(), "cycle {k}: the emulator is down");
@@ -99,7 +109,7 @@ fn a_plain_hold_holds_20_cycles_ramps_over_20_then_applies_zero() {
     assert_eq!(i2[319], last);
     assert_ne!(i2[320], last);
     assert_eq!(t.rows[339][t.col("rig.applied.i2_cmd")], "0");
-    assert!(i2[340..].iter().all(|&v| v == 0.0));
+    assert!(i2[340..back].iter().all(|&v| v == 0.0));
 }
 
 #[test]
