@@ -293,10 +293,13 @@ fn prefix_of(r: &Run) -> Trace {
     );
     let c = t.values("cycle");
     assert!(c.len() > 50, "rows flushed before the kill: {}", c.len());
-    assert!(
-        c.iter().enumerate().all(|(i, &k)| k == i as f64),
-        "rows from cycle 0 on"
-    );
+    // Gaps only where a stall of the machine made the supervisor skip cycles (flagged).
+    let skipped = t.values("flags.skipped");
+    let mut next = 0.0;
+    for (&k, &s) in c.iter().zip(&skipped) {
+        assert_eq!(k, next + s, "rows from cycle 0 on");
+        next = k + 1.0;
+    }
     t
 }
 
