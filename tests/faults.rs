@@ -22,7 +22,7 @@ const GRAPH: &str = r#"Graph(
     mode: Realtime,
     duration: 600.0,
     overrun: (policy: Warn, grace_cycles: 20),
-    fallback: Hold,
+    fallback: Hold(cycles: 20, ramp: 20),
     restart: (nodes: {"emulator": OnFailure(max: 3, within: 10.0, backoff: 0.05)}),
     nodes: {
         "rig": SimRig(params: "@ROOT@/params/rig_emulated_load.ron"),
@@ -57,6 +57,22 @@ struct Run {
 impl Run {
     /// Starts the graph with `extra` and waits until every node is active and 50 cycles ran.
     fn start(tag: &str, extra: &str) -> Run {
+        let mut run = Run::launch(tag, extra);
+        run.wait("every node active", |r| {
+            try_status(&r.inst).filter(|s| {
+                s["nodes"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .all(|n| n["state"] == "active")
+            })
+        });
+        run.cycles(50);
+        run
+    }
+
+    /// Starts the graph with `extra` and attaches the observer once it runs.
+    fn launch(tag: &str, extra: &str) -> Run {
         let dir = scratch(tag);
         let graph = write_graph(&dir, "g.ron", &GRAPH.replace("@EXTRA@", extra));
         let inst = instance(tag);
@@ -83,25 +99,14 @@ impl Run {
         let applied = probe
             .port("rig", "applied", Duration::from_secs(60))
             .expect("the rig publishes `applied`");
-        let mut run = Run {
+        Run {
             dir,
             inst,
             child: Some(child),
             probe: Some(probe),
             applied: Some(applied),
             seen: Vec::new(),
-        };
-        run.wait("every node active", |r| {
-            try_status(&r.inst).filter(|s| {
-                s["nodes"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .all(|n| n["state"] == "active")
-            })
-        });
-        run.cycles(50);
-        run
+        }
     }
 
     /// Takes what the rig published since the last look.
@@ -450,5 +455,152 @@ fn sigkill_of_the_supervisor() {
     let trace = r.dir.join("next.csv");
     let o = run_owned(&quickstart("lockstep", "cycles", "50", &inst, &trace));
     assert!(o.status.success(), "{}", stderr(&o));
+    r.clean();
+}
+
+// --- refused requests ------------------------------------------------------------------
+
+/// A `set` written straight to the control socket with a value no tunable takes: refused
+/// (`ok: false` with the reason), nothing changes, the run ends as planned.
+fn refused_set(name: &str) {
+    let mut r = Run::start(&format!("rset-{name}"), "");
+    let before = status(&r.inst);
+    let reply = r.raw(&format!(
+        r#"{{"cmd":"set","node":"{name}","param":0,"value":-1e30}}"#
+    ));
+    assert_eq!(reply["ok"], false, "{reply}");
+    assert!(
+        reply["error"].as_str().is_some_and(|e| !e.is_empty()),
+        "{reply}"
+    );
+    r.cycles(20);
+    let after = status(&r.inst);
+    assert_eq!(
+        node(&after, name)["generation"],
+        node(&before, name)["generation"]
+    );
+    let o = run(&["get", "--instance", &r.inst, "--json"]);
+    assert!(
+        !stdout(&o).contains("-1e30") && !stdout(&o).contains("-1e+30"),
+        "{}",
+        stdout(&o)
+    );
+    let o = r.stop();
+    ended(&o, 0, "ended: stopped");
+    let log = r.dir.join("run.csv.swaps.jsonl");
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(!text.contains("\"set\""), "nothing logged: {text}");
+    r.trace();
+    r.clean();
+}
+per_node!(refused_set);
+
+/// A `swap` written straight to the control socket that the supervisor must refuse: the
+/// emulator to a load of negative inertia, any other node at all (their kinds cannot be
+/// swapped). Refused with the reason, the generation unchanged, the run ends as planned.
+fn refused_swap(name: &str) {
+    let mut r = Run::start(&format!("rswap-{name}"), "");
+    let bad = r.dir.join("bad.ron");
+    std::fs::write(&bad, "Fan(j: -3.0e-6, b1: 1.0e-6, b2: 2.0e-6)").unwrap();
+    let config = match name {
+        "emulator" => format!(
+            r#"LoadModel(rig: "{}/params/rig_emulated_load.ron", load: "{}")"#,
+            root().display(),
+            bad.display()
+        ),
+        "rig" => format!(
+            r#"SimRig(params: "{}/params/rig_real_load.ron")"#,
+            root().display()
+        ),
+        "drive" => "Stimulus(signal: Constant(value: 0.5))".into(),
+        _ => r#"Recorder(path: "other.csv")"#.into(),
+    };
+    let req = serde_json::json!({
+        "cmd": "swap", "node": name, "config": config, "launch": "BuiltIn",
+        "params": {}, "spec": "raw", "warmup": 5, "blend": 0,
+    });
+    let reply = r.raw(&req.to_string());
+    assert_eq!(reply["ok"], false, "{reply}");
+    assert!(
+        reply["error"].as_str().is_some_and(|e| !e.is_empty()),
+        "{reply}"
+    );
+    r.cycles(20);
+    let s = status(&r.inst);
+    assert_eq!(node(&s, name)["generation"], 1, "{s}");
+    assert_eq!(node(&s, name)["state"], "active", "{s}");
+    let o = r.stop();
+    ended(&o, 0, "ended: stopped");
+    let t = r.trace();
+    if name != "recorder" {
+        let g = t.values(&format!("gen.{name}"));
+        assert!(g.iter().all(|&g| g == 1.0), "generation 1 throughout");
+    }
+    r.clean();
+}
+per_node!(refused_swap);
+
+// --- a restart storm, a limit trip -----------------------------------------------------
+
+/// The emulator fails in every generation (an exit in its first cycle): after its 3
+/// restarts within 10 s it stays down and the run ends (`then: SafeStop`, the default) with
+/// exit 1 naming it, the rig in its safe state.
+#[test]
+fn restart_storm_of_the_emulator() {
+    let faults: Vec<String> = (1..=4)
+        .map(|g| format!("(node: \"emulator\", cycle: 60, fault: Exit, generation: {g})"))
+        .collect();
+    let mut r = Run::launch("storm", &format!("faults: [{}],", faults.join(", ")));
+    let o = r.ends();
+    ended(&o, 1, "node `emulator`");
+    assert!(r.reached_the_safe_state(), "the rig went safe");
+    let t = r.trace();
+    let gens = t.values("gen.emulator");
+    let highest = gens.iter().cloned().fold(0.0, f64::max);
+    assert!(highest <= 4.0, "at most 3 restarts: generation {highest}");
+    r.clean();
+}
+
+/// A speed limit with `SafeStop`: the rig trips it at sample time, goes to its safe state in
+/// that cycle, and the run ends with exit 1 naming the limit; the trace holds every cycle up
+/// to the trip, the trip's row flagged.
+#[test]
+fn limit_trip_of_the_rig() {
+    let mut r = Run::launch(
+        "limit",
+        r#"limits: [(signal: "rig.sensors.omega1", max: 20.0, action: SafeStop)],"#,
+    );
+    let o = r.ends();
+    ended(&o, 1, "rig.sensors.omega1");
+    assert!(r.reached_the_safe_state(), "the rig went safe");
+    let t = r.trace();
+    let trips = t.cycles_where("flags.limit");
+    assert_eq!(trips.len(), 1, "{trips:?}");
+    let w = t.values("rig.sensors.omega1");
+    let first = w
+        .iter()
+        .position(|&w| w > 20.0)
+        .expect("ω1 passed 20 rad/s");
+    assert_eq!(
+        trips[0],
+        t.values("cycle")[first] as u64,
+        "tripped where ω1 first passed"
+    );
+    let row = t.rows.len() - 1;
+    assert_eq!(
+        t.values("cycle")[row] as u64,
+        trips[0],
+        "the trip's row is the last"
+    );
+    assert_eq!(
+        t.values("rig.applied.i2_cmd")[row],
+        0.0,
+        "zero applied in the trip cycle"
+    );
+    assert_eq!(
+        t.values("rig.applied.u1")[row],
+        0.0,
+        "zero applied in the trip cycle"
+    );
     r.clean();
 }
