@@ -2,16 +2,21 @@
 //! load current for `cycles` cycles, ramps it linearly to zero over `ramp` cycles, then
 //! applies zero until a fresh command comes; the trace flags every phase.
 //!
-//! Lockstep, with a crash injected into the emulator (`faults: [... Exit]`): the supervisor
-//! announces a down node as generation 0, so the rig falls back at once in every cycle the
-//! emulator is down, and the trace is the same on every run.
+//! Lockstep, with a crash injected into the emulator (`faults: [... Exit]`): an emulator
+//! allowed no restart (`then: Continue`) stays down, the supervisor announces it as
+//! generation 0, so the rig falls back at once in every cycle from the crash on; one allowed
+//! restarts comes back in the next cycle (lockstep waits out the backoff). Either way the
+//! trace is the same on every run.
 
 mod common;
 use common::*;
 
-/// A quickstart-like lockstep graph whose emulator exits in cycle 300, restarted after
-/// `backoff` s, with the graph's `fallback` and `cycles`.
-fn graph(dir: &std::path::Path, fallback: &str, backoff: f64, cycles: u64) -> std::path::PathBuf {
+/// A quickstart-like lockstep graph whose emulator exits in cycle 300 (and its restart
+/// too under [`STAYS_DOWN`]), with the graph's
+/// `fallback`, `restart` section and `cycles`.
+fn graph(dir: &std::path::Path, fallback: &str, restart: &str, cycles: u64) -> std::path::PathBuf {
+    // Under STAYS_DOWN generation 2 fails as well; otherwise the fault names no generation.
+    let second = if restart == STAYS_DOWN { 2 } else { 99 };
     write_graph(
         dir,
         "g.ron",
@@ -21,7 +26,7 @@ fn graph(dir: &std::path::Path, fallback: &str, backoff: f64, cycles: u64) -> st
     mode: Lockstep,
     cycles: {cycles},
     fallback: {fallback},
-    restart: (nodes: {{"emulator": OnFailure(max: 5, within: 100.0, backoff: {backoff:?})}}),
+    restart: {restart},
     nodes: {{
         "rig": SimRig(params: "@ROOT@/params/rig_emulated_load.ron"),
         "drive": Stimulus(signal: Chirp(f0: 0.5, f1: 20.0, duration: 10.0, amplitude: 1.0, offset: 0.5)),
@@ -38,11 +43,19 @@ fn graph(dir: &std::path::Path, fallback: &str, backoff: f64, cycles: u64) -> st
         (from: "emulator.cmd", to: "rig.i2"),
     ],
     record: (ports: ["rig.applied", "emulator.cmd"]),
-    faults: [(node: "emulator", cycle: 300, fault: Exit)],
+    faults: [
+        (node: "emulator", cycle: 300, fault: Exit),
+        (node: "emulator", cycle: 300, fault: Exit, generation: {second}),
+    ],
 )"#
         ),
     )
 }
+
+/// A restart section under which the crashed emulator stays down and the run goes on.
+/// (Its one restart fails too: the graph's faults strike generation 2 as well.)
+const STAYS_DOWN: &str =
+    r#"(nodes: {"emulator": OnFailure(max: 1, within: 100.0)}, then: Continue)"#;
 
 /// Runs `graph` and returns its trace.
 fn run_graph(graph: &std::path::Path, tag: &str) -> Trace {
@@ -68,21 +81,17 @@ fn expected(last: f64, n: u64, hold: u64, ramp: u64) -> (f64, f64) {
 #[test]
 fn a_plain_hold_holds_20_cycles_ramps_over_20_then_applies_zero() {
     let dir = scratch("fb-hold");
-    // The restart comes 5 s after the crash (the longest backoff), normally after the
-    // run's end: the emulator stays down from cycle 300.
-    let t = run_graph(&graph(&dir, "Hold", 5.0, 500), "fb-hold");
+    // No restart allowed, and the run goes on: the emulator stays down from cycle 300.
+    let t = run_graph(&graph(&dir, "Hold", STAYS_DOWN, 500), "fb-hold");
     assert_eq!(t.rows.len(), 500);
-    let back = t
-        .values("gen.emulator")
-        .iter()
-        .position(|&g| g != 1.0)
-        .unwrap_or(500);
+    // The first cycle after the crash with a fresh command (none: the emulator stays down).
+    let cmd = t.values("emulator.cmd.i");
+    let back = (300..500).find(|&k| !cmd[k].is_nan()).unwrap_or(500);
     assert!(
         back > 360,
         "the emulator was down for the hold and the ramp: {back}"
     );
     let i2 = t.values("rig.applied.i2_cmd");
-    let cmd = t.values("emulator.cmd.i");
     let fb = t.values("flags.fallback");
     let phase = t.values("flags.fallback_phase");
     let rig_fb = t.values("rig.applied.fallback");
@@ -115,10 +124,14 @@ fn a_plain_hold_holds_20_cycles_ramps_over_20_then_applies_zero() {
 #[test]
 fn a_fresh_command_after_the_restart_resets_the_fallback() {
     let dir = scratch("fb-reset");
-    // A short hold and ramp; the emulator comes back 50 ms after its crash, whatever number
-    // of cycles that is.
+    // A short hold and ramp; the emulator comes back as generation 2.
     let t = run_graph(
-        &graph(&dir, "Hold(cycles: 5, ramp: 4)", 0.05, 4000),
+        &graph(
+            &dir,
+            "Hold(cycles: 5, ramp: 4)",
+            r#"(nodes: {"emulator": OnFailure(max: 5, within: 100.0, backoff: 0.05)})"#,
+            4000,
+        ),
         "fb-reset",
     );
     let i2 = t.values("rig.applied.i2_cmd");
@@ -146,10 +159,10 @@ fn a_fresh_command_after_the_restart_resets_the_fallback() {
 #[test]
 fn hold_with_fields_is_checked() {
     let dir = scratch("fb-check");
-    let g = graph(&dir, "Hold(cycles: 3)", 0.0, 10);
+    let g = graph(&dir, "Hold(cycles: 3)", STAYS_DOWN, 10);
     let o = run(&["check", g.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let g = graph(&dir, "Hold(cyles: 3)", 0.0, 10);
+    let g = graph(&dir, "Hold(cyles: 3)", STAYS_DOWN, 10);
     let o = run(&["check", g.to_str().unwrap()]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
@@ -157,7 +170,7 @@ fn hold_with_fields_is_checked() {
         err.contains("g.ron:5:") && err.contains("Hold(cycles: N, ramp: M)"),
         "{err}"
     );
-    let g = graph(&dir, "Keep", 0.0, 10);
+    let g = graph(&dir, "Keep", STAYS_DOWN, 10);
     let o = run(&["check", g.to_str().unwrap()]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
