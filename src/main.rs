@@ -2,6 +2,7 @@
 
 mod bench;
 mod calibrate;
+mod campaign;
 mod identify;
 mod live;
 mod run;
@@ -65,6 +66,8 @@ enum Cmd {
     /// Identify J, B, Coulomb friction (and shaft stiffness) of a load from a trace, or run
     /// an identification graph first (`--graph`).
     Identify(hil_tools::identify::IdentifyArgs),
+    /// Run a test campaign: candidate loads scored, ranked and reported (docs/campaign.md).
+    Campaign(campaign::CampaignArgs),
     /// Calibrate a PA228 rig: zero-current DAC offsets, encoder directions, polarity.
     Calibrate(calibrate::CalibrateArgs),
     /// Run one built-in node (started by `hil run`, not by hand).
@@ -148,6 +151,7 @@ fn main() -> ExitCode {
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
         Cmd::Identify(a) => identify::run(a),
         Cmd::Calibrate(a) => calibrate::run(&a),
+        Cmd::Campaign(a) => campaign::run(a),
         Cmd::Node { name, .. } => run_node(&name),
     }
 }
