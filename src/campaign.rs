@@ -37,6 +37,10 @@ pub struct CampaignArgs {
     /// Realtime: cycles each new load warms up in shadow before the switch.
     #[arg(long, default_value_t = 50)]
     warmup: u64,
+    /// Realtime: attempts per swap that is refused because the new process missed
+    /// deadlines in its warm-up (a loaded machine); other refusals are not retried.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=20))]
+    swap_attempts: u32,
 }
 
 #[derive(clap::Subcommand)]
@@ -69,7 +73,9 @@ pub fn run(a: CampaignArgs) -> ExitCode {
         return merge(&dirs, out);
     }
     let Some(file) = a.campaign else {
-        return bad("give a campaign file (`hil campaign campaigns/quickstart.ron`) or `merge DIR...`");
+        return bad(
+            "give a campaign file (`hil campaign campaigns/quickstart.ron`) or `merge DIR...`",
+        );
     };
     let shard = match a.shard.as_deref().map(Shard::parse).transpose() {
         Ok(s) => s.unwrap_or(Shard::ALL),
@@ -97,7 +103,9 @@ pub fn run(a: CampaignArgs) -> ExitCode {
     let mut windows = std::collections::BTreeMap::new();
     if let Some(dir) = &a.windows_of {
         if a.mode != "lockstep" {
-            return bad("--windows-of scores lockstep runs on a realtime campaign's windows; drop `--mode realtime`");
+            return bad(
+                "--windows-of scores lockstep runs on a realtime campaign's windows; drop `--mode realtime`",
+            );
         }
         let s = match read_summary(dir) {
             Ok(s) => s,
@@ -133,6 +141,7 @@ pub fn run(a: CampaignArgs) -> ExitCode {
                 shard,
                 registry: &registry,
                 warmup: a.warmup,
+                swap_attempts: a.swap_attempts,
                 stop: &stop,
                 progress: &progress,
             },
@@ -165,9 +174,14 @@ pub fn run(a: CampaignArgs) -> ExitCode {
 
 fn read_summary(dir: &Path) -> Result<Summary, String> {
     let f = dir.join("summary.json");
-    let text = std::fs::read_to_string(&f)
-        .map_err(|e| format!("{}: cannot read ({e}); give a campaign's folder", f.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("{}: not a campaign summary ({e})", f.display()))
+    let text = std::fs::read_to_string(&f).map_err(|e| {
+        format!(
+            "{}: cannot read ({e}); give a campaign's folder",
+            f.display()
+        )
+    })?;
+    serde_json::from_str(&text)
+        .map_err(|e| format!("{}: not a campaign summary ({e})", f.display()))
 }
 
 /// Ranks, writes the report, prints the table; the exit code: 0 when a candidate was
@@ -175,7 +189,10 @@ fn read_summary(dir: &Path) -> Result<Summary, String> {
 fn finish(mut summary: Summary, out: &Path, signal: usize) -> ExitCode {
     summary.rank();
     if let Err(e) = summary.write(out) {
-        return failed(format!("cannot write the report into {}: {e:#}", out.display()));
+        return failed(format!(
+            "cannot write the report into {}: {e:#}",
+            out.display()
+        ));
     }
     print!("{}", summary.table());
     println!("report: {}", out.join("report.html").display());

@@ -91,75 +91,90 @@ impl Criterion {
     }
 }
 
-/// Root mean square, √(Σx²/n).
+/// The samples a realtime recorder did not lose (a lost value is `NaN` in the trace).
+fn kept(x: &[f64]) -> impl Iterator<Item = f64> + '_ {
+    x.iter().copied().filter(|v| !v.is_nan())
+}
+
+/// Root mean square, √(Σx²/n), over the samples that are not `NaN`.
 pub fn rms(x: &[f64]) -> f64 {
-    if x.is_empty() {
-        return f64::NAN;
-    }
-    (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt()
-}
-
-/// Largest |x|.
-pub fn peak_abs(x: &[f64]) -> f64 {
-    if x.is_empty() {
-        return f64::NAN;
-    }
-    x.iter().fold(0.0, |m, v| m.max(v.abs()))
-}
-
-/// Arithmetic mean.
-pub fn mean(x: &[f64]) -> f64 {
-    if x.is_empty() {
-        return f64::NAN;
-    }
-    x.iter().sum::<f64>() / x.len() as f64
-}
-
-/// Largest value.
-pub fn max(x: &[f64]) -> f64 {
-    if x.is_empty() {
-        return f64::NAN;
-    }
-    x.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-}
-
-/// Smallest value.
-pub fn min(x: &[f64]) -> f64 {
-    if x.is_empty() {
-        return f64::NAN;
-    }
-    x.iter().copied().fold(f64::INFINITY, f64::min)
-}
-
-/// RMS of `a − b` over the common length.
-pub fn rms_error(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
+    let (s, n) = kept(x).fold((0.0, 0usize), |(s, n), v| (s + v * v, n + 1));
     if n == 0 {
-        return f64::NAN;
+        f64::NAN
+    } else {
+        (s / n as f64).sqrt()
     }
-    let s: f64 = a[..n]
-        .iter()
-        .zip(&b[..n])
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum();
-    (s / n as f64).sqrt()
+}
+
+/// Largest |x| (`NaN` samples skipped).
+pub fn peak_abs(x: &[f64]) -> f64 {
+    kept(x).map(f64::abs).reduce(f64::max).unwrap_or(f64::NAN)
+}
+
+/// Arithmetic mean (`NaN` samples skipped).
+pub fn mean(x: &[f64]) -> f64 {
+    let (s, n) = kept(x).fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+/// Largest value (`NaN` samples skipped).
+pub fn max(x: &[f64]) -> f64 {
+    kept(x).reduce(f64::max).unwrap_or(f64::NAN)
+}
+
+/// Smallest value (`NaN` samples skipped).
+pub fn min(x: &[f64]) -> f64 {
+    kept(x).reduce(f64::min).unwrap_or(f64::NAN)
+}
+
+/// The pairs of samples where neither is `NaN`.
+fn pairs<'a>(a: &'a [f64], b: &'a [f64]) -> impl Iterator<Item = (f64, f64)> + 'a {
+    a.iter()
+        .copied()
+        .zip(b.iter().copied())
+        .filter(|(x, y)| !x.is_nan() && !y.is_nan())
+}
+
+/// RMS of `a − b` over the rows where both are known.
+pub fn rms_error(a: &[f64], b: &[f64]) -> f64 {
+    let (s, n) = pairs(a, b).fold((0.0, 0usize), |(s, n), (x, y)| {
+        (s + (x - y) * (x - y), n + 1)
+    });
+    if n == 0 {
+        f64::NAN
+    } else {
+        (s / n as f64).sqrt()
+    }
 }
 
 /// Time (s) from the first sample to the first one after which every sample lies within
-/// `target ± band`; `NaN` when the last sample is outside the band.
+/// `target ± band` (`NaN` samples count as inside); `NaN` when the last known sample is
+/// outside the band.
 pub fn settling_time(x: &[f64], dt: f64, target: f64, band: f64) -> f64 {
-    let inside = |v: f64| (v - target).abs() <= band;
-    match x.iter().rposition(|&v| !inside(v)) {
-        None if x.is_empty() => f64::NAN,
-        None => 0.0,
-        Some(i) if i + 1 == x.len() => f64::NAN,
-        Some(i) => (i + 1) as f64 * dt,
+    let outside = |v: f64| !v.is_nan() && (v - target).abs() > band;
+    let last_known = x.iter().rposition(|v| !v.is_nan());
+    match (x.iter().rposition(|&v| outside(v)), last_known) {
+        (_, None) => f64::NAN,
+        (None, _) => 0.0,
+        (Some(i), Some(l)) if i == l => f64::NAN,
+        (Some(i), _) => (i + 1) as f64 * dt,
     }
 }
 
-/// ∫ torque·speed dt (J), the rectangle rule with one sample per cycle of `dt` s.
+/// ∫ torque·speed dt (J), the rectangle rule with one sample per cycle of `dt` s. Rows
+/// where either is `NaN` (lost by a realtime recorder) count with the mean power of the
+/// others, so that lost rows do not shrink the integral.
 pub fn energy(torque: &[f64], speed: &[f64], dt: f64) -> f64 {
-    torque.iter().zip(speed).map(|(t, w)| t * w).sum::<f64>() * dt
+    let rows = torque.len().min(speed.len());
+    let (s, n) = pairs(torque, speed).fold((0.0, 0usize), |(s, n), (t, w)| (s + t * w, n + 1));
+    if n == 0 {
+        return if rows == 0 { 0.0 } else { f64::NAN };
+    }
+    if n == rows {
+        s * dt
+    } else {
+        s / n as f64 * rows as f64 * dt
+    }
 }
 
 /// Cycles with the limit flag set (`None`: no flag column, 0).
@@ -218,6 +233,16 @@ mod tests {
     fn limit_trips_count_the_flagged_rows() {
         assert_eq!(limit_trips(None), 0.0);
         assert_eq!(limit_trips(Some(&[0.0, 1.0, 1.0, 0.0, 1.0])), 3.0);
+    }
+
+    #[test]
+    fn lost_samples_are_skipped() {
+        let n = f64::NAN;
+        assert_eq!(rms(&[3.0, n, -3.0]), 3.0);
+        assert_eq!(mean(&[1.0, n, 3.0]), 2.0);
+        assert_eq!((max(&[1.0, n]), min(&[n, 1.0])), (1.0, 1.0));
+        assert_eq!(energy(&[1.0, n, 2.0], &[1.0, 5.0, 1.0], 0.5), 2.25);
+        assert!(rms(&[n, n]).is_nan());
     }
 
     #[test]

@@ -196,7 +196,15 @@ fn one(c: &Campaign, cand: &Candidate, o: &Options, summary: &Summary) -> Row {
             );
         }
     };
-    scored_row(cand, &spec_text, summary, &trace, window, graph.period(), file)
+    scored_row(
+        cand,
+        &spec_text,
+        summary,
+        &trace,
+        window,
+        graph.period(),
+        file,
+    )
 }
 
 /// The row of a candidate whose trace was recorded.
@@ -209,22 +217,23 @@ pub fn scored_row(
     dt: f64,
     file: String,
 ) -> Row {
-    let (criteria, constraints, pass, failure) = score(summary, trace, window, dt);
+    let s = score(summary, trace, window, dt);
     Row {
         index: cand.index,
         name: cand.name.clone(),
         spec: spec.into(),
-        status: if failure.is_some() {
+        status: if s.failure.is_some() {
             Status::Failed
         } else {
             Status::Ok
         },
-        reason: failure,
-        criteria,
-        constraints,
-        pass,
+        reason: s.failure,
+        criteria: s.criteria,
+        constraints: s.checks,
+        pass: s.pass,
         rank: None,
         trace: Some(file),
         window: Some(window),
+        disturbed: s.disturbed,
     }
 }

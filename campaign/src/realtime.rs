@@ -29,6 +29,8 @@ pub struct Options<'a> {
     pub registry: &'a Registry,
     /// Cycles each new load must meet its deadlines in shadow before it takes over.
     pub warmup: u64,
+    /// Attempts per swap refused for deadline misses in its warm-up (≥ 1).
+    pub swap_attempts: u32,
     /// Set to a signal number to stop.
     pub stop: &'a AtomicUsize,
     /// Called after each candidate with (done, total).
@@ -145,6 +147,10 @@ pub fn run(c: &Campaign, o: &Options) -> Result<Summary, String> {
         .stderr(log)
         .spawn()
         .map_err(|e| format!("cannot start {}: {e}", o.exe.display()))?;
+    eprintln!(
+        "realtime run: instance {instance}, trace {}",
+        trace_path.display()
+    );
     let mut run = Run { instance, child };
     // Up: every node active.
     let until = Instant::now() + Duration::from_secs(60);
@@ -169,8 +175,8 @@ pub fn run(c: &Campaign, o: &Options) -> Result<Summary, String> {
     let info = graph
         .node(&c.node)
         .ok_or_else(|| format!("the running graph has no node `{}`", c.node))?;
-    let mut loaded = current_load(&info.config, &graph.dir)
-        .and_then(|p| std::fs::canonicalize(p).ok());
+    let mut loaded =
+        current_load(&info.config, &graph.dir).and_then(|p| std::fs::canonicalize(p).ok());
     let mut pending: Vec<(&Candidate, String, [u64; 2])> = Vec::new();
     let mut rows: Vec<Row> = Vec::new();
     for (done, cand) in mine.iter().enumerate() {
@@ -217,7 +223,22 @@ pub fn run(c: &Campaign, o: &Options) -> Result<Summary, String> {
                 }
                 Err(Refused::Run(m)) => return Err(m),
             };
-            match control::request(&run.instance, &Request::Swap(req)) {
+            // A new process that misses deadlines in its warm-up is a matter of the
+            // machine's load, not of the candidate: try again, a bounded number of times.
+            let mut attempt = 1;
+            let reply = loop {
+                match control::request(&run.instance, &Request::Swap(req.clone())) {
+                    Ok(r)
+                        if !r.ok
+                            && attempt < o.swap_attempts
+                            && r.error.as_deref().is_some_and(|e| e.contains("warm-up")) =>
+                    {
+                        attempt += 1;
+                    }
+                    other => break other,
+                }
+            };
+            match reply {
                 Ok(r) if r.ok && r.swap.is_some() => {
                     loaded = canon;
                     r.swap.map(|d| d.cycle).unwrap_or(0)
@@ -229,7 +250,7 @@ pub fn run(c: &Campaign, o: &Options) -> Result<Summary, String> {
                         &spec_text,
                         Status::Refused,
                         format!(
-                            "the swap was refused: {}",
+                            "the swap was refused ({attempt} attempts): {}",
                             r.error.unwrap_or_else(|| "no reason given".into())
                         ),
                     ));

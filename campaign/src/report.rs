@@ -60,6 +60,11 @@ pub struct Row {
     /// The scored cycles `[start, end)` of its trace.
     #[serde(default)]
     pub window: Option<[u64; 2]>,
+    /// Cycles of the window that were not clean: missed a deadline, ran the fallback, or
+    /// have no row (always 0 in lockstep; realtime criteria with disturbed cycles differ
+    /// from lockstep's by what the disturbance did).
+    #[serde(default)]
+    pub disturbed: u64,
 }
 
 impl Row {
@@ -77,6 +82,7 @@ impl Row {
             rank: None,
             trace: None,
             window: None,
+            disturbed: 0,
         }
     }
 }
@@ -519,12 +525,7 @@ fn esc(s: &str) -> String {
 
 /// Scores one trace: each criterion over the rows whose cycle is in `[start, end)`, every
 /// constraint, and a limit trip (a failure) when the trace has `flags.limit`.
-pub fn score(
-    summary: &Summary,
-    trace: &Trace,
-    window: [u64; 2],
-    dt: f64,
-) -> (BTreeMap<String, Option<f64>>, Vec<Check>, bool, Option<String>) {
+pub fn score(summary: &Summary, trace: &Trace, window: [u64; 2], dt: f64) -> Scored {
     let cycle = trace.cycle().unwrap_or(&[]);
     let lo = cycle.partition_point(|&c| (c as u64) < window[0]);
     let hi = cycle.partition_point(|&c| (c as u64) < window[1]);
@@ -549,6 +550,14 @@ pub fn score(
         })
         .collect();
     let pass = checks.iter().all(|c| c.pass);
+    let flagged = |c: Option<&[f64]>| {
+        c.map_or(vec![false; hi - lo], |c| {
+            c.iter().map(|&v| v >= 0.5).collect()
+        })
+    };
+    let (m, f) = (flagged(col("flags.miss")), flagged(col("flags.fallback")));
+    let bad_rows = m.iter().zip(&f).filter(|(a, b)| **a || **b).count() as u64;
+    let disturbed = (window[1] - window[0]).saturating_sub((hi - lo) as u64) + bad_rows;
     let trips = crate::criteria::limit_trips(col(crate::criteria::LIMIT_COLUMN));
     let failure = if hi <= lo {
         Some(format!(
@@ -562,5 +571,25 @@ pub fn score(
     } else {
         None
     };
-    (values, checks, pass, failure)
+    Scored {
+        criteria: values,
+        checks,
+        pass,
+        failure,
+        disturbed,
+    }
+}
+
+/// What [`score`] gives.
+pub struct Scored {
+    /// Every criterion.
+    pub criteria: BTreeMap<String, Option<f64>>,
+    /// Every constraint.
+    pub checks: Vec<Check>,
+    /// Whether every constraint holds.
+    pub pass: bool,
+    /// Why the candidate failed (a limit trip, no rows), if it did.
+    pub failure: Option<String>,
+    /// Cycles of the window that missed, ran the fallback or have no row.
+    pub disturbed: u64,
 }

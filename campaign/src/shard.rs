@@ -117,7 +117,11 @@ mod tests {
         let taken: Vec<usize> = (0..7).filter(|&k| s.takes(k)).collect();
         assert_eq!(taken, vec![1, 4]);
         let all: usize = (0..3)
-            .map(|i| (0..7).filter(|&k| Shard { index: i, count: 3 }.takes(k)).count())
+            .map(|i| {
+                (0..7)
+                    .filter(|&k| Shard { index: i, count: 3 }.takes(k))
+                    .count()
+            })
             .sum();
         assert_eq!(all, 7);
         assert!(Shard::parse("3/3").is_err());

@@ -217,7 +217,11 @@ impl Campaign {
         }
         let graph = Graph::load_with(&graph_file, &Overrides::default(), registry)?;
         let Some(info) = graph.node(&f.node) else {
-            let names: Vec<_> = graph.nodes.iter().map(|n| format!("`{}`", n.name)).collect();
+            let names: Vec<_> = graph
+                .nodes
+                .iter()
+                .map(|n| format!("`{}`", n.name))
+                .collect();
             return Err(loc.at_literal(
                 "node",
                 &f.node,
