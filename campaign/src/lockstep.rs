@@ -184,6 +184,15 @@ fn one(c: &Campaign, cand: &Candidate, o: &Options, summary: &Summary) -> Row {
             format!("{e:#}"),
         );
     }
+    if o.stop.load(Ordering::Relaxed) != 0 {
+        return Row::without_run(
+            cand.index,
+            &cand.name,
+            &spec_text,
+            Status::Failed,
+            "interrupted while it ran".into(),
+        );
+    }
     let trace = match Trace::read(&trace_path) {
         Ok(t) => t,
         Err(e) => {
