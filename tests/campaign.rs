@@ -470,3 +470,46 @@ fn essence_ranks(s: &serde_json::Value) -> Vec<(String, u64)> {
     v.sort();
     v
 }
+
+/// Measurement (`--ignored`, prints, asserts nothing of the wall clock): a realtime
+/// campaign of the fan and the Parker rotor against lockstep on the same windows — the
+/// relative difference of each criterion and the disturbed cycles of each window.
+#[test]
+#[ignore]
+fn measure_realtime_against_lockstep() {
+    let _lock = realtime_lock();
+    let dir = scratch("camp-rtm");
+    let body = r#"Campaign(
+    graph: "@ROOT@/graphs/quickstart.ron",
+    node: "emulator",
+    candidates: { "fan": "@ROOT@/loads/fan.ron", "parker rotor": "@ROOT@/loads/parker_rotor.ron" },
+    segment: 2.0,
+    settle: 1.0,
+    criteria: { "i1_rms": Rms("rig.sensors.i1"), "w1_rms": Rms("rig.sensors.omega1") },
+    rank_by: "w1_rms",
+)
+"#;
+    let file = campaign(&dir, "rt.ron", body);
+    let (rt, lock) = (dir.join("rt"), dir.join("lock"));
+    let o = campaign_run(&file, &rt, &["--mode", "realtime"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = campaign_run(&file, &lock, &["--windows-of", &rt.display().to_string()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (s, l) = (summary_of(&rt), summary_of(&lock));
+    for name in ["fan", "parker rotor"] {
+        let r = row(&s, name);
+        if r["status"] != "ok" {
+            println!("{name}: {} ({})", r["status"], r["reason"]);
+            continue;
+        }
+        for c in ["i1_rms", "w1_rms"] {
+            let (a, b) = (crit(r, c), crit(row(&l, name), c));
+            println!(
+                "{name} {c}: realtime {a:.6} lockstep {b:.6} ({:+.2} %), window {}, disturbed cycles {}",
+                (a - b) / b * 100.0,
+                r["window"],
+                r["disturbed"]
+            );
+        }
+    }
+}
