@@ -149,7 +149,9 @@ fn criteria_equal_those_of_plain_lockstep_runs_with_each_load() {
         close(crit(r, "i1_peak"), peak, 1e-12, &format!("{name} i1_peak"));
         close(crit(r, "w1_mean"), mean, 1e-12, &format!("{name} w1_mean"));
         close(crit(r, "energy"), energy, 1e-12, &format!("{name} energy"));
-        assert_eq!(crit(r, "trips"), 0.0);
+        // The rig's default overspeed limit (a Warn) may trip: counted as the plain run's.
+        let trips = t.values("flags.limit").iter().sum::<f64>();
+        assert_eq!(crit(r, "trips"), trips);
     }
     // Ranked by i1_rms, smallest first.
     let mut ranked: Vec<(u64, f64)> = s["rows"]

@@ -90,12 +90,8 @@ fn a_recorder_stopped_for_2_s_at_1_khz_loses_no_row() {
     assert!(o.status.success(), "{}", stderr(&o));
     let s = summary(&json);
     let t = Trace::read(&trace);
-    let cycles: Vec<f64> = t.values("cycle");
-    assert_eq!(cycles.len() as u64, s["cycles"].as_u64().unwrap());
-    assert!(
-        cycles.iter().enumerate().all(|(k, &c)| c == k as f64),
-        "the cycle column has a gap"
-    );
+    // A row for every cycle run: no gap but the cycles a stall of the machine skipped.
+    rows_by_cycle(&t, &s);
     assert_eq!(t.cycles_where("flags.lost"), Vec::<u64>::new());
     assert_eq!(s["lost_rows"], 0, "{s}");
     assert_eq!(s["lost_samples"], 0, "{s}");
@@ -104,7 +100,7 @@ fn a_recorder_stopped_for_2_s_at_1_khz_loses_no_row() {
     )
     .unwrap();
     assert_eq!(meta["lost_rows"], 0);
-    assert_eq!(meta["rows"], cycles.len() as u64);
+    assert_eq!(meta["rows"], t.rows.len() as u64);
     assert!(!stderr(&o).contains("fell behind"), "{}", stderr(&o));
 }
 
@@ -191,11 +187,16 @@ fn a_recorder_stopped_longer_than_its_buffer_marks_the_lost_cycles() {
                 .collect();
             (mdf_column(&t, "cycle"), mdf_column(&t, "flags.lost"), rows)
         };
-        assert_eq!(cycle.len() as u64, s["cycles"].as_u64().unwrap(), "{ext}");
-        assert!(
-            cycle.iter().enumerate().all(|(k, &c)| c == k as f64),
-            "{ext}: the cycle column has a gap"
+        // A row for every cycle run, lost or not: the only gaps are the cycles a stall of
+        // the machine made the supervisor skip (never run).
+        let skipped = s["skipped_cycles"].as_u64().unwrap_or(0);
+        assert_eq!(
+            cycle.len() as u64,
+            s["cycles"].as_u64().unwrap() - skipped,
+            "{ext}"
         );
+        let gaps: f64 = cycle.windows(2).map(|w| w[1] - w[0] - 1.0).sum();
+        assert_eq!(gaps, skipped as f64, "{ext}: the cycle column has a gap");
         let flagged: Vec<usize> = (0..lost.len()).filter(|&k| lost[k] == 1.0).collect();
         assert_eq!(flagged.len() as u64, lost_rows, "{ext}");
         assert!(
@@ -318,13 +319,49 @@ fn mark_lost(from: &Path, to: &Path, rows: std::ops::Range<usize>) {
     .unwrap();
 }
 
-/// A full disk ends the run: exit 1, naming the recorder, the error and the trace file.
+/// A tmpfs of 256 KiB mounted on a folder, unmounted when dropped.
+struct SmallDisk(std::path::PathBuf);
+
+impl SmallDisk {
+    /// Mounts it on `dir`; `None` (saying why) where mounting is not permitted.
+    fn mount(dir: &std::path::Path) -> Option<SmallDisk> {
+        let o = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=256k", "tmpfs"])
+            .arg(dir)
+            .output()
+            .ok()?;
+        if !o.status.success() {
+            let why = String::from_utf8_lossy(&o.stderr).trim().to_string();
+            assert!(
+                std::env::var("CI").as_deref() != Ok("true"),
+                "a full disk needs a small tmpfs, which CI (root) mounts: {why}"
+            );
+            eprintln!("skipped the full-disk test: cannot mount a small tmpfs ({why})");
+            return None;
+        }
+        Some(SmallDisk(dir.to_path_buf()))
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// A full disk ends the run: exit 1, naming the recorder, the error and the trace file. The
+/// trace goes to a 256 KiB tmpfs: empty at the start (the start-up check passes), full after
+/// a few hundred rows.
 #[test]
 fn a_full_disk_ends_the_run_naming_the_recorder_and_the_trace() {
     let dir = scratch("rec-full");
     let inst = instance("rec-full");
-    let trace = dir.join("full.csv");
-    std::os::unix::fs::symlink("/dev/full", &trace).unwrap();
+    let small = dir.join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    let Some(_disk) = SmallDisk::mount(&small) else {
+        return;
+    };
+    let trace = small.join("full.csv");
     let o = run_owned(&quickstart("lockstep", "cycles", "20000", &inst, &trace));
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");

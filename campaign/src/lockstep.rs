@@ -236,7 +236,7 @@ pub fn scored_row(
         } else {
             Status::Ok
         },
-        reason: s.failure,
+        reason: s.failure.or(s.note),
         criteria: s.criteria,
         constraints: s.checks,
         pass: s.pass,

@@ -524,7 +524,7 @@ fn esc(s: &str) -> String {
 }
 
 /// Scores one trace: each criterion over the rows whose cycle is in `[start, end)`, every
-/// constraint, and a limit trip (a failure) when the trace has `flags.limit`.
+/// constraint, and the limit trips (a note) when the trace has `flags.limit`.
 pub fn score(summary: &Summary, trace: &Trace, window: [u64; 2], dt: f64) -> Scored {
     let cycle = trace.cycle().unwrap_or(&[]);
     let lo = cycle.partition_point(|&c| (c as u64) < window[0]);
@@ -559,23 +559,22 @@ pub fn score(summary: &Summary, trace: &Trace, window: [u64; 2], dt: f64) -> Sco
     let bad_rows = m.iter().zip(&f).filter(|(a, b)| **a || **b).count() as u64;
     let disturbed = (window[1] - window[0]).saturating_sub((hi - lo) as u64) + bad_rows;
     let trips = crate::criteria::limit_trips(col(crate::criteria::LIMIT_COLUMN));
-    let failure = if hi <= lo {
-        Some(format!(
+    let failure = (hi <= lo).then(|| {
+        format!(
             "the trace has no row in the scored cycles {}..{}",
             window[0], window[1]
-        ))
-    } else if trips > 0.0 {
-        Some(format!(
-            "the rig's limit tripped in {trips} cycles of the scored window"
-        ))
-    } else {
-        None
-    };
+        )
+    });
+    // A trip that stopped the run (SafeStop) failed it already; one that let it go on (a
+    // Warn, a Passive load) is reported beside the scores.
+    let note = (trips > 0.0)
+        .then(|| format!("the rig's limit tripped in {trips} cycles of the scored window"));
     Scored {
         criteria: values,
         checks,
         pass,
         failure,
+        note,
         disturbed,
     }
 }
@@ -588,8 +587,10 @@ pub struct Scored {
     pub checks: Vec<Check>,
     /// Whether every constraint holds.
     pub pass: bool,
-    /// Why the candidate failed (a limit trip, no rows), if it did.
+    /// Why the candidate failed (no rows in its window), if it did.
     pub failure: Option<String>,
+    /// What else to report: a limit that tripped in the window without ending the run.
+    pub note: Option<String>,
     /// Cycles of the window that missed, ran the fallback or have no row.
     pub disturbed: u64,
 }
