@@ -6,6 +6,7 @@ mod identify;
 mod live;
 mod run;
 mod scope;
+mod ui;
 
 use clap::{Parser, Subcommand};
 use hil_runtime::graph::{Graph, Overrides};
@@ -56,6 +57,8 @@ enum Cmd {
     Get(live::GetArgs),
     /// A live terminal scope of a running instance's signals, or a snapshot to CSV/PNG.
     Scope(scope::ScopeArgs),
+    /// A live web dashboard of a running instance: plots, graph, swap/set/stop (docs/ui.md).
+    Ui(ui::UiArgs),
     /// Compare a real (reference) and an emulated trace: RMS/max error, correlation, delay.
     Compare(hil_tools::compare::CompareArgs),
     /// The impedance an emulated load presents to the actuator, from a multisine trace.
@@ -143,6 +146,7 @@ fn main() -> ExitCode {
         Cmd::Set(a) => live::set(&a, &kinds()),
         Cmd::Get(a) => live::get(&a),
         Cmd::Scope(a) => scope::scope(&a),
+        Cmd::Ui(a) => ui::ui(&a),
         Cmd::Compare(a) => tool(hil_tools::compare::run(&a)),
         Cmd::Impedance(a) => tool(hil_tools::impedance::run(&a)),
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),

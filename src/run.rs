@@ -53,6 +53,9 @@ pub struct RunArgs {
     /// much faster).
     #[arg(long)]
     in_process: bool,
+    /// Serve the live web dashboard beside the run (`hil ui` in a process of its own).
+    #[arg(long, conflicts_with = "in_process")]
+    ui: bool,
 }
 
 fn cycles(s: &str) -> Result<u64, String> {
@@ -166,7 +169,10 @@ pub fn run(a: RunArgs) -> ExitCode {
             Err(e) => return bad(e.to_string()),
         }
     }
-    finish(supervise(&graph, &opts), a.summary_json.as_deref())
+    let ui = a.ui.then(|| crate::ui::spawn(&a.instance)).flatten();
+    let result = supervise(&graph, &opts);
+    crate::ui::end(ui);
+    finish(result, a.summary_json.as_deref())
 }
 
 /// Prints the summary (and writes its JSON), and gives the exit code of how the run ended.
