@@ -77,7 +77,13 @@ impl Ui {
 }
 
 /// One HTTP/1.1 request over a fresh connection: the status code and the body.
-fn http(host: &str, method: &str, path: &str, headers: &[(&str, &str)], body: &str) -> (u16, String) {
+fn http(
+    host: &str,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: &str,
+) -> (u16, String) {
     let mut s = TcpStream::connect(host).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
     let mut req = format!(
@@ -173,7 +179,11 @@ fn the_api_needs_token_and_origin_refuses_bad_input_and_swaps_at_k() {
     let (code, _) = http(&ui.host, "GET", "/", &[], "");
     assert_eq!(code, 401, "no token for the page either");
     let wrong = format!("/api/status?token={}", "0".repeat(32));
-    assert_eq!(http(&ui.host, "GET", &wrong, &[], "").0, 401, "a wrong token");
+    assert_eq!(
+        http(&ui.host, "GET", &wrong, &[], "").0,
+        401,
+        "a wrong token"
+    );
     let (code, page) = http(&ui.host, "GET", &format!("/?token={}", ui.token), &[], "");
     assert_eq!(code, 200);
     assert!(page.contains("uPlot") && page.contains("readOnly: false"));
@@ -212,21 +222,44 @@ fn the_api_needs_token_and_origin_refuses_bad_input_and_swaps_at_k() {
 
     // Bad input: 400 with one sentence, nothing changed.
     let j = get(&inst, "emulator.j");
-    let (code, r) = ui.call("POST", "/api/set", r#"{"node":"emulator","param":"j","value":-1}"#);
+    let (code, r) = ui.call(
+        "POST",
+        "/api/set",
+        r#"{"node":"emulator","param":"j","value":-1}"#,
+    );
     assert_eq!(code, 400, "{r}");
-    assert!(r["error"].as_str().unwrap().contains("not a valid value"), "{r}");
-    let (code, r) = ui.call("POST", "/api/set", r#"{"node":"emulator","param":"j","value":"#);
+    assert!(
+        r["error"].as_str().unwrap().contains("not a valid value"),
+        "{r}"
+    );
+    let (code, r) = ui.call(
+        "POST",
+        "/api/set",
+        r#"{"node":"emulator","param":"j","value":"#,
+    );
     assert_eq!(code, 400, "malformed JSON: {r}");
-    let (code, r) = ui.call("POST", "/api/set", r#"{"node":"nobody","param":"j","value":1}"#);
+    let (code, r) = ui.call(
+        "POST",
+        "/api/set",
+        r#"{"node":"nobody","param":"j","value":1}"#,
+    );
     assert_eq!(code, 400, "{r}");
-    let (code, r) = ui.call("POST", "/api/swap", r#"{"node":"emulator","spec":"loads/none.ron"}"#);
+    let (code, r) = ui.call(
+        "POST",
+        "/api/swap",
+        r#"{"node":"emulator","spec":"loads/none.ron"}"#,
+    );
     assert_eq!(code, 400, "{r}");
     assert_eq!(websocket(&ui, "rig.sensors.nothing", &ui.origin()).0, 400);
     assert_eq!(get(&inst, "emulator.j"), j, "hil get unchanged");
     assert_eq!(node(&status(&inst), "emulator")["generation"], 1);
 
     // A valid change and a stream open.
-    let (code, r) = ui.call("POST", "/api/set", r#"{"node":"drive","param":"gain","value":1.0}"#);
+    let (code, r) = ui.call(
+        "POST",
+        "/api/set",
+        r#"{"node":"drive","param":"gain","value":1.0}"#,
+    );
     assert_eq!(code, 200, "{r}");
     assert!(r["set"]["cycle"].as_u64().is_some(), "{r}");
     let (code, ws) = websocket(&ui, "Vdmf,emulator.cmd.i", &ui.origin());
@@ -260,7 +293,9 @@ fn the_api_needs_token_and_origin_refuses_bad_input_and_swaps_at_k() {
     assert_eq!(ro.call("GET", "/api/status", "").0, 200);
     ro.stop();
 
-    // Stop through the API.
+    // Stop through the API; afterwards the last status seen is served as the summary.
+    let (code, before) = ui.call("GET", "/api/status", "");
+    assert_eq!(code, 200);
     let (code, r) = ui.call("POST", "/api/stop", "");
     assert_eq!(code, 200, "{r}");
     let o = run_child.wait_with_output().unwrap();
@@ -268,6 +303,10 @@ fn the_api_needs_token_and_origin_refuses_bad_input_and_swaps_at_k() {
     let (code, r) = ui.call("GET", "/api/status", "");
     assert_eq!(code, 503);
     assert_eq!(r["ended"], true);
+    assert!(
+        r["last"]["cycle"].as_u64().unwrap() >= before["cycle"].as_u64().unwrap(),
+        "{r}"
+    );
     assert!(r["last"]["cycle"].as_u64().unwrap() > k, "{r}");
     ui.stop();
     assert_clean(&inst);
@@ -316,7 +355,10 @@ fn a_page_streaming_leaves_the_lockstep_trace_byte_identical() {
                 assert_eq!(f["values"].as_array().unwrap().len(), 8);
                 if let Some(want) = next {
                     // Consecutive unless the reader fell behind (then marked).
-                    assert!(c0 == want || (f["gap"].as_u64().is_some() && c0 > want), "frame at {c0}, wanted {want}: {f}");
+                    assert!(
+                        c0 == want || (f["gap"].as_u64().is_some() && c0 > want),
+                        "frame at {c0}, wanted {want}: {f}"
+                    );
                 }
                 next = Some(c0 + n);
                 last.store(c0 + n - 1, Ordering::Relaxed);
@@ -327,7 +369,10 @@ fn a_page_streaming_leaves_the_lockstep_trace_byte_identical() {
     };
     let until = Instant::now() + Duration::from_secs(120);
     while last.load(Ordering::Relaxed) < 3000 {
-        assert!(Instant::now() < until, "the stream did not reach cycle 3000");
+        assert!(
+            Instant::now() < until,
+            "the stream did not reach cycle 3000"
+        );
         assert_eq!(ui.call("GET", "/api/status", "").0, 200);
         std::thread::sleep(Duration::from_millis(250));
     }
@@ -343,10 +388,19 @@ fn a_page_streaming_leaves_the_lockstep_trace_byte_identical() {
     let n = Trace::read(&watched).rows.len();
     let inst = instance("ui-det");
     let alone = dir.join("alone.csv");
-    let o = run_owned(&quickstart("lockstep", "cycles", &n.to_string(), &inst, &alone));
+    let o = run_owned(&quickstart(
+        "lockstep",
+        "cycles",
+        &n.to_string(),
+        &inst,
+        &alone,
+    ));
     assert!(o.status.success(), "{}", stderr(&o));
     assert_clean(&inst);
-    let (a, b) = (std::fs::read(&alone).unwrap(), std::fs::read(&watched).unwrap());
+    let (a, b) = (
+        std::fs::read(&alone).unwrap(),
+        std::fs::read(&watched).unwrap(),
+    );
     assert_eq!(a.len(), b.len(), "trace lengths with and without the page");
     assert!(a == b, "the page changed the lockstep trace");
 }
@@ -441,7 +495,11 @@ impl Browser {
 }
 
 /// Polls `f` every 100 ms until it gives `Some`, at most `secs` seconds.
-async fn until<T, F: std::future::Future<Output = Option<T>>>(what: &str, secs: u64, mut f: impl FnMut() -> F) -> T {
+async fn until<T, F: std::future::Future<Output = Option<T>>>(
+    what: &str,
+    secs: u64,
+    mut f: impl FnMut() -> F,
+) -> T {
     let end = Instant::now() + Duration::from_secs(secs);
     loop {
         if let Some(v) = f().await {
@@ -522,13 +580,21 @@ fn headless_chromium_drives_the_page() {
             .send_keys("loads/parker_rotor.ron")
             .await
             .unwrap();
-        c.find(fantoccini::Locator::Css("#swapbtn")).await.unwrap().click().await.unwrap();
+        c.find(fantoccini::Locator::Css("#swapbtn"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
         let r = until("the swap's reply", 90, || async {
             let t = text_of(&c, "#swapreply").await;
             (t.starts_with("ok:") || t.starts_with("refused")).then_some(t)
         })
         .await;
-        assert!(r.starts_with("ok: emulator generation 2 active from cycle"), "{r}");
+        assert!(
+            r.starts_with("ok: emulator generation 2 active from cycle"),
+            "{r}"
+        );
         assert_eq!(node(&status(&inst2), "emulator")["generation"], 2);
         j = get(&inst2, "emulator.j");
         // An out-of-range change refused, the reason shown.
@@ -549,14 +615,25 @@ fn headless_chromium_drives_the_page() {
             .send_keys("-1")
             .await
             .unwrap();
-        c.find(fantoccini::Locator::Css("#setbtn")).await.unwrap().click().await.unwrap();
+        c.find(fantoccini::Locator::Css("#setbtn"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
         let r = until("the change's reply", 30, || async {
             let t = text_of(&c, "#setreply").await;
             (!t.is_empty()).then_some(t)
         })
         .await;
-        assert!(r.starts_with("refused:") && r.contains("not a valid value"), "{r}");
-        assert!(text_of(&c, "#setrange").await.contains("valid"), "the range shown");
+        assert!(
+            r.starts_with("refused:") && r.contains("not a valid value"),
+            "{r}"
+        );
+        assert!(
+            text_of(&c, "#setrange").await.contains("valid"),
+            "the range shown"
+        );
         // Let the histogram and plots fill, then the screenshot for the docs.
         tokio::time::sleep(Duration::from_secs(3)).await;
         let png = c.screenshot().await.unwrap();
@@ -565,9 +642,101 @@ fn headless_chromium_drives_the_page() {
         c.close().await.unwrap();
     });
     b.stop();
-    assert_eq!(get(&inst, "emulator.j"), j, "hil get unchanged by the refused change");
+    assert_eq!(
+        get(&inst, "emulator.j"),
+        j,
+        "hil get unchanged by the refused change"
+    );
     let o = stop(&inst, run_child);
     assert!(o.status.success(), "{}", stderr(&o));
     ui.stop();
     assert_clean(&inst);
+}
+
+/// Measurement (prints, asserts nothing about wall-clock figures): the rig's missed cycles
+/// in a 20 s realtime quickstart at 1 kHz with a page open showing 8 signals against none,
+/// in rotation (3 pairs), and the page's redraw rate. `cargo test --test ui -- --ignored
+/// --nocapture measure_`.
+#[test]
+#[ignore]
+fn measure_misses_with_a_page_open_at_1khz() {
+    let Some((chromium, chromedriver)) = browser() else {
+        return;
+    };
+    let _rt = realtime_lock();
+    let dir = scratch("ui-measure");
+    let signals = "Vdmf,t1,pdm,td,rig.sensors.omega2,rig.sensors.count1,emulator.cmd.i,drive.out.u";
+    let mut rows = Vec::new();
+    for pair in 0..3 {
+        let order = if pair % 2 == 0 {
+            [false, true]
+        } else {
+            [true, false]
+        };
+        for page in order {
+            let inst = instance("ui-measure");
+            let json = dir.join(format!("{inst}.json"));
+            let trace = dir.join(format!("{inst}.csv"));
+            let mut args = quickstart("realtime", "duration", "20", &inst, &trace);
+            args.extend([
+                "--summary-json".to_string(),
+                json.to_str().unwrap().to_string(),
+            ]);
+            let mut fps = Vec::new();
+            if page {
+                let ui = Ui::start(&inst, &[]);
+                let b = Browser::start(chromium.clone(), &chromedriver);
+                let rt = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .unwrap();
+                let url = ui.url(&format!("&signals={signals}"));
+                rt.block_on(async {
+                    let c = b.session().await;
+                    c.set_window_size(1500, 1000).await.unwrap();
+                    c.goto(&url).await.unwrap();
+                    let child = spawn(&args);
+                    until("cycles on the page", 60, || async {
+                        (js_f64(&c, "window.hilStats.lastCycle").await > 0.0).then_some(())
+                    })
+                    .await;
+                    while hil_runtime::instance::is_running(&inst) {
+                        tokio::time::sleep(Duration::from_secs(1)).await;
+                        let f = js_f64(&c, "window.hilStats.fps").await;
+                        if hil_runtime::instance::is_running(&inst) && f.is_finite() {
+                            fps.push(f);
+                        }
+                    }
+                    let o = child.wait_with_output().unwrap();
+                    assert!(o.status.success(), "{}", stderr(&o));
+                    c.close().await.unwrap();
+                });
+                b.stop();
+                ui.stop();
+            } else {
+                let o = run_owned(&args);
+                assert!(o.status.success(), "{}", stderr(&o));
+            }
+            assert_clean(&inst);
+            let s = summary(&json);
+            let missed = s["missed_cycles"].as_u64().unwrap();
+            let cycles = s["cycles"].as_u64().unwrap();
+            let mean_fps = if fps.is_empty() {
+                f64::NAN
+            } else {
+                fps.iter().sum::<f64>() / fps.len() as f64
+            };
+            let min_fps = fps.iter().copied().fold(f64::INFINITY, f64::min);
+            println!(
+                "pair {pair}: page {page:5}: {missed} missed of {cycles} cycles; redraws/s mean {mean_fps:.1}, min {min_fps:.0}"
+            );
+            rows.push((page, missed, mean_fps));
+        }
+    }
+    let total = |p: bool| rows.iter().filter(|r| r.0 == p).map(|r| r.1).sum::<u64>();
+    println!(
+        "misses in 3 × 20 s: without a page {}, with a page of 8 signals {}",
+        total(false),
+        total(true)
+    );
 }

@@ -125,23 +125,28 @@
     }
     const maxd = Math.max(0, ...depth);
     graph.nodes.forEach((n) => { if (n.role === "Recorder") depth[n.index] = maxd + 1; });
-    const cols = Math.max(...depth) + 1;
-    const perCol = {};
+    // Levels top to bottom (the panel is narrow), the nodes of a level side by side.
+    const perLevel = {};
     const pos = {};
-    const W = 640, bw = Math.min(140, W / cols - 12), bh = 58;
+    graph.nodes.forEach((n) => { perLevel[depth[n.index]] = (perLevel[depth[n.index]] || 0) + 1; });
+    const W = 310, bh = 58, gap = 26;
+    const widest = Math.max(...Object.values(perLevel));
+    const bw = Math.min(150, (W - 6) / widest - 6);
+    const seen = {};
     graph.nodes.forEach((n) => {
       const d = depth[n.index];
-      const row = (perCol[d] = (perCol[d] || 0) + 1) - 1;
-      pos[n.name] = { x: 6 + d * (W / cols), y: 8 + row * (bh + 14) };
+      const k = (seen[d] = (seen[d] || 0) + 1) - 1;
+      const offset = (W - perLevel[d] * (bw + 6)) / 2;
+      pos[n.name] = { x: offset + k * (bw + 6), y: 6 + d * (bh + gap) };
     });
-    const H = Math.max(120, 16 + Math.max(...Object.values(perCol)) * (bh + 14));
+    const H = 12 + (Math.max(...depth) + 1) * (bh + gap) - gap;
     svg.setAttribute("viewBox", "0 0 " + W + " " + H);
     for (const c of graph.connections) {
       const a = pos[c.from.split(".")[0]], b = pos[c.to.split(".")[0]];
       if (!a || !b) continue;
-      const back = b.x <= a.x;
+      const back = b.y <= a.y;
       svg.appendChild(svgEl("line", {
-        x1: a.x + bw, y1: a.y + bh / 2 + (back ? 8 : 0), x2: back ? b.x + bw : b.x, y2: b.y + bh / 2 + (back ? 8 : 0),
+        x1: a.x + bw / 2 + (back ? 10 : 0), y1: back ? a.y : a.y + bh, x2: b.x + bw / 2 + (back ? 10 : 0), y2: back ? b.y + bh : b.y,
         class: c.delay ? "delayed" : "",
       }));
     }
@@ -345,7 +350,8 @@
       if (cur) sel.value = cur;
     }
     const o = opts.find((x) => x.key === sel.value);
-    $("setrange").textContent = o ? "now " + o.p.value + " " + o.p.unit + " · valid " + o.p.min + " … " + o.p.max + " " + o.p.unit : "";
+    const num = (x) => (Math.abs(x) >= 1e300 ? (x > 0 ? "∞" : "−∞") : String(x));
+    $("setrange").textContent = o ? "now " + o.p.value + " " + o.p.unit + " · valid " + num(o.p.min) + " … " + num(o.p.max) + " " + o.p.unit : "";
   }
   let prev = null;
   async function poll() {

@@ -137,7 +137,9 @@ async fn status(State(app): State<Arc<App>>) -> Response {
             .into_response(),
         Err(e) => (
             StatusCode::SERVICE_UNAVAILABLE,
-            axum::Json(json!({"ok": false, "error": format!("{e:#}"), "ended": true, "last": last()})),
+            axum::Json(
+                json!({"ok": false, "error": format!("{e:#}"), "ended": true, "last": last()}),
+            ),
         )
             .into_response(),
     }
@@ -282,13 +284,9 @@ async fn swap(State(app): State<Arc<App>>, b: Bytes) -> Response {
             Ok(g) => g,
             Err(r) => return r,
         };
-        let spec = a.spec.map(|s| {
-            if s.is_relative() {
-                app.root.join(s)
-            } else {
-                s
-            }
-        });
+        let spec = a
+            .spec
+            .map(|s| if s.is_relative() { app.root.join(s) } else { s });
         let with = SwapWith {
             spec,
             law: a.law,
@@ -339,11 +337,11 @@ async fn set(State(app): State<Arc<App>>, b: Bytes) -> Response {
             );
         };
         let registry = (app.registry)();
-        let index =
-            match hil_runtime::kind::check_set(&registry, &graph, &info, &a.param, a.value) {
-                Ok(i) => i,
-                Err(m) => return refuse(StatusCode::BAD_REQUEST, m),
-            };
+        let index = match hil_runtime::kind::check_set(&registry, &graph, &info, &a.param, a.value)
+        {
+            Ok(i) => i,
+            Err(m) => return refuse(StatusCode::BAD_REQUEST, m),
+        };
         let req = SetRequest {
             node: a.node,
             param: index,

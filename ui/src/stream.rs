@@ -40,7 +40,10 @@ struct Chosen {
 
 /// Finds `names` (`node.port.signal` or a record column) in `graph`: the ports to watch and
 /// each signal's place, or one sentence naming the unknown signal.
-fn resolve(graph: &Graph, names: &[String]) -> Result<(Vec<(String, String)>, Vec<Chosen>), String> {
+fn resolve(
+    graph: &Graph,
+    names: &[String],
+) -> Result<(Vec<(String, String)>, Vec<Chosen>), String> {
     let mut ports: Vec<(String, String)> = Vec::new();
     let mut chosen = Vec::new();
     for name in names {
@@ -218,7 +221,10 @@ impl Pump<'_> {
     fn run(&self, ports: &[(String, String)]) -> anyhow::Result<()> {
         let timeout = Duration::from_secs_f64(self.graph.spec.startup_timeout + 5.0);
         let probe = Probe::attach(&self.app.instance, timeout)?;
-        let p: Vec<(&str, &str)> = ports.iter().map(|(n, p)| (n.as_str(), p.as_str())).collect();
+        let p: Vec<(&str, &str)> = ports
+            .iter()
+            .map(|(n, p)| (n.as_str(), p.as_str()))
+            .collect();
         let mut watch = probe.watch(self.graph, &p, LAG, timeout)?;
         let dt = 1.0 / self.graph.spec.rate_hz;
         let mut batch = Batch::default();
@@ -234,7 +240,9 @@ impl Pump<'_> {
             }
             let mut lost = false;
             for (v, c) in b.values.iter_mut().zip(self.chosen) {
-                let x = r.frames[c.port].map(|f| f.values[c.index]).filter(|x| x.is_finite());
+                let x = r.frames[c.port]
+                    .map(|f| f.values[c.index])
+                    .filter(|x| x.is_finite());
                 lost |= x.is_none();
                 v.push(x);
             }
