@@ -38,13 +38,13 @@ struct Chosen {
     index: usize,
 }
 
+/// An output port: (node, port).
+type PortName = (String, String);
+
 /// Finds `names` (`node.port.signal` or a record column) in `graph`: the ports to watch and
 /// each signal's place, or one sentence naming the unknown signal.
-fn resolve(
-    graph: &Graph,
-    names: &[String],
-) -> Result<(Vec<(String, String)>, Vec<Chosen>), String> {
-    let mut ports: Vec<(String, String)> = Vec::new();
+fn resolve(graph: &Graph, names: &[String]) -> Result<(Vec<PortName>, Vec<Chosen>), String> {
+    let mut ports: Vec<PortName> = Vec::new();
     let mut chosen = Vec::new();
     for name in names {
         let target = graph.spec.record.columns.get(name).unwrap_or(name);
@@ -218,7 +218,7 @@ struct Batch {
 }
 
 impl Pump<'_> {
-    fn run(&self, ports: &[(String, String)]) -> anyhow::Result<()> {
+    fn run(&self, ports: &[PortName]) -> anyhow::Result<()> {
         let timeout = Duration::from_secs_f64(self.graph.spec.startup_timeout + 5.0);
         let probe = Probe::attach(&self.app.instance, timeout)?;
         let p: Vec<(&str, &str)> = ports
