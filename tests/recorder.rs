@@ -187,16 +187,20 @@ fn a_recorder_stopped_longer_than_its_buffer_marks_the_lost_cycles() {
                 .collect();
             (mdf_column(&t, "cycle"), mdf_column(&t, "flags.lost"), rows)
         };
-        // A row for every cycle run, lost or not: the only gaps are the cycles a stall of
-        // the machine made the supervisor skip (never run).
+        // A row for every cycle run, lost or not: the only gaps are cycles a stall of the
+        // machine made the supervisor skip (never run). A skip whose report the recorder
+        // lost too cannot be told from lost cycles: those have lost rows instead of a gap.
         let skipped = s["skipped_cycles"].as_u64().unwrap_or(0);
-        assert_eq!(
-            cycle.len() as u64,
-            s["cycles"].as_u64().unwrap() - skipped,
-            "{ext}"
+        let gaps = cycle.windows(2).map(|w| w[1] - w[0] - 1.0).sum::<f64>() as u64;
+        assert!(
+            gaps <= skipped,
+            "{ext}: a gap of {gaps} cycles, {skipped} skipped"
         );
-        let gaps: f64 = cycle.windows(2).map(|w| w[1] - w[0] - 1.0).sum();
-        assert_eq!(gaps, skipped as f64, "{ext}: the cycle column has a gap");
+        assert_eq!(
+            cycle.len() as u64 + gaps,
+            s["cycles"].as_u64().unwrap(),
+            "{ext}: a row for every cycle run"
+        );
         let flagged: Vec<usize> = (0..lost.len()).filter(|&k| lost[k] == 1.0).collect();
         assert_eq!(flagged.len() as u64, lost_rows, "{ext}");
         assert!(
