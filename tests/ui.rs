@@ -575,18 +575,17 @@ fn headless_chromium_drives_the_page() {
             assert!(t.contains(n.as_str()) && t.contains("active"), "{n}: {t}");
         }
         // A swap clicked: the new generation in `hil status`.
-        c.find(fantoccini::Locator::Css("#swappath"))
-            .await
-            .unwrap()
-            .send_keys("loads/parker_rotor.ron")
-            .await
-            .unwrap();
-        c.find(fantoccini::Locator::Css("#swapbtn"))
-            .await
-            .unwrap()
-            .click()
-            .await
-            .unwrap();
+        until("the spec typed", 30, || async {
+            let e = c.find(fantoccini::Locator::Css("#swappath")).await.ok()?;
+            e.clear().await.ok()?;
+            e.send_keys("loads/parker_rotor.ron").await.ok()
+        })
+        .await;
+        until("swap clicked", 30, || async {
+            let e = c.find(fantoccini::Locator::Css("#swapbtn")).await.ok()?;
+            e.click().await.ok()
+        })
+        .await;
         let r = until("the swap's reply", 90, || async {
             let t = text_of(&c, "#swapreply").await;
             (t.starts_with("ok:") || t.starts_with("refused")).then_some(t)
@@ -604,24 +603,24 @@ fn headless_chromium_drives_the_page() {
             opts.contains("emulator.j").then_some(())
         })
         .await;
-        c.find(fantoccini::Locator::Css("#setparam"))
-            .await
-            .unwrap()
-            .select_by_value("emulator.j")
-            .await
-            .unwrap();
-        c.find(fantoccini::Locator::Css("#setvalue"))
-            .await
-            .unwrap()
-            .send_keys("-1")
-            .await
-            .unwrap();
-        c.find(fantoccini::Locator::Css("#setbtn"))
-            .await
-            .unwrap()
-            .click()
-            .await
-            .unwrap();
+        // The page redraws its controls as the status changes: an element found may be gone
+        // by the time it is used (stale), so each action is tried again until it takes.
+        until("emulator.j chosen", 30, || async {
+            let e = c.find(fantoccini::Locator::Css("#setparam")).await.ok()?;
+            e.select_by_value("emulator.j").await.ok()
+        })
+        .await;
+        until("-1 typed", 30, || async {
+            let e = c.find(fantoccini::Locator::Css("#setvalue")).await.ok()?;
+            e.clear().await.ok()?;
+            e.send_keys("-1").await.ok()
+        })
+        .await;
+        until("set clicked", 30, || async {
+            let e = c.find(fantoccini::Locator::Css("#setbtn")).await.ok()?;
+            e.click().await.ok()
+        })
+        .await;
         let r = until("the change's reply", 30, || async {
             let t = text_of(&c, "#setreply").await;
             (!t.is_empty()).then_some(t)
