@@ -59,8 +59,14 @@ fn calibrate_live(config: &Path, t: &Tree, extra: &[&str]) -> Output {
             while !stop.load(Ordering::Relaxed) {
                 std::thread::sleep(Duration::from_micros(200));
                 let now = Instant::now();
-                // A plant that fell behind (a busy machine) runs slower, never in big steps.
-                rig.step((now - last).as_secs_f64().min(0.002));
+                // The plant keeps the wall clock's time, also when a busy machine held this
+                // thread back: it catches up in steps of at most 1 ms, never in big ones.
+                let mut dt = (now - last).as_secs_f64().min(1.0);
+                while dt > 0.0 {
+                    let h = dt.min(0.001);
+                    rig.step(h);
+                    dt -= h;
+                }
                 last = now;
             }
         });
