@@ -308,16 +308,11 @@ fn prefix_of(r: &Run) -> Trace {
     t
 }
 
-// --- kill -9 ---------------------------------------------------------------------------
-
-/// kill -9 of a node: the emulator comes back as generation 2 (its restart policy) and the
-/// run ends as planned; any other node ends the run with exit 1 naming it, the rig in its
-/// safe state where it is alive to reach it.
-fn kill_9(name: &str) {
-    let mut r = Run::start(&format!("kill9-{name}"), "");
-    // Past the recorder's first flushes (every 0.5 s).
-    r.cycles(100);
-    r.signal(name, libc::SIGKILL);
+/// What follows the crash of node `name` in `r`: the emulator comes back as generation 2
+/// (its restart policy) and the run ends as planned; any other node ends the run with exit 1
+/// naming it, the rig in its safe state where `safe` (a driver alive to reach it). The trace
+/// is complete (up to its last flushed row where the recorder died), nothing is left.
+fn crashed(r: &mut Run, name: &str, safe: bool) {
     if name == "emulator" {
         r.wait("generation 2 active", |r| {
             let s = status(&r.inst);
@@ -331,7 +326,7 @@ fn kill_9(name: &str) {
     } else {
         let o = r.ends();
         ended(&o, 1, &format!("node `{name}`"));
-        if name != "rig" {
+        if safe {
             assert!(r.reached_the_safe_state(), "the rig went safe");
         }
         if name == "recorder" {
@@ -341,6 +336,19 @@ fn kill_9(name: &str) {
         }
     }
     r.clean();
+}
+
+// --- kill -9 ---------------------------------------------------------------------------
+
+/// kill -9 of a node: the emulator comes back as generation 2 (its restart policy) and the
+/// run ends as planned; any other node ends the run with exit 1 naming it, the rig in its
+/// safe state where it is alive to reach it.
+fn kill_9(name: &str) {
+    let mut r = Run::start(&format!("kill9-{name}"), "");
+    // Past the recorder's first flushes (every 0.5 s).
+    r.cycles(100);
+    r.signal(name, libc::SIGKILL);
+    crashed(&mut r, name, name != "rig");
 }
 per_node!(kill_9);
 
@@ -363,6 +371,8 @@ fn sigstop_2s(name: &str) {
             "the rig fell back while {name} was stopped"
         ),
         "recorder" => assert_eq!(s["lost_rows"].as_u64().unwrap_or(0), 0, "{s}"),
+        // A rig stopped for 2 s cannot report 200 cycles at 100 Hz: its misses are the
+        // fault's, whatever the machine does.
         _ => assert!(s["misses"]["rig"].as_u64().unwrap() > 0, "{s}"),
     }
     r.clean();
@@ -377,29 +387,7 @@ per_node!(sigstop_2s);
 fn injected(name: &str, fault: &str) {
     let extra = format!("faults: [(node: \"{name}\", cycle: 150, fault: {fault})],");
     let mut r = Run::start(&format!("{}-{name}", fault.to_lowercase()), &extra);
-    if name == "emulator" {
-        r.wait("generation 2 active", |r| {
-            let s = status(&r.inst);
-            let e = node(&s, "emulator");
-            (e["generation"] == 2 && e["state"] == "active").then_some(())
-        });
-        r.cycles(50);
-        let o = r.stop();
-        ended(&o, 0, "node `emulator` restarted as generation 2");
-        r.trace();
-    } else {
-        let o = r.ends();
-        ended(&o, 1, &format!("node `{name}`"));
-        if name != "rig" || fault == "Panic" {
-            assert!(r.reached_the_safe_state(), "the rig went safe");
-        }
-        if name == "recorder" {
-            prefix_of(&r);
-        } else {
-            r.trace();
-        }
-    }
-    r.clean();
+    crashed(&mut r, name, name != "rig" || fault == "Panic");
 }
 
 fn panic(name: &str) {
