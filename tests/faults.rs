@@ -330,7 +330,7 @@ fn crashed(r: &mut Run, name: &str, safe: bool) {
             assert!(r.reached_the_safe_state(), "the rig went safe");
         }
         if name == "recorder" {
-            prefix_of(&r);
+            prefix_of(r);
         } else {
             r.trace();
         }
