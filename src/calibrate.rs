@@ -78,7 +78,7 @@ pub fn run(a: &CalibrateArgs) -> ExitCode {
         ));
     }
     let result = Pa228Io::open(&cfg, root, dt)
-        .and_then(|mut io| pa228::calibrate(&mut io, &cfg, &plan, &mut WallClock));
+        .and_then(|mut io| pa228::calibrate(&mut io, &cfg, &plan, &mut WallClock::default()));
     let cal = match result {
         Ok(c) => c,
         Err(e) => {

@@ -50,11 +50,22 @@ fn calibrate(config: &Path, t: &Tree, extra: &[&str]) -> Output {
 }
 
 /// Runs `hil calibrate` while a thread steps the rig behind `t` on the wall clock.
+///
+/// The plant must not fall behind the command: a plant thread held back through a 50 ms
+/// push catches up with the DAC already back at zero and sees too little of the push (a
+/// busy machine once let a push move 8 counts where 113 are usual). So the thread asks for
+/// a high scheduling weight, nice −15 (not a real-time class; without the privilege it keeps
+/// nice 0), which keeps it within a few ms of the wall clock beside two busy loops.
 fn calibrate_live(config: &Path, t: &Tree, extra: &[&str]) -> Output {
     let stop = AtomicBool::new(false);
     let mut rig = rig_at_rest(t, [1 << 32, 1 << 32]);
     std::thread::scope(|s| {
         s.spawn(|| {
+            // SAFETY: plain system calls on this thread's own id.
+            unsafe {
+                let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+                libc::setpriority(libc::PRIO_PROCESS, tid, -15);
+            }
             let mut last = Instant::now();
             while !stop.load(Ordering::Relaxed) {
                 std::thread::sleep(Duration::from_micros(200));

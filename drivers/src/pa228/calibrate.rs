@@ -27,18 +27,29 @@ use std::path::Path;
 
 /// Lets time pass during calibration.
 pub trait Wait {
-    /// Returns after `seconds` s with the last command held.
-    fn wait(&mut self, io: &mut Pa228Io, seconds: f64) -> Result<(), Pa228Error>;
+    /// Returns after at least `seconds` s with the last command held, and the time that
+    /// passed since the previous call returned, s (at least `seconds`): the count-jump check
+    /// of the next sample allows for the whole of it, so a process held back by a busy
+    /// machine is not mistaken for an encoder fault.
+    fn wait(&mut self, io: &mut Pa228Io, seconds: f64) -> Result<f64, Pa228Error>;
 }
 
 /// Waits on the wall clock (real hardware).
 #[derive(Debug, Clone, Copy, Default)]
-pub struct WallClock;
+pub struct WallClock {
+    last: Option<std::time::Instant>,
+}
 
 impl Wait for WallClock {
-    fn wait(&mut self, _io: &mut Pa228Io, seconds: f64) -> Result<(), Pa228Error> {
-        std::thread::sleep(std::time::Duration::from_secs_f64(seconds.max(0.0)));
-        Ok(())
+    fn wait(&mut self, _io: &mut Pa228Io, seconds: f64) -> Result<f64, Pa228Error> {
+        let seconds = seconds.max(0.0);
+        std::thread::sleep(std::time::Duration::from_secs_f64(seconds));
+        let now = std::time::Instant::now();
+        let passed = self
+            .last
+            .map_or(seconds, |l| (now - l).as_secs_f64().max(seconds));
+        self.last = Some(now);
+        Ok(passed)
     }
 }
 
@@ -182,8 +193,7 @@ impl<W: Wait> Run<'_, W> {
                 "the outputs are latched at zero (e-stop)".into(),
             ));
         }
-        self.wait.wait(self.io, self.io.dt())?;
-        self.t += self.io.dt();
+        self.t += self.wait.wait(self.io, self.io.dt())?;
         self.io.sample(self.t)?;
         Ok(())
     }

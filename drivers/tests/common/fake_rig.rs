@@ -75,9 +75,9 @@ impl FakeRig<'_> {
 }
 
 impl Wait for FakeRig<'_> {
-    fn wait(&mut self, _io: &mut Pa228Io, seconds: f64) -> Result<(), Pa228Error> {
+    fn wait(&mut self, _io: &mut Pa228Io, seconds: f64) -> Result<f64, Pa228Error> {
         self.step(seconds);
-        Ok(())
+        Ok(seconds)
     }
 }
 
