@@ -498,7 +498,12 @@ fn running(tag: &str, config: Option<&str>, prepare: impl Fn(&Tree)) -> Running 
     if !(up && driving(&t)) {
         let _ = child.kill();
         let o = child.wait_with_output().unwrap();
-        panic!("the run does not drive the DACs: {}", stderr(&o));
+        panic!(
+            "the run does not drive the DACs ({}): stderr {}; stdout {}",
+            o.status,
+            stderr(&o),
+            stdout(&o)
+        );
     }
     (dir, t, inst, child)
 }

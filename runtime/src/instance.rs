@@ -13,6 +13,7 @@ use anyhow::{Result, anyhow};
 use std::fs::File;
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 /// The folder of this user's instances.
 pub fn base_dir() -> PathBuf {
@@ -93,19 +94,10 @@ impl InstanceDir {
     /// Folders that runs killed with SIGKILL left behind (nobody holds their lock) are
     /// removed on the way, with their iceoryx2 files.
     pub fn take(name: &str) -> Result<InstanceDir> {
-        use std::os::fd::AsRawFd;
         private_dir(&base_dir())?;
         sweep(name);
         let dir = dir_of(name);
-        private_dir(&dir)?;
-        let lock = File::create(dir.join("lock"))
-            .map_err(|e| anyhow!("cannot create the lock of instance `{name}`: {e}"))?;
-        // SAFETY: flock on a file descriptor we own.
-        if unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            return Err(anyhow!(
-                "instance `{name}` is already running; choose another name with --instance"
-            ));
-        }
+        let lock = lock_dir(name, &dir)?;
         // Left-overs of a run that was killed: nobody uses them now (we hold the lock).
         if let Ok(rd) = std::fs::read_dir(&dir) {
             for e in rd.flatten() {
@@ -170,6 +162,7 @@ impl Drop for InstanceDir {
 /// Removes the folders (and iceoryx2 files) of instances that no supervisor holds, but for
 /// `except` and folders younger than a few seconds (a run that is just starting).
 fn sweep(except: &str) {
+    use std::os::fd::AsRawFd;
     let Ok(rd) = std::fs::read_dir(base_dir()) else {
         return;
     };
@@ -183,10 +176,68 @@ fn sweep(except: &str) {
             .ok()
             .and_then(|t| t.elapsed().ok())
             .is_some_and(|age| age > std::time::Duration::from_secs(5));
-        if name != except && old && !is_running(&name) {
-            let _ = std::fs::remove_dir_all(e.path());
-            crate::bus::purge(&name);
+        if name == except || !old {
+            continue;
         }
+        // Swept only with its lock held: a supervisor taking the name meanwhile waits
+        // ([`lock_dir`]) instead of starting on files that are about to be removed.
+        let Ok(f) = File::open(&lock) else {
+            continue;
+        };
+        // SAFETY: flock on a file descriptor we own; released when `f` closes.
+        if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            continue;
+        }
+        crate::bus::purge(&name);
+        let _ = std::fs::remove_dir_all(e.path());
+        drop(f);
+    }
+}
+
+/// How long [`lock_dir`] waits for a lock that another process holds before it calls the
+/// instance running: a sweep holds a killed run's lock for milliseconds, a run for its
+/// whole length.
+const LOCK_WAIT: Duration = Duration::from_millis(500);
+
+/// Creates the folder of instance `name` and locks its `lock` file (held for the whole
+/// run). A lock that a sweep of another supervisor holds is waited for; a lock taken on a
+/// file that a sweep removed meanwhile (no longer the folder's `lock`) is taken again, on a
+/// fresh folder.
+fn lock_dir(name: &str, dir: &Path) -> Result<File> {
+    use std::os::fd::AsRawFd;
+    let until = Instant::now() + LOCK_WAIT;
+    loop {
+        let opened = private_dir(dir).and_then(|()| {
+            std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(dir.join("lock"))
+                .map_err(|e| anyhow!("cannot create the lock of instance `{name}`: {e}"))
+        });
+        let lock = match opened {
+            Ok(l) => l,
+            // The folder went between creating it and opening the lock: a sweep.
+            Err(_) if Instant::now() < until => continue,
+            Err(e) => return Err(e),
+        };
+        // SAFETY: flock on a file descriptor we own.
+        if unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
+            let ours = lock.metadata().ok().map(|m| (m.dev(), m.ino()));
+            let at_path = std::fs::metadata(dir.join("lock"))
+                .ok()
+                .map(|m| (m.dev(), m.ino()));
+            if ours.is_some() && ours == at_path {
+                return Ok(lock);
+            }
+            continue;
+        }
+        if Instant::now() >= until {
+            return Err(anyhow!(
+                "instance `{name}` is already running; choose another name with --instance"
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
@@ -211,4 +262,62 @@ pub fn running() -> Vec<String> {
         .collect();
     out.sort();
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::fd::AsRawFd;
+
+    fn unique(tag: &str) -> String {
+        format!("u{}-{tag}", std::process::id())
+    }
+
+    /// A sweep holding a killed run's lock while it removes the folder: a supervisor taking
+    /// the same name meanwhile waits, then takes a fresh folder whose lock is its own.
+    #[test]
+    fn a_take_during_a_sweep_waits_and_gets_a_fresh_folder() {
+        let name = unique("sweep");
+        let dir = dir_of(&name);
+        private_dir(&base_dir()).unwrap();
+        private_dir(&dir).unwrap();
+        std::fs::write(dir.join("graph.ron"), "left by a killed run").unwrap();
+        let held = File::create(dir.join("lock")).unwrap();
+        // SAFETY: flock on a file descriptor we own.
+        assert_eq!(
+            unsafe { libc::flock(held.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) },
+            0
+        );
+        let sweeper = {
+            let dir = dir.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(100));
+                std::fs::remove_dir_all(&dir).unwrap();
+                drop(held);
+            })
+        };
+        let taken = InstanceDir::take(&name).expect("taken once the sweep let go");
+        sweeper.join().unwrap();
+        let at_path = std::fs::metadata(dir.join("lock")).unwrap();
+        let ours = taken._lock.metadata().unwrap();
+        assert_eq!((ours.dev(), ours.ino()), (at_path.dev(), at_path.ino()));
+        assert!(
+            !dir.join("graph.ron").exists(),
+            "the killed run's files are gone"
+        );
+        assert!(is_running(&name));
+        drop(taken);
+        assert!(!dir.exists());
+    }
+
+    /// A lock held for longer than a sweep takes is a running instance: refused.
+    #[test]
+    fn a_held_lock_is_a_running_instance() {
+        let name = unique("held");
+        let first = InstanceDir::take(&name).unwrap();
+        let e = InstanceDir::take(&name).err().expect("refused").to_string();
+        assert!(e.contains("is already running"), "{e}");
+        drop(first);
+        assert!(InstanceDir::take(&name).is_ok(), "free again once it ended");
+    }
 }
