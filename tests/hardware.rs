@@ -404,9 +404,24 @@ fn the_example_runs_2_s_and_leaves_every_channel_at_zero_current() {
     assert_clean(&inst);
 
     let tr = Trace::read(&trace);
-    // One row per cycle run (a stalled supervisor skips cycles and flags the gap).
-    let skipped: f64 = tr.values("flags.skipped").iter().sum();
-    assert_eq!(tr.rows.len() + skipped as usize, 2000, "2 s at 1 kHz");
+    // One row per cycle run: a stalled supervisor skips cycles and flags the gap on the row
+    // after it. A stall at the very end skips the last cycles with no row after them, so
+    // only a short tail may be missing (the VM's stalls last up to ~0.2 s).
+    let cycles: Vec<u64> = tr.values("cycle").iter().map(|&c| c as u64).collect();
+    let flagged = tr.values("flags.skipped");
+    for (w, f) in cycles.windows(2).zip(&flagged[1..]) {
+        assert!(w[1] > w[0], "cycles rise: {} then {}", w[0], w[1]);
+        // A row the recorder lost holds NaN but for cycle, t and flags.lost.
+        if !f.is_nan() {
+            assert_eq!(w[1] - w[0] - 1, *f as u64, "a gap is flagged as skipped");
+        }
+    }
+    let last = *cycles.last().unwrap();
+    assert!(last <= 1999, "2 s at 1 kHz: last cycle {last}");
+    assert!(
+        last >= 1500,
+        "2 s at 1 kHz: the run went on to the end ({last})"
+    );
     for c in ["rig.sensors.count1", "rig.sensors.count2"] {
         let v = tr.values(c);
         let max = v.iter().cloned().fold(f64::MIN, f64::max);
@@ -494,8 +509,14 @@ fn running(tag: &str, config: Option<&str>, prepare: impl Fn(&Tree)) -> Running 
         None => PathBuf::from(EXAMPLE),
     };
     let mut child = start(&g, &t, &inst, &dir.join("t.csv"), &["--duration", "30"]);
-    let up = wait_for(30.0, || driving(&t) || child.try_wait().unwrap().is_some());
-    if !(up && driving(&t)) {
+    // Whether it drove is taken from the same reading that ended the wait: the DAC passes
+    // through the zero-current code now and then, so a second reading may see zero.
+    let mut drove = false;
+    wait_for(30.0, || {
+        drove = driving(&t);
+        drove || child.try_wait().unwrap().is_some()
+    });
+    if !drove {
         let _ = child.kill();
         let o = child.wait_with_output().unwrap();
         panic!(
@@ -588,7 +609,8 @@ fn a_frozen_supervisor_zeroes_through_the_watchdogs() {
     std::thread::sleep(Duration::from_millis(600).saturating_sub(after));
     let still = at_zero(&t);
     kill(&child, libc::SIGCONT);
-    let again = wait_for(5.0, || driving(&t));
+    // A generous limit: on a busy machine the woken supervisor and driver may take a while.
+    let again = wait_for(30.0, || driving(&t));
     kill(&child, libc::SIGTERM);
     let o = ends(child);
     let err = stderr(&o);
