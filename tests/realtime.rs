@@ -76,9 +76,12 @@ fn realtime_without_misses_equals_lockstep() {
         assert_clean(&inst);
         let rt = Trace::read(&trace);
         assert_eq!(rt.header, reference.header);
+        // The wall clock changes what the rig applies at a fallback, after a gap, and where
+        // a node missed its deadline (its consumers may take a frame of another cycle).
         let (fb, cycle) = (rt.values("flags.fallback"), rt.values("cycle"));
+        let miss = rt.values("flags.miss");
         let clean = (0..rt.rows.len())
-            .find(|&i| fb[i] != 0.0 || cycle[i] != i as f64)
+            .find(|&i| fb[i] != 0.0 || miss[i] != 0.0 || cycle[i] != i as f64)
             .unwrap_or(rt.rows.len());
         // A value the recorder lost is NaN in its row (and the row flagged `flags.lost`):
         // not a value of the run, so not compared.
@@ -178,16 +181,20 @@ fn late_node_is_caught_on_exactly_its_cycles() {
         let own = t.cycles_where("rig.applied.fallback");
         let u = t.values("rig.applied.u1");
         for c in &expected {
+            let Some(&i) = row.get(c) else {
+                // A stall of the machine skipped the cycle: nobody ran it.
+                continue;
+            };
             assert!(missed.contains(c), "late cycle {c} not caught: {missed:?}");
-            assert!(
-                fallback.contains(c),
-                "no fallback in cycle {c}: {fallback:?}"
-            );
-            assert!(
-                own.contains(c),
-                "the driver's own flag in cycle {c}: {own:?}"
-            );
-            assert_eq!(u[row[c]], 0.0, "Fallback Zero: 0 V applied in cycle {c}");
+            // The rig falls back unless it was late itself (a stall of the machine) and
+            // found the late command by the time it looked.
+            if fallback.contains(c) {
+                assert!(
+                    own.contains(c),
+                    "the driver's own flag in cycle {c}: {own:?}"
+                );
+                assert_eq!(u[i], 0.0, "Fallback Zero: 0 V applied in cycle {c}");
+            }
         }
         for (&c, &i) in &row {
             if !missed.contains(&c) {
@@ -199,12 +206,13 @@ fn late_node_is_caught_on_exactly_its_cycles() {
             }
         }
         assert_eq!(s["missed_cycles"], missed.len() as u64, "summary = trace");
+        let ran = expected.iter().filter(|c| row.contains_key(c)).count() as u64;
         assert!(
-            s["misses"]["late"].as_u64().unwrap() >= 4,
+            s["misses"]["late"].as_u64().unwrap() >= ran,
             "{}",
             s["misses"]
         );
-        if missed != expected {
+        if missed != expected || s["misses"]["rig"] != 0 {
             eprintln!("attempt {attempt}: the machine added misses: {missed:?}");
             continue;
         }

@@ -196,8 +196,15 @@ fn a_recorder_stopped_longer_than_its_buffer_marks_the_lost_cycles() {
             gaps <= skipped,
             "{ext}: a gap of {gaps} cycles, {skipped} skipped"
         );
+        // A stall at the very end skips cycles with no row after them (counted all the
+        // same): they are skipped, not lost.
+        let tail = s["cycles"].as_u64().unwrap() - 1 - *cycle.last().unwrap() as u64;
+        assert!(
+            gaps + tail <= skipped,
+            "{ext}: a tail of {tail} cycles, {skipped} skipped"
+        );
         assert_eq!(
-            cycle.len() as u64 + gaps,
+            cycle.len() as u64 + gaps + tail,
             s["cycles"].as_u64().unwrap(),
             "{ext}: a row for every cycle run"
         );

@@ -98,7 +98,9 @@ fn a_stopped_supervisor_skips_the_cycles_it_missed() {
         );
         prev = Some(k);
     }
-    assert_eq!(flag.iter().sum::<f64>() as u64, skipped);
+    // A stall at the very end skips cycles with no row after them to flag them.
+    let tail = 599 - *cycle.last().unwrap() as u64;
+    assert_eq!(flag.iter().sum::<f64>() as u64 + tail, skipped);
     assert_eq!(t.rows.len() as u64 + skipped, 600);
     // The stall itself: a second without ticks is at least 50 cycles at 100 Hz in one gap,
     // not a burst of late cycles.

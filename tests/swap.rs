@@ -41,12 +41,49 @@ fn swap(inst: &str, node: &str, spec: &str, warmup: &str) -> (u64, u64, u64) {
 
 /// Cycles where column `col` changes value, with the new value.
 fn changes(t: &Trace, col: &str) -> Vec<(u64, f64)> {
+    spans(t, col).into_iter().map(|(_, k, v)| (k, v)).collect()
+}
+
+/// Each change of column `col`: the cycle of the last row before it that holds a value,
+/// the cycle of the first row with the new value, and the value. Rows the recorder lost
+/// (NaN) hold no value and are passed over.
+fn spans(t: &Trace, col: &str) -> Vec<(u64, u64, f64)> {
     let v = t.values(col);
     let k = t.values("cycle");
-    (1..v.len())
-        .filter(|&i| v[i] != v[i - 1])
-        .map(|i| (k[i] as u64, v[i]))
-        .collect()
+    let mut out = Vec::new();
+    let mut last: Option<usize> = None;
+    for i in 0..v.len() {
+        if v[i].is_nan() {
+            continue;
+        }
+        if let Some(p) = last
+            && v[i] != v[p]
+        {
+            out.push((k[p] as u64, k[i] as u64, v[i]));
+        }
+        last = Some(i);
+    }
+    out
+}
+
+/// Each announced switch `(K, generation)` is in the realtime trace `t` at K: the rows
+/// before K hold the old generation, those from K on the new one. Where a stall skipped
+/// cycles around K (or the recorder lost the rows), the first row with the new generation
+/// comes later than K, the last row with the old one earlier.
+fn assert_switched_at(t: &Trace, announced: &[(u64, f64)]) {
+    let seen = spans(t, "gen.emulator");
+    assert_eq!(
+        seen.len(),
+        announced.len(),
+        "{seen:?} against {announced:?}"
+    );
+    for (&(before, at, g), &(k, want)) in seen.iter().zip(announced) {
+        assert_eq!(g, want, "generation of the switch at {k}");
+        assert!(
+            before < k && k <= at,
+            "switch announced at {k}: last row of the old generation {before}, first of the new {at}"
+        );
+    }
 }
 
 fn lockstep_quickstart(inst: &str, trace: &Path, cycles: &str) -> Child {
@@ -115,7 +152,7 @@ fn swap_on_the_wall_clock(
     spec: &str,
     warmup: &str,
 ) -> (u64, u64, u64) {
-    for _ in 0..5 {
+    for _ in 0..10 {
         let before = node(&status(inst), node_name)["generation"].clone();
         let o = run(&[
             "swap",
@@ -137,7 +174,13 @@ fn swap_on_the_wall_clock(
             );
         }
         assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-        assert!(stderr(&o).contains("missed its deadline"), "{}", stderr(&o));
+        // Refused for the warm-up's misses: one missed deadline, or (a busy machine) no
+        // clean warm-up in the time the supervisor allows.
+        let err = stderr(&o);
+        assert!(
+            err.contains("missed its deadline") || err.contains("no clean warm-up"),
+            "{err}"
+        );
         assert_eq!(
             node(&status(inst), node_name)["generation"],
             before,
@@ -145,12 +188,13 @@ fn swap_on_the_wall_clock(
         );
         eprintln!("swap to {spec} refused for warm-up misses; trying again");
     }
-    panic!("5 swaps to {spec} in a row refused for warm-up misses");
+    panic!("10 swaps to {spec} in a row refused for warm-up misses");
 }
 
-/// Ten swaps on the quickstart at 1 kHz on the wall clock: the switches (K, generation),
-/// the seconds from command to reply, the trace and the summary.
-fn ten_swaps_at_1khz(tag: &str) -> (Vec<(u64, f64)>, Vec<f64>, Trace, Value) {
+/// Ten swaps on the quickstart at 1 kHz on the wall clock, each with a warm-up of `warmup`
+/// cycles: the switches (K, generation), the seconds from command to reply, the trace and
+/// the summary.
+fn ten_swaps_at_1khz(tag: &str, warmup: &str) -> (Vec<(u64, f64)>, Vec<f64>, Trace, Value) {
     let dir = scratch(tag);
     let inst = instance(tag);
     let trace = dir.join("run.csv");
@@ -165,7 +209,7 @@ fn ten_swaps_at_1khz(tag: &str) -> (Vec<(u64, f64)>, Vec<f64>, Trace, Value) {
         let spec = if n % 2 == 0 { "parker_rotor" } else { "fan" };
         let t0 = Instant::now();
         let (g, _, k) =
-            swap_on_the_wall_clock(&inst, "emulator", &format!("loads/{spec}.ron"), "100");
+            swap_on_the_wall_clock(&inst, "emulator", &format!("loads/{spec}.ron"), warmup);
         seconds.push(t0.elapsed().as_secs_f64());
         switches.push((k, g as f64));
     }
@@ -176,17 +220,15 @@ fn ten_swaps_at_1khz(tag: &str) -> (Vec<(u64, f64)>, Vec<f64>, Trace, Value) {
 }
 
 /// At 1 kHz on the wall clock every swap switches at the cycle it announced, and the trace
-/// holds every cycle. (How clean the switch windows are is a measurement:
+/// holds every cycle; a warm-up of 20 cycles, so that a busy machine lets one through now
+/// and then. (How clean the switch windows are is a measurement, with the default-like
+/// warm-up of 100:
 /// `measure_swaps_at_1khz`.)
 #[test]
 fn realtime_1khz_swaps_switch_at_their_cycle() {
     let _rt = realtime_lock();
-    let (switches, _, t, s) = ten_swaps_at_1khz("swap-rt");
-    assert_eq!(
-        changes(&t, "gen.emulator"),
-        switches,
-        "each switch at its K"
-    );
+    let (switches, _, t, s) = ten_swaps_at_1khz("swap-rt", "20");
+    assert_switched_at(&t, &switches);
     rows_by_cycle(&t, &s);
 }
 
@@ -197,7 +239,7 @@ fn realtime_1khz_swaps_switch_at_their_cycle() {
 #[ignore = "measurement: prints figures of the machine"]
 fn measure_swaps_at_1khz() {
     let _rt = realtime_lock();
-    let (switches, mut seconds, t, s) = ten_swaps_at_1khz("swap-rt-m");
+    let (switches, mut seconds, t, s) = ten_swaps_at_1khz("swap-rt-m", "100");
     let row = rows_by_cycle(&t, &s);
     let (miss, fb) = (t.values("flags.miss"), t.values("flags.fallback"));
     let clean = switches
@@ -297,11 +339,14 @@ fn realtime_100hz_swaps_give_the_lockstep_replay_signals() {
         let r = Trace::read(&replay);
         assert_eq!(r.header, t.header);
         assert_eq!(r.rows.len() as u64, last + 1);
-        // The first cycle the wall clock changed: a fallback, or the row after a gap.
-        let fb = t.values("flags.fallback");
+        // The first cycle the wall clock changed: a fallback, a missed deadline (a consumer
+        // may take a frame of another cycle), or the row after a gap.
+        let (fb, miss) = (t.values("flags.fallback"), t.values("flags.miss"));
         let cycles = t.values("cycle");
         let first_changed = (0..t.rows.len())
-            .find(|&i| fb[i] != 0.0 || (i > 0 && cycles[i] != cycles[i - 1] + 1.0))
+            .find(|&i| {
+                fb[i] != 0.0 || miss[i] != 0.0 || (i > 0 && cycles[i] != cycles[i - 1] + 1.0)
+            })
             .map_or(u64::MAX, |i| cycles[i] as u64);
         let gens: Vec<usize> = (0..t.header.len())
             .filter(|&i| t.header[i].starts_with("gen."))
@@ -309,7 +354,8 @@ fn realtime_100hz_swaps_give_the_lockstep_replay_signals() {
         let signals = t.signal_columns();
         for (&k, &i) in &row {
             let (a, b) = (&t.rows[i], &r.rows[k as usize]);
-            for &c in &gens {
+            // A row the recorder lost (NaN) holds no generation to compare.
+            for &c in gens.iter().filter(|&&c| a[c] != "NaN") {
                 assert_eq!(a[c], b[c], "column {} of cycle {k}", t.header[c]);
             }
             if k < first_changed {

@@ -231,7 +231,14 @@ impl<'a> Cycles<'a> {
                     let next = total.map_or(next, |t| next.min(t));
                     skipped = next - k;
                     k = next;
-                    if total.is_some_and(|t| k >= t) {
+                    if let Some(t) = total
+                        && k >= t
+                    {
+                        // The stall ran past the run's last cycle: the skipped tail has no
+                        // row after it to say so, the summary counts it all the same (a
+                        // run of N cycles accounts for N, run or skipped).
+                        self.summary.skipped_cycles += skipped;
+                        self.summary.cycles = self.summary.cycles.max(t);
                         break;
                     }
                 }
@@ -632,7 +639,7 @@ impl<'a> Cycles<'a> {
         s.cycles = s.cycles.max(k + 1);
         s.fallback_cycles += verdict.fallback as u64;
         // Counted with the row that says so: skipped cycles are in `cycles` and in the
-        // trace's gaps together, or (a run that ended first) in neither.
+        // trace's gaps together (a skipped tail at the end of the run: counted at the stop).
         s.skipped_cycles += o.skipped as u64;
         if miss_mask == 0 {
             return None;

@@ -403,15 +403,29 @@ impl Trace {
     }
 }
 
+/// Cycles after the last row of trace cycles `cycles` in a run the summary `s` says ran
+/// `s["cycles"]`: a stall at the very end skips them with no row after it.
+pub fn skipped_tail(cycles: &[u64], s: &serde_json::Value) -> u64 {
+    let total = s["cycles"].as_u64().unwrap();
+    cycles
+        .last()
+        .map_or(total, |&last| total.saturating_sub(last + 1))
+}
+
 /// Rows of `t` by cycle number, and a check that the trace holds every cycle that ran:
 /// the cycle column rises by one from row to row, apart from the cycles a stall skipped
-/// (`skipped_cycles` of the summary `s`).
+/// (`skipped_cycles` of the summary `s`: the gaps and a skipped tail at the end).
 pub fn rows_by_cycle(t: &Trace, s: &serde_json::Value) -> std::collections::BTreeMap<u64, usize> {
     let cycles: Vec<u64> = t.values("cycle").iter().map(|&c| c as u64).collect();
     let skipped = s["skipped_cycles"].as_u64().unwrap_or(0);
     assert!(cycles.windows(2).all(|w| w[1] > w[0]), "cycles rise");
     let gaps: u64 = cycles.windows(2).map(|w| w[1] - w[0] - 1).sum();
-    assert_eq!(gaps, skipped, "the only gaps are the skipped cycles");
+    let tail = skipped_tail(&cycles, s);
+    assert_eq!(
+        gaps + tail,
+        skipped,
+        "the only gaps are the skipped cycles (tail {tail})"
+    );
     assert_eq!(
         cycles.len() as u64,
         s["cycles"].as_u64().unwrap() - skipped,
