@@ -120,25 +120,36 @@ impl Bus {
         rel: &str,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>>
     {
-        self.pubsub_builder::<T>(rel)?
-            .open_or_create()
-            .map_err(|e| anyhow!("cannot open service {rel}: {e:?}"))
+        use iceoryx2::service::builder::publish_subscribe::{
+            PublishSubscribeOpenError as Open, PublishSubscribeOpenOrCreateError as E,
+        };
+        let racing = |e: &E| {
+            matches!(
+                e,
+                E::PublishSubscribeOpenError(Open::HangsInCreation) | E::SystemInFlux
+            )
+        };
+        let name = self.service_name(rel)?;
+        until_created(racing, || {
+            self.pubsub_builder::<T>(&name, rel).open_or_create()
+        })
+        .map_err(|e| anyhow!("cannot open service {rel}: {e:?}"))
     }
 
     fn pubsub_builder<T: Debug + ZeroCopySend + 'static>(
         &self,
+        name: &ServiceName,
         rel: &str,
-    ) -> Result<iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service>> {
-        Ok(self
-            .node
-            .service_builder(&self.service_name(rel)?)
+    ) -> iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service> {
+        self.node
+            .service_builder(name)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(self.max_buffer(rel))
             .history_size(0)
             .enable_safe_overflow(true)
             .max_publishers(MAX_NODES + 2)
             .max_subscribers(MAX_NODES + 2)
-            .max_nodes(2 * MAX_NODES + 4))
+            .max_nodes(2 * MAX_NODES + 4)
     }
 
     /// A subscriber on service `rel`, which must exist (a run created it): observers
@@ -147,7 +158,7 @@ impl Bus {
         &self,
         rel: &str,
     ) -> Result<Sub<T>> {
-        self.pubsub_builder::<T>(rel)?
+        self.pubsub_builder::<T>(&self.service_name(rel)?, rel)
             .open()
             .map_err(|e| anyhow!("service {rel} is not open: {e:?}"))?
             .subscriber_builder()
@@ -225,14 +236,26 @@ impl Bus {
         &self,
         who: &str,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
-        self.node
-            .service_builder(&self.service_name(&format!("wake/{who}"))?)
-            .event()
-            .max_notifiers(MAX_NODES + 2)
-            .max_listeners(4)
-            .max_nodes(2 * MAX_NODES + 4)
-            .open_or_create()
-            .map_err(|e| anyhow!("cannot open wake event of {who}: {e:?}"))
+        use iceoryx2::service::builder::event::{
+            EventOpenError as Open, EventOpenOrCreateError as E,
+        };
+        let racing = |e: &E| {
+            matches!(
+                e,
+                E::EventOpenError(Open::HangsInCreation) | E::SystemInFlux
+            )
+        };
+        let name = self.service_name(&format!("wake/{who}"))?;
+        until_created(racing, || {
+            self.node
+                .service_builder(&name)
+                .event()
+                .max_notifiers(MAX_NODES + 2)
+                .max_listeners(4)
+                .max_nodes(2 * MAX_NODES + 4)
+                .open_or_create()
+        })
+        .map_err(|e| anyhow!("cannot open wake event of {who}: {e:?}"))
     }
 
     /// A waker for process `who`: others notify it through [`Bus::notifier`].
@@ -256,6 +279,28 @@ impl Bus {
     /// Removes the resources of processes of this instance that died without cleaning up.
     pub fn cleanup_dead(&self) {
         let _ = self.node.try_cleanup_dead_nodes();
+    }
+}
+
+/// How long [`until_created`] keeps trying while another process is still creating a
+/// service: iceoryx2's own wait is short, and a creator that a busy machine holds back can
+/// take longer.
+const CREATION_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Runs `open` (an `open_or_create`) again while its error is one that `racing` says
+/// another process's creation of the same service causes, for at most [`CREATION_WAIT`].
+fn until_created<R, E>(
+    racing: impl Fn(&E) -> bool,
+    mut open: impl FnMut() -> std::result::Result<R, E>,
+) -> std::result::Result<R, E> {
+    let until = std::time::Instant::now() + CREATION_WAIT;
+    loop {
+        match open() {
+            Err(e) if racing(&e) && std::time::Instant::now() < until => {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            r => return r,
+        }
     }
 }
 
