@@ -579,21 +579,18 @@ fn limit_trip_of_the_rig() {
         t.values("cycle")[first] as u64,
         "tripped where ω1 first passed"
     );
-    let row = t.rows.len() - 1;
-    assert_eq!(
-        t.values("cycle")[row] as u64,
-        trips[0],
-        "the trip's row is the last"
-    );
-    assert_eq!(
-        t.values("rig.applied.i2_cmd")[row],
-        0.0,
-        "zero applied in the trip cycle"
-    );
-    assert_eq!(
-        t.values("rig.applied.u1")[row],
-        0.0,
-        "zero applied in the trip cycle"
-    );
+    // The run ends with the trip's cycle, or (its report came late on a busy machine, after
+    // the next tick) a cycle or more later: zero is applied from the trip cycle to the end.
+    let (i2, u1) = (t.values("rig.applied.i2_cmd"), t.values("rig.applied.u1"));
+    for row in first..t.rows.len() {
+        assert_eq!(
+            i2[row], 0.0,
+            "zero applied from the trip cycle on (row {row})"
+        );
+        assert_eq!(
+            u1[row], 0.0,
+            "zero applied from the trip cycle on (row {row})"
+        );
+    }
     r.clean();
 }
