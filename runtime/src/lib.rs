@@ -18,6 +18,8 @@
 //!   MDF 4.
 //! - [`limits`]: limit monitoring in the drivers;
 //! - [`probe`]: observers of a running instance from outside the run.
+//! - [`testing`]: the kind test kit — a kind's node from its RON config, stepped cycle by
+//!   cycle with given inputs, without a bus.
 
 mod accounting;
 pub mod bench;
@@ -45,6 +47,7 @@ pub mod summary;
 pub mod supervisor;
 pub mod swap;
 pub mod swaplog;
+pub mod testing;
 pub mod trace;
 pub mod trace_file;
 pub mod wait;

@@ -283,8 +283,9 @@ pub struct Io {
 }
 
 impl Io {
-    /// An `Io` for `node` with every value 0, at cycle period `dt` (s).
-    pub(crate) fn for_node(node: &NodeInfo, dt: f64) -> Io {
+    /// An `Io` for `node` with every value 0, at cycle period `dt` (s): what the node loop
+    /// and the test kit ([`crate::testing`]) start a node's cycles from.
+    pub fn for_node(node: &NodeInfo, dt: f64) -> Io {
         Io {
             cycle: 0,
             t: 0.0,

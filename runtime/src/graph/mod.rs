@@ -142,6 +142,21 @@ impl Graph {
         check::resolve(&file, &src, spec, o.device_root.as_deref(), registry)
     }
 
+    /// Parses and checks the graph text `src` as the file `file` (which need not exist:
+    /// relative paths resolve against its folder, errors name it), with overrides `o`;
+    /// the test kit's graphs ([`crate::testing`]).
+    pub fn from_source(
+        file: &Path,
+        src: &str,
+        o: &Overrides,
+        registry: &Registry,
+    ) -> Result<Graph, ParamError> {
+        let file = std::path::absolute(file).unwrap_or_else(|_| file.to_path_buf());
+        let mut spec: GraphSpec = hil_config::parse_ron(src, &file)?;
+        o.apply(&mut spec);
+        check::resolve(&file, src, spec, o.device_root.as_deref(), registry)
+    }
+
     /// Applies more command-line overrides and checks the result again.
     pub fn with_overrides(
         mut self,
