@@ -71,9 +71,8 @@ fn the_sim_rig_follows_the_closed_form_of_a_current_step() {
     let i = 0.01; // A: 0.01 V at 1 A/V
     let (j, b) = (j1 + jl, b1 + bl);
     let (tm, ta) = (j / b, 1.0 / (2.0 * PI * 2000.0));
-    let omega = |t: f64| {
-        kt * i / b * (1.0 - (tm * (-t / tm).exp() - ta * (-t / ta).exp()) / (tm - ta))
-    };
+    let omega =
+        |t: f64| kt * i / b * (1.0 - (tm * (-t / tm).exp() - ta * (-t / ta).exp()) / (tm - ta));
     k.input("u1", &[i]);
     let mut worst = 0.0f64;
     for n in 0..3000u64 {
@@ -194,13 +193,25 @@ fn the_pa228_rig_writes_dac_codes_and_reads_counts_and_zeroes_at_the_end() {
     k.input("u1", &[1.0]).input("i2", &[10.0]);
     let out = k.step().unwrap();
     assert_eq!((t.int(DAC0), t.int(DAC1)), (36045, 42598));
-    assert!((out.get("applied", "u1") - 3277.0 * scale).abs() < 1e-12, "{out:?}");
-    assert!((out.get("applied", "i2_cmd") - 9830.0 * scale).abs() < 1e-12, "{out:?}");
+    assert!(
+        (out.get("applied", "u1") - 3277.0 * scale).abs() < 1e-12,
+        "{out:?}"
+    );
+    assert!(
+        (out.get("applied", "i2_cmd") - 9830.0 * scale).abs() < 1e-12,
+        "{out:?}"
+    );
     let q = 2.0 * PI / 2000.0;
     assert_eq!(out.get("sensors", "count1"), 20.0);
-    assert!((out.get("sensors", "theta1") - 20.0 * q).abs() < 1e-12, "{out:?}");
+    assert!(
+        (out.get("sensors", "theta1") - 20.0 * q).abs() < 1e-12,
+        "{out:?}"
+    );
     assert_eq!(out.get("sensors", "count2"), -7.0);
-    assert!((out.get("sensors", "theta2") + 7.0 * q).abs() < 1e-12, "{out:?}");
+    assert!(
+        (out.get("sensors", "theta2") + 7.0 * q).abs() < 1e-12,
+        "{out:?}"
+    );
     // The end of the node (its process's way out) writes zero current.
     drop(k);
     assert_eq!((t.int(DAC0), t.int(DAC1)), (32768, 32768));

@@ -78,7 +78,10 @@ fn a_step_stimulus_steps_at_its_time_and_its_gain_is_set_as_hil_set_sets_it() {
     assert_eq!(k.step().unwrap()["out"][0], -3.0);
     // Beyond the range `hil get` lists: refused, and the gain stays.
     let e = k.set("gain", 1000.0).unwrap_err().to_string();
-    assert!(e.contains("is not a valid value of node.`gain` (-100 to 100"), "{e}");
+    assert!(
+        e.contains("is not a valid value of node.`gain` (-100 to 100"),
+        "{e}"
+    );
     assert_eq!(k.step().unwrap()["out"][0], -3.0);
 }
 
@@ -111,8 +114,15 @@ fn the_load_model_at_constant_speed_commands_the_damping_it_lacks() {
     let rel = |a: f64, b: f64| ((a - b) / b).abs();
     assert!(rel(out.get("cmd", "omega_hat"), omega) < 1e-9, "{out:?}");
     assert!(out.get("cmd", "alpha_hat").abs() < 1e-6, "{out:?}");
-    assert!(rel(out.get("cmd", "i"), exact) < 1e-9, "i {} against {exact}", out.get("cmd", "i"));
-    assert!(rel(out.get("cmd", "torque_ref"), b_load * omega) < 1e-9, "{out:?}");
+    assert!(
+        rel(out.get("cmd", "i"), exact) < 1e-9,
+        "i {} against {exact}",
+        out.get("cmd", "i")
+    );
+    assert!(
+        rel(out.get("cmd", "torque_ref"), b_load * omega) < 1e-9,
+        "{out:?}"
+    );
     assert_eq!(out.unit("cmd", "i"), "A");
 
     // `hil set emulator.b` to the motor's own B: nothing left to add, i = 0.
@@ -133,7 +143,15 @@ fn the_load_model_refuses_a_set_that_makes_the_emulation_unstable() {
     // J_L = 20e-6 kg·m² gives k = 2.6 with the two Pittmans' 3.2e-6.
     let e = k.set("j", 20e-6).unwrap_err().to_string();
     assert!(e.contains("unstable"), "{e}");
-    assert_eq!(k.info().tunables.iter().find(|t| t.name == "j").unwrap().value, 2.0e-6);
+    assert_eq!(
+        k.info()
+            .tunables
+            .iter()
+            .find(|t| t.name == "j")
+            .unwrap()
+            .value,
+        2.0e-6
+    );
     k.set("j", 4.0e-6).unwrap();
 }
 
@@ -145,17 +163,26 @@ const SPEED_LOOP: &str = r#"(rig: "../params/rig_identify_load.ron", spec: (
 #[test]
 fn the_speed_loop_clamps_its_current_to_the_rig_files_limit() {
     let r = registry();
-    let mut k = Kit::with(&r).dir(here()).kind("SpeedLoop", SPEED_LOOP).unwrap();
+    let mut k = Kit::with(&r)
+        .dir(here())
+        .kind("SpeedLoop", SPEED_LOOP)
+        .unwrap();
     let rig = RigParams::load(&repo("params/rig_identify_load.ron")).unwrap();
     let (plant, gain, _) = plant_of(&rig, k.dt());
     // A small excitation is added to the loop's own current: the same loop without it
     // commands 0.01 A less; u is the current over the amplifier's gain.
-    let mut bare = Kit::with(&r).dir(here()).kind("SpeedLoop", SPEED_LOOP).unwrap();
+    let mut bare = Kit::with(&r)
+        .dir(here())
+        .kind("SpeedLoop", SPEED_LOOP)
+        .unwrap();
     k.input("ff", &[0.01]);
     let out = k.step().unwrap();
     let without = bare.step().unwrap();
     let i = out.get("cmd", "i");
-    assert!((i - without.get("cmd", "i") - 0.01).abs() < 1e-12, "{out:?} {without:?}");
+    assert!(
+        (i - without.get("cmd", "i") - 0.01).abs() < 1e-12,
+        "{out:?} {without:?}"
+    );
     assert_eq!(out.get("cmd", "i_pi"), without.get("cmd", "i_pi"));
     assert_eq!(out.get("cmd", "saturated"), 0.0);
     assert_eq!(out.get("cmd", "u"), i / gain);

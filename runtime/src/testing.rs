@@ -468,7 +468,8 @@ impl<'r> Kit<'r> {
                 self.io.passive = true;
             }
             if let Err(cause) = t.say() {
-                self.stopped.get_or_insert(format!("node `{}`: {cause}", t.node));
+                self.stopped
+                    .get_or_insert(format!("node `{}`: {cause}", t.node));
             }
             self.trips.push(t);
         }
@@ -622,7 +623,10 @@ mod tests {
         let r = Registry::new();
         let mut kit = gain(&r);
         let e = kit.set("k", 11.0).unwrap_err().to_string();
-        assert!(e.contains("11 is not a valid value of node.`k` (0 to 10"), "{e}");
+        assert!(
+            e.contains("11 is not a valid value of node.`k` (0 to 10"),
+            "{e}"
+        );
         let e = kit.set("g", 1.0).unwrap_err().to_string();
         assert!(e.contains("has no parameter `g`"), "{e}");
         kit.input("in", &[1.0]);
@@ -632,7 +636,10 @@ mod tests {
     #[test]
     fn a_bad_config_is_refused_as_hil_check_refuses_it() {
         let r = Registry::new();
-        let e = Kit::new(&r, "Nope", "()").err().expect("refused").to_string();
+        let e = Kit::new(&r, "Nope", "()")
+            .err()
+            .expect("refused")
+            .to_string();
         assert!(e.contains("unknown kind `Nope`"), "{e}");
         let e = Kit::with(&r)
             .exec(
@@ -642,6 +649,9 @@ mod tests {
             .err()
             .expect("refused")
             .to_string();
-        assert!(e.contains("tunable `k` of node `node` is not one of its `params`"), "{e}");
+        assert!(
+            e.contains("tunable `k` of node `node` is not one of its `params`"),
+            "{e}"
+        );
     }
 }
