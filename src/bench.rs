@@ -1,9 +1,13 @@
 //! `hil bench`: the runtime's deadlines against the machine's own limits — hil, a raw
-//! iceoryx2 chain of the same hops and the timer alone, per wait strategy and rate.
+//! iceoryx2 chain of the same hops and the timer alone, per wait strategy and rate. The
+//! arguments are read here; the measurement, its table, JSON and plot are the crate
+//! `hil-bench`'s.
 
-use hil_runtime::bench::{BenchOptions, bench as measure, raw::Role, strategy};
+use hil_bench::raw::Role;
+use hil_bench::{BenchOptions, bench as measure};
 use hil_runtime::graph::RealtimeSetup;
 use hil_runtime::kind::Registry;
+use hil_runtime::wait::WaitStrategy;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -79,7 +83,7 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
     } else {
         a.wait.clone()
     } {
-        match strategy(&w) {
+        match WaitStrategy::by_name(&w) {
             Some(s) => strategies.push(s),
             None => {
                 return bad(format!(
@@ -159,29 +163,15 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
     };
     bar.finish();
     print!("{report}");
-    if let Some(p) = &a.json {
-        let json = serde_json::to_string_pretty(&report).expect("the report serialises");
-        if let Err(e) = std::fs::write(p, json) {
-            eprintln!("error: cannot write {}: {e}", p.display());
-            return ExitCode::from(1);
-        }
+    if let Some(p) = &a.json
+        && let Err(e) = hil_bench::write_json(&report, p)
+    {
+        eprintln!("error: {e:#}");
+        return ExitCode::from(1);
     }
     if let Some(p) = &a.plot {
-        use hil_tools::latency::{Histogram, plot};
-        let mut panels: Vec<(String, Vec<Histogram>)> = Vec::new();
-        for r in &report.results {
-            let title = format!("{}, {} Hz", r.strategy, r.rate_hz);
-            if panels.last().is_none_or(|(t, _)| *t != title) {
-                panels.push((title.clone(), Vec::new()));
-            }
-            let label = format!("{} ({} misses)", r.kind, r.misses);
-            panels.last_mut().expect("pushed").1.push(Histogram {
-                label,
-                bins: r.histogram.clone(),
-            });
-        }
-        if let Err(e) = plot(p, &format!("hil bench: {}", report.graph), &panels) {
-            eprintln!("error: {e}");
+        if let Err(e) = hil_bench::plot(&report, p) {
+            eprintln!("error: {e:#}");
             return ExitCode::from(1);
         }
         println!("wrote {}", p.display());
@@ -191,27 +181,19 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
 
 /// Runs one process of the raw chain.
 pub fn raw(a: &RawArgs) -> ExitCode {
-    // Die with the bench that started it.
-    // SAFETY: prctl with PR_SET_PDEATHSIG has no memory effects.
-    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) };
-    if let Some(p) = a.priority {
-        let _ = hil_runtime::rt::apply(&RealtimeSetup {
-            priority: p,
-            cpus: a.cpus.clone(),
-            lock_memory: a.lock_memory,
-        });
-    }
-    let role = match a.role.as_str() {
-        "driver" => Role::Driver,
-        r => match r.strip_prefix("hop").and_then(|k| k.parse().ok()) {
-            Some(k) => Role::Hop(k),
-            None => return bad(format!("role {r:?} is not `driver` or `hopK`")),
-        },
+    let role = match a.role.parse::<Role>() {
+        Ok(r) => r,
+        Err(e) => return bad(e),
     };
-    let Some(w) = strategy(&a.wait) else {
+    let Some(w) = WaitStrategy::by_name(&a.wait) else {
         return bad(format!("--wait {:?} is not a strategy", a.wait));
     };
-    match hil_runtime::bench::raw::serve(&a.instance, role, a.hops, w) {
+    let rt = a.priority.map(|p| RealtimeSetup {
+        priority: p,
+        cpus: a.cpus.clone(),
+        lock_memory: a.lock_memory,
+    });
+    match hil_bench::raw::process(&a.instance, role, a.hops, w, rt.as_ref()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");

@@ -123,7 +123,10 @@ pub fn run(a: RunArgs) -> ExitCode {
         duration: a.duration,
         priority: a.priority,
         device_root: a.device_root.clone(),
-        wait: a.wait.as_deref().and_then(hil_runtime::bench::strategy),
+        wait: a
+            .wait
+            .as_deref()
+            .and_then(hil_runtime::wait::WaitStrategy::by_name),
         ..Overrides::default()
     };
     let graph = match load(&a.graph, &o) {

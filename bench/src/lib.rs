@@ -1,5 +1,6 @@
-//! `hil bench`: how fast a graph can cycle on this PC without missing deadlines, and what
-//! the runtime costs over raw shared memory.
+//! `hil bench` (the crate `hil-bench`, apart from the runtime library): how fast a graph
+//! can cycle on this PC without missing deadlines, and what the runtime costs over raw
+//! shared memory. The `hil` binary only reads the arguments and calls [`bench`].
 //!
 //! For every wait strategy and rate, in rotation so that the machine's state is shared:
 //! - **hil**: the graph (without its recorder) in realtime — tick-to-actuate latency from
@@ -15,34 +16,15 @@
 pub mod raw;
 pub mod timer;
 
-use crate::graph::{Graph, Mode, Overrides, RealtimeSetup};
-use crate::kind::Registry;
-use crate::summary::{Latency, NodeTimes, histogram};
-use crate::supervisor::{RunOptions, run};
-use crate::wait::WaitStrategy;
 use anyhow::{Result, anyhow};
+use hil_runtime::graph::{Graph, Mode, Overrides, RealtimeSetup};
+use hil_runtime::kind::Registry;
+use hil_runtime::summary::{Latency, NodeTimes, histogram};
+use hil_runtime::supervisor::{RunOptions, run};
+use hil_runtime::wait::WaitStrategy;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// A wait strategy by its name on the command line.
-pub fn strategy(name: &str) -> Option<WaitStrategy> {
-    match name {
-        "block" => Some(WaitStrategy::Block),
-        "spin" => Some(WaitStrategy::Spin),
-        "hybrid" => Some(WaitStrategy::Hybrid { spin: 50e-6 }),
-        _ => None,
-    }
-}
-
-/// The name of a wait strategy.
-pub fn strategy_name(w: &WaitStrategy) -> &'static str {
-    match w {
-        WaitStrategy::Block => "block",
-        WaitStrategy::Spin => "spin",
-        WaitStrategy::Hybrid { .. } => "hybrid",
-    }
-}
 
 /// What to measure.
 #[derive(Debug, Clone)]
@@ -186,7 +168,7 @@ fn result(
     let l = Latency::of(h);
     BenchResult {
         kind: kind.into(),
-        strategy: strategy_name(strategy).into(),
+        strategy: strategy.name().into(),
         rate_hz: rate,
         cycles,
         misses,
@@ -199,7 +181,7 @@ fn result(
         overhead_p50: None,
         overhead_p99: None,
         nodes: None,
-        histogram: crate::summary::bins(h),
+        histogram: hil_runtime::summary::bins(h),
     }
 }
 
@@ -252,13 +234,13 @@ pub fn bench(
     let realtime = match &opts.realtime {
         None => "none asked (SCHED_OTHER, no pinning, memory not locked)".to_string(),
         Some(rt) => {
-            let w = crate::rt::apply(rt);
+            let w = hil_runtime::rt::apply(rt);
             if w.is_empty() {
-                format!("{}: applied", crate::rt::describe(rt))
+                format!("{}: applied", hil_runtime::rt::describe(rt))
             } else {
                 format!(
                     "{}: not permitted here ({})",
-                    crate::rt::describe(rt),
+                    hil_runtime::rt::describe(rt),
                     w.join("; ")
                 )
             }
@@ -285,7 +267,7 @@ pub fn bench(
         format!("{}-{n}", opts.instance)
     };
     // hil on the graph with `o` (and the real-time setup asked), quietly, no control plane.
-    let run_hil = |o: Overrides, instance: &str| -> Result<crate::summary::Summary> {
+    let run_hil = |o: Overrides, instance: &str| -> Result<hil_runtime::summary::Summary> {
         let o = Overrides {
             realtime: opts.realtime.clone(),
             ..o
@@ -300,14 +282,14 @@ pub fn bench(
         run(&g, &ro).map_err(|f| anyhow!("{f}"))
     };
     for w in &opts.strategies {
-        let sname = strategy_name(w);
+        let sname = w.name();
         let mut best: Option<f64> = None;
         for &rate in &opts.rates {
             let period_ns = (1e9 / rate).round() as u64;
             let deadline_ns = (deadline_fraction * period_ns as f64).round() as u64;
             // hil, the raw chain and the timer take turns in rounds, so that the machine's
             // slower and quieter spells (on a VM they last seconds) fall on all three alike.
-            let mut hil_h: Option<crate::summary::Histograms> = None;
+            let mut hil_h: Option<hil_runtime::summary::Histograms> = None;
             let (mut hil_cycles, mut hil_misses) = (0, 0);
             let (mut raw_h, mut raw_misses) = (histogram(), 0);
             let (mut timer_h, mut timer_misses) = (histogram(), 0);
@@ -357,7 +339,7 @@ pub fn bench(
                         opts.realtime.as_ref(),
                     )
                 });
-                crate::bus::purge(&raw_inst);
+                hil_runtime::bus::purge(&raw_inst);
                 let r = r?;
                 let _ = raw_h.add(&r.latency);
                 raw_misses += r.misses;
@@ -423,7 +405,7 @@ pub fn bench(
                 opts.realtime.as_ref(),
             )
         });
-        crate::bus::purge(&raw_inst);
+        hil_runtime::bus::purge(&raw_inst);
         lockstep.push(LockstepResult {
             kind: "raw_iceoryx2".into(),
             strategy: sname.into(),
@@ -459,7 +441,7 @@ fn spawn_raw(
         .arg("--hops")
         .arg(hops.to_string())
         .arg("--wait")
-        .arg(strategy_name(w));
+        .arg(w.name());
     match role {
         raw::Role::Driver => c.arg("driver"),
         raw::Role::Hop(k) => c.arg(format!("hop{k}")),
@@ -497,6 +479,31 @@ fn without_recorder(graph: &Graph) -> Graph {
     g.spec.nodes.retain(|name, _| !recorders.contains(name));
     g.spec.record = Default::default();
     g
+}
+
+/// Writes `report` as JSON (`hil bench --json`) to `path`.
+pub fn write_json(report: &BenchReport, path: &Path) -> Result<()> {
+    let json = serde_json::to_string_pretty(report).expect("the report serialises");
+    std::fs::write(path, json).map_err(|e| anyhow!("cannot write {}: {e}", path.display()))
+}
+
+/// Draws the latency histograms of `report` (`hil bench --plot`) to `path`, PNG or SVG:
+/// one panel per wait strategy and rate, one histogram per kind with its misses.
+pub fn plot(report: &BenchReport, path: &Path) -> Result<()> {
+    use hil_tools::latency::{Histogram, plot};
+    let mut panels: Vec<(String, Vec<Histogram>)> = Vec::new();
+    for r in &report.results {
+        let title = format!("{}, {} Hz", r.strategy, r.rate_hz);
+        if panels.last().is_none_or(|(t, _)| *t != title) {
+            panels.push((title.clone(), Vec::new()));
+        }
+        let label = format!("{} ({} misses)", r.kind, r.misses);
+        panels.last_mut().expect("pushed").1.push(Histogram {
+            label,
+            bins: r.histogram.clone(),
+        });
+    }
+    plot(path, &format!("hil bench: {}", report.graph), &panels).map_err(|e| anyhow!("{e}"))
 }
 
 impl std::fmt::Display for BenchReport {

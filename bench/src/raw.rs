@@ -10,10 +10,10 @@
 //! (the bench process) ticks at t₀ + k·T (sleeping, and spinning the last stretch as hil's
 //! supervisor does under the same strategy), or as soon as the last actuation came in lockstep.
 
-use crate::clock::{now_ns, wait_until_ns};
-use crate::frame::Frame;
-use crate::wait::WaitStrategy;
 use anyhow::{Result, anyhow};
+use hil_runtime::clock::{now_ns, wait_until_ns};
+use hil_runtime::frame::Frame;
+use hil_runtime::wait::WaitStrategy;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -37,7 +37,7 @@ impl Raw {
         set_log_level(LogLevel::Error);
         let node = NodeBuilder::new()
             .name(&NodeName::new(name).map_err(|e| anyhow!("{e:?}"))?)
-            .config(&crate::bus::config(instance)?)
+            .config(&hil_runtime::bus::config(instance)?)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| anyhow!("iceoryx2 node {name}: {e:?}"))?;
@@ -160,6 +160,38 @@ pub enum Role {
     Hop(usize),
 }
 
+impl std::str::FromStr for Role {
+    type Err = String;
+    /// `driver` or `hopK` (K from 1), as `hil bench-raw ROLE` names the role.
+    fn from_str(s: &str) -> Result<Role, String> {
+        match s {
+            "driver" => Ok(Role::Driver),
+            r => r
+                .strip_prefix("hop")
+                .and_then(|k| k.parse().ok())
+                .map(Role::Hop)
+                .ok_or_else(|| format!("role {r:?} is not `driver` or `hopK`")),
+        }
+    }
+}
+
+/// One process of the chain as `hil bench-raw` runs it: it dies with the bench that
+/// started it, applies the real-time setup `rt` where permitted, and [`serve`]s `role`.
+pub fn process(
+    instance: &str,
+    role: Role,
+    hops: usize,
+    strategy: WaitStrategy,
+    rt: Option<&hil_runtime::graph::RealtimeSetup>,
+) -> Result<()> {
+    // SAFETY: prctl with PR_SET_PDEATHSIG has no memory effects.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) };
+    if let Some(rt) = rt {
+        let _ = hil_runtime::rt::apply(rt);
+    }
+    serve(instance, role, hops, strategy)
+}
+
 /// Runs one process of the chain `instance` with `hops` models until the stop message.
 pub fn serve(instance: &str, role: Role, hops: usize, strategy: WaitStrategy) -> Result<()> {
     let name = match role {
@@ -276,7 +308,7 @@ pub fn run(
             }
         }
         while done.receive().ok().flatten().is_some() {}
-        let mut hist = crate::summary::histogram();
+        let mut hist = hil_runtime::summary::histogram();
         let period = if rate_hz > 0.0 {
             (1e9 / rate_hz).round() as u64
         } else {
@@ -345,6 +377,6 @@ pub fn run(
     })();
     let _ = send(&tick, STOP, now_ns());
     let _ = wake_driver.notify();
-    crate::process::reap(&mut children, Duration::from_secs(3));
+    hil_runtime::process::reap(&mut children, Duration::from_secs(3));
     result
 }

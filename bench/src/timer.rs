@@ -2,7 +2,7 @@
 //! rate, and how late each wake-up is. Nothing a runtime does can be earlier than its
 //! timer, so a cycle this loop misses is the machine's, not the graph's.
 
-use crate::clock::{now_ns, wait_until_ns};
+use hil_runtime::clock::{now_ns, wait_until_ns};
 
 /// What the timer loop measured.
 pub struct TimerRun {
@@ -16,7 +16,7 @@ pub struct TimerRun {
 /// hybrid or spinning wait strategy would); counts wake-ups later than `deadline_ns`.
 pub fn run(rate_hz: f64, cycles: u64, deadline_ns: u64, spin_ns: u64) -> TimerRun {
     let period = (1e9 / rate_hz).round() as u64;
-    let mut hist = crate::summary::histogram();
+    let mut hist = hil_runtime::summary::histogram();
     let mut misses = 0;
     let t0 = now_ns() + 1_000_000;
     for k in 0..cycles {

@@ -48,8 +48,9 @@ pub fn valid_instance(name: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
-/// The iceoryx2 configuration of an instance: its own file prefix.
-pub(crate) fn config(instance: &str) -> Result<Config> {
+/// The iceoryx2 configuration of an instance: its own file prefix (also `hil bench`'s
+/// raw chain, which opens iceoryx2 itself).
+pub fn config(instance: &str) -> Result<Config> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(format!("iox2_{instance}_").as_bytes())
         .map_err(|e| anyhow!("instance name {instance:?} is not usable as a file prefix: {e:?}"))?;

@@ -22,7 +22,6 @@
 //!   cycle with given inputs, without a bus.
 
 mod accounting;
-pub mod bench;
 pub mod bus;
 pub mod clock;
 pub mod control;

@@ -29,6 +29,26 @@ pub enum WaitStrategy {
 const BLOCK_SLICE: Duration = Duration::from_millis(20);
 
 impl WaitStrategy {
+    /// The strategy called `name` on the command line: `block`, `spin`, or `hybrid` (50 µs
+    /// of polling before it blocks); `None` for any other name.
+    pub fn by_name(name: &str) -> Option<WaitStrategy> {
+        match name {
+            "block" => Some(WaitStrategy::Block),
+            "spin" => Some(WaitStrategy::Spin),
+            "hybrid" => Some(WaitStrategy::Hybrid { spin: 50e-6 }),
+            _ => None,
+        }
+    }
+
+    /// Its name on the command line: `block`, `spin` or `hybrid`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            WaitStrategy::Block => "block",
+            WaitStrategy::Spin => "spin",
+            WaitStrategy::Hybrid { .. } => "hybrid",
+        }
+    }
+
     /// How long before a cycle start a timer under this strategy spins instead of sleeping,
     /// ns: none for `Block`, 200 µs for `Spin`, the graph's `spin` for `Hybrid`.
     pub fn timer_spin_ns(&self) -> u64 {
