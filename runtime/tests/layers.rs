@@ -110,8 +110,8 @@ fn code_of(text: &str) -> String {
             }
             i += 1;
         } else if c == '\'' && next == Some('\\') {
-            // '\n', '\'', '\u{..}'
-            i += 2;
+            // '\n', '\'', '\u{..}': the quote, the backslash, the escaped character.
+            i += 3;
             while i < s.len() && s[i] != '\'' {
                 i += 1;
             }
@@ -327,10 +327,10 @@ fn every_source_file_is_a_module() {
 fn the_checks_see_what_they_look_for() {
     // The reader: comments and strings are not code; `crate::{a, b}` names both.
     let code = code_of(
-        "use crate::a; // crate::b\n/* crate::c */ let s = \"crate::d\";\nuse crate::{e, f::g};\nlet c = '\"'; $crate::i",
+        "use crate::a; // crate::b\n/* crate::c */ let s = \"crate::d\";\nuse crate::{e, f::g};\nlet c = '\"'; $crate::i\nlet q = '\\''; let r = r#\"crate::k\"#; crate::j",
     );
     let names: Vec<String> = references(&code).into_iter().map(|(n, _)| n).collect();
-    assert_eq!(names, ["a", "e", "f", "i"]);
+    assert_eq!(names, ["a", "e", "f", "i", "j"]);
     // The circle finder finds a circle of three and none in a chain.
     let mut edges = Edges::new();
     for (a, b) in [("a", "b"), ("b", "c"), ("c", "a"), ("c", "d")] {
