@@ -36,7 +36,7 @@
 
 use crate::pa228::{self, Pa228Config, Pa228Io};
 use crate::rig_ports::{self, Applied, Current, Sensors, Voltage, names};
-use anyhow::{Result, anyhow, bail};
+use anyhow::{Result, bail};
 use hil_config::ParamError;
 use hil_runtime::graph::Mode;
 use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
@@ -146,7 +146,7 @@ impl Pa228Rig {
                 "`Pa228Rig` drives hardware, which runs on the wall clock: run the graph with `mode: Realtime` (or `--mode realtime`)"
             );
         }
-        let cfg = Pa228Config::load(path).map_err(|e| anyhow!("{e}"))?;
+        let cfg = Pa228Config::load(path)?;
         let hw = Pa228Io::open(&cfg, root(setup.device_root()), setup.period())?;
         if hw.estop_latched() {
             bail!(

@@ -110,12 +110,12 @@ pub struct SimRig {
 impl SimRig {
     /// Builds the rig from the rig file at `path`, its ports from `setup`.
     pub fn new(path: &std::path::Path, setup: &Setup) -> Result<SimRig> {
-        let p = RigParams::load(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let p = RigParams::load(path)?;
         let dir = path
             .parent()
             .unwrap_or(std::path::Path::new("."))
             .to_path_buf();
-        let mut rig = Rig::new(&p, &dir).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut rig = Rig::new(&p, &dir)?;
         // The propagators of the integrator, computed now rather than in the first cycles
         // (which would miss their deadlines).
         rig.prepare(setup.period());

@@ -187,7 +187,7 @@ impl BuiltIn for LoadModelKind {
 
     fn build(c: LoadModelConfig, setup: &Setup) -> Result<LoadModel> {
         let rig_path = setup.path(&c.rig);
-        let rig = RigParams::load(&rig_path).map_err(|e| anyhow!("{e}"))?;
+        let rig = RigParams::load(&rig_path)?;
         let er = EmulatorRig::from_rig(&rig, setup.period()).ok_or_else(|| {
             anyhow!(
                 "rig file {} has no load_motor (with its amplifier)",
@@ -195,9 +195,9 @@ impl BuiltIn for LoadModelKind {
             )
         })?;
         let load_path = setup.path(&c.load);
-        let spec = c.load_spec(|p| setup.path(p)).map_err(|e| anyhow!("{e}"))?;
+        let spec = c.load_spec(|p| setup.path(p))?;
         let dir = load_path.parent().unwrap_or(Path::new("."));
-        let load = spec.build(dir).map_err(|e| anyhow!("{e}"))?;
+        let load = spec.build(dir)?;
         Ok(LoadModel {
             emulator: Emulator::new(&c.law, load, er),
             spec,
@@ -285,7 +285,7 @@ impl Node for LoadModel {
             .spec
             .with_field(name, value)
             .map_err(|e| anyhow!("{e}"))?;
-        let load = spec.build(&self.dir).map_err(|e| anyhow!("{e}"))?;
+        let load = spec.build(&self.dir)?;
         self.emulator.set_load(load);
         self.spec = spec;
         Ok(())

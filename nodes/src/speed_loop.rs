@@ -21,7 +21,7 @@
 //! allows (`supply_v/Ke`). `hil identify --graph` checks the excitation on `ff` against the
 //! other half.
 
-use anyhow::{Result, anyhow};
+use anyhow::Result;
 use hil_config::{FieldError, ParamError, Validate};
 use hil_models::amplifier::AmplifierMode;
 use hil_models::rig::RigParams;
@@ -166,7 +166,7 @@ impl BuiltIn for SpeedLoopKind {
 
     fn build(c: SpeedLoopConfig, setup: &Setup) -> Result<SpeedLoopNode> {
         let rig_path = setup.path(&c.rig);
-        let rig = RigParams::load(&rig_path).map_err(|e| anyhow!("{e}"))?;
+        let rig = RigParams::load(&rig_path)?;
         let (plant, gain, _) = plant_of(&rig, setup.period());
         Ok(SpeedLoopNode {
             sl: SpeedLoop::new(&c.spec, plant),

@@ -73,10 +73,7 @@ impl BuiltIn for StimulusKind {
 
     fn build(c: StimulusConfig, setup: &Setup) -> Result<Stimulus> {
         Ok(Stimulus {
-            signal: c
-                .signal
-                .build(&setup.graph.dir)
-                .map_err(|e| anyhow!("{e}"))?,
+            signal: c.signal.build(&setup.graph.dir)?,
             gain: c.gain,
             out: setup.output("out")?,
         })
