@@ -2,7 +2,8 @@
 //! Run it with `hil run graphs/user_node.ron` (the graph names it as an `Exec` node);
 //! `hil set gain.k 3.0` changes `k` while it runs.
 
-use hil_runtime::node::{InSignal, Io, Node, OutSignal, Setup, run};
+use hil_runtime::node::{InSignal, Io, Node, OutSignal, Setup};
+use hil_runtime::node_loop::run;
 
 struct Gain {
     k: f64,

@@ -4,7 +4,8 @@
 //! The deadline tests put it between the stimulus and the rig; with `--fail-at N` it
 //! fails in cycle N (the tests of runtime failures).
 
-use hil_runtime::node::{InSignal, Io, Node, OutSignal, run};
+use hil_runtime::node::{InSignal, Io, Node, OutSignal};
+use hil_runtime::node_loop::run;
 
 struct Late {
     /// Cycles to be late on; `None`: every cycle.

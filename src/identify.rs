@@ -292,10 +292,8 @@ pub fn run(a: IdentifyArgs) -> ExitCode {
         ) {
             Ok(summary) => summary,
             Err(e) => {
-                eprintln!("error: {e:#}");
-                let input =
-                    e.to_string().contains("process of its own") || !graph.spec.faults.is_empty();
-                return ExitCode::from(if input { 2 } else { 1 });
+                eprintln!("error: {e}");
+                return ExitCode::from(e.exit_code() as u8);
             }
         }
     } else {
@@ -309,7 +307,7 @@ pub fn run(a: IdentifyArgs) -> ExitCode {
                     println!("{summary}");
                 }
                 eprintln!("error: {f}");
-                return ExitCode::from(if f.input { 2 } else { 1 });
+                return ExitCode::from(f.exit_code() as u8);
             }
         }
     };

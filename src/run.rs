@@ -169,10 +169,8 @@ pub fn run(a: RunArgs) -> ExitCode {
         ) {
             Ok(s) => finish(Ok(s), a.summary_json.as_deref()),
             Err(e) => {
-                let input = graph.spec.mode != Mode::Lockstep
-                    || e.to_string().contains("process of its own");
-                eprintln!("error: {e:#}");
-                ExitCode::from(if input { 2 } else { 1 })
+                eprintln!("error: {e}");
+                ExitCode::from(e.exit_code() as u8)
             }
         };
     }
@@ -212,8 +210,8 @@ fn finish(
         }
         Err(f) => {
             eprintln!("error: {f}");
-            let code = if f.input { 2 } else { 1 };
-            (f.summary.map(|s| *s), ExitCode::from(code))
+            let code = ExitCode::from(f.exit_code() as u8);
+            (f.summary.map(|s| *s), code)
         }
     };
     if let Some(s) = summary {

@@ -92,10 +92,10 @@ impl Bus {
         })
     }
 
-    /// This bus with the recorders' buffers of `graph` ([`crate::recorder::buffers`]): every
-    /// process of a run attaches so, so that whichever creates a service sizes it alike.
+    /// This bus with the recorders' buffers of `graph` ([`crate::graph::Graph::record_buffers`]):
+    /// every process of a run attaches so, so that whichever creates a service sizes it alike.
     pub fn recording(mut self, graph: &crate::graph::Graph) -> Bus {
-        let (recorded, samples) = crate::recorder::buffers(graph);
+        let (recorded, samples) = graph.record_buffers();
         self.recorded = recorded;
         self.record_buffer = samples;
         self
@@ -356,6 +356,12 @@ impl Waker {
         // SAFETY: one valid pollfd, a valid timespec, no signal mask.
         let n = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
         n > 0
+    }
+}
+
+impl crate::wait::Sleep for Waker {
+    fn sleep(&self, timeout: Duration) -> bool {
+        self.wait(timeout)
     }
 }
 

@@ -87,7 +87,7 @@ pub struct SwapRequest {
     /// The node's new entry as RON (kind and config).
     pub config: String,
     /// How to start it.
-    pub launch: crate::kind::Launch,
+    pub launch: crate::types::Launch,
     /// Its numeric parameters.
     pub params: std::collections::BTreeMap<String, f64>,
     /// What the swap log records as the new spec (a file or a program).
@@ -98,7 +98,7 @@ pub struct SwapRequest {
     pub blend: u32,
     /// The new entry's tunable parameters (its own start values).
     #[serde(default)]
-    pub tunables: Vec<crate::kind::Tunable>,
+    pub tunables: Vec<crate::types::Tunable>,
 }
 
 /// A finished swap.
@@ -213,7 +213,7 @@ pub struct NodeStatus {
     pub last_restart_ms: Option<f64>,
     /// Parameters `hil set` may change, with their values now.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub params: Vec<crate::kind::Tunable>,
+    pub params: Vec<crate::types::Tunable>,
     /// Why the node is down or restarting: its last failure.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cause: Option<String>,
@@ -226,6 +226,11 @@ pub fn socket_of(instance: &str) -> PathBuf {
 
 /// A request the cycle loop must carry out, with where its reply goes.
 pub type Pending = (Request, Sender<Reply>);
+
+/// How the server checks a `set` or `swap` request against the run's status before the
+/// cycle loop sees it: the request to carry out, or why it is refused. The supervisor
+/// passes `hil_runtime::swap::validate` with the run's kinds.
+pub type Validate = dyn Fn(&Status, Request) -> Result<Request, String> + Send + Sync;
 
 /// The supervisor's end: the socket's thread, the shared status and the requests.
 pub struct Server {
@@ -242,8 +247,8 @@ pub struct Server {
 
 impl Server {
     /// Listens on the control socket of the instance whose folder is `dir`; `initial` is
-    /// the status served until the cycle loop publishes one; `kinds` check the requests.
-    pub fn start(dir: &Path, initial: Status, kinds: Arc<crate::kind::Registry>) -> Result<Server> {
+    /// the status served until the cycle loop publishes one; `validate` checks the requests.
+    pub fn start(dir: &Path, initial: Status, validate: Arc<Validate>) -> Result<Server> {
         let path = dir.join("control.sock");
         let _ = std::fs::remove_file(&path);
         let listener = UnixListener::bind(&path)
@@ -258,7 +263,7 @@ impl Server {
             let (status, stop, quit) = (status.clone(), stop.clone(), quit.clone());
             std::thread::Builder::new()
                 .name("control".into())
-                .spawn(move || accept(listener, status, stop, quit, tx, kinds))?
+                .spawn(move || accept(listener, status, stop, quit, tx, validate))?
         };
         Ok(Server {
             status,
@@ -287,7 +292,7 @@ fn accept(
     stop: Arc<AtomicBool>,
     quit: Arc<AtomicBool>,
     tx: Sender<Pending>,
-    kinds: Arc<crate::kind::Registry>,
+    validate: Arc<Validate>,
 ) {
     let clients = Arc::new(AtomicUsize::new(0));
     while !quit.load(Ordering::Relaxed) {
@@ -304,17 +309,17 @@ fn accept(
                     continue;
                 }
                 clients.fetch_add(1, Ordering::Relaxed);
-                let (status, stop, tx, kinds, n) = (
+                let (status, stop, tx, validate, n) = (
                     status.clone(),
                     stop.clone(),
                     tx.clone(),
-                    kinds.clone(),
+                    validate.clone(),
                     clients.clone(),
                 );
                 let spawned = std::thread::Builder::new()
                     .name("control-client".into())
                     .spawn(move || {
-                        serve(stream, &status, &stop, &tx, &kinds);
+                        serve(stream, &status, &stop, &tx, &*validate);
                         n.fetch_sub(1, Ordering::Relaxed);
                     });
                 if spawned.is_err() {
@@ -392,7 +397,7 @@ fn serve(
     status: &Mutex<Status>,
     stop: &AtomicBool,
     tx: &Sender<Pending>,
-    kinds: &crate::kind::Registry,
+    validate: &Validate,
 ) {
     let _ = stream.set_nonblocking(false);
     let line = match read_request(&stream) {
@@ -419,7 +424,7 @@ fn serve(
             stop.store(true, Ordering::Relaxed);
             Reply::ok()
         }
-        Ok(req) => match crate::swap::validate(kinds, &snapshot(), req) {
+        Ok(req) => match validate(&snapshot(), req) {
             Err(why) => Reply::error(why),
             Ok(req) => {
                 let (rtx, rrx) = channel();

@@ -7,7 +7,7 @@
 //! ```
 
 use crate::kind::{CheckContext, Declared, Kind, Launch, Role, SwapWith, Tunable};
-use crate::node_loop::NodeEnv;
+use crate::node::NodeEnv;
 use crate::signals::Ports;
 use hil_config::ParamError;
 use serde::{Deserialize, Serialize};

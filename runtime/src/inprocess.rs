@@ -13,6 +13,7 @@
 //! trips go to stderr, the summary and the trace (`flags.limit`), not to a swap log.
 
 use crate::clock::now_ns;
+use crate::error::RunError;
 use crate::frame::{CycleReport, Frame, Generations};
 use crate::graph::{Graph, Mode};
 use crate::kind::Registry;
@@ -22,7 +23,7 @@ use crate::recorder::RecorderConfig;
 use crate::summary::Summary;
 use crate::trace::TraceLayout;
 use crate::trace_file::TraceFile;
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Carries out the trips of one stage of a driver, as the node loop does: said on stderr
@@ -60,7 +61,7 @@ struct Recording {
 
 /// The order in which nodes run their cycle: producers before consumers over the
 /// connections of this cycle (not `delay: 1`, not a driver's sampled outputs).
-fn order(graph: &Graph) -> Result<Vec<usize>> {
+fn order(graph: &Graph) -> Result<Vec<usize>, RunError> {
     let n = graph.nodes.len();
     let mut indegree = vec![0usize; n];
     let mut edges = vec![Vec::new(); n];
@@ -94,7 +95,9 @@ fn order(graph: &Graph) -> Result<Vec<usize>> {
         ready.extend(next);
     }
     if out.len() != n {
-        return Err(anyhow!("the graph has a loop without a delay"));
+        return Err(RunError::BadInput(
+            "the graph has a loop without a delay".into(),
+        ));
     }
     Ok(out)
 }
@@ -107,15 +110,15 @@ pub fn run(
     instance: &str,
     trace: Option<&std::path::Path>,
     stop: &AtomicUsize,
-) -> Result<Summary> {
+) -> Result<Summary, RunError> {
     if graph.spec.mode != Mode::Lockstep {
-        return Err(anyhow!(
-            "the in-process executor runs lockstep only; add `--mode lockstep`"
+        return Err(RunError::Unsupported(
+            "the in-process executor runs lockstep only; add `--mode lockstep`".into(),
         ));
     }
     if !graph.spec.faults.is_empty() {
-        return Err(anyhow!(
-            "the in-process executor injects no faults; run the graph's processes"
+        return Err(RunError::Unsupported(
+            "the in-process executor injects no faults; run the graph's processes".into(),
         ));
     }
     let n = graph.nodes.len();
@@ -125,12 +128,13 @@ pub fn run(
     for info in &graph.nodes {
         ios.push(Io::for_node(info, graph.period()));
         if info.is_recorder() {
-            let config: RecorderConfig = crate::kind::config_of(info)?;
+            let config: RecorderConfig = crate::kind::config_of(info).map_err(RunError::node)?;
             let path = trace
                 .map(|t| std::path::absolute(t).unwrap_or_else(|_| t.to_path_buf()))
                 .unwrap_or_else(|| graph.path(&config.path));
             let layout = TraceLayout::new(graph, info);
-            let file = TraceFile::create(&path, &layout, graph, instance, &info.name)?;
+            let file = TraceFile::create(&path, &layout, graph, instance, &info.name)
+                .map_err(RunError::io)?;
             recordings.push(Recording {
                 node: info.index,
                 layout,
@@ -140,9 +144,12 @@ pub fn run(
             nodes.push(None);
             continue;
         }
-        let kind = registry
-            .get(&info.kind)
-            .ok_or_else(|| anyhow!("node `{}` has the unknown kind `{}`", info.name, info.kind))?;
+        let kind = registry.get(&info.kind).ok_or_else(|| {
+            RunError::NodeFailed(format!(
+                "node `{}` has the unknown kind `{}`",
+                info.name, info.kind
+            ))
+        })?;
         let setup = Setup {
             graph,
             node: info,
@@ -152,13 +159,14 @@ pub fn run(
         let node = kind
             .build_node(&setup)
             .ok_or_else(|| {
-                anyhow!(
+                RunError::Unsupported(format!(
                     "node `{}` ({}) runs only as a process of its own: run the graph without --in-process",
                     info.name,
                     info.kind
-                )
+                ))
             })?
-            .with_context(|| format!("node `{}` could not start", info.name))?;
+            .with_context(|| format!("node `{}` could not start", info.name))
+            .map_err(RunError::node)?;
         nodes.push(Some(node));
     }
     for (k, node) in nodes.iter_mut().enumerate() {
@@ -191,7 +199,8 @@ pub fn run(
                 Ok(LimitMonitor::default())
             }
         })
-        .collect::<Result<_>>()?;
+        .collect::<Result<_>>()
+        .map_err(RunError::node)?;
     let mut trips: Vec<Trip> = Vec::new();
     // Per node, this cycle: the frame flags (LIMIT) and whether a SafeStop stopped it.
     let mut flags = vec![0u32; n];
@@ -202,7 +211,7 @@ pub fn run(
     let t_start = now_ns();
     let mut k = 0u64;
     let bar = crate::progress::Progress::new(total, "cycles");
-    let result = (|| -> Result<()> {
+    let result = (|| -> Result<(), RunError> {
         while total.is_none_or(|t| k < t) && stop.load(Ordering::Relaxed) == 0 {
             for io in ios.iter_mut() {
                 io.cycle = k;
@@ -212,7 +221,8 @@ pub fn run(
             for &d in &drivers {
                 if let Some(node) = &mut nodes[d] {
                     node.sample(&mut ios[d])
-                        .with_context(|| format!("node `{}` in cycle {k}", graph.nodes[d].name))?;
+                        .with_context(|| format!("node `{}` in cycle {k}", graph.nodes[d].name))
+                        .map_err(RunError::node)?;
                     let io = &mut ios[d];
                     let t = monitors[d].check(Stage::Sampled, |p, s| io.outputs[p].values[s], k);
                     on_trips(&t, io, &mut flags[d], &mut failure, &mut trips);
@@ -256,7 +266,8 @@ pub fn run(
                     continue;
                 }
                 node.cycle(io)
-                    .with_context(|| format!("node `{}` in cycle {k}", graph.nodes[v].name))?;
+                    .with_context(|| format!("node `{}` in cycle {k}", graph.nodes[v].name))
+                    .map_err(RunError::node)?;
                 let t = monitors[v].check(Stage::Output, |p, s| io.outputs[p].values[s], k);
                 on_trips(&t, io, &mut flags[v], &mut failure, &mut trips);
                 if failure.is_some() && graph.nodes[v].is_driver() {
@@ -290,14 +301,14 @@ pub fn run(
                     generations,
                 };
                 r.layout.row(&report, &frames, &mut r.line);
-                r.file.row(&r.line)?;
+                r.file.row(&r.line).map_err(RunError::io)?;
             }
             if let Some(f) = &failure {
                 // The trip cycle's row is written; the run ends as the processes' does.
                 let node = trips.last().map(|t| t.node.clone()).unwrap_or_default();
-                return Err(anyhow!(
+                return Err(RunError::NodeFailed(format!(
                     "node `{node}` failed in cycle {k}: node `{node}`: {f}"
-                ));
+                )));
             }
             for (v, p) in previous.iter_mut().enumerate() {
                 for (port, out) in p.iter_mut().enumerate() {
@@ -321,7 +332,7 @@ pub fn run(
         .map(|r| hil_config::path::clean(r.file.path()).display().to_string());
     for r in recordings {
         let path = hil_config::path::clean(r.file.path());
-        r.file.finish(k, 0, 0)?;
+        r.file.finish(k, 0, 0).map_err(RunError::io)?;
         eprintln!("trace: {k} cycles written to {}", path.display());
     }
     result?;

@@ -4,234 +4,22 @@
 //! [`BuiltIn`] impl: its config type (the RON written after the kind's name in a graph
 //! file), its ports, its check, and the [`Node`] it runs. Adding a kind is one new file and
 //! one `.with::<MyKind>()` line.
+//!
+//! This is the plug-in API: it sits above the graph data and the node API and below the
+//! node loop ([`crate::node_loop`]), which runs a kind's node, and the supervisor. The
+//! registry's constructors, which know the runtime's own kinds and the loop, are in
+//! [`crate::registry`].
 
 use crate::graph::NodeInfo;
-use crate::node::{Node, Setup};
-use crate::node_loop::{NodeEnv, run_with};
-use crate::signals::Ports;
+use crate::node::{Node, NodeEnv, Setup};
 use hil_config::{Fragment, Locator, ParamError};
+use serde::Serialize;
 use serde::de::DeserializeOwned;
-use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
-use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-/// What a node does in a cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Role {
-    /// Owns I/O: samples at the cycle start, actuates by the deadline.
-    Driver,
-    /// Computes outputs from the inputs of the cycle.
-    Compute,
-    /// Writes the trace, off the critical path (no deadline, never waited for in realtime).
-    Recorder,
-}
-
-/// How the supervisor starts a node's process.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum Launch {
-    /// `hil node NAME`: the kind runs inside the `hil` binary.
-    BuiltIn,
-    /// A program of the user's, with arguments.
-    Program {
-        /// Absolute path of the executable.
-        path: PathBuf,
-        /// Command-line arguments.
-        args: Vec<String>,
-    },
-}
-
-/// What a node of some kind is, from its config: role, ports, numeric parameters, launch.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Declared {
-    /// Role in the cycle.
-    pub role: Role,
-    /// Input and output ports.
-    pub ports: Ports,
-    /// Numeric parameters the node reads at start-up ([`Setup::param`]).
-    pub params: BTreeMap<String, f64>,
-    /// How to start it.
-    pub launch: Launch,
-    /// Parameters `hil set` may change while it runs.
-    pub tunables: Vec<Tunable>,
-}
-
-impl Declared {
-    /// A built-in node with `role` and `ports`.
-    pub fn new(role: Role, ports: Ports) -> Declared {
-        Declared {
-            role,
-            ports,
-            params: BTreeMap::new(),
-            launch: Launch::BuiltIn,
-            tunables: Vec::new(),
-        }
-    }
-}
-
-/// A parameter of a running node that `hil set` may change at an announced cycle.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Tunable {
-    /// Name, as in `hil set NODE.NAME VALUE` (a load model: the load spec's own field).
-    pub name: String,
-    /// Its value at start-up (SI).
-    pub value: f64,
-    /// Smallest valid value.
-    pub min: f64,
-    /// Largest valid value.
-    pub max: f64,
-    /// Unit (SI), or empty.
-    pub unit: String,
-}
-
-impl Tunable {
-    /// `name` at `value` (unit `unit`), valid in `min..=max`.
-    pub fn new(name: &str, value: f64, min: f64, max: f64, unit: &str) -> Tunable {
-        Tunable {
-            name: name.into(),
-            value,
-            min,
-            max,
-            unit: unit.into(),
-        }
-    }
-
-    /// The valid values in words: `0 to 100`, `at least 0`, `any finite number`.
-    pub fn range(&self) -> String {
-        // Bounds beyond ±1e300 (f64::MAX stands for none: JSON has no infinity).
-        match (self.min > -1e300, self.max < 1e300) {
-            (true, true) => format!("{} to {}", self.min, self.max),
-            (true, false) => format!("at least {}", self.min),
-            (false, true) => format!("at most {}", self.max),
-            (false, false) => "any finite number".into(),
-        }
-    }
-
-    /// `name` in [min, max] with its unit, for messages.
-    pub fn describe(&self) -> String {
-        let range = self.range();
-        let unit = if self.unit.is_empty() {
-            String::new()
-        } else {
-            format!(" {}", self.unit)
-        };
-        format!("`{}` ({range}{unit}, now {})", self.name, self.value)
-    }
-}
-
-/// What a kind's check sees of its node: the entry in the graph file (to position errors),
-/// the folder paths resolve against, the cycle period, and where warnings go.
-pub struct CheckContext<'a> {
-    /// Node name.
-    pub name: &'a str,
-    /// The node's entry in the graph file.
-    pub entry: Fragment<'a>,
-    /// Folder that relative paths in the graph file resolve against.
-    pub dir: &'a Path,
-    /// Cycle period, s.
-    pub period: f64,
-    /// Folder that prefixes every device path (`--device-root`), for hardware drivers.
-    pub device_root: Option<&'a Path>,
-    locator: &'a Locator<'a>,
-    warnings: &'a mut Vec<String>,
-    /// The kind's default limits on its signals ([`CheckContext::default_limit`]).
-    pub(crate) limits: Vec<crate::limits::LimitSpec>,
-}
-
-impl<'a> CheckContext<'a> {
-    /// A context for node `name` whose entry is `entry`.
-    pub(crate) fn new(
-        name: &'a str,
-        entry: Fragment<'a>,
-        dir: &'a Path,
-        period: f64,
-        locator: &'a Locator<'a>,
-        warnings: &'a mut Vec<String>,
-    ) -> CheckContext<'a> {
-        CheckContext {
-            name,
-            entry,
-            dir,
-            period,
-            device_root: None,
-            locator,
-            warnings,
-            limits: Vec::new(),
-        }
-    }
-
-    fn end(&self) -> usize {
-        self.entry.offset + self.entry.text.len()
-    }
-
-    /// An error at the node's entry.
-    pub fn error(&self, msg: impl Into<String>) -> ParamError {
-        self.entry.error(msg)
-    }
-
-    /// An error at the first string `"lit"` of the node's entry (else at the entry).
-    pub fn at_literal(&self, lit: &str, msg: impl Into<String>) -> ParamError {
-        match self
-            .locator
-            .literal_in(lit, self.entry.offset, self.end(), 0)
-        {
-            Some(o) => self.locator.at(o, msg),
-            None => self.error(msg),
-        }
-    }
-
-    /// An error at the key `key:` of the node's entry (else at the entry).
-    pub fn at_key(&self, key: &str, msg: impl Into<String>) -> ParamError {
-        match self.locator.key_in(key, self.entry.offset, self.end()) {
-            Some(o) => self.locator.at(o, msg),
-            None => self.error(msg),
-        }
-    }
-
-    /// A path written in the graph file, resolved against its folder.
-    pub fn path(&self, rel: &str) -> PathBuf {
-        hil_config::resolve(self.dir, Path::new(rel))
-    }
-
-    /// The file `rel` (`what` it is, for the message) must exist; an error at its literal.
-    pub fn file(&self, rel: &str, what: &str) -> Result<PathBuf, ParamError> {
-        let p = self.path(rel);
-        if p.is_file() {
-            Ok(p)
-        } else {
-            Err(self.at_literal(
-                rel,
-                format!(
-                    "{what} {rel:?} of node `{}` does not exist (looked for {}); give a path relative to the graph file",
-                    self.name,
-                    p.display()
-                ),
-            ))
-        }
-    }
-
-    /// A default limit of a driver on its own signal `port.signal` (`limit.signal` is that
-    /// part; the node's name is put in front), with what it is in `limit.origin` (e.g.
-    /// "90 % of supply/Ke of the actuator"). A graph may tighten it, or replace it with
-    /// `override: true`; see [`crate::limits`].
-    pub fn default_limit(&mut self, mut limit: crate::limits::LimitSpec) {
-        limit.signal = format!("{}.{}", self.name, limit.signal);
-        self.limits.push(limit);
-    }
-
-    /// A warning for `hil check` and `hil run` to print (valid, but worth a look).
-    pub fn warn(&mut self, msg: impl Into<String>) {
-        let (l, c) = self.entry.position();
-        self.warnings.push(format!(
-            "{}:{l}:{c}: node `{}`: {}",
-            self.entry.file.display(),
-            self.name,
-            msg.into()
-        ));
-    }
-}
+pub use crate::types::{CheckContext, Declared, Launch, Role, Tunable};
 
 /// What `hil swap` asks of a node's config: a new spec file (a load model's load), a new
 /// law, or a new program (an `Exec` node).
@@ -318,63 +106,6 @@ pub trait BuiltIn: Send + Sync + 'static {
     /// not swappable).
     fn swap(_config: Self::Config, _with: &SwapWith) -> Result<Self::Config, String> {
         Err(not_swappable(Self::NAME))
-    }
-}
-
-struct Typed<K>(PhantomData<fn() -> K>);
-
-impl<K: BuiltIn> Kind for Typed<K> {
-    fn name(&self) -> &'static str {
-        K::NAME
-    }
-
-    fn check(&self, ctx: &mut CheckContext) -> Result<Declared, ParamError> {
-        let config: K::Config = ctx.entry.parse()?;
-        K::check(&config, ctx)?;
-        let mut d = K::declare(&config);
-        d.tunables = K::tunables(&config, ctx.dir);
-        Ok(d)
-    }
-
-    fn check_set(&self, ctx: &mut CheckContext, name: &str, value: f64) -> Result<(), String> {
-        let config: K::Config = ctx.entry.parse().map_err(|e| e.to_string())?;
-        K::check_set(&config, ctx, name, value)
-    }
-
-    fn run(&self, env: &NodeEnv, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-        let config: K::Config = config_of(env.info())?;
-        run_with(env, stop, |setup| K::build(config, setup))
-    }
-
-    fn build_node(&self, setup: &Setup) -> Option<anyhow::Result<Box<dyn Node>>> {
-        Some(
-            config_of::<K::Config>(setup.node)
-                .and_then(|c| K::build(c, setup))
-                .map(|n| Box::new(n) as Box<dyn Node>),
-        )
-    }
-
-    fn freeze(&self, entry: &str, dir: &Path) -> Result<String, String> {
-        let config: K::Config = hil_config::ron_options()
-            .from_str(entry)
-            .map_err(|e| format!("the node's entry is unreadable: {e}"))?;
-        match K::freeze(&config, dir) {
-            None => Ok(entry.to_string()),
-            Some(frozen) => ron::ser::to_string_pretty(
-                &frozen?,
-                ron::ser::PrettyConfig::new().struct_names(true),
-            )
-            .map_err(|e| format!("cannot write the entry: {e}")),
-        }
-    }
-
-    fn swap(&self, entry: &str, with: &SwapWith) -> Result<String, String> {
-        let config: K::Config = hil_config::ron_options()
-            .from_str(entry)
-            .map_err(|e| format!("the node's entry is unreadable: {e}"))?;
-        let new = K::swap(config, with)?;
-        ron::ser::to_string_pretty(&new, ron::ser::PrettyConfig::new().struct_names(true))
-            .map_err(|e| format!("cannot write the new entry: {e}"))
     }
 }
 
@@ -470,7 +201,8 @@ pub fn config_of<T: DeserializeOwned>(info: &NodeInfo) -> anyhow::Result<T> {
         .map_err(|e| anyhow::anyhow!("node `{}`: config {:?}: {e}", info.name, info.config))
 }
 
-/// The node kinds a `hil` binary knows.
+/// The node kinds a `hil` binary knows: [`Registry::new`] (the runtime's own kinds),
+/// then [`Registry::with`] for each kind of the binary's (both in [`crate::registry`]).
 pub struct Registry {
     kinds: Vec<Box<dyn Kind>>,
 }
@@ -481,23 +213,10 @@ impl std::fmt::Debug for Registry {
     }
 }
 
-impl Default for Registry {
-    fn default() -> Self {
-        Registry::new()
-    }
-}
-
 impl Registry {
-    /// The generic kinds: `Exec` and `Recorder`.
-    pub fn new() -> Registry {
+    /// A registry without any kind ([`Registry::new`] has the runtime's own).
+    pub(crate) fn empty() -> Registry {
         Registry { kinds: Vec::new() }
-            .with_kind(crate::exec::ExecKind)
-            .with_kind(crate::recorder::RecorderKind)
-    }
-
-    /// Registers a [`BuiltIn`] kind.
-    pub fn with<K: BuiltIn>(self) -> Registry {
-        self.with_kind(Typed::<K>(PhantomData))
     }
 
     /// Registers a kind that implements [`Kind`] itself.
@@ -524,5 +243,15 @@ impl Registry {
             .collect();
         names.sort();
         names.join(", ")
+    }
+}
+
+impl crate::graph::Kinds for Registry {
+    fn check(&self, kind: &str, ctx: &mut CheckContext) -> Option<Result<Declared, ParamError>> {
+        self.get(kind).map(|k| k.check(ctx))
+    }
+
+    fn names(&self) -> String {
+        Registry::names(self)
     }
 }

@@ -1,9 +1,11 @@
 //! The hil runtime: graph files, the iceoryx2 bus, the node API and the supervisor. It
 //! knows no domain: node kinds are plug-ins that the `hil` binary registers ([`kind`]).
 //!
+//! - [`types`]: the plain types the graph and the kinds share (roles, launch, tunables,
+//!   limits); [`signals`]: typed port schemas;
 //! - [`graph`]: graph files (RON), checked with `file:line:column` errors;
-//! - [`kind`]: node kinds and their registry; [`exec`] and [`recorder`] are the generic ones;
-//! - [`signals`]: typed port schemas;
+//! - [`kind`]: node kinds and their registry; [`exec`] and [`recorder`] are the generic ones,
+//!   [`registry`] fills a registry with them;
 //! - [`frame`]: what travels over shared memory;
 //! - [`bus`]: iceoryx2 services under a per-instance prefix;
 //! - [`wait`]: block, spin and hybrid wait strategies;
@@ -17,7 +19,12 @@
 //! - [`trace`]: the trace's columns and rows; [`trace_file`]: the file they go to, CSV or
 //!   MDF 4.
 //! - [`limits`]: limit monitoring in the drivers;
-//! - [`probe`]: observers of a running instance from outside the run.
+//! - [`probe`]: observers of a running instance from outside the run;
+//! - [`error`]: the errors of a run, each with its exit code.
+//!
+//! The modules form layers, each importing only those below it (docs/architecture.md,
+//! "Layers"; `tests/layers.rs` checks it): the plain types, the graph, the node API, the
+//! plug-in API (`kind`), then the node loop and the supervisor.
 
 mod accounting;
 pub mod bench;
@@ -25,6 +32,7 @@ pub mod bus;
 pub mod clock;
 pub mod control;
 mod cycles;
+pub mod error;
 pub mod exec;
 pub mod frame;
 pub mod graph;
@@ -39,6 +47,7 @@ pub mod probe;
 pub mod process;
 pub mod progress;
 pub mod recorder;
+pub mod registry;
 pub mod rt;
 pub mod signals;
 pub mod summary;
@@ -47,4 +56,5 @@ pub mod swap;
 pub mod swaplog;
 pub mod trace;
 pub mod trace_file;
+pub mod types;
 pub mod wait;

@@ -8,7 +8,8 @@
 //! deadline fallback, the watchdog, SIGINT/SIGTERM and panics. A user node is a few lines:
 //!
 //! ```no_run
-//! use hil_runtime::node::{InSignal, Io, Node, OutSignal, Setup, run};
+//! use hil_runtime::node::{InSignal, Io, Node, OutSignal, Setup};
+//! use hil_runtime::node_loop::run;
 //! struct Gain { k: f64, omega: InSignal, y: OutSignal }
 //! impl Node for Gain {
 //!     fn cycle(&mut self, io: &mut Io) -> anyhow::Result<()> {
@@ -27,13 +28,80 @@
 
 use crate::frame::MAX_SIGNALS;
 use crate::graph::{Graph, NodeInfo};
+use crate::process::env;
 use crate::signals::Signals;
 use anyhow::{Result, anyhow};
 use std::marker::PhantomData;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-pub use crate::node_loop::run;
+/// The process's view of its run, from the environment the supervisor set.
+pub struct NodeEnv {
+    /// Instance name.
+    pub instance: String,
+    /// The resolved graph of the run.
+    pub graph: Graph,
+    /// This node's name.
+    pub name: String,
+    /// Generation.
+    pub generation: u32,
+    /// Supervisor PID.
+    pub supervisor: Option<u32>,
+    /// Trace path override.
+    pub trace: Option<PathBuf>,
+}
+
+impl NodeEnv {
+    /// Reads the environment and the resolved graph.
+    pub fn from_env() -> Result<NodeEnv> {
+        let var = |k: &str| {
+            std::env::var(k).map_err(|_| anyhow!("{k} is not set: this program is a node of a hil graph; start it with `hil run GRAPH`"))
+        };
+        let instance = var(env::INSTANCE)?;
+        let mut graph = Graph::load_resolved(&PathBuf::from(var(env::GRAPH)?))?;
+        let name = var(env::NODE)?;
+        // A swap hands the new process its own entry.
+        if let Some(p) = std::env::var_os(env::NODE_INFO) {
+            let p = PathBuf::from(p);
+            let text = std::fs::read_to_string(&p)
+                .map_err(|e| anyhow!("cannot read the node entry {}: {e}", p.display()))?;
+            let info: NodeInfo = hil_config::ron_options()
+                .from_str(&text)
+                .map_err(|e| anyhow!("the node entry {} is unreadable: {e}", p.display()))?;
+            if let Some(slot) = graph.nodes.iter_mut().find(|n| n.name == info.name) {
+                *slot = info;
+            }
+        }
+        let generation = std::env::var(env::GENERATION)
+            .ok()
+            .and_then(|g| g.parse().ok())
+            .unwrap_or(1);
+        if graph.node(&name).is_none() {
+            return Err(anyhow!("the graph has no node `{name}`"));
+        }
+        Ok(NodeEnv {
+            instance,
+            graph,
+            name,
+            generation,
+            supervisor: std::env::var(env::SUPERVISOR_PID)
+                .ok()
+                .and_then(|p| p.parse().ok()),
+            trace: std::env::var_os(env::TRACE).map(PathBuf::from),
+        })
+    }
+
+    /// This node's entry in the graph.
+    pub fn info(&self) -> &NodeInfo {
+        self.graph.node(&self.name).expect("checked in from_env")
+    }
+
+    /// Leaves the cause of a failure where the supervisor reports it.
+    pub fn leave_failure(&self, cause: &str) {
+        let p = crate::instance::failure_file(&self.instance, &self.name, self.generation);
+        let _ = std::fs::write(p, cause);
+    }
+}
 
 /// A process of a graph.
 pub trait Node {

@@ -9,84 +9,16 @@ use crate::clock::now_ns;
 use crate::frame::{Done, Frame, Generations, ParamSet, Tick};
 use crate::graph::{FallbackPhase, FaultKind, Graph, NodeInfo};
 use crate::limits::{LimitAction, LimitMonitor, Stage, Trip};
+pub use crate::node::NodeEnv;
 use crate::node::{Io, Node, Setup, exit_code};
 use crate::process::env;
 use anyhow::{Context, Result, anyhow};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::ipc;
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-
-/// The process's view of its run, from the environment the supervisor set.
-pub struct NodeEnv {
-    /// Instance name.
-    pub instance: String,
-    /// The resolved graph of the run.
-    pub graph: Graph,
-    /// This node's name.
-    pub name: String,
-    /// Generation.
-    pub generation: u32,
-    /// Supervisor PID.
-    pub supervisor: Option<u32>,
-    /// Trace path override.
-    pub trace: Option<PathBuf>,
-}
-
-impl NodeEnv {
-    /// Reads the environment and the resolved graph.
-    pub fn from_env() -> Result<NodeEnv> {
-        let var = |k: &str| {
-            std::env::var(k).map_err(|_| anyhow!("{k} is not set: this program is a node of a hil graph; start it with `hil run GRAPH`"))
-        };
-        let instance = var(env::INSTANCE)?;
-        let mut graph = Graph::load_resolved(&PathBuf::from(var(env::GRAPH)?))?;
-        let name = var(env::NODE)?;
-        // A swap hands the new process its own entry.
-        if let Some(p) = std::env::var_os(env::NODE_INFO) {
-            let p = PathBuf::from(p);
-            let text = std::fs::read_to_string(&p)
-                .map_err(|e| anyhow!("cannot read the node entry {}: {e}", p.display()))?;
-            let info: NodeInfo = hil_config::ron_options()
-                .from_str(&text)
-                .map_err(|e| anyhow!("the node entry {} is unreadable: {e}", p.display()))?;
-            if let Some(slot) = graph.nodes.iter_mut().find(|n| n.name == info.name) {
-                *slot = info;
-            }
-        }
-        let generation = std::env::var(env::GENERATION)
-            .ok()
-            .and_then(|g| g.parse().ok())
-            .unwrap_or(1);
-        if graph.node(&name).is_none() {
-            return Err(anyhow!("the graph has no node `{name}`"));
-        }
-        Ok(NodeEnv {
-            instance,
-            graph,
-            name,
-            generation,
-            supervisor: std::env::var(env::SUPERVISOR_PID)
-                .ok()
-                .and_then(|p| p.parse().ok()),
-            trace: std::env::var_os(env::TRACE).map(PathBuf::from),
-        })
-    }
-
-    /// This node's entry in the graph.
-    pub fn info(&self) -> &NodeInfo {
-        self.graph.node(&self.name).expect("checked in from_env")
-    }
-
-    /// Leaves the cause of a failure where the supervisor reports it.
-    pub fn leave_failure(&self, cause: &str) {
-        let p = crate::instance::failure_file(&self.instance, &self.name, self.generation);
-        let _ = std::fs::write(p, cause);
-    }
-}
 
 /// Registers SIGINT and SIGTERM; the flag turns true when one arrives.
 pub fn stop_flag() -> Result<Arc<AtomicBool>> {

@@ -26,64 +26,15 @@ use crate::trace_file::TraceFile;
 use crate::wait::WaitStrategy;
 use anyhow::Result;
 use hil_config::ParamError;
-use serde::Deserialize;
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// A `Recorder` node as written in a graph file.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(rename = "Recorder", deny_unknown_fields)]
-pub struct RecorderConfig {
-    /// Trace path, relative to the graph file (overridden by `hil run --trace`); `.mf4`:
-    /// ASAM MDF 4, else CSV.
-    pub path: String,
-    /// How long the recorder may stall in realtime without losing a cycle, s of cycles at
-    /// the graph's rate (its input buffers hold that many cycle reports and frames).
-    #[serde(default = "default_buffer")]
-    pub buffer: f64,
-}
-
-/// The recorder's buffer when its entry names none, s.
-pub const DEFAULT_BUFFER_S: f64 = 10.0;
-
-/// The most cycles a recorder's buffer may hold (each recorded port costs about 300 bytes
-/// of shared memory per cycle buffered).
-pub const MAX_BUFFER_CYCLES: f64 = 200_000.0;
+pub use crate::graph::{DEFAULT_BUFFER_S, MAX_BUFFER_CYCLES, RecorderConfig};
+pub use crate::trace_file::meta_path;
 
 /// The most rows the recorder writes before it yields the CPU (while catching up).
 pub const BATCH: usize = 250;
-
-fn default_buffer() -> f64 {
-    DEFAULT_BUFFER_S
-}
-
-/// The services the recorders of `graph` read, with the number of recorder subscribers
-/// on each, and the cycles each of them buffers (the largest `buffer` of the recorders, at
-/// least 1). Nothing in lockstep: there the supervisor waits for the recorder.
-pub fn buffers(graph: &crate::graph::Graph) -> (HashMap<String, usize>, usize) {
-    let mut recorded = HashMap::new();
-    let mut cycles = 1usize;
-    if graph.spec.mode == Mode::Lockstep {
-        return (recorded, cycles);
-    }
-    for n in graph.nodes.iter().filter(|n| n.is_recorder()) {
-        let secs = config_of::<RecorderConfig>(n).map_or(DEFAULT_BUFFER_S, |c| c.buffer);
-        cycles = cycles.max(
-            (secs * graph.spec.rate_hz)
-                .ceil()
-                .clamp(1.0, MAX_BUFFER_CYCLES) as usize,
-        );
-        *recorded.entry("cycle".to_string()).or_insert(0) += 1;
-        for i in &n.inputs {
-            if let Some(s) = &i.source {
-                let rel = format!("port/{}/{}", graph.nodes[s.node].name, s.port);
-                *recorded.entry(rel).or_insert(0) += 1;
-            }
-        }
-    }
-    (recorded, cycles)
-}
 
 /// The `Recorder` kind.
 pub struct RecorderKind;
@@ -117,13 +68,6 @@ impl Kind for RecorderKind {
         }
         result
     }
-}
-
-/// The sidecar of a trace: `<trace>.meta.json`, the units and meaning of its columns.
-pub fn meta_path(trace: &std::path::Path) -> std::path::PathBuf {
-    let mut s = trace.as_os_str().to_os_string();
-    s.push(".meta.json");
-    std::path::PathBuf::from(s)
 }
 
 struct Port {

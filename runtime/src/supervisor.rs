@@ -11,6 +11,7 @@
 
 use crate::bus::{self, Bus};
 use crate::clock::now_ns;
+use crate::error::RunError;
 use crate::frame::{CycleReport, Done, Generations, Tick};
 use crate::graph::Graph;
 use crate::instance::InstanceDir;
@@ -64,29 +65,50 @@ impl RunOptions {
     }
 }
 
-/// A failed run: the cause, and the summary so far when cycles ran.
+/// A failed run: the cause (which knows its exit code), and the summary so far when cycles
+/// ran.
 #[derive(Debug)]
 pub struct RunFailure {
-    /// One sentence.
-    pub message: String,
+    /// What failed, in one sentence.
+    pub error: RunError,
     /// What ran before the failure.
     pub summary: Option<Box<Summary>>,
-    /// The failure is bad input (exit 2: e.g. a trace another run is writing), not a
-    /// runtime failure (exit 1).
-    pub input: bool,
+}
+
+impl RunFailure {
+    /// The process exit code of this failure ([`RunError::exit_code`]).
+    pub fn exit_code(&self) -> i32 {
+        self.error.exit_code()
+    }
 }
 
 impl std::fmt::Display for RunFailure {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.message)
+        self.error.fmt(f)
     }
 }
 
-fn fail(message: impl Into<String>, summary: Option<Summary>) -> RunFailure {
+impl std::error::Error for RunFailure {}
+
+impl From<RunError> for RunFailure {
+    fn from(error: RunError) -> RunFailure {
+        RunFailure {
+            error,
+            summary: None,
+        }
+    }
+}
+
+/// A failure of the runtime's own work (exit 1), before any cycle ran.
+fn io(message: impl std::fmt::Display) -> RunFailure {
+    RunError::io(message).into()
+}
+
+/// A node's failure (exit 1), with the summary of the cycles run.
+fn node_failed(message: impl Into<String>, summary: Option<Summary>) -> RunFailure {
     RunFailure {
-        message: message.into(),
+        error: RunError::NodeFailed(message.into()),
         summary: summary.map(Box::new),
-        input: false,
     }
 }
 
@@ -111,20 +133,18 @@ fn trace_path(graph: &Graph, opts: &RunOptions) -> Option<PathBuf> {
     Some(clean(&graph.path(&c.path)))
 }
 
-/// Runs `graph` to the end. Returns the summary, or the failure (exit code 1).
+/// Runs `graph` to the end. Returns the summary, or the failure (with its exit code).
 pub fn run(graph: &Graph, opts: &RunOptions) -> Result<Summary, RunFailure> {
-    let mut dir = InstanceDir::take(&opts.instance).map_err(|e| fail(e.to_string(), None))?;
+    let mut dir = InstanceDir::take(&opts.instance).map_err(|e| io(e.to_string()))?;
     if let Some(t) = trace_path(graph, opts)
         && let Err(e) = dir.claim_trace(&t)
     {
-        let mut f = fail(e.to_string(), None);
-        f.input = true;
-        return Err(f);
+        return Err(RunError::BadInput(e.to_string()).into());
     }
     // A previous run under this name that was killed may have left files: nobody uses
     // them now (we hold the lock), so remove them before starting.
     bus::purge(&opts.instance);
-    let stop = signal_flag().map_err(|e| fail(e.to_string(), None))?;
+    let stop = signal_flag().map_err(|e| io(e.to_string()))?;
     let mut procs = Vec::new();
     let result = run_inner(graph, opts, &dir, &stop, &mut procs);
     stop_all(&mut procs, Duration::from_secs(3));
@@ -183,7 +203,7 @@ impl StartUp<'_> {
         }
         if let Some(name) = failed {
             let cause = crate::process::failure_cause(self.instance, &name, 1);
-            return Err(fail(
+            return Err(node_failed(
                 format!("node `{name}` failed at start-up: {cause}"),
                 None,
             ));
@@ -195,14 +215,14 @@ impl StartUp<'_> {
                 && let Some(cause) =
                     crate::instance::take_failure(&c.instance, &c.name, c.generation)
             {
-                return Err(fail(
+                return Err(node_failed(
                     format!("node `{}` failed at start-up: {cause}", c.name),
                     None,
                 ));
             }
         }
         if let Some(msg) = crate::process::first_exited(children) {
-            return Err(fail(format!("{msg} during start-up"), None));
+            return Err(node_failed(format!("{msg} during start-up"), None));
         }
         if !all && !stopped() {
             let missing: Vec<_> = self
@@ -213,7 +233,7 @@ impl StartUp<'_> {
                 .filter(|(_, r)| !**r)
                 .map(|(n, _)| format!("`{}`", n.name))
                 .collect();
-            return Err(fail(
+            return Err(node_failed(
                 format!(
                     "node {} did not {what} within the start-up timeout of {} s",
                     missing.join(", "),
@@ -233,7 +253,7 @@ fn run_inner(
     stop: &Arc<AtomicUsize>,
     procs_out: &mut Vec<ChildProc>,
 ) -> Result<Summary, RunFailure> {
-    let e = |e: anyhow::Error| fail(format!("{e:#}"), None);
+    let e = |e: anyhow::Error| io(&e);
     if let Some(rt) = &graph.spec.realtime {
         let warnings = crate::rt::apply(rt);
         for w in &warnings {
@@ -280,7 +300,12 @@ fn run_inner(
             .kinds
             .clone()
             .unwrap_or_else(|| Arc::new(crate::kind::Registry::new()));
-        Some(crate::control::Server::start(&dir.dir, initial, kinds).map_err(e)?)
+        let validate: Arc<crate::control::Validate> = Arc::new(
+            move |status: &crate::control::Status, request: crate::control::Request| {
+                crate::swap::validate(&kinds, status, request)
+            },
+        );
+        Some(crate::control::Server::start(&dir.dir, initial, validate).map_err(e)?)
     } else {
         None
     };
@@ -423,7 +448,7 @@ fn run_inner(
     bus.cleanup_dead();
     drop(control);
     match failure {
-        Some(f) => Err(fail(f, Some(summary))),
+        Some(f) => Err(node_failed(f, Some(summary))),
         None => Ok(summary),
     }
 }

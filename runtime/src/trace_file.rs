@@ -18,6 +18,13 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+/// The sidecar of a trace: `<trace>.meta.json`, the units and meaning of its columns.
+pub fn meta_path(trace: &std::path::Path) -> std::path::PathBuf {
+    let mut s = trace.as_os_str().to_os_string();
+    s.push(".meta.json");
+    std::path::PathBuf::from(s)
+}
+
 /// Whether `path` names an MDF 4 trace (`.mf4`, any case) rather than CSV.
 pub fn is_mdf_path(path: &Path) -> bool {
     path.extension()
@@ -68,7 +75,7 @@ impl TraceFile {
             let mut out = BufWriter::with_capacity(1 << 16, file);
             writeln!(out, "{}", layout.header_line())
                 .with_context(|| format!("writing trace {}", path.display()))?;
-            let meta = crate::recorder::meta_path(path);
+            let meta = meta_path(path);
             let text = layout.meta(graph, instance);
             std::fs::write(&meta, &text).with_context(|| format!("writing {}", meta.display()))?;
             Sink::Csv(out, meta, text)
@@ -328,7 +335,7 @@ pub fn check_path(path: &Path, graph: &Graph, what: &str) -> std::result::Result
     let graph_file = canonical(&graph.file);
     let mut written = vec![path.to_path_buf()];
     if !is_mdf_path(path) {
-        written.push(crate::recorder::meta_path(path));
+        written.push(meta_path(path));
     }
     for w in &written {
         if let Some(c) = canonical(w)

@@ -5,9 +5,16 @@
 //! - `Spin`: poll the subscribers in a tight loop (~0.3 µs per hop, one core burnt);
 //! - `Hybrid`: spin for a while, then block.
 
-use crate::bus::Waker;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
+
+/// What a wait sleeps on once it stops polling: a process's wake-up event
+/// ([`crate::bus::Waker`] implements it). Defined here so that the strategy, which a graph
+/// names, is plain data below the bus.
+pub trait Sleep {
+    /// Blocks until notified or `timeout` passes; true when a notification came.
+    fn sleep(&self, timeout: Duration) -> bool;
+}
 
 /// How a process waits; chosen per graph.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -64,7 +71,7 @@ impl WaitStrategy {
     /// every wake-up; the waker is drained so that old events do not cause busy loops.
     pub fn wait(
         &self,
-        waker: &Waker,
+        waker: &impl Sleep,
         until_ns: Option<u64>,
         mut ready: impl FnMut() -> bool,
     ) -> bool {
@@ -88,7 +95,7 @@ impl WaitStrategy {
             if let Some(u) = until_ns {
                 slice = slice.min(Duration::from_nanos(u - now));
             }
-            let _ = waker.wait(slice);
+            let _ = waker.sleep(slice);
         }
     }
 }

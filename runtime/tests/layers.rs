@@ -71,9 +71,7 @@ fn code_of(text: &str) -> String {
                     i += 1;
                 }
             }
-        } else if c == 'r'
-            && (i == 0 || !ident(s[i - 1]))
-            && matches!(next, Some('"') | Some('#'))
+        } else if c == 'r' && (i == 0 || !ident(s[i - 1])) && matches!(next, Some('"') | Some('#'))
         {
             // A raw string r"..." or r#"..."#.
             let mut j = i + 1;
@@ -170,7 +168,9 @@ fn edges(src: &Path) -> Edges {
             continue;
         };
         let text = std::fs::read_to_string(f).expect("readable source");
-        let rel = f.strip_prefix(src.parent().expect("crate dir")).unwrap_or(f);
+        let rel = f
+            .strip_prefix(src.parent().expect("crate dir"))
+            .unwrap_or(f);
         let out = edges.entry(from.clone()).or_default();
         for (to, line) in references(&code_of(&text)) {
             if to != from && modules.contains(&to) {
@@ -268,8 +268,28 @@ fn the_runtime_modules_make_no_circle() {
 fn graph_reads_without_the_plug_in_api_and_kind_without_the_loop() {
     let edges = edges(&src());
     for (module, never) in [
-        ("graph", &["kind", "node", "node_loop", "exec", "recorder", "supervisor"][..]),
-        ("kind", &["node_loop", "exec", "recorder", "supervisor", "cycles", "lifecycle"][..]),
+        (
+            "graph",
+            &[
+                "kind",
+                "node",
+                "node_loop",
+                "exec",
+                "recorder",
+                "supervisor",
+            ][..],
+        ),
+        (
+            "kind",
+            &[
+                "node_loop",
+                "exec",
+                "recorder",
+                "supervisor",
+                "cycles",
+                "lifecycle",
+            ][..],
+        ),
     ] {
         let reached = reach(&edges, module);
         let bad: Vec<_> = never.iter().filter(|m| reached.contains(**m)).collect();
@@ -295,7 +315,10 @@ fn every_source_file_is_a_module() {
         // parent folder's `mod.rs` or, at the top, in `lib.rs`.
         let (name, dir) = if name == "mod" {
             let dir = f.parent().expect("a folder");
-            let n = dir.file_name().and_then(|s| s.to_str()).expect("folder name");
+            let n = dir
+                .file_name()
+                .and_then(|s| s.to_str())
+                .expect("folder name");
             (n.to_string(), dir.parent().expect("a parent"))
         } else {
             (name.to_string(), f.parent().expect("a folder"))
@@ -310,7 +333,10 @@ fn every_source_file_is_a_module() {
         let code = code_of(&std::fs::read_to_string(&parent).unwrap_or_default());
         let declared = code.lines().any(|l| {
             let l = l.trim_start();
-            let l = l.strip_prefix("pub(crate) ").or(l.strip_prefix("pub ")).unwrap_or(l);
+            let l = l
+                .strip_prefix("pub(crate) ")
+                .or(l.strip_prefix("pub "))
+                .unwrap_or(l);
             l.strip_prefix("mod ")
                 .is_some_and(|r| r.trim_end().trim_end_matches(';').trim() == name)
         });
@@ -344,8 +370,5 @@ fn the_checks_see_what_they_look_for() {
     assert_eq!(cycle.len(), 4, "{cycle:?}");
     edges.get_mut("c").expect("c").remove("a");
     assert_eq!(find_cycle(&edges), None);
-    assert_eq!(
-        reach(&edges, "a"),
-        ["b", "c", "d"].map(String::from).into()
-    );
+    assert_eq!(reach(&edges, "a"), ["b", "c", "d"].map(String::from).into());
 }

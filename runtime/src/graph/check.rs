@@ -3,10 +3,11 @@
 //! positioned in the graph file (or in the parameter file it references) and says what
 //! would be valid.
 
+use super::Kinds;
 use super::spec::GraphSpec;
 use super::{Graph, Input, NodeInfo, Output, folder};
 use crate::frame::{MAX_NODES, MAX_PORTS, MAX_SIGNALS};
-use crate::kind::{CheckContext, Registry};
+use crate::types::{CheckContext, LimitSpec};
 use hil_config::{Fragment, Locator, ParamError};
 use std::path::Path;
 
@@ -24,7 +25,7 @@ pub(super) fn resolve(
     src: &str,
     spec: GraphSpec,
     device_root: Option<&Path>,
-    registry: &Registry,
+    registry: &dyn Kinds,
 ) -> Result<Graph, ParamError> {
     let loc = Locator::new(file, src);
     let dir = folder(file);
@@ -244,9 +245,9 @@ fn nodes(
     dir: &Path,
     spec: &GraphSpec,
     device_root: Option<&Path>,
-    registry: &Registry,
+    registry: &dyn Kinds,
     warnings: &mut Vec<String>,
-    defaults: &mut Vec<crate::limits::LimitSpec>,
+    defaults: &mut Vec<LimitSpec>,
 ) -> Result<Vec<NodeInfo>, ParamError> {
     if spec.nodes.is_empty() {
         return Err(loc.at_key("nodes", "`nodes` is empty; a graph needs at least one node, e.g. `\"rig\": SimRig(params: \"rig.ron\")`"));
@@ -273,7 +274,9 @@ fn nodes(
             )));
         }
         let fragment = Fragment::new(loc.file, loc.src, &entry.text, name_at);
-        let Some(kind) = registry.get(&entry.kind) else {
+        let mut ctx = CheckContext::new(name, fragment, dir, period, loc, warnings);
+        ctx.device_root = device_root;
+        let Some(declared) = registry.check(&entry.kind, &mut ctx) else {
             let what = if entry.kind.is_empty() {
                 "has no kind".to_string()
             } else {
@@ -284,9 +287,7 @@ fn nodes(
                 registry.names()
             )));
         };
-        let mut ctx = CheckContext::new(name, fragment, dir, period, loc, warnings);
-        ctx.device_root = device_root;
-        let declared = kind.check(&mut ctx)?;
+        let declared = declared?;
         defaults.append(&mut ctx.limits);
         let too_many = |what: &str, n: usize| {
             fragment.error(format!(
@@ -358,8 +359,8 @@ fn limits(
     loc: &Locator,
     spec: &GraphSpec,
     nodes: &[NodeInfo],
-    defaults: Vec<crate::limits::LimitSpec>,
-) -> Result<Vec<crate::limits::LimitSpec>, ParamError> {
+    defaults: Vec<LimitSpec>,
+) -> Result<Vec<LimitSpec>, ParamError> {
     let section = loc.key("limits").unwrap_or(0);
     let list = |v: &mut dyn Iterator<Item = &String>| {
         v.map(|s| format!("`{s}`")).collect::<Vec<_>>().join(", ")

@@ -2,7 +2,7 @@
 //!
 //! [`Graph::load`] is what `hil check` and `hil run` do: the RON file is parsed (unknown
 //! keys, duplicate keys, syntax), every node is checked by its kind from the
-//! [`Registry`] (files, ranges, stability), then the wiring (ports, signal names, loops
+//! registry ([`Kinds`]: files, ranges, stability), then the wiring (ports, signal names, loops
 //! without a delay, what to record). Every error names `file:line:column` and what would be
 //! valid. The supervisor writes the resolved graph for its children
 //! ([`Graph::write_resolved`]); they read it back ([`Graph::load_resolved`]) and trust it:
@@ -13,6 +13,7 @@ mod connect;
 mod record;
 mod spec;
 
+pub use record::{DEFAULT_BUFFER_S, MAX_BUFFER_CYCLES, RecorderConfig};
 pub use spec::{
     Connection, DEFAULT_HOLD_CYCLES, DEFAULT_RAMP_CYCLES, Fallback, FallbackPhase, Fault,
     FaultKind, GraphSpec, Mode, NodeEntry, Overrun, OverrunPolicy, RealtimeSetup, Record, Restart,
@@ -20,11 +21,23 @@ pub use spec::{
 };
 pub use spec::{MAX_BACKOFF, RestartThen};
 
-use crate::kind::{Launch, Registry, Role};
+use crate::types::{CheckContext, Declared, Launch, LimitSpec, Role, Tunable};
 use hil_config::ParamError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// The node kinds a graph is checked with, as the graph sees them: by name, each checks its
+/// node's entry and declares its ports. The registry of the plug-in API
+/// ([`crate::kind::Registry`]) implements it; the graph defines the lookup itself, so that it
+/// reads and checks without the plug-in API.
+pub trait Kinds {
+    /// Checks the node of `ctx` as one of kind `kind` and declares it; `None` when no kind
+    /// has that name.
+    fn check(&self, kind: &str, ctx: &mut CheckContext) -> Option<Result<Declared, ParamError>>;
+    /// The names of the kinds, sorted, as "`A`, `B`" (for messages).
+    fn names(&self) -> String;
+}
 
 /// Where an input port gets its frames from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -85,7 +98,7 @@ pub struct NodeInfo {
     pub params: BTreeMap<String, f64>,
     /// Parameters `hil set` may change while it runs (values as the run started).
     #[serde(default)]
-    pub tunables: Vec<crate::kind::Tunable>,
+    pub tunables: Vec<Tunable>,
     /// Input ports.
     pub inputs: Vec<Input>,
     /// Output ports.
@@ -124,17 +137,21 @@ pub struct Graph {
     /// The limits in force: the graph's `limits` and the drivers' defaults that no entry
     /// overrides ([`crate::limits`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub limits: Vec<crate::limits::LimitSpec>,
+    pub limits: Vec<LimitSpec>,
 }
 
 impl Graph {
     /// Parses and checks a graph file with the kinds of `registry`.
-    pub fn load(path: &Path, registry: &Registry) -> Result<Graph, ParamError> {
+    pub fn load(path: &Path, registry: &dyn Kinds) -> Result<Graph, ParamError> {
         Graph::load_with(path, &Overrides::default(), registry)
     }
 
     /// Parses a graph file, applies command-line overrides, and checks the result.
-    pub fn load_with(path: &Path, o: &Overrides, registry: &Registry) -> Result<Graph, ParamError> {
+    pub fn load_with(
+        path: &Path,
+        o: &Overrides,
+        registry: &dyn Kinds,
+    ) -> Result<Graph, ParamError> {
         let file = absolute(path);
         let src = hil_config::read_source(&file)?;
         let mut spec: GraphSpec = hil_config::parse_ron(&src, &file)?;
@@ -146,7 +163,7 @@ impl Graph {
     pub fn with_overrides(
         mut self,
         o: &Overrides,
-        registry: &Registry,
+        registry: &dyn Kinds,
     ) -> Result<Graph, ParamError> {
         o.apply(&mut self.spec);
         let src = hil_config::read_source(&self.file)?;

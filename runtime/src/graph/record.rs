@@ -3,8 +3,10 @@
 
 use super::connect::split_port;
 use super::spec::GraphSpec;
-use super::{Input, NodeInfo, Source};
+use super::{Graph, Input, Mode, NodeInfo, Source};
 use hil_config::{Locator, ParamError};
+use serde::Deserialize;
+use std::collections::HashMap;
 
 /// Adds the recorded ports as inputs of every recorder node.
 pub(super) fn record(
@@ -89,4 +91,62 @@ pub(super) fn record(
     }
 
     Ok(())
+}
+
+/// A `Recorder` node as written in a graph file. The `Recorder` kind ([`crate::recorder`])
+/// runs it; it is read here because every process of a run sizes the recorded services
+/// from it ([`Graph::record_buffers`]).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(rename = "Recorder", deny_unknown_fields)]
+pub struct RecorderConfig {
+    /// Trace path, relative to the graph file (overridden by `hil run --trace`); `.mf4`:
+    /// ASAM MDF 4, else CSV.
+    pub path: String,
+    /// How long the recorder may stall in realtime without losing a cycle, s of cycles at
+    /// the graph's rate (its input buffers hold that many cycle reports and frames).
+    #[serde(default = "default_buffer")]
+    pub buffer: f64,
+}
+
+/// The recorder's buffer when its entry names none, s.
+pub const DEFAULT_BUFFER_S: f64 = 10.0;
+
+/// The most cycles a recorder's buffer may hold (each recorded port costs about 300 bytes
+/// of shared memory per cycle buffered).
+pub const MAX_BUFFER_CYCLES: f64 = 200_000.0;
+
+fn default_buffer() -> f64 {
+    DEFAULT_BUFFER_S
+}
+
+impl Graph {
+    /// The services the recorders of the graph read, with the number of recorder subscribers
+    /// on each, and the cycles each of them buffers (the largest `buffer` of the recorders, at
+    /// least 1). Nothing in lockstep: there the supervisor waits for the recorder.
+    pub fn record_buffers(&self) -> (HashMap<String, usize>, usize) {
+        let graph = self;
+        let mut recorded = HashMap::new();
+        let mut cycles = 1usize;
+        if graph.spec.mode == Mode::Lockstep {
+            return (recorded, cycles);
+        }
+        for n in graph.nodes.iter().filter(|n| n.is_recorder()) {
+            let secs = hil_config::ron_options()
+                .from_str::<RecorderConfig>(&n.config)
+                .map_or(DEFAULT_BUFFER_S, |c| c.buffer);
+            cycles = cycles.max(
+                (secs * graph.spec.rate_hz)
+                    .ceil()
+                    .clamp(1.0, MAX_BUFFER_CYCLES) as usize,
+            );
+            *recorded.entry("cycle".to_string()).or_insert(0) += 1;
+            for i in &n.inputs {
+                if let Some(s) = &i.source {
+                    let rel = format!("port/{}/{}", graph.nodes[s.node].name, s.port);
+                    *recorded.entry(rel).or_insert(0) += 1;
+                }
+            }
+        }
+        (recorded, cycles)
+    }
 }

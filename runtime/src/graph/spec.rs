@@ -62,7 +62,7 @@ pub struct GraphSpec {
     /// Limits on driver signals, checked by the driver at sample time
     /// ([`crate::limits`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub limits: Vec<crate::limits::LimitSpec>,
+    pub limits: Vec<crate::types::LimitSpec>,
 }
 
 /// A fault injected into a node's cycle: `(node: "rig", cycle: 300, fault: Panic)`.
