@@ -3,7 +3,8 @@
 //! `hil set gain.k 3.0` changes `k` while it runs. Its test steps it through the kind test
 //! kit; `tests/user_node_kit.rs` runs it (`cargo test --test user_node_kit`).
 
-use hil_runtime::node::{InSignal, Io, Node, OutSignal, Setup, run};
+use hil_runtime::node::{InSignal, Io, Node, OutSignal, Setup};
+use hil_runtime::node_loop::run;
 
 struct Gain {
     k: f64,
