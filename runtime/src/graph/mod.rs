@@ -166,7 +166,7 @@ impl Graph {
         file: &Path,
         src: &str,
         o: &Overrides,
-        registry: &Registry,
+        registry: &dyn Kinds,
     ) -> Result<Graph, ParamError> {
         let file = std::path::absolute(file).unwrap_or_else(|_| file.to_path_buf());
         let mut spec: GraphSpec = hil_config::parse_ron(src, &file)?;
