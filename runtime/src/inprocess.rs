@@ -6,7 +6,7 @@
 //! operations — drivers sample at the cycle start, then every node's cycle in topological
 //! order of the graph's connections (an input with `delay: 1` reads the producer's previous
 //! cycle), drivers actuate when their commands are in — and the recorder's rows are
-//! formatted by the same [`TraceLayout`], so the trace is byte-identical to the
+//! made by the same [`TraceLayout`], so the trace is byte-identical to the
 //! multi-process lockstep run's (a test holds it to that). Not for graphs with `Exec`
 //! nodes (they are programs of their own), swaps, parameter changes or injected faults.
 //! The drivers' limits are checked as the node loop checks them ([`crate::limits`]); the
@@ -55,7 +55,7 @@ struct Recording {
     node: usize,
     layout: TraceLayout,
     file: TraceFile,
-    line: String,
+    row: Vec<f64>,
 }
 
 /// The order in which nodes run their cycle: producers before consumers over the
@@ -135,7 +135,7 @@ pub fn run(
                 node: info.index,
                 layout,
                 file,
-                line: String::with_capacity(1024),
+                row: Vec::with_capacity(1024),
             });
             nodes.push(None);
             continue;
@@ -289,8 +289,8 @@ pub fn run(
                     skipped: 0,
                     generations,
                 };
-                r.layout.row(&report, &frames, &mut r.line);
-                r.file.row(&r.line)?;
+                r.layout.row(&report, &frames, &mut r.row);
+                r.file.row(&r.row)?;
             }
             if let Some(f) = &failure {
                 // The trip cycle's row is written; the run ends as the processes' does.

@@ -2,7 +2,8 @@
 //! (or to the supervisor's cycle reports) and reads frames without taking part in the
 //! cycle — it is never notified and never waited for, so it cannot slow the loop.
 //! [`Probe::watch`] puts the frames of several ports together cycle by cycle, as the
-//! recorder does ([`Aligner`]), for `hil scope`.
+//! recorder does ([`Aligner`]), for `hil scope`; [`Signals`] chooses the ports to watch
+//! from signal names, for `hil scope` and `hil ui`.
 
 use crate::bus::{Bus, Sub};
 use crate::frame::{CycleReport, Frame};
@@ -285,6 +286,104 @@ impl Watch {
         }
         let a = &mut self.aligner;
         crate::bus::drain(&self.reports, |r| a.report(r))
+    }
+}
+
+/// A signal an observer follows: its name and where its value is in the watched ports.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Signal {
+    /// Its name as asked for: `node.port.signal` or a column of the graph's `record`
+    /// section (e.g. `Vdmf`).
+    pub name: String,
+    /// The `node.port.signal` it is.
+    pub target: String,
+    /// Index of its port among the watched ones ([`Signals::ports`]).
+    pub port: usize,
+    /// Index in the port's frame.
+    pub index: usize,
+    /// Unit (SI; empty for counts and flags).
+    pub unit: String,
+}
+
+/// Signals of a running graph chosen by name, and the output ports to watch for them:
+/// the set-up that `hil scope` and `hil ui`'s stream share.
+#[derive(Debug, Clone)]
+pub struct Signals {
+    /// The output ports `(node, port)` to watch, each once.
+    pub ports: Vec<(String, String)>,
+    /// The signals, in the order asked for.
+    pub chosen: Vec<Signal>,
+}
+
+impl Signals {
+    /// Finds `names` in `graph`: each a `node.port.signal` of an output or a column of the
+    /// `record` section. `Err` holds the first name that is neither.
+    pub fn resolve(graph: &Graph, names: &[String]) -> std::result::Result<Signals, String> {
+        let mut ports: Vec<(String, String)> = Vec::new();
+        let mut chosen = Vec::new();
+        for name in names {
+            let target = graph.spec.record.columns.get(name).unwrap_or(name);
+            let found = target.rsplit_once('.').and_then(|(port, signal)| {
+                let (node, port) = port.split_once('.')?;
+                let out = graph.node(node)?.outputs.iter().find(|o| o.name == port)?;
+                let index = out.signals.iter().position(|s| s == signal)?;
+                let unit = out.units.get(index).cloned().unwrap_or_default();
+                Some((node, port, index, unit))
+            });
+            let Some((node, port, index, unit)) = found else {
+                return Err(name.clone());
+            };
+            let key = (node.to_string(), port.to_string());
+            let port = ports.iter().position(|p| *p == key).unwrap_or_else(|| {
+                ports.push(key);
+                ports.len() - 1
+            });
+            chosen.push(Signal {
+                name: name.clone(),
+                target: target.clone(),
+                port,
+                index,
+                unit,
+            });
+        }
+        Ok(Signals { ports, chosen })
+    }
+
+    /// Every name [`Signals::resolve`] takes in `graph`: the record columns, then every
+    /// `node.port.signal` of an output.
+    pub fn valid(graph: &Graph) -> Vec<String> {
+        let mut valid: Vec<String> = graph.spec.record.columns.keys().cloned().collect();
+        for n in &graph.nodes {
+            for o in &n.outputs {
+                valid.extend(
+                    o.signals
+                        .iter()
+                        .map(|s| format!("{}.{}.{s}", n.name, o.name)),
+                );
+            }
+        }
+        valid
+    }
+
+    /// The value of signal `i` in `row`: NaN when its frame was lost or never produced.
+    pub fn value(&self, i: usize, row: &CycleRow) -> f64 {
+        let c = &self.chosen[i];
+        row.frames[c.port].map_or(f64::NAN, |f| f.values[c.index])
+    }
+
+    /// Attaches a probe to `instance` and watches the ports of these signals in its running
+    /// `graph` (a late frame waited for `lag` cycles), waiting for the instance and each
+    /// port up to the graph's `startup_timeout` + 5 s.
+    pub fn watch(&self, instance: &str, graph: &Graph, lag: u64) -> Result<(Probe, Watch)> {
+        let timeout = Duration::from_secs_f64(graph.spec.startup_timeout + 5.0);
+        let probe = Probe::attach(instance, timeout)?;
+        let ports: Vec<(&str, &str)> = self
+            .ports
+            .iter()
+            .map(|(n, p)| (n.as_str(), p.as_str()))
+            .collect();
+        let watch = probe.watch(graph, &ports, lag, timeout)?;
+        Ok((probe, watch))
     }
 }
 

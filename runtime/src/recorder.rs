@@ -119,12 +119,9 @@ impl Kind for RecorderKind {
     }
 }
 
-/// The sidecar of a trace: `<trace>.meta.json`, the units and meaning of its columns.
-pub fn meta_path(trace: &std::path::Path) -> std::path::PathBuf {
-    let mut s = trace.as_os_str().to_os_string();
-    s.push(".meta.json");
-    std::path::PathBuf::from(s)
-}
+/// The sidecar of a CSV trace: `<trace>.meta.json`, the units and meaning of its columns
+/// (computed in `hil_trace::csv`, the one place that knows it).
+pub use hil_trace::csv::sidecar_path as meta_path;
 
 struct Port {
     sub: bus::Sub<Frame>,
@@ -231,7 +228,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     let mut next_cycle = 0u64;
     let mut stopping = false;
     let mut connect = false;
-    let mut line = String::with_capacity(1024);
+    let mut row: Vec<f64> = Vec::with_capacity(layout.header.len());
     let mut pending: Vec<CycleReport> = Vec::new();
     let mut frames: Vec<Option<Frame>> = vec![None; ports.len()];
     // The graph's faults injected into the recorder that have struck (a bit per fault).
@@ -295,8 +292,8 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             // never run: no row, and none is lost (the next row's flags.skipped says so).
             let first = r.cycle.saturating_sub(r.skipped as u64);
             while next_cycle < first {
-                layout.lost_row(next_cycle, &mut line);
-                sink.row(&line)?;
+                layout.lost_row(next_cycle, &mut row);
+                sink.row(&row)?;
                 lost_rows += 1;
                 lost_values += ports.len() as u64;
                 rows += 1;
@@ -327,8 +324,8 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             };
             lost_values += lost;
             lost_rows += (lost > 0) as u64;
-            layout.row_lost(r, &frames, lost > 0, &mut line);
-            sink.row(&line)?;
+            layout.row_lost(r, &frames, lost > 0, &mut row);
+            sink.row(&row)?;
             rows += 1;
             if lockstep {
                 reporter.send(r.cycle, now_ns(), 0, 0)?;

@@ -1,5 +1,5 @@
-//! The trace's layout: which columns a recorder writes and how one cycle's row is
-//! formatted.
+//! The trace's layout: which columns a recorder writes and the numbers of one cycle's row
+//! (the file they go to is a `hil_trace` sink, see [`crate::trace_file`]).
 //!
 //! Columns: `cycle`, `t` (s of model time), one column `node.port.signal` per signal of
 //! each recorded port, the named extra columns (e.g. the paper's `Vdmf`), then `flags.miss`,
@@ -13,14 +13,14 @@
 //! `NaN` (all but `cycle`, `t` and `flags.lost` when the whole cycle was lost, see
 //! [`TraceLayout::lost_row`]).
 //!
-//! Values are written in the shortest form that reads back to the same `f64`: whole
-//! numbers (counts, flags, generations) without a decimal point, everything else as Rust's
-//! shortest round-trip representation. The units of the columns go into a sidecar file,
-//! `<trace>.meta.json` ([`TraceLayout::meta`]), which `hil compare` and `hil plot` read.
+//! Rows are numbers (`f64`) from here to the file: the CSV sink writes each in the shortest
+//! form that reads back to the same `f64` ([`value`]), the MDF 4 sink as the f64 itself.
+//! The units and meaning of the columns and the run ([`TraceLayout::meta`]) go into the
+//! CSV sidecar `<trace>.meta.json` or the MDF channels and file comment, which `hil
+//! compare` and `hil plot` read.
 
 use crate::frame::{CycleReport, Frame};
 use crate::graph::{Graph, NodeInfo};
-use std::fmt::Write as _;
 
 /// The columns of a trace and where each value comes from.
 pub struct TraceLayout {
@@ -116,9 +116,9 @@ impl TraceLayout {
         }
     }
 
-    /// The sidecar of the trace (`<trace>.meta.json`): every column with its unit and what
-    /// it is, and the run that wrote it.
-    pub fn meta(&self, graph: &Graph, instance: &str) -> String {
+    /// What the trace's sink is opened with: every column with its unit and what it is,
+    /// and the run that writes it (recorder `recorder` of `graph` in `instance`).
+    pub fn meta(&self, graph: &Graph, instance: &str, recorder: &str) -> hil_trace::Meta {
         let what = |name: &str| -> String {
             match name {
                 "cycle" => "cycle number k".into(),
@@ -149,61 +149,44 @@ impl TraceLayout {
                 },
             }
         };
-        let columns: Vec<serde_json::Value> = self
+        let columns = self
             .header
             .iter()
             .zip(&self.units)
-            .map(|(n, u)| serde_json::json!({"name": n, "unit": u, "what": what(n)}))
+            .map(|(n, u)| hil_trace::Column::new(n, u, what(n)))
             .collect();
-        let v = serde_json::json!({
-            "format": "hil trace 1",
-            "graph": graph.file.display().to_string(),
-            "instance": instance,
-            "rate_hz": graph.spec.rate_hz,
-            "mode": format!("{:?}", graph.spec.mode).to_lowercase(),
-            "columns": columns,
-        });
-        serde_json::to_string_pretty(&v).expect("JSON")
+        let spec = ron::ser::to_string_pretty(&graph.spec, ron::ser::PrettyConfig::default())
+            .unwrap_or_else(|e| format!("(the graph could not be written: {e})"));
+        let file = hil_config::path::clean(&graph.file).display().to_string();
+        hil_trace::Meta {
+            graph: Some(file.clone()),
+            instance: Some(instance.to_string()),
+            rate_hz: Some(graph.spec.rate_hz),
+            mode: Some(format!("{:?}", graph.spec.mode).to_lowercase()),
+            recorder: Some(recorder.to_string()),
+            period_s: Some(graph.period()),
+            text: format!(
+                "hil run of {file}\n\nThe graph as run (after command-line overrides):\n{spec}"
+            ),
+            ..hil_trace::Meta::new(columns)
+        }
     }
 
-    /// The header line (no newline).
-    pub fn header_line(&self) -> String {
-        self.header.join(",")
+    /// The row of cycle `r` into `row` (cleared first): `frames[k]` is the frame of the
+    /// recorder's input k for that cycle (`None`: its values NaN); `flags.lost` 0.
+    pub fn row(&self, r: &CycleReport, frames: &[Option<Frame>], row: &mut Vec<f64>) {
+        self.row_lost(r, frames, false, row);
     }
 
-    /// Formats the row of cycle `r` into `line` (cleared first, no newline); `frames[k]` is
-    /// the frame of the recorder's input k for that cycle (`None`: written `NaN`);
-    /// `flags.lost` 0.
-    pub fn row(&self, r: &CycleReport, frames: &[Option<Frame>], line: &mut String) {
-        self.row_lost(r, frames, false, line);
-    }
-
-    /// Formats the row of cycle `cycle`, which the recorder lost (its report was
-    /// overwritten before the recorder read it): `cycle`, `t` = cycle·T and `flags.lost` = 1,
-    /// every other cell `NaN`.
-    pub fn lost_row(&self, cycle: u64, line: &mut String) {
-        let r = CycleReport {
-            cycle,
-            t_ns: cycle * self.period_ns,
-            miss_mask: 0,
-            fallback: 0,
-            skipped: 0,
-            generations: [0; crate::frame::MAX_NODES],
-        };
-        let frames = vec![None; self.cells.iter().map(|c| c.0 + 1).max().unwrap_or(0)];
-        self.row_lost(&r, &frames, true, line);
-        let cells: Vec<String> = line
-            .split(',')
-            .enumerate()
-            .map(|(i, c)| {
-                if i < 2 || i == self.lost_column {
-                    c.to_string()
-                } else {
-                    "NaN".to_string()
-                }
-            })
-            .collect();
-        *line = cells.join(",");
+    /// The row of cycle `cycle`, which the recorder lost (its report was overwritten before
+    /// the recorder read it): `cycle`, `t` = cycle·T and `flags.lost` = 1, every other cell
+    /// NaN.
+    pub fn lost_row(&self, cycle: u64, row: &mut Vec<f64>) {
+        row.clear();
+        row.resize(self.header.len(), f64::NAN);
+        row[0] = cycle as f64;
+        row[1] = (cycle * self.period_ns) as f64 * 1e-9;
+        row[self.lost_column] = 1.0;
     }
 
     /// [`TraceLayout::row`] with `flags.lost` = `lost` (some of the values were lost).
@@ -212,81 +195,26 @@ impl TraceLayout {
         r: &CycleReport,
         frames: &[Option<Frame>],
         lost: bool,
-        line: &mut String,
+        row: &mut Vec<f64>,
     ) {
-        line.clear();
-        let _ = write!(line, "{},", r.cycle);
-        value(line, r.t_ns as f64 * 1e-9);
+        row.clear();
+        row.push(r.cycle as f64);
+        row.push(r.t_ns as f64 * 1e-9);
         for &(k, src) in &self.cells {
-            line.push(',');
-            match &frames[k] {
-                Some(f) => value(line, f.values[src]),
-                None => line.push_str("NaN"),
-            }
+            row.push(frames[k].as_ref().map_or(f64::NAN, |f| f.values[src]));
         }
-        let _ = write!(
-            line,
-            ",{},{},{},{},{}",
-            (r.miss_mask != 0) as u8,
-            (r.fallback != 0) as u8,
-            r.fallback,
-            r.skipped,
-            lost as u8
-        );
+        row.push(f64::from(u8::from(r.miss_mask != 0)));
+        row.push(f64::from(u8::from(r.fallback != 0)));
+        row.push(f64::from(r.fallback));
+        row.push(f64::from(r.skipped));
+        row.push(f64::from(u8::from(lost)));
         for &g in &self.gen_nodes {
-            let _ = write!(line, ",{}", r.generations[g]);
+            row.push(f64::from(r.generations[g]));
         }
         let limit = frames.iter().flatten().any(|f| f.flags & Frame::LIMIT != 0);
-        let _ = write!(line, ",{}", limit as u8);
+        row.push(f64::from(u8::from(limit)));
     }
 }
 
-/// Writes `v` in the shortest form that reads back to the same `f64`: whole numbers
-/// without a decimal point (`106132`, `-0`), others as the shortest round trip.
-pub fn value(line: &mut String, v: f64) {
-    if v.fract() == 0.0 && v.abs() < 1e15 {
-        if v == 0.0 && v.is_sign_negative() {
-            line.push_str("-0");
-        } else {
-            let _ = write!(line, "{}", v as i64);
-        }
-    } else if v.is_nan() {
-        line.push_str("NaN");
-    } else {
-        let _ = write!(line, "{v:?}");
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::value;
-
-    #[test]
-    fn values_read_back_to_the_same_bits() {
-        for v in [
-            0.0,
-            -0.0,
-            1.0,
-            -106132.0,
-            0.1,
-            1.0 / 3.0,
-            -2.5e-17,
-            6.02e23,
-            1e15,
-            123456.75,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ] {
-            let mut s = String::new();
-            value(&mut s, v);
-            let back: f64 = s.parse().unwrap();
-            assert_eq!(back.to_bits(), v.to_bits(), "{v} written as {s}");
-        }
-        let mut s = String::new();
-        value(&mut s, 106132.0);
-        assert_eq!(s, "106132");
-        s.clear();
-        value(&mut s, f64::NAN);
-        assert_eq!(s, "NaN");
-    }
-}
+/// Writes `v` in the trace's CSV form (the shortest that reads back to the same `f64`).
+pub use hil_trace::csv::value;

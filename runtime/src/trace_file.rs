@@ -1,48 +1,25 @@
-//! The file a recorder writes its rows to, in the format its path names: CSV (with the
-//! sidecar `<trace>.meta.json`), or ASAM MDF 4 when the path ends with `.mf4`. Shared by
-//! the `Recorder` process ([`crate::recorder`]) and the in-process executor
-//! ([`crate::inprocess`]), so both write the same files.
+//! The file a recorder writes its rows to: a `hil_trace` sink in the format its path
+//! names, CSV (with the sidecar `<trace>.meta.json`) or ASAM MDF 4 when the path ends with
+//! `.mf4`. Shared by the `Recorder` process ([`crate::recorder`]) and the in-process
+//! executor ([`crate::inprocess`]), so both write the same files. Rows are numbers from the
+//! [`TraceLayout`] to the file; the formats themselves live in the `hil-trace` crate.
 //!
-//! An MDF 4 trace holds the same columns and values as the CSV one: each row formatted by
-//! [`TraceLayout::row`] is parsed back into f64 (the CSV text reads back to the same bits),
-//! one record per cycle, `t` the master channel, every channel with its SI unit and
-//! meaning, the graph as run and the run's facts in the file comment, rewritten with the
-//! run summary when the trace is finished. An `.mf4` trace has no sidecar: its channels
-//! carry their units.
+//! Also here: the check before a run that a trace path can be written and replaces none of
+//! the graph's inputs ([`check_path`]).
 
-use crate::clock::now_ns;
 use crate::graph::Graph;
 use crate::trace::TraceLayout;
 use anyhow::{Context, Result};
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use hil_trace::TraceSink;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// Whether `path` names an MDF 4 trace (`.mf4`, any case) rather than CSV.
-pub fn is_mdf_path(path: &Path) -> bool {
-    path.extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mf4"))
-}
-
-/// Wall-clock interval between flushes of an MDF trace: what a killed run can lose, ns.
-const MDF_FLUSH_NS: u64 = 500_000_000;
-
-/// Where the rows go.
-enum Sink {
-    /// The rows, and the sidecar's path and text (rewritten with the counts at the end).
-    Csv(BufWriter<File>, PathBuf, String),
-    Mdf {
-        writer: hil_mdf4::Writer<BufWriter<File>>,
-        values: Vec<f64>,
-        comment: hil_mdf4::Comment,
-        flushed: u64,
-    },
-}
+pub use hil_trace::{is_mdf_path, known_extension};
 
 /// A trace being written.
 pub struct TraceFile {
     path: PathBuf,
-    sink: Sink,
+    sink: Box<dyn TraceSink>,
 }
 
 impl TraceFile {
@@ -56,23 +33,9 @@ impl TraceFile {
         instance: &str,
         recorder: &str,
     ) -> Result<TraceFile> {
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        }
-        let file =
-            File::create(path).with_context(|| format!("creating trace {}", path.display()))?;
-        let sink = if is_mdf_path(path) {
-            mdf(file, layout, graph, instance, recorder)
-                .with_context(|| format!("writing trace {}", path.display()))?
-        } else {
-            let mut out = BufWriter::with_capacity(1 << 16, file);
-            writeln!(out, "{}", layout.header_line())
-                .with_context(|| format!("writing trace {}", path.display()))?;
-            let meta = crate::recorder::meta_path(path);
-            let text = layout.meta(graph, instance);
-            std::fs::write(&meta, &text).with_context(|| format!("writing {}", meta.display()))?;
-            Sink::Csv(out, meta, text)
-        };
+        let meta = layout.meta(graph, instance, recorder);
+        let sink = hil_trace::create(path, &meta)
+            .with_context(|| format!("creating trace {}", path.display()))?;
         Ok(TraceFile {
             path: path.to_path_buf(),
             sink,
@@ -84,152 +47,32 @@ impl TraceFile {
         &self.path
     }
 
-    /// Writes the row `line` (formatted by [`TraceLayout::row`]); an error names the file.
-    pub fn row(&mut self, line: &str) -> Result<()> {
-        let result = self.write_row(line);
+    /// Writes one row (filled by [`TraceLayout::row`]); an error names the file.
+    pub fn row(&mut self, values: &[f64]) -> Result<()> {
+        let result = self.sink.row(values);
         result.with_context(|| format!("writing trace {}", self.path.display()))
     }
 
     /// Flushes the rows written so far to the file; an error names the file.
     pub fn flush(&mut self) -> Result<()> {
-        match &mut self.sink {
-            Sink::Csv(out, ..) => out.flush().map_err(anyhow::Error::from),
-            Sink::Mdf { writer, .. } => writer.flush().map_err(anyhow::Error::from),
-        }
-        .with_context(|| format!("writing trace {}", self.path.display()))
-    }
-
-    fn write_row(&mut self, line: &str) -> Result<()> {
-        match &mut self.sink {
-            Sink::Csv(out, ..) => writeln!(out, "{line}")?,
-            Sink::Mdf {
-                writer,
-                values,
-                flushed,
-                ..
-            } => {
-                values.clear();
-                for cell in line.split(',') {
-                    values.push(cell.parse().expect("the recorder writes numbers"));
-                }
-                writer.push(values)?;
-                let now = now_ns();
-                if now.saturating_sub(*flushed) > MDF_FLUSH_NS {
-                    writer.flush()?;
-                    *flushed = now;
-                }
-            }
-        }
-        Ok(())
+        let result = self.sink.flush();
+        result.with_context(|| format!("writing trace {}", self.path.display()))
     }
 
     /// Ends the trace after `rows` rows, `lost_rows` of them lost (`flags.lost` = 1) and
     /// `lost_samples` port samples missing in them: CSV flushed and these counts added to
     /// its sidecar; MDF finalized with this run summary in its comment.
     pub fn finish(self, rows: u64, lost_rows: u64, lost_samples: u64) -> Result<()> {
+        let summary = hil_trace::Summary {
+            rows,
+            lost_rows,
+            lost_samples,
+        };
         let path = self.path;
-        match self.sink {
-            Sink::Csv(mut out, meta, text) => out.flush().and_then(|()| {
-                let mut v: serde_json::Value = serde_json::from_str(&text).expect("meta is JSON");
-                v["rows"] = rows.into();
-                v["lost_rows"] = lost_rows.into();
-                v["lost_samples"] = lost_samples.into();
-                std::fs::write(&meta, serde_json::to_string_pretty(&v).expect("JSON"))
-            }),
-            Sink::Mdf {
-                writer,
-                mut comment,
-                ..
-            } => {
-                comment.set("status", "finished");
-                comment.set("rows", rows.to_string());
-                comment.set("lost_rows", lost_rows.to_string());
-                comment.set("lost_samples", lost_samples.to_string());
-                writer.finish(Some(&comment)).map(drop)
-            }
-        }
-        .with_context(|| format!("finishing trace {}", path.display()))
+        self.sink
+            .finish(&summary)
+            .with_context(|| format!("finishing trace {}", path.display()))
     }
-}
-
-/// The MDF 4 writer for `layout` on `file`: every column an f64 channel with its unit and
-/// meaning, `t` the master, the graph as run and the run's facts in the file comment.
-fn mdf(
-    file: File,
-    layout: &TraceLayout,
-    graph: &Graph,
-    instance: &str,
-    recorder: &str,
-) -> Result<Sink> {
-    let meta: serde_json::Value =
-        serde_json::from_str(&layout.meta(graph, instance)).expect("meta is JSON");
-    let channels = layout
-        .header
-        .iter()
-        .zip(&layout.units)
-        .enumerate()
-        .map(|(i, (n, u))| hil_mdf4::Channel {
-            name: n.clone(),
-            unit: u.clone(),
-            comment: meta["columns"][i]["what"]
-                .as_str()
-                .unwrap_or_default()
-                .to_string(),
-        })
-        .collect();
-    let spec = ron::ser::to_string_pretty(&graph.spec, ron::ser::PrettyConfig::default())
-        .unwrap_or_else(|e| format!("(the graph could not be written: {e})"));
-    let file_name = hil_config::path::clean(&graph.file);
-    let mut comment = hil_mdf4::Comment {
-        text: format!(
-            "hil run of {}\n\nThe graph as run (after command-line overrides):\n{spec}",
-            file_name.display()
-        ),
-        properties: Vec::new(),
-    };
-    comment.set("format", "hil trace 1");
-    comment.set("graph", file_name.display().to_string());
-    comment.set("instance", instance);
-    comment.set("recorder", recorder);
-    comment.set("rate_hz", graph.spec.rate_hz.to_string());
-    comment.set("period_s", graph.period().to_string());
-    comment.set("mode", format!("{:?}", graph.spec.mode).to_lowercase());
-    comment.set("status", "recording");
-    let start_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
-    let mdf_layout = hil_mdf4::Layout {
-        channels,
-        master: layout
-            .header
-            .iter()
-            .position(|h| h == "t")
-            .expect("every trace has `t`"),
-        group: "cycles".into(),
-        group_comment: "one record per cycle k of the run: t = k·T".into(),
-        comment: comment.clone(),
-        tool: hil_mdf4::Tool {
-            id: "hil".into(),
-            vendor: "hil project".into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            action: format!("recorded by `hil run` (recorder `{recorder}`)"),
-        },
-        start_ns,
-    };
-    let writer = hil_mdf4::Writer::new(BufWriter::with_capacity(1 << 16, file), &mdf_layout)?;
-    Ok(Sink::Mdf {
-        writer,
-        values: Vec::with_capacity(layout.header.len()),
-        comment,
-        flushed: now_ns(),
-    })
-}
-
-/// The extensions a trace may have: `.csv` and `.mf4` (any case).
-pub fn known_extension(path: &Path) -> bool {
-    path.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("csv") || e.eq_ignore_ascii_case("mf4"))
 }
 
 /// The string literals of a RON (or any) text: the candidates for file names in it.
@@ -326,11 +169,7 @@ pub fn check_path(path: &Path, graph: &Graph, what: &str) -> std::result::Result
     let shown = path.display();
     let inputs = input_files(graph);
     let graph_file = canonical(&graph.file);
-    let mut written = vec![path.to_path_buf()];
-    if !is_mdf_path(path) {
-        written.push(crate::recorder::meta_path(path));
-    }
-    for w in &written {
+    for w in &hil_trace::files_of(path) {
         if let Some(c) = canonical(w)
             && inputs.contains(&c)
         {

@@ -1,5 +1,7 @@
 //! Reading recorded traces: CSV written by the runtime's recorder (the columns are in the
 //! README), or ASAM MDF 4 (`hil run --trace X.mf4`), told apart by the file's first bytes.
+//! The formats are read by their `hil_trace::TraceSource` ([`hil_trace::open`]); this
+//! module holds a trace in memory, column by column, for the tools.
 //!
 //! CSV layout: an optional run of `#` comment lines, one header row of column names, then one
 //! row per cycle. Every value is a number (whole numbers without a decimal point, others
@@ -20,9 +22,17 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
+use hil_trace::TraceSource;
 
 use crate::error::ToolError;
+
+/// What the sidecar (or an MDF trace's channel) says about one column.
+pub use hil_trace::Column as ColumnMeta;
+/// The sidecar `X.csv.meta.json` the recorder writes next to a trace (or what an MDF
+/// trace's channels and comment say): the run that wrote it and every column with its unit.
+pub use hil_trace::Meta as TraceMeta;
+/// The sidecar of the trace at `trace`: the same path with `.meta.json` appended.
+pub use hil_trace::csv::sidecar_path;
 
 /// Name of the time column (s of model time).
 pub const TIME: &str = "t";
@@ -36,49 +46,7 @@ pub const LOST: &str = "flags.lost";
 pub const PAPER_SIGNALS: [&str; 6] = ["td", "t1", "td_tq", "t1_tq", "pdm", "Vdmf"];
 
 /// The sidecar format this version reads (the `format` field of a `.meta.json`).
-pub const META_FORMAT: &str = "hil trace 1";
-
-/// What the sidecar says about one column.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
-pub struct ColumnMeta {
-    /// Column name, as in the trace's header.
-    pub name: String,
-    /// SI unit (`rad/s`, `N·m`, ...); empty for counts, flags and generations.
-    #[serde(default)]
-    pub unit: String,
-    /// What the column is, for a person (e.g. `named column, = rig.sensors.omega1`).
-    #[serde(default)]
-    pub what: String,
-}
-
-/// The sidecar `X.csv.meta.json` the recorder writes next to a trace: the run that wrote
-/// it and every column with its unit.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct TraceMeta {
-    /// Format tag, [`META_FORMAT`].
-    pub format: String,
-    /// Graph file of the run.
-    #[serde(default)]
-    pub graph: Option<String>,
-    /// Instance name of the run.
-    #[serde(default)]
-    pub instance: Option<String>,
-    /// Cycle rate of the run (Hz).
-    #[serde(default)]
-    pub rate_hz: Option<f64>,
-    /// `realtime` or `lockstep`.
-    #[serde(default)]
-    pub mode: Option<String>,
-    /// The columns, in the trace's order.
-    pub columns: Vec<ColumnMeta>,
-}
-
-/// The sidecar of the trace at `trace`: the same path with `.meta.json` appended.
-pub fn sidecar_path(trace: &Path) -> PathBuf {
-    let mut s = trace.as_os_str().to_os_string();
-    s.push(".meta.json");
-    PathBuf::from(s)
-}
+pub const META_FORMAT: &str = hil_trace::FORMAT;
 
 /// Unit of a column when the trace has no sidecar: `t` and the paper's preset columns.
 pub fn preset_unit(name: &str) -> Option<&'static str> {
@@ -92,28 +60,6 @@ pub fn preset_unit(name: &str) -> Option<&'static str> {
         _ => None,
     }
 }
-
-/// Whether `path` is named like an MDF 4 file (`.mf4`, `.mdf`, any case): read as MDF even
-/// when its content is not, so that the error says what an MDF file should be.
-fn is_mdf_name(path: &Path) -> bool {
-    path.extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mf4") || e.eq_ignore_ascii_case("mdf"))
-}
-
-/// 1-based line and column of byte `offset` in `text`.
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text.as_bytes()[..offset.min(text.len())];
-    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
-    let start = before
-        .iter()
-        .rposition(|&b| b == b'\n')
-        .map_or(0, |i| i + 1);
-    let col = String::from_utf8_lossy(&before[start..]).chars().count() + 1;
-    (line, col)
-}
-
-/// What a trace is, for error messages about files that are not one.
-const TRACE_IS: &str = "a trace is the CSV text `hil run` writes: a header row of column names (e.g. `cycle,t,td`), then one row of numbers per cycle (or an MDF 4 file, `hil run --trace X.mf4`)";
 
 /// A trace held in memory, column by column.
 #[derive(Debug, Clone)]
@@ -132,190 +78,71 @@ impl Trace {
     /// Fewest data rows a trace must have to be read.
     pub const MIN_ROWS: usize = 2;
 
-    /// Reads a trace: an MDF 4 file (see [`Trace::read_mdf`]), or a CSV file and its
-    /// sidecar `X.csv.meta.json` when there is one; every problem is a
-    /// [`ToolError::Input`] naming `file:line:column` (CSV) or the byte at fault (MDF).
+    /// Reads a trace through its format's [`TraceSource`] (`hil_trace`): an MDF 4 file (see
+    /// [`Trace::read_mdf`]), or a CSV file and its sidecar `X.csv.meta.json` when there is
+    /// one; every problem is a [`ToolError::Input`] naming `file:line:column` (CSV) or the
+    /// byte at fault (MDF).
     pub fn read(path: impl AsRef<Path>) -> Result<Trace, ToolError> {
         let path = path.as_ref();
-        if hil_mdf4::is_mdf(path) || is_mdf_name(path) {
-            return Trace::read_mdf(path);
-        }
-        let shown = path.display();
-        let bytes = std::fs::read(path).map_err(|e| {
-            ToolError::Input(format!(
-                "{shown}:1:1: cannot read the trace ({e}); give the path of a CSV trace written by `hil run`."
-            ))
-        })?;
-        let text = match String::from_utf8(bytes) {
-            Ok(t) => t,
-            Err(e) => {
-                let at = e.utf8_error().valid_up_to();
-                let bytes = e.into_bytes();
-                let (line, col) = line_col(&String::from_utf8_lossy(&bytes[..at]), at);
-                return Err(ToolError::Input(format!(
-                    "{shown}:{line}:{col}: this file is not a trace: byte 0x{:02x} is not text (UTF-8); {TRACE_IS}.",
-                    bytes[at]
-                )));
-            }
-        };
-        if let Some(at) = text.find(|c: char| c.is_control() && !matches!(c, '\n' | '\r' | '\t')) {
-            let (line, col) = line_col(&text, at);
-            return Err(ToolError::Input(format!(
-                "{shown}:{line}:{col}: this file is not a trace: it holds the control character U+{:04X}, so it is binary, not text; {TRACE_IS}.",
-                text[at..].chars().next().map_or(0, |c| c as u32)
-            )));
-        }
-
-        let mut names: Vec<String> = Vec::new();
-        let mut index = HashMap::new();
-        let mut columns: Vec<Vec<f64>> = Vec::new();
-        let mut header_line = 0;
-        let mut row_lines = Vec::new();
-        let mut last_line = 1;
-        for (i, raw) in text.lines().enumerate() {
-            let line = i as u64 + 1;
-            last_line = line;
-            let content = raw.trim();
-            if content.is_empty() || content.starts_with('#') {
-                continue;
-            }
-            let fields: Vec<&str> = content.split(',').map(str::trim).collect();
-            if names.is_empty() {
-                header_line = line;
-                for (i, field) in fields.iter().enumerate() {
-                    let col = i + 1;
-                    let name = field.trim_matches('"');
-                    if name.is_empty() {
-                        return Err(ToolError::Input(format!(
-                            "{shown}:{line}:{col}: the trace's header has an empty column name; name every column (e.g. `cycle`, `t`, `node.port.signal`)."
-                        )));
-                    }
-                    if index.insert(name.to_string(), i).is_some() {
-                        return Err(ToolError::Input(format!(
-                            "{shown}:{line}:{col}: the column name `{name}` appears twice in the trace's header; every column name must be unique."
-                        )));
-                    }
-                    names.push(name.to_string());
-                }
-                columns = vec![Vec::new(); names.len()];
-                continue;
-            }
-            if fields.len() != names.len() {
-                let col = fields.len().min(names.len()) + 1;
-                return Err(ToolError::Input(format!(
-                    "{shown}:{line}:{col}: the trace's row has {} values, but its header names {} columns; write one value per column (NaN where missing).",
-                    fields.len(),
-                    names.len()
-                )));
-            }
-            for (i, field) in fields.iter().enumerate() {
-                let value: f64 = field.parse().map_err(|_| {
-                    let hint = if row_lines.is_empty() {
-                        format!(" ({TRACE_IS})")
-                    } else {
-                        String::new()
-                    };
-                    ToolError::Input(format!(
-                        "{shown}:{line}:{}: `{field}` in column `{}` of the trace is not a number; write a decimal number such as 0.25 or 1e-3, or NaN for a missing value{hint}.",
-                        i + 1,
-                        names[i]
-                    ))
-                })?;
-                columns[i].push(value);
-            }
-            row_lines.push(line);
-        }
-        if names.is_empty() {
-            return Err(ToolError::Input(format!(
-                "{shown}:{last_line}:1: the trace has no header row; its first line that is not a `#` comment must name the columns (e.g. `cycle,t,td`)."
-            )));
-        }
-        if row_lines.len() < Self::MIN_ROWS {
-            return Err(ToolError::Input(format!(
-                "{shown}:{last_line}:1: the trace has {} data row(s), but at least {} are needed; record a longer run.",
-                row_lines.len(),
-                Self::MIN_ROWS
-            )));
-        }
-        let meta = read_sidecar(path, &names, header_line)?;
-        Trace {
-            path: path.to_path_buf(),
-            names,
-            columns,
-            index,
-            header_line,
-            row_lines,
-            meta,
-            skipped_lost: 0,
-        }
-        .without_lost_rows()
+        let mdf = hil_trace::is_mdf_file(path);
+        let mut src = hil_trace::open(path).map_err(|e| ToolError::Input(e.0))?;
+        Trace::from_source(src.as_mut(), mdf)
     }
 
     /// Reads an MDF 4 trace: its one channel group's channels as columns (units and
     /// comments from the channels, the run from the file comment). A file a killed run left
     /// unfinalized is read up to its last complete record, with a warning on stderr.
     pub fn read_mdf(path: impl AsRef<Path>) -> Result<Trace, ToolError> {
-        let path = path.as_ref();
-        let table = hil_mdf4::read(path).map_err(|e| {
-            let sentence = e.to_string();
-            let end = if sentence.ends_with('.') { "" } else { "." };
-            ToolError::Input(format!("{sentence}{end}"))
-        })?;
-        if let Some(what) = &table.unfinished {
-            eprintln!("warning: {}: {what}", path.display());
-        }
-        for why in &table.skipped {
-            eprintln!("warning: {}: {why}", path.display());
-        }
-        let rows = table.rows();
-        if rows < Self::MIN_ROWS {
-            return Err(ToolError::Input(format!(
-                "{}: the trace has {rows} record(s), but at least {} are needed; record a longer run.",
-                path.display(),
-                Self::MIN_ROWS
-            )));
-        }
-        let p = |k: &str| table.comment.get(k).map(str::to_string);
-        let meta = TraceMeta {
-            format: META_FORMAT.into(),
-            graph: p("graph"),
-            instance: p("instance"),
-            rate_hz: p("rate_hz").and_then(|r| r.parse().ok()),
-            mode: p("mode"),
-            columns: table
-                .columns
-                .iter()
-                .map(|c| ColumnMeta {
-                    name: c.name.clone(),
-                    unit: c.unit.clone(),
-                    what: c.comment.clone(),
-                })
-                .collect(),
-        };
-        let mut index = HashMap::new();
-        for (i, c) in table.columns.iter().enumerate() {
-            if index.insert(c.name.clone(), i).is_some() {
-                return Err(ToolError::Input(format!(
-                    "{}:1:{}: the channel name `{}` appears twice in the trace; every channel name must be unique.",
-                    path.display(),
-                    i + 1,
-                    c.name
-                )));
+        let mut src =
+            hil_trace::mdf4::MdfSource::open(path.as_ref()).map_err(|e| ToolError::Input(e.0))?;
+        Trace::from_source(&mut src, true)
+    }
+
+    /// Reads every row of `src` into columns; warnings of the reader go to stderr; an
+    /// input error when it has fewer than [`Trace::MIN_ROWS`] rows (`mdf`: say records).
+    fn from_source(src: &mut dyn TraceSource, mdf: bool) -> Result<Trace, ToolError> {
+        let names = src.names().to_vec();
+        let mut columns: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+        let mut row_lines = Vec::new();
+        let mut row = Vec::with_capacity(names.len());
+        while src.next_row(&mut row).map_err(|e| ToolError::Input(e.0))? {
+            for (c, &v) in columns.iter_mut().zip(&row) {
+                c.push(v);
             }
+            row_lines.push(src.line());
         }
-        let (names, columns) = table
-            .columns
-            .into_iter()
-            .map(|c| (c.name, c.values))
-            .unzip();
+        for w in src.warnings() {
+            eprintln!("warning: {w}");
+        }
+        let shown = src.path().display();
+        let rows = row_lines.len();
+        if rows < Self::MIN_ROWS {
+            return Err(ToolError::Input(if mdf {
+                format!(
+                    "{shown}: the trace has {rows} record(s), but at least {} are needed; record a longer run.",
+                    Self::MIN_ROWS
+                )
+            } else {
+                format!(
+                    "{shown}:{}:1: the trace has {rows} data row(s), but at least {} are needed; record a longer run.",
+                    src.line(),
+                    Self::MIN_ROWS
+                )
+            }));
+        }
+        let index = names
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.clone(), i))
+            .collect();
         Trace {
-            path: path.to_path_buf(),
+            path: src.path().to_path_buf(),
             names,
             columns,
             index,
-            header_line: 1,
-            row_lines: (2..rows as u64 + 2).collect(),
-            meta: Some(meta),
+            header_line: src.header_line(),
+            row_lines,
+            meta: src.meta().cloned(),
             skipped_lost: 0,
         }
         .without_lost_rows()
@@ -418,14 +245,7 @@ impl Trace {
                 what: String::new(),
             })
             .collect();
-        self.meta = Some(TraceMeta {
-            format: META_FORMAT.into(),
-            graph: None,
-            instance: None,
-            rate_hz: None,
-            mode: None,
-            columns,
-        });
+        self.meta = Some(TraceMeta::new(columns));
         self
     }
 
@@ -569,69 +389,6 @@ impl Trace {
         }
         Ok(())
     }
-}
-
-/// Reads the sidecar of the trace at `trace` (header `names` on line `header_line`), if
-/// there is one; an input error naming the sidecar when it is unreadable, not the known
-/// format, or describes other columns than the trace has.
-fn read_sidecar(
-    trace: &Path,
-    names: &[String],
-    header_line: u64,
-) -> Result<Option<TraceMeta>, ToolError> {
-    let side = sidecar_path(trace);
-    let shown = side.display();
-    let fix = "it should be the JSON `hil run` writes next to the trace; re-record, or delete it to read the trace without units";
-    let text = match std::fs::read(&side) {
-        Ok(b) => String::from_utf8(b).map_err(|e| {
-            ToolError::Input(format!(
-                "{shown}:1:1: the trace's sidecar is not text ({e}); {fix}."
-            ))
-        })?,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => {
-            return Err(ToolError::Input(format!(
-                "{shown}:1:1: cannot read the trace's sidecar ({e}); {fix}."
-            )));
-        }
-    };
-    let meta: TraceMeta = serde_json::from_str(&text).map_err(|e| {
-        ToolError::Input(format!(
-            "{shown}:{}:{}: the trace's sidecar is not valid ({e}); {fix}.",
-            e.line().max(1),
-            e.column().max(1)
-        ))
-    })?;
-    let at = |needle: &str| {
-        let (l, c) = line_col(&text, text.find(needle).unwrap_or(0));
-        format!("{shown}:{l}:{c}")
-    };
-    if meta.format != META_FORMAT {
-        return Err(ToolError::Input(format!(
-            "{}: the trace's sidecar has format `{}`, but this hil reads `{META_FORMAT}`; {fix}.",
-            at("\"format\""),
-            meta.format
-        )));
-    }
-    let listed: Vec<&str> = meta.columns.iter().map(|c| c.name.as_str()).collect();
-    if listed != names {
-        let i = (0..names.len().max(listed.len()))
-            .find(|&i| names.get(i).map(String::as_str) != listed.get(i).copied())
-            .unwrap_or(0);
-        let (place, said) = match listed.get(i) {
-            Some(n) => (at(&format!("\"{n}\"")), format!("`{n}`")),
-            None => (at("\"columns\""), "nothing".to_string()),
-        };
-        let has = names
-            .get(i)
-            .map_or("nothing".to_string(), |n| format!("`{n}`"));
-        return Err(ToolError::Input(format!(
-            "{place}: the sidecar says column {} is {said}, but the trace {} has {has} there (header on line {header_line}); the sidecar belongs to another recording: re-record, or delete it to read the trace without units.",
-            i + 1,
-            trace.display()
-        )));
-    }
-    Ok(Some(meta))
 }
 
 #[cfg(test)]
