@@ -13,7 +13,7 @@ use axum::extract::{RawQuery, State};
 use axum::http::StatusCode;
 use axum::response::Response;
 use hil_runtime::graph::Graph;
-use hil_runtime::probe::{CycleRow, Probe};
+use hil_runtime::probe::{CycleRow, Signals};
 use hil_runtime::swap::{Refused, running_graph};
 use serde_json::{Value, json};
 use std::collections::VecDeque;
@@ -31,43 +31,6 @@ const MAX_SIGNALS: usize = 32;
 const LAG: u64 = 20;
 /// How often the subscriptions are read (their buffers hold 512 cycles).
 const POLL: Duration = Duration::from_millis(5);
-
-/// A signal of the stream: its port among the watched ones and its index in the frame.
-struct Chosen {
-    port: usize,
-    index: usize,
-}
-
-/// An output port: (node, port).
-type PortName = (String, String);
-
-/// Finds `names` (`node.port.signal` or a record column) in `graph`: the ports to watch and
-/// each signal's place, or one sentence naming the unknown signal.
-fn resolve(graph: &Graph, names: &[String]) -> Result<(Vec<PortName>, Vec<Chosen>), String> {
-    let mut ports: Vec<PortName> = Vec::new();
-    let mut chosen = Vec::new();
-    for name in names {
-        let target = graph.spec.record.columns.get(name).unwrap_or(name);
-        let found = target.rsplit_once('.').and_then(|(port, signal)| {
-            let (node, port) = port.split_once('.')?;
-            let out = graph.node(node)?.outputs.iter().find(|o| o.name == port)?;
-            let index = out.signals.iter().position(|s| s == signal)?;
-            Some((node.to_string(), port.to_string(), index))
-        });
-        let Some((node, port, index)) = found else {
-            return Err(format!(
-                "unknown signal `{name}`: give `node.port.signal` of an output of the running graph (see /api/graph) or a column of its record section"
-            ));
-        };
-        let key = (node, port);
-        let port = ports.iter().position(|p| *p == key).unwrap_or_else(|| {
-            ports.push(key);
-            ports.len() - 1
-        });
-        chosen.push(Chosen { port, index });
-    }
-    Ok((ports, chosen))
-}
 
 /// Frames waiting for the socket, bounded.
 struct Outbox {
@@ -129,9 +92,16 @@ pub(crate) async fn stream(
             return refuse(StatusCode::SERVICE_UNAVAILABLE, m);
         }
     };
-    let (ports, chosen) = match resolve(&graph, &names) {
-        Ok(r) => r,
-        Err(m) => return refuse(StatusCode::BAD_REQUEST, m),
+    let signals = match Signals::resolve(&graph, &names) {
+        Ok(s) => s,
+        Err(name) => {
+            return refuse(
+                StatusCode::BAD_REQUEST,
+                format!(
+                    "unknown signal `{name}`: give `node.port.signal` of an output of the running graph (see /api/graph) or a column of its record section"
+                ),
+            );
+        }
     };
     let outbox = Arc::new(Outbox {
         queue: Mutex::new((VecDeque::new(), 0)),
@@ -147,11 +117,11 @@ pub(crate) async fn stream(
                     app: &app,
                     graph: &graph,
                     names: &names,
-                    chosen: &chosen,
+                    signals: &signals,
                     outbox: &outbox,
                     closed: &closed,
                 };
-                if let Err(e) = p.run(&ports) {
+                if let Err(e) = p.run() {
                     outbox.push(json!({"error": format!("{e:#}")}), 0);
                 }
             })
@@ -200,7 +170,7 @@ struct Pump<'a> {
     app: &'a App,
     graph: &'a Graph,
     names: &'a [String],
-    chosen: &'a [Chosen],
+    signals: &'a Signals,
     outbox: &'a Outbox,
     closed: &'a AtomicBool,
 }
@@ -218,14 +188,8 @@ struct Batch {
 }
 
 impl Pump<'_> {
-    fn run(&self, ports: &[PortName]) -> anyhow::Result<()> {
-        let timeout = Duration::from_secs_f64(self.graph.spec.startup_timeout + 5.0);
-        let probe = Probe::attach(&self.app.instance, timeout)?;
-        let p: Vec<(&str, &str)> = ports
-            .iter()
-            .map(|(n, p)| (n.as_str(), p.as_str()))
-            .collect();
-        let mut watch = probe.watch(self.graph, &p, LAG, timeout)?;
+    fn run(&self) -> anyhow::Result<()> {
+        let (probe, mut watch) = self.signals.watch(&self.app.instance, self.graph, LAG)?;
         let dt = 1.0 / self.graph.spec.rate_hz;
         let mut batch = Batch::default();
         let mut last_stamp: Option<(u64, u64)> = None;
@@ -236,13 +200,11 @@ impl Pump<'_> {
             if b.cycle0.is_none() {
                 b.cycle0 = Some(k);
                 b.t0 = r.report.t_ns as f64 * 1e-9;
-                b.values = vec![Vec::new(); self.chosen.len()];
+                b.values = vec![Vec::new(); self.signals.chosen.len()];
             }
             let mut lost = false;
-            for (v, c) in b.values.iter_mut().zip(self.chosen) {
-                let x = r.frames[c.port]
-                    .map(|f| f.values[c.index])
-                    .filter(|x| x.is_finite());
+            for (i, v) in b.values.iter_mut().enumerate() {
+                let x = Some(self.signals.value(i, r)).filter(|x| x.is_finite());
                 lost |= x.is_none();
                 v.push(x);
             }
