@@ -31,7 +31,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 pub use crate::graph::{DEFAULT_BUFFER_S, MAX_BUFFER_CYCLES, RecorderConfig};
-pub use crate::trace_file::meta_path;
 
 /// The most rows the recorder writes before it yields the CPU (while catching up).
 pub const BATCH: usize = 250;
@@ -69,6 +68,10 @@ impl Kind for RecorderKind {
         result
     }
 }
+
+/// The sidecar of a CSV trace: `<trace>.meta.json`, the units and meaning of its columns
+/// (computed in `hil_trace::csv`, the one place that knows it).
+pub use hil_trace::csv::sidecar_path as meta_path;
 
 struct Port {
     sub: bus::Sub<Frame>,
@@ -175,7 +178,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     let mut next_cycle = 0u64;
     let mut stopping = false;
     let mut connect = false;
-    let mut line = String::with_capacity(1024);
+    let mut row: Vec<f64> = Vec::with_capacity(layout.header.len());
     let mut pending: Vec<CycleReport> = Vec::new();
     let mut frames: Vec<Option<Frame>> = vec![None; ports.len()];
     // The graph's faults injected into the recorder that have struck (a bit per fault).
@@ -239,8 +242,8 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             // never run: no row, and none is lost (the next row's flags.skipped says so).
             let first = r.cycle.saturating_sub(r.skipped as u64);
             while next_cycle < first {
-                layout.lost_row(next_cycle, &mut line);
-                sink.row(&line)?;
+                layout.lost_row(next_cycle, &mut row);
+                sink.row(&row)?;
                 lost_rows += 1;
                 lost_values += ports.len() as u64;
                 rows += 1;
@@ -271,8 +274,8 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             };
             lost_values += lost;
             lost_rows += (lost > 0) as u64;
-            layout.row_lost(r, &frames, lost > 0, &mut line);
-            sink.row(&line)?;
+            layout.row_lost(r, &frames, lost > 0, &mut row);
+            sink.row(&row)?;
             rows += 1;
             if lockstep {
                 reporter.send(r.cycle, now_ns(), 0, 0)?;
