@@ -253,19 +253,24 @@ fn stop_after_n_misses_exits_1_naming_the_node() {
     let t = Trace::read(&dir.join("late.csv"));
     let missed = t.cycles_where("flags.miss");
     let cycles = s["cycles"].as_u64().unwrap();
-    assert_eq!(
-        missed.last(),
-        Some(&(cycles - 1)),
-        "stopped right after a miss: {missed:?}"
+    // A cycle whose report is still out when the collection ends is judged with the next
+    // cycle's reports: the stop comes in the cycle of the miss or in the one after it.
+    let last = *missed.last().expect("misses flagged");
+    assert!(
+        cycles == last + 1 || cycles == last + 2,
+        "stopped right after a miss: {missed:?}, {cycles} cycles"
     );
-    if err.contains("node `late` missed 2 deadlines") && missed == [6, 7] {
-        assert_eq!(cycles, 8, "stopped right after the second miss, at cycle 7");
+    if err.contains("node `late` missed 2 deadlines") && missed.starts_with(&[6, 7]) {
+        assert!(
+            cycles == 8 || cycles == 9,
+            "stopped right after the second miss, at cycle 7: {cycles} cycles"
+        );
     } else {
         // The machine made a node miss besides the chosen cycles: the stop came at that
         // node's second miss.
         eprintln!("the machine added misses: {missed:?}; {err}");
         assert!(
-            cycles <= 8,
+            cycles <= 9,
             "the late node's second miss (cycle 7) stops it at the latest"
         );
     }
@@ -353,8 +358,15 @@ fn safe_stop_stops_at_the_first_miss() {
     let err = stderr(&o);
     assert_clean(&inst);
     let cycles = summary(&json)["cycles"].as_u64().unwrap();
+    // A cycle whose report is still out when the collection ends (a quarter period before
+    // the next tick) is judged with the next cycle's reports: the run stops in the cycle of
+    // the miss, or in the one ticked while the late report was awaited.
+    let stopped_after = |at: u64| cycles == at + 1 || cycles == at + 2;
     if err.contains("node `late` missed the deadline of cycle 4 (overrun policy SafeStop)") {
-        assert_eq!(cycles, 5, "stopped in the cycle of the miss");
+        assert!(
+            stopped_after(4),
+            "stopped in the cycle of the miss: {cycles} cycles"
+        );
     } else {
         // The machine made a node miss before the chosen cycle: that miss stopped it.
         let at: u64 = err
@@ -368,6 +380,9 @@ fn safe_stop_stops_at_the_first_miss() {
             at < 4,
             "the chosen miss at cycle 4 stops it at the latest: {err}"
         );
-        assert_eq!(cycles, at + 1, "stopped in the cycle of the miss");
+        assert!(
+            stopped_after(at),
+            "stopped in the cycle of the miss: {cycles} cycles"
+        );
     }
 }
