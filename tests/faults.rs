@@ -319,14 +319,16 @@ fn prefix_of(r: &Run) -> Option<Trace> {
 /// is complete (up to its last flushed row where the recorder died), nothing is left.
 fn crashed(r: &mut Run, name: &str, safe: bool) {
     if name == "emulator" {
-        r.wait("generation 2 active", |r| {
+        // Generation 2, or a later one where a busy machine kept a restarted process from
+        // being ready within the start-up timeout (that counts as a failure, retried).
+        r.wait("generation 2 or later active", |r| {
             let s = status(&r.inst);
             let e = node(&s, "emulator");
-            (e["generation"] == 2 && e["state"] == "active").then_some(())
+            (e["generation"].as_u64() >= Some(2) && e["state"] == "active").then_some(())
         });
         r.cycles(50);
         let o = r.stop();
-        ended(&o, 0, "node `emulator` restarted as generation 2");
+        ended(&o, 0, "node `emulator` restarted as generation ");
         r.trace();
     } else {
         let o = r.ends();

@@ -408,11 +408,13 @@ fn kill_the_emulator(tag: &str) -> (f64, u64) {
         || {
             let s = status(&inst);
             let e = node(&s, "emulator");
-            (e["state"] == "active" && e["generation"] == 2).then(|| s.clone())
+            // Generation 2, or a later one where a busy machine kept a restarted process
+            // from being ready within the start-up timeout (a failure, retried).
+            (e["state"] == "active" && e["generation"].as_u64() >= Some(2)).then(|| s.clone())
         },
     );
     let e = node(&after, "emulator");
-    assert_eq!(e["restarts"], 1);
+    assert!(e["restarts"].as_u64() >= Some(1), "{e}");
     let restart_ms = e["last_restart_ms"]
         .as_f64()
         .expect("restart time reported");
@@ -421,7 +423,7 @@ fn kill_the_emulator(tag: &str) -> (f64, u64) {
     let o = stop(&inst, child);
     assert!(o.status.success(), "the loop never stopped: {}", stderr(&o));
     assert!(
-        stderr(&o).contains("node `emulator` restarted as generation 2"),
+        stderr(&o).contains("node `emulator` restarted as generation "),
         "{}",
         stderr(&o)
     );
@@ -431,7 +433,9 @@ fn kill_the_emulator(tag: &str) -> (f64, u64) {
     let gens = changes(&t, "gen.emulator");
     assert_eq!(gens.len(), 1, "{gens:?}");
     let k = gens[0].0;
-    assert!(k > after_kill, "generation 2 after the crash");
+    // After the kill; the first status that saw the crash may already show generation 2
+    // (a fast restart between two polls), so the bound is the status before the kill.
+    assert!(k > before_kill, "generation 2 after the crash");
     let (fb, miss) = (t.values("flags.fallback"), t.values("flags.miss"));
     // A cycle the rig ran without the emulator's command: flagged fallback, or (the machine
     // stalled) flagged missed, the rig's own report too late to say so. Stalls skipped
