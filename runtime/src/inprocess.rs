@@ -59,49 +59,6 @@ struct Recording {
     row: Vec<f64>,
 }
 
-/// The order in which nodes run their cycle: producers before consumers over the
-/// connections of this cycle (not `delay: 1`, not a driver's sampled outputs).
-fn order(graph: &Graph) -> Result<Vec<usize>, RunError> {
-    let n = graph.nodes.len();
-    let mut indegree = vec![0usize; n];
-    let mut edges = vec![Vec::new(); n];
-    for c in &graph.nodes {
-        for i in &c.inputs {
-            if let Some(s) = &i.source {
-                let sampled = graph.nodes[s.node]
-                    .outputs
-                    .iter()
-                    .any(|o| o.name == s.port && o.sampled);
-                if s.delay == 0 && !sampled && !c.is_recorder() {
-                    edges[s.node].push(c.index);
-                    indegree[c.index] += 1;
-                }
-            }
-        }
-    }
-    let mut ready: Vec<usize> = (0..n).filter(|&i| indegree[i] == 0).collect();
-    ready.reverse();
-    let mut out = Vec::new();
-    while let Some(v) = ready.pop() {
-        out.push(v);
-        let mut next: Vec<usize> = Vec::new();
-        for &w in &edges[v] {
-            indegree[w] -= 1;
-            if indegree[w] == 0 {
-                next.push(w);
-            }
-        }
-        next.sort_unstable_by(|a, b| b.cmp(a));
-        ready.extend(next);
-    }
-    if out.len() != n {
-        return Err(RunError::BadInput(
-            "the graph has a loop without a delay".into(),
-        ));
-    }
-    Ok(out)
-}
-
 /// Runs `graph` in lockstep in this process, with the kinds of `registry`; `trace`
 /// overrides the recorders' path; `stop` holds the signal that asks to stop (0: none).
 pub fn run(
@@ -174,7 +131,7 @@ pub fn run(
             node.safe_state(&mut ios[k]);
         }
     }
-    let order = order(graph)?;
+    let order = crate::schedule::Schedule::of(graph)?.order;
     let drivers: Vec<usize> = graph
         .nodes
         .iter()

@@ -162,13 +162,18 @@ pub(crate) struct Reporter {
 
 impl Reporter {
     /// Reports of node `node` (index) in `generation`.
-    pub(crate) fn new(bus: &Bus, node: usize, generation: u32, lockstep: bool) -> Result<Reporter> {
+    pub(crate) fn new(
+        bus: &Bus,
+        node: usize,
+        generation: u32,
+        pacing: &dyn crate::pacing::Pacing,
+    ) -> Result<Reporter> {
         Ok(Reporter {
             done: bus.publisher::<Done>("done")?,
             wake: bus.notifier("supervisor")?,
             node,
             generation,
-            wake_on_cycle: lockstep,
+            wake_on_cycle: pacing.reports_wake_supervisor(),
         })
     }
 
@@ -307,8 +312,12 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
     let ticks = bus.subscriber::<Tick>("tick")?;
     let params = bus.subscriber::<ParamSet>(&format!("param/{}", env.name))?;
     let waker = bus.waker(&env.name)?;
-    let lockstep = graph.spec.mode == crate::graph::Mode::Lockstep;
-    let reporter = Reporter::new(&bus, info.index, env.generation, lockstep)?;
+    let reporter = Reporter::new(
+        &bus,
+        info.index,
+        env.generation,
+        crate::pacing::of(graph).as_ref(),
+    )?;
     let report =
         |cycle: u64, stamp: u64, mask: u64, flags: u32| reporter.send(cycle, stamp, mask, flags);
 
@@ -388,7 +397,8 @@ fn cycles<N: Node>(
     let is_driver = info.is_driver();
     let watchdog_ns = (graph.spec.watchdog * 1e9) as u64;
     let fallback = graph.spec.fallback;
-    let lockstep = graph.spec.mode == crate::graph::Mode::Lockstep;
+    // Lockstep: a newer tick is a driver's deadline (see below).
+    let in_step = crate::pacing::of(graph).waits_for_every_node();
     // A process started for a swap or a restart may be told where to begin (lockstep and
     // replays: the cycle the swap log names).
     let first_cycle: u64 = std::env::var(env::FIRST_CYCLE)
@@ -526,7 +536,7 @@ fn cycles<N: Node>(
                         pending = Some(t.used(nodes))
                     }
                 });
-                newer = pending.is_some_and(|p| p.command == Tick::STOP || !is_driver || lockstep);
+                newer = pending.is_some_and(|p| p.command == Tick::STOP || !is_driver || in_step);
             }
             all || newer || stop.load(Ordering::Relaxed)
         });
@@ -535,7 +545,7 @@ fn cycles<N: Node>(
         }
         // A lockstep driver whose producer died in this cycle: the newer tick is its
         // deadline, it applies the fallback in this cycle and goes on with the next.
-        let passed = is_driver && lockstep && pending.is_some_and(|p| p.command == Tick::RUN);
+        let passed = is_driver && in_step && pending.is_some_and(|p| p.command == Tick::RUN);
         if newer && !ready && !passed {
             continue;
         }

@@ -17,7 +17,6 @@
 use crate::bus::{self, Bus};
 use crate::clock::now_ns;
 use crate::frame::{CycleReport, Done, Frame, Tick};
-use crate::graph::Mode;
 use crate::kind::{CheckContext, Declared, Kind, Role, config_of};
 use crate::node_loop::{NodeEnv, Reporter};
 use crate::signals::Ports;
@@ -161,17 +160,14 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
     // than half full (a backlog of more than half its `buffer`), where that is permitted.
     let mut raised = false;
     let ticks = bus.subscriber::<Tick>("tick")?;
-    let reporter = Reporter::new(
-        &bus,
-        info.index,
-        env.generation,
-        graph.spec.mode == Mode::Lockstep,
-    )?;
+    let pacing = crate::pacing::of(graph);
+    let reporter = Reporter::new(&bus, info.index, env.generation, pacing.as_ref())?;
     let waker = bus.waker(&env.name)?;
 
     reporter.send(u64::MAX, now_ns(), 0, Done::READY)?;
 
-    let lockstep = graph.spec.mode == Mode::Lockstep;
+    // Lockstep awaits every row (each is acknowledged), realtime writes in batches.
+    let in_step = pacing.waits_for_every_node();
     let mut rows = 0u64;
     let mut lost_rows = 0u64;
     let mut lost_values = 0u64;
@@ -228,7 +224,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
         }
         let yield_now = |batch: &mut usize, sink: &mut TraceFile| -> Result<()> {
             *batch += 1;
-            if *batch >= BATCH && !lockstep && !stopping {
+            if *batch >= BATCH && !in_step && !stopping {
                 // Catching up: hand the CPU back before the next batch.
                 *batch = 0;
                 sink.flush()?;
@@ -277,7 +273,7 @@ fn record(env: &NodeEnv, stop: Arc<AtomicBool>) -> Result<()> {
             layout.row_lost(r, &frames, lost > 0, &mut row);
             sink.row(&row)?;
             rows += 1;
-            if lockstep {
+            if in_step {
                 reporter.send(r.cycle, now_ns(), 0, 0)?;
             }
             yield_now(&mut batch, &mut sink)?;

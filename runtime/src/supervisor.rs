@@ -254,6 +254,7 @@ fn run_inner(
     procs_out: &mut Vec<ChildProc>,
 ) -> Result<Summary, RunFailure> {
     let e = |e: anyhow::Error| io(&e);
+    let schedule = crate::schedule::Schedule::of(graph)?;
     if let Some(rt) = &graph.spec.realtime {
         let warnings = crate::rt::apply(rt);
         for w in &warnings {
@@ -403,8 +404,15 @@ fn run_inner(
         planned: control.as_ref().map(|c| c.stop.as_ref()),
     };
     let startup_s = (now_ns() - t_spawn) as f64 * 1e-9;
-    let mut cycles =
-        crate::cycles::Cycles::new(graph, ports, stops, control.as_ref(), life, &opts.instance);
+    let mut cycles = crate::cycles::Cycles::new(
+        graph,
+        schedule,
+        ports,
+        stops,
+        control.as_ref(),
+        life,
+        &opts.instance,
+    );
     cycles.replay_sets = sets;
     cycles.summary.startup_s = startup_s;
     cycles.quiet = opts.quiet;
