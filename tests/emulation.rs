@@ -1,5 +1,5 @@
 //! Load emulation end to end (issue 4): the paper's experiment and the fan on the sim rig
-//! with encoder quantisation and current-sensor noise on, in lockstep, judged by the speed
+//! with encoder quantisation and current-sensor noise on, in lockstep (in-process), judged by the speed
 //! error against a run with the real load under the same td. Every figure is printed
 //! (`cargo test --test emulation -- --nocapture`) and docs/emulation.md quotes them.
 
@@ -8,7 +8,9 @@ use common::*;
 use hil_tools::compare::{SignalComparison, compare_signals};
 use std::path::{Path, PathBuf};
 
-/// Runs `graph` in lockstep under its own instance; returns the trace path.
+/// Runs `graph` in lockstep under its own instance, in the `hil` process (`--in-process`:
+/// byte for byte the trace of the graph's processes, tests/inprocess.rs holds it to that,
+/// without a process hop per node and cycle); returns the trace path.
 fn run_graph(graph: &Path, dir: &Path, tag: &str, duration: Option<&str>) -> PathBuf {
     let inst = instance(tag);
     let trace = dir.join(format!("{tag}.csv"));
@@ -21,6 +23,7 @@ fn run_graph(graph: &Path, dir: &Path, tag: &str, duration: Option<&str>) -> Pat
         inst.clone(),
         "--trace".into(),
         trace.display().to_string(),
+        "--in-process".into(),
     ];
     if let Some(d) = duration {
         args.extend(["--duration".into(), d.into()]);

@@ -913,11 +913,13 @@ fn identify_graph_finds_the_shaft_stiffness() {
     let rig = root().join("params/rig_identify_flexible.ron");
     let want = truth(&rig);
     let ks = RigParams::load(&rig).unwrap().coupling.stiffness().unwrap();
+    // In this process, as the other fits of this file but the brass disc's (which runs
+    // the graph's processes): the same trace, tests/inprocess.rs.
     let (v, _) = identify_graph(
         &root().join("graphs/identify_flexible.ron"),
         &dir,
         "flex",
-        &[],
+        &["--in-process".to_string()],
     );
     let what = "identify --graph, flexible shaft";
     check_load(&v, want, what);
@@ -948,6 +950,9 @@ fn identified_parker_rotor_reproduces_the_real_load_run() {
             &inst,
             "--trace",
             trace.to_str().unwrap(),
+            // 37.8 s of cycles each, in this process: the same traces as the graphs'
+            // processes (tests/inprocess.rs), without a process hop per node and cycle.
+            "--in-process",
         ]);
         assert!(o.status.success(), "{tag}: {}", stderr(&o));
         assert_clean(&inst);

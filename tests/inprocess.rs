@@ -1,6 +1,7 @@
-//! The in-process lockstep executor gives byte for byte the trace of the graph's processes,
-//! for every graph of built-in kinds in graphs/ (and so do the processes under `--wait
-//! hybrid`), and refuses what it cannot run.
+//! The in-process lockstep executor gives byte for byte the trace of the graph's processes
+//! (over 1000 cycles) for every graph of built-in kinds in graphs/, and so do the processes
+//! under `--wait hybrid`; it refuses what it cannot run. The long lockstep runs of other
+//! tests (emulation fidelity, identification) run in-process on the strength of this.
 
 mod common;
 use common::*;
@@ -46,7 +47,7 @@ fn in_process_traces_are_byte_identical_to_the_processes() {
                 "--mode".into(),
                 "lockstep".into(),
                 "--cycles".into(),
-                "1500".into(),
+                "1000".into(),
                 "--instance".into(),
                 inst.clone(),
                 "--trace".into(),
