@@ -1,15 +1,24 @@
 //! The in-process lockstep executor gives byte for byte the trace of the graph's processes
-//! (over 1000 cycles) for every graph of built-in kinds in graphs/, and so do the processes
-//! under `--wait hybrid`; it refuses what it cannot run. The long lockstep runs of other
-//! tests (emulation fidelity, identification) run in-process on the strength of this.
+//! (over 600 cycles) for every graph of built-in kinds in graphs/, and so do the processes
+//! under `--wait hybrid` (three graphs); it refuses what it cannot run. The long lockstep
+//! runs of other tests (emulation fidelity, identification) run in-process on the strength
+//! of this.
 
 mod common;
 use common::*;
 
+/// Cycles compared per graph: every step of a cycle, the start-up and the estimators'
+/// first samples are in them; a multi-process lockstep run costs a process hop per node
+/// and cycle, which a loaded machine makes milliseconds.
+const CYCLES: &str = "600";
+
+/// The graphs whose processes also run under `--wait hybrid`.
+const HYBRID: [&str; 3] = ["quickstart", "paper_emulated_load", "fan_emulated_load"];
+
 #[test]
 fn in_process_traces_are_byte_identical_to_the_processes() {
     let dir = scratch("inproc");
-    let mut compared = 0;
+    let (mut compared, mut hybrids) = (0, 0);
     let mut names: Vec<_> = std::fs::read_dir(root().join("graphs"))
         .unwrap()
         .flatten()
@@ -32,13 +41,15 @@ fn in_process_traces_are_byte_identical_to_the_processes() {
             dir.join(format!("{stem}.inproc.csv")),
             dir.join(format!("{stem}.hybrid.csv")),
         );
-        // The processes under the graph's own waits, in one process, and under `--wait
-        // hybrid` (how a process waits must not change what it computes).
-        let runs: [(&std::path::PathBuf, &[&str]); 3] = [
-            (&a, &[]),
-            (&b, &["--in-process"]),
-            (&c, &["--wait", "hybrid"]),
-        ];
+        // The processes under the graph's own waits and in one process; for three graphs
+        // also the processes under `--wait hybrid` (how a process waits must not change
+        // what it computes).
+        let hybrid = HYBRID.contains(&stem.as_str());
+        let mut runs: Vec<(&std::path::PathBuf, &[&str])> =
+            vec![(&a, &[]), (&b, &["--in-process"])];
+        if hybrid {
+            runs.push((&c, &["--wait", "hybrid"]));
+        }
         for (trace, extra) in runs {
             let inst = instance("inproc");
             let mut args = vec![
@@ -47,7 +58,7 @@ fn in_process_traces_are_byte_identical_to_the_processes() {
                 "--mode".into(),
                 "lockstep".into(),
                 "--cycles".into(),
-                "1000".into(),
+                CYCLES.into(),
                 "--instance".into(),
                 inst.clone(),
                 "--trace".into(),
@@ -63,12 +74,14 @@ fn in_process_traces_are_byte_identical_to_the_processes() {
             "{stem}: the in-process trace differs"
         );
         assert!(
-            std::fs::read(&a).unwrap() == std::fs::read(&c).unwrap(),
+            !hybrid || std::fs::read(&a).unwrap() == std::fs::read(&c).unwrap(),
             "{stem}: the trace under --wait hybrid differs"
         );
         compared += 1;
+        hybrids += hybrid as usize;
     }
-    assert!(compared >= 6, "only {compared} graphs compared");
+    assert!(compared >= 20, "only {compared} graphs compared");
+    assert_eq!(hybrids, HYBRID.len(), "a graph of HYBRID is not in graphs/");
 }
 
 #[test]

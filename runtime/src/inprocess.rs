@@ -17,7 +17,7 @@ use crate::error::RunError;
 use crate::frame::{CycleReport, Frame, Generations};
 use crate::graph::{Graph, Mode};
 use crate::kind::Registry;
-use crate::limits::{LimitAction, LimitMonitor, Stage, Trip};
+use crate::limits::{LimitMonitor, Stage, Trip};
 use crate::node::{Io, Node, Setup};
 use crate::recorder::RecorderConfig;
 use crate::summary::Summary;
@@ -36,19 +36,14 @@ fn on_trips(
     failure: &mut Option<String>,
     trips: &mut Vec<Trip>,
 ) {
-    for trip in t {
-        *flags |= Frame::LIMIT;
-        if trip.action == LimitAction::Passive {
-            io.passive = true;
-        }
-        match trip.say() {
-            Ok(w) => eprintln!("{w}"),
-            Err(cause) => {
-                failure.get_or_insert(cause);
-            }
-        }
-        trips.push(trip.clone());
+    if t.is_empty() {
+        return;
     }
+    *flags |= Frame::LIMIT;
+    if let Some(cause) = crate::limits::carry_out(t, &mut io.passive) {
+        failure.get_or_insert(cause);
+    }
+    trips.extend_from_slice(t);
 }
 
 /// One recorder's file.
@@ -295,8 +290,6 @@ pub fn run(
     result?;
     let wall = now_ns().saturating_sub(t_start) as f64 * 1e-9;
     Ok(Summary {
-        instance: instance.to_string(),
-        mode: "lockstep (in-process)".into(),
         cycles: k,
         wall_s: wall,
         rate_hz: k as f64 / wall.max(1e-9),
@@ -305,14 +298,8 @@ pub fn run(
             libc::SIGTERM => "SIGTERM".into(),
             _ => "completed".into(),
         },
-        misses: graph
-            .nodes
-            .iter()
-            .filter(|n| !n.is_recorder())
-            .map(|n| (n.name.clone(), 0))
-            .collect(),
         trace: first_trace,
         trips,
-        ..Summary::default()
+        ..Summary::starting(graph, instance, "lockstep (in-process)")
     })
 }

@@ -89,6 +89,25 @@ impl Trip {
     }
 }
 
+/// Carries out `trips` where the driver runs, as every executor does: `Warn` and `Passive`
+/// are said on stderr, `Passive` sets `passive` (latched: the load command stays at zero);
+/// returns the cause of the first `SafeStop`, which ends the run.
+pub fn carry_out(trips: &[Trip], passive: &mut bool) -> Option<String> {
+    let mut stop = None;
+    for t in trips {
+        if t.action == LimitAction::Passive {
+            *passive = true;
+        }
+        match t.say() {
+            Ok(warning) => eprintln!("{warning}"),
+            Err(cause) => {
+                stop.get_or_insert(cause);
+            }
+        }
+    }
+    stop
+}
+
 /// Where in a driver's cycle a signal is made, and so checked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {

@@ -169,6 +169,24 @@ pub struct Summary {
     pub trips: Vec<crate::limits::Trip>,
 }
 
+impl Summary {
+    /// The summary of a run of `graph` under `instance` paced as `mode`, before its first
+    /// cycle: no misses yet for any node that can miss (all but the recorders).
+    pub fn starting(graph: &crate::graph::Graph, instance: &str, mode: &str) -> Summary {
+        Summary {
+            instance: instance.to_string(),
+            mode: mode.to_string(),
+            misses: graph
+                .nodes
+                .iter()
+                .filter(|n| !n.is_recorder())
+                .map(|n| (n.name.clone(), 0))
+                .collect(),
+            ..Summary::default()
+        }
+    }
+}
+
 impl std::fmt::Display for Summary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(

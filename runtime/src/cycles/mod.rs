@@ -132,17 +132,7 @@ impl<'a> Cycles<'a> {
             t_start: now_ns(),
             last_cycle: 0,
             pending: None,
-            summary: Summary {
-                instance: instance.to_string(),
-                mode: pacing.name().into(),
-                misses: graph
-                    .nodes
-                    .iter()
-                    .filter(|n| !n.is_recorder())
-                    .map(|n| (n.name.clone(), 0))
-                    .collect(),
-                ..Summary::default()
-            },
+            summary: Summary::starting(graph, instance, pacing.name()),
             pacing,
             quiet: false,
             last_exit_poll: 0,
@@ -218,12 +208,13 @@ impl<'a> Cycles<'a> {
             *k = start.k;
             return End::Break(None);
         }
+        *k = start.k;
         self.pacing.wait_start(start.t_k);
         if let Err(e) = self.tick(start.k, start.t_k) {
             return End::Break(Some(format!("{e:#}")));
         }
         self.last_cycle = start.k;
-        *k = start.k + 1;
+        *k += 1;
         let mut open = Open::new(start.k, start.t_k);
         open.skipped = start.skipped.min(u32::MAX as u64) as u32;
         let limit = self.pacing.collect_until(start.t_k, now_ns());

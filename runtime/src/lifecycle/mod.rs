@@ -33,6 +33,8 @@ mod restarts;
 mod spawner;
 mod status;
 mod swaps;
+#[cfg(test)]
+mod tests;
 mod warmup;
 
 pub(crate) use spawner::Spawner;
