@@ -47,7 +47,7 @@ fn main() -> std::process::ExitCode {
     let fail_at = arg("--fail-at").and_then(|s| s.parse().ok());
     run(move |setup| {
         Ok(Late {
-            cycles,
+            cycles: cycles.clone(),
             sleep: std::time::Duration::from_micros(sleep_us),
             fail_at,
             input: setup.input_signal("in", "u")?,

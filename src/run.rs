@@ -185,7 +185,7 @@ pub fn run(a: RunArgs) -> ExitCode {
         if graph.spec.mode != Mode::Lockstep {
             return bad("--swaps replays a swap log in lockstep; add `--mode lockstep`".into());
         }
-        match hil_runtime::swaplog::read(log) {
+        match hil_runtime::swaplog::read_for(log, &graph, &crate::kinds()) {
             Ok(entries) => opts.replay = entries,
             Err(e) => return bad(e.to_string()),
         }

@@ -205,3 +205,35 @@ fn set_and_swap_act_on_the_node_as_it_runs_now() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_clean(&inst);
 }
+
+/// A replayed log reaches the supervisor as `hil set` does: an entry that `hil set` would
+/// refuse is exit 2 naming the log's file and line and what is valid, and nothing starts.
+#[test]
+fn a_replayed_change_is_checked_before_anything_starts() {
+    let dir = scratch("set-bad-log");
+    let cases = [
+        (
+            r#"{"type":"set","node":"drive","param":"gain","index":0,"value":500.0,"cycle":10}"#,
+            "-100 to 100",
+        ),
+        (
+            r#"{"type":"set","node":"nosuch","param":"gain","index":0,"value":1.0,"cycle":10}"#,
+            "no node `nosuch`",
+        ),
+    ];
+    for (n, (entry, want)) in cases.iter().enumerate() {
+        let log = dir.join(format!("bad{n}.swaps.jsonl"));
+        std::fs::write(&log, format!("{entry}\n")).unwrap();
+        let inst = instance("set-bad-log");
+        let trace = dir.join(format!("never{n}.csv"));
+        let mut args = quickstart("lockstep", "cycles", "100", &inst, &trace);
+        args.extend(["--swaps".to_string(), log.display().to_string()]);
+        let o = run_owned(&args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(e.contains(&format!("bad{n}.swaps.jsonl:1:")), "{e}");
+        assert!(e.contains(want), "{e}");
+        assert!(!trace.exists(), "nothing started");
+        assert_clean(&inst);
+    }
+}

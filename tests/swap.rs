@@ -175,10 +175,13 @@ fn swap_on_the_wall_clock(
         }
         assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
         // Refused for the warm-up's misses: one missed deadline, or (a busy machine) no
-        // clean warm-up in the time the supervisor allows.
+        // clean warm-up in the time the supervisor allows, or a new process that fell so
+        // far behind in shadow that the frames of a cycle it had to compute were gone.
         let err = stderr(&o);
         assert!(
-            err.contains("missed its deadline") || err.contains("no clean warm-up"),
+            err.contains("missed its deadline")
+                || err.contains("no clean warm-up")
+                || err.contains("fell behind in shadow"),
             "{err}"
         );
         assert_eq!(
@@ -283,6 +286,78 @@ const SLOW: &str = r#"Graph(
     record: (ports: ["drive.out", "rig.sensors", "rig.applied", "emulator.cmd"]),
 )"#;
 
+/// Replays in lockstep, from its swap log, a realtime run of `graph` that wrote `run.csv`
+/// and the summary `json` in `dir`, and compares: the generations on every cycle, every
+/// signal on every cycle up to the first one where the wall clock changed what the rig
+/// applied (a fallback, a missed deadline — a consumer may take a frame of another cycle —
+/// or the row after a gap). Returns that first cycle (`u64::MAX`: none) and the switches.
+fn compare_with_replay(dir: &Path, graph: &Path, json: &Path) -> (u64, Vec<(u64, f64)>) {
+    let t = Trace::read(&dir.join("run.csv"));
+    let row = rows_by_cycle(&t, &summary(json));
+    let switches = changes(&t, "gen.emulator");
+    // Replay in lockstep, as many cycles as the run had.
+    let last = *row.keys().last().unwrap();
+    let replay = dir.join("replay.csv");
+    let inst2 = instance("swap-replay");
+    let o = run(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--cycles",
+        &(last + 1).to_string(),
+        "--trace",
+        replay.to_str().unwrap(),
+        "--swaps",
+        dir.join("run.csv.swaps.jsonl").to_str().unwrap(),
+        "--instance",
+        &inst2,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst2);
+    let r = Trace::read(&replay);
+    assert_eq!(r.header, t.header);
+    assert_eq!(r.rows.len() as u64, last + 1);
+    let (fb, miss) = (t.values("flags.fallback"), t.values("flags.miss"));
+    let cycles = t.values("cycle");
+    let first_changed = (0..t.rows.len())
+        .find(|&i| fb[i] != 0.0 || miss[i] != 0.0 || (i > 0 && cycles[i] != cycles[i - 1] + 1.0))
+        .map_or(u64::MAX, |i| cycles[i] as u64);
+    let gens: Vec<usize> = (0..t.header.len())
+        .filter(|&i| t.header[i].starts_with("gen."))
+        .collect();
+    let signals = t.signal_columns();
+    for (&k, &i) in &row {
+        let (a, b) = (&t.rows[i], &r.rows[k as usize]);
+        // A row the recorder lost (NaN) holds no generation to compare.
+        for &c in gens.iter().filter(|&&c| a[c] != "NaN") {
+            assert_eq!(a[c], b[c], "column {} of cycle {k}", t.header[c]);
+        }
+        if k < first_changed {
+            // A value the recorder lost (NaN) is not a value of the run.
+            for &c in signals.iter().filter(|&&c| a[c] != "NaN") {
+                assert_eq!(a[c], b[c], "column {} of cycle {k}", t.header[c]);
+            }
+        }
+    }
+    (first_changed, switches)
+}
+
+/// Starts `graph` on the wall clock under a new instance that writes its summary to `json`.
+fn spawn_realtime(graph: &Path, json: &Path) -> (String, std::process::Child) {
+    let inst = instance("swap-100");
+    let child = spawn(&[
+        "run".into(),
+        graph.display().to_string(),
+        "--instance".into(),
+        inst.clone(),
+        "--summary-json".into(),
+        json.display().to_string(),
+    ]);
+    wait_running(&inst);
+    (inst, child)
+}
+
 /// Five swaps at 100 Hz on the wall clock, replayed from their log in lockstep: the
 /// generations are the same on every cycle, and every signal is the same on every cycle up
 /// to the first one where the wall clock changed what the rig applied (a fallback or a
@@ -294,17 +369,8 @@ fn realtime_100hz_swaps_give_the_lockstep_replay_signals() {
     for attempt in 0..3 {
         let dir = scratch("swap-100");
         let graph = write_graph(&dir, "slow.ron", SLOW);
-        let inst = instance("swap-100");
         let json = dir.join("summary.json");
-        let child = spawn(&[
-            "run".into(),
-            graph.display().to_string(),
-            "--instance".into(),
-            inst.clone(),
-            "--summary-json".into(),
-            json.display().to_string(),
-        ]);
-        wait_running(&inst);
+        let (inst, child) = spawn_realtime(&graph, &json);
         for n in 0..5 {
             let spec = if n % 2 == 0 { "parker_rotor" } else { "fan" };
             swap_on_the_wall_clock(&inst, "emulator", &format!("loads/{spec}.ron"), "20");
@@ -312,59 +378,8 @@ fn realtime_100hz_swaps_give_the_lockstep_replay_signals() {
         let o = stop(&inst, child);
         assert!(o.status.success(), "{}", stderr(&o));
         assert_clean(&inst);
-        let t = Trace::read(&dir.join("run.csv"));
-        let row = rows_by_cycle(&t, &summary(&json));
-        let switches = changes(&t, "gen.emulator");
+        let (first_changed, switches) = compare_with_replay(&dir, &graph, &json);
         assert_eq!(switches.len(), 5);
-        // Replay in lockstep, as many cycles as the run had.
-        let last = *row.keys().last().unwrap();
-        let replay = dir.join("replay.csv");
-        let inst2 = instance("swap-100r");
-        let o = run(&[
-            "run",
-            graph.to_str().unwrap(),
-            "--mode",
-            "lockstep",
-            "--cycles",
-            &(last + 1).to_string(),
-            "--trace",
-            replay.to_str().unwrap(),
-            "--swaps",
-            dir.join("run.csv.swaps.jsonl").to_str().unwrap(),
-            "--instance",
-            &inst2,
-        ]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        assert_clean(&inst2);
-        let r = Trace::read(&replay);
-        assert_eq!(r.header, t.header);
-        assert_eq!(r.rows.len() as u64, last + 1);
-        // The first cycle the wall clock changed: a fallback, a missed deadline (a consumer
-        // may take a frame of another cycle), or the row after a gap.
-        let (fb, miss) = (t.values("flags.fallback"), t.values("flags.miss"));
-        let cycles = t.values("cycle");
-        let first_changed = (0..t.rows.len())
-            .find(|&i| {
-                fb[i] != 0.0 || miss[i] != 0.0 || (i > 0 && cycles[i] != cycles[i - 1] + 1.0)
-            })
-            .map_or(u64::MAX, |i| cycles[i] as u64);
-        let gens: Vec<usize> = (0..t.header.len())
-            .filter(|&i| t.header[i].starts_with("gen."))
-            .collect();
-        let signals = t.signal_columns();
-        for (&k, &i) in &row {
-            let (a, b) = (&t.rows[i], &r.rows[k as usize]);
-            // A row the recorder lost (NaN) holds no generation to compare.
-            for &c in gens.iter().filter(|&&c| a[c] != "NaN") {
-                assert_eq!(a[c], b[c], "column {} of cycle {k}", t.header[c]);
-            }
-            if k < first_changed {
-                // A value the recorder lost (NaN) is not a value of the run.
-                for &c in signals.iter().filter(|&&c| a[c] != "NaN") {
-                    assert_eq!(a[c], b[c], "column {} of cycle {k}", t.header[c]);
-                }
-            }
-        }
         let last_switch = switches.last().unwrap().0;
         eprintln!(
             "attempt {attempt}: signals equal to the replay up to cycle {first_changed}, last switch at {last_switch}"
@@ -374,6 +389,52 @@ fn realtime_100hz_swaps_give_the_lockstep_replay_signals() {
         }
     }
     eprintln!("every run had a fallback before its last switch: compared up to it only");
+}
+
+/// A swap's new process that falls behind in shadow (a 50 ms stall injected into its first
+/// cycle: five cycles at 100 Hz) starts its history again after the gap, the swap log names
+/// where, and the lockstep replay gives the run's signals on every cycle after the switch
+/// too. (Were the process to go on with the state of the cycles before the gap, the replay,
+/// which runs every cycle from the logged start, would differ from the switch on.)
+#[test]
+fn a_shadow_that_fell_behind_is_replayed_exactly() {
+    let _rt = realtime_lock();
+    // The stall strikes the swap's new process whatever generation it gets (an earlier
+    // attempt may have been refused).
+    let faults: Vec<String> = (2..=6)
+        .map(|g| format!("(node: \"emulator\", cycle: 0, generation: {g}, fault: Sleep(0.05))"))
+        .collect();
+    let src = SLOW.replace(
+        "    overrun:",
+        &format!("    faults: [{}],\n    overrun:", faults.join(", ")),
+    );
+    for attempt in 0..3 {
+        let dir = scratch("swap-gap");
+        let graph = write_graph(&dir, "gap.ron", &src);
+        let json = dir.join("summary.json");
+        let (inst, child) = spawn_realtime(&graph, &json);
+        let (generation, start, switch) =
+            swap_on_the_wall_clock(&inst, "emulator", "loads/parker_rotor.ron", "20");
+        assert!((2..=6).contains(&generation), "generation {generation}");
+        // The stall of its first cycle broke the warm-up: the clean window came after it.
+        assert!(
+            switch >= start + 20,
+            "warm-up from {start}, switch at {switch}"
+        );
+        wait_cycles(&inst, switch + 50);
+        let o = stop(&inst, child);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_clean(&inst);
+        let (first_changed, switches) = compare_with_replay(&dir, &graph, &json);
+        assert_eq!(switches.len(), 1);
+        eprintln!(
+            "attempt {attempt}: history from {start}, switch at {switch}, signals equal to the replay up to cycle {first_changed}"
+        );
+        if first_changed > switch + 50 {
+            return;
+        }
+    }
+    eprintln!("every run had a fallback before the switch: compared up to it only");
 }
 
 /// Kills the quickstart's emulator (SIGKILL) at 1 kHz on the wall clock and checks the

@@ -23,6 +23,9 @@ pub mod env {
     pub const FIRST_CYCLE: &str = "HIL_FIRST_CYCLE";
     /// A RON file with the node's entry for this process, replacing the graph's (a swap).
     pub const NODE_INFO: &str = "HIL_NODE_INFO";
+    /// Set for a swap's new process: until the switch it runs in shadow, computing every
+    /// cycle from its first with that cycle's own input frames (or it ends).
+    pub const SHADOW: &str = "HIL_SHADOW";
 }
 
 /// Makes the calling process receive SIGTERM when its parent dies; returns false when the

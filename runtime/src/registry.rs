@@ -57,8 +57,8 @@ impl<K: BuiltIn> Kind for Typed<K> {
     }
 
     fn run(&self, env: &NodeEnv, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-        let config: K::Config = config_of(env.info())?;
-        run_with(env, stop, |setup| K::build(config, setup))
+        // Parsed where the node is made: a process in shadow may make it again.
+        run_with(env, stop, |setup| K::build(config_of(setup.node)?, setup))
     }
 
     fn build_node(&self, setup: &Setup) -> Option<anyhow::Result<Box<dyn Node>>> {

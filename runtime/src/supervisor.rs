@@ -135,6 +135,18 @@ fn trace_path(graph: &Graph, opts: &RunOptions) -> Option<PathBuf> {
 
 /// Runs `graph` to the end. Returns the summary, or the failure (with its exit code).
 pub fn run(graph: &Graph, opts: &RunOptions) -> Result<Summary, RunFailure> {
+    // A replayed log reaches the supervisor as live requests do: checked the same way,
+    // before anything starts.
+    let kinds = opts.kinds.clone().unwrap_or_default();
+    for e in &opts.replay {
+        if let Err(why) = crate::swaplog::check_entry(e, graph, &kinds) {
+            return Err(RunError::BadInput(format!(
+                "the replayed entry of cycle {} cannot be replayed: {why}",
+                e.cycle()
+            ))
+            .into());
+        }
+    }
     let mut dir = InstanceDir::take(&opts.instance).map_err(|e| io(e.to_string()))?;
     if let Some(t) = trace_path(graph, opts)
         && let Err(e) = dir.claim_trace(&t)
@@ -458,5 +470,42 @@ fn run_inner(
     match failure {
         Some(f) => Err(node_failed(f, Some(summary))),
         None => Ok(summary),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::swaplog::SetEntry;
+
+    /// The library's entry point checks a replay as the command line does: a change out
+    /// of its range never reaches a process.
+    #[test]
+    fn a_replay_is_checked_before_anything_starts() {
+        let text = r#"Graph(
+            rate_hz: 100.0,
+            mode: Lockstep,
+            duration: 0.1,
+            nodes: {
+                "gain": Exec(program: "true", params: {"k": 2.0},
+                             tunable: {"k": (min: 0.0, max: 10.0)}, outputs: {"out": ["y"]}),
+            },
+        )"#;
+        let file = std::env::temp_dir().join("supervisor-replay-test.ron");
+        let kinds = crate::kind::Registry::new();
+        let graph = Graph::from_source(&file, text, &Default::default(), &kinds)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let mut opts = RunOptions::new("supervisor-replay-test-never-started");
+        opts.replay = vec![LogEntry::Set(SetEntry {
+            node: "gain".into(),
+            param: "k".into(),
+            index: 0,
+            value: 11.0,
+            cycle: 3,
+        })];
+        let f = run(&graph, &opts).expect_err("refused");
+        assert_eq!(f.exit_code(), 2, "{f}");
+        let msg = f.to_string();
+        assert!(msg.contains("cycle 3") && msg.contains("`k`"), "{msg}");
     }
 }

@@ -139,10 +139,75 @@ pub fn append(path: &Path, entry: &LogEntry) -> Result<()> {
 /// Reads a swap log for a replay (its `limit` entries, outcomes of the run, are left out);
 /// errors name the file and the line.
 pub fn read(path: &Path) -> Result<Vec<LogEntry>, hil_config::ParamError> {
+    Ok(read_numbered(path)?.into_iter().map(|(_, e)| e).collect())
+}
+
+/// Reads a swap log for a replay on `graph` and checks every entry as the supervisor
+/// checks a live request ([`check_entry`]); errors name the file and the entry's line.
+pub fn read_for(
+    path: &Path,
+    graph: &crate::graph::Graph,
+    registry: &crate::kind::Registry,
+) -> Result<Vec<LogEntry>, hil_config::ParamError> {
+    let entries = read_numbered(path)?;
+    for (line, e) in &entries {
+        if let Err(why) = check_entry(e, graph, registry) {
+            return Err(hil_config::ParamError::new(
+                path,
+                *line,
+                1,
+                format!(
+                    "this entry cannot be replayed on {}: {why}",
+                    graph.file.display()
+                ),
+            ));
+        }
+    }
+    Ok(entries.into_iter().map(|(_, e)| e).collect())
+}
+
+/// Checks a logged swap or parameter change against `graph` as `hil swap` and `hil set`
+/// are checked while a run goes ([`crate::swap::check_swap`], [`crate::swap::check_set`]):
+/// a swap's node computes and its entry passes its kind's check with the node's ports; a
+/// change names a tunable of the node, at the index the log gives, with a valid value.
+/// Why not, in one sentence.
+pub fn check_entry(
+    e: &LogEntry,
+    graph: &crate::graph::Graph,
+    registry: &crate::kind::Registry,
+) -> Result<(), String> {
+    match e {
+        LogEntry::Swap(s) => crate::swap::check_swap(
+            registry,
+            graph,
+            &s.node,
+            s.config.clone(),
+            s.spec.clone(),
+            0,
+            s.blend,
+        )
+        .map(|_| ())
+        .map_err(|r| r.to_string()),
+        LogEntry::Set(s) => {
+            let index = crate::swap::check_set(registry, graph, &s.node, &s.param, s.value)?;
+            if index != s.index {
+                return Err(format!(
+                    "parameter `{}` of node `{}` is #{index} in this graph, the log says #{}",
+                    s.param, s.node, s.index
+                ));
+            }
+            Ok(())
+        }
+        LogEntry::Limit(_) => Ok(()),
+    }
+}
+
+/// The entries of a swap log for a replay with their line numbers (1-based).
+fn read_numbered(path: &Path) -> Result<Vec<(usize, LogEntry)>, hil_config::ParamError> {
     let text = std::fs::read_to_string(path).map_err(|e| {
         hil_config::ParamError::new(path, 1, 1, format!("cannot read the swap log ({e}); give the `.swaps.jsonl` file a run wrote next to its trace"))
     })?;
-    let mut out: Vec<LogEntry> = Vec::new();
+    let mut out: Vec<(usize, LogEntry)> = Vec::new();
     for (n, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
@@ -158,7 +223,7 @@ pub fn read(path: &Path) -> Result<Vec<LogEntry>, hil_config::ParamError> {
         if matches!(e, LogEntry::Limit(_)) {
             continue;
         }
-        if let Some(prev) = out.last()
+        if let Some((_, prev)) = out.last()
             && e.cycle() < prev.cycle()
         {
             return Err(hil_config::ParamError::new(
@@ -172,7 +237,7 @@ pub fn read(path: &Path) -> Result<Vec<LogEntry>, hil_config::ParamError> {
                 ),
             ));
         }
-        out.push(e);
+        out.push((n + 1, e));
     }
     Ok(out)
 }

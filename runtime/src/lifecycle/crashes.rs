@@ -39,7 +39,10 @@ impl Lifecycle {
                 let generation = slot.next_generation;
                 slot.next_generation += 1;
                 let first = in_step.then_some(k);
-                match self.spawner.spawn(&slot.info, generation, first, true) {
+                match self
+                    .spawner
+                    .spawn(&slot.info, generation, first, true, false)
+                {
                     Ok(c) => {
                         self.procs.push(c);
                         if let Some(d) = &mut self.slots[i].down {

@@ -206,7 +206,7 @@ impl Lifecycle {
     /// Starts generation 1 of every node.
     pub fn start_all(&mut self) -> Result<()> {
         for s in &self.slots {
-            let c = self.spawner.spawn(&s.info, 1, None, false)?;
+            let c = self.spawner.spawn(&s.info, 1, None, false, false)?;
             self.procs.push(c);
         }
         for s in &mut self.slots {

@@ -25,13 +25,15 @@ pub(crate) struct Spawner {
 
 impl Spawner {
     /// Starts generation `generation` of `info`; `first_cycle` tells it where to begin,
-    /// `own_entry` hands it `info` instead of the graph's entry (a swap).
+    /// `own_entry` hands it `info` instead of the graph's entry (a restart, a swap),
+    /// `shadow` makes it a swap's new process ([`env::SHADOW`]).
     pub fn spawn(
         &self,
         info: &NodeInfo,
         generation: u32,
         first_cycle: Option<u64>,
         own_entry: bool,
+        shadow: bool,
     ) -> Result<ChildProc> {
         let mut cmd = match &info.launch {
             Launch::Program { path, args } => {
@@ -53,6 +55,9 @@ impl Spawner {
             .stdin(std::process::Stdio::null());
         if let Some(c) = first_cycle {
             cmd.env(env::FIRST_CYCLE, c.to_string());
+        }
+        if shadow {
+            cmd.env(env::SHADOW, "1");
         }
         if own_entry {
             let p = self.entry_file(&info.name, generation);

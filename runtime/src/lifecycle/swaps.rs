@@ -77,8 +77,12 @@ impl Lifecycle {
         forced: Option<&SwapEntry>,
     ) -> Result<()> {
         let slot = &mut self.slots[i];
-        let generation = slot.next_generation;
-        slot.next_generation += 1;
+        // A replay numbers the generation as the log does (a refused swap of the logged
+        // run took a number too), so that the traces' generation columns agree.
+        let generation = forced.map_or(slot.next_generation, |e| {
+            e.generation.max(slot.next_generation)
+        });
+        slot.next_generation = generation + 1;
         let mut info = slot.info.clone();
         info.config = req.config.clone();
         info.launch = req.launch.clone();
@@ -96,7 +100,7 @@ impl Lifecycle {
             forced_switch: forced.map(|e| e.cycle),
             switched: None,
         });
-        let c = self.spawner.spawn(&info, generation, first, true)?;
+        let c = self.spawner.spawn(&info, generation, first, true, true)?;
         self.procs.push(c);
         Ok(())
     }
@@ -214,7 +218,7 @@ impl Lifecycle {
             let done = SwapDone {
                 node: slot.info.name.clone(),
                 generation: s.generation,
-                warmup_start: s.warmup.first.unwrap_or(k),
+                warmup_start: s.warmup.history_start().unwrap_or(k),
                 cycle: s.switched.unwrap_or(k),
                 seconds: s.started.elapsed().as_secs_f64(),
             };

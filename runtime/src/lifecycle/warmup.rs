@@ -28,6 +28,9 @@ pub(crate) struct Warmup {
     pub judged: u32,
     /// Reports not yet judged: (cycle, stamp ns).
     reports: VecDeque<(u64, u64)>,
+    /// The first and the last cycle of the unbroken run of cycles reported so far (the
+    /// new process starts its history again after a gap).
+    run: Option<(u64, u64)>,
 }
 
 impl Warmup {
@@ -46,6 +49,16 @@ impl Warmup {
         self.first.get_or_insert(cycle);
         self.window_start.get_or_insert(cycle);
         self.reports.push_back((cycle, stamp));
+        self.run = match self.run {
+            Some((start, last)) if cycle == last + 1 => Some((start, cycle)),
+            _ => Some((cycle, cycle)),
+        };
+    }
+
+    /// Where the new process's history starts: the first cycle of the unbroken run of
+    /// cycles it reported (a replay starts it there), else where the warm-up started.
+    pub fn history_start(&self) -> Option<u64> {
+        self.run.map(|(start, _)| start).or(self.first)
     }
 
     /// Cycle `c` closed; `in_time(stamp)` says whether a report stamped so met its
@@ -142,6 +155,18 @@ mod tests {
         run(&mut w, 0..500, |c| c % 50 < 5);
         assert!(!w.is_hopeless());
         assert!(w.is_warm(45));
+    }
+
+    #[test]
+    fn the_history_starts_after_the_last_gap() {
+        let mut w = Warmup::starting_at(None);
+        for c in [10, 11, 12, 14, 15, 16] {
+            w.reported(c, 0);
+        }
+        assert_eq!(w.first, Some(10));
+        assert_eq!(w.history_start(), Some(14));
+        // Lockstep and replays: the start is known before any report.
+        assert_eq!(Warmup::starting_at(Some(7)).history_start(), Some(7));
     }
 
     #[test]

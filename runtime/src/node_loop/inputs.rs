@@ -20,6 +20,10 @@ impl Recent {
             self.next = (self.next + 1) % self.frames.len();
         }
     }
+    /// The frame of `generation` for cycle `cycle` itself, if it has come.
+    pub(crate) fn exact(&self, cycle: u64, generation: u32) -> Option<&Frame> {
+        self.find(cycle, generation)
+    }
     fn find(&self, cycle: u64, generation: u32) -> Option<&Frame> {
         self.frames
             .iter()
@@ -48,21 +52,30 @@ impl Recent {
 
 /// Reads input values for cycle `need` of a producer whose generations are `gens` (node
 /// index `producer`): the active generation's frame, mixed with the previous one's during
-/// a blend. Writes the values through `map` into `out`; false when the frame is missing.
+/// a blend; only the frames of cycle `need` itself when `exact` (a process in shadow).
+/// Writes the values through `map` into `out`; false when the frame is missing.
 pub(super) fn read_input(
     recent: &Recent,
     gens: &Generations,
     producer: usize,
     need: u64,
     map: &[usize],
+    exact: bool,
     out: &mut [f64],
 ) -> bool {
-    let Some(f) = recent.choose(need, gens.active(producer, need)) else {
+    let choose = |g: u32| {
+        if exact {
+            recent.exact(need, g)
+        } else {
+            recent.choose(need, g)
+        }
+    };
+    let Some(f) = choose(gens.active(producer, need)) else {
         return false;
     };
     let old = gens
         .blend_weight(producer, need)
-        .and_then(|w| Some((w, recent.choose(need, gens.previous[producer])?)));
+        .and_then(|w| Some((w, choose(gens.previous[producer])?)));
     for (j, &src) in map.iter().enumerate() {
         out[j] = match old {
             Some((w, o)) => (1.0 - w) * o.values[src] + w * f.values[src],
@@ -121,6 +134,12 @@ mod tests {
         assert!(!r.lacks(1, 1));
         assert_eq!(r.choose(1, 1).unwrap().cycle, 10);
         assert_eq!(r.choose(5, 1).unwrap().cycle, 5);
+        // A process in shadow takes only the cycle's own frame: none for cycle 1.
+        assert!(r.exact(1, 1).is_none());
+        assert_eq!(r.exact(5, 1).unwrap().cycle, 5);
+        let (g, mut out) = (Generations::first(), [0.0]);
+        assert!(!read_input(&r, &g, 0, 1, &[0], true, &mut out));
+        assert!(read_input(&r, &g, 0, 1, &[0], false, &mut out) && out[0] == 10.0);
         // A frame older than the cycle never stands in for it.
         assert!(r.choose(11, 1).is_none());
         // A safe-state frame is no cycle's frame.
@@ -147,7 +166,7 @@ mod tests {
         g.switch(3, 2, 10, 0);
         let mut out = [0.0];
         for (k, want) in [(8, 1.0), (9, 1.0), (10, 2.0), (11, 2.0)] {
-            assert!(read_input(&r, &g, 3, k, &[0], &mut out));
+            assert!(read_input(&r, &g, 3, k, &[0], false, &mut out));
             assert_eq!(out[0], want, "cycle {k}");
         }
         // The new generation's frame of cycle 12 has not come: waiting can still bring it.
@@ -165,7 +184,7 @@ mod tests {
         g.switch(0, 2, 10, 3);
         let mut out = [0.0];
         for (k, want) in [(10, 1.0), (11, 2.0), (12, 3.0), (13, 4.0)] {
-            assert!(read_input(&r, &g, 0, k, &[0], &mut out));
+            assert!(read_input(&r, &g, 0, k, &[0], false, &mut out));
             assert!((out[0] - want).abs() < 1e-12, "cycle {k}: {}", out[0]);
         }
     }

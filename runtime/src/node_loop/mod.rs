@@ -39,8 +39,9 @@ pub fn stop_flag() -> Result<Arc<AtomicBool>> {
 }
 
 /// Runs a user node process built by `make` until the supervisor stops it. Returns exit
-/// code 0 after a clean stop, 1 after a failure (the cause on stderr).
-pub fn run<N: Node, F: FnOnce(&Setup) -> Result<N>>(make: F) -> ExitCode {
+/// code 0 after a clean stop, 1 after a failure (the cause on stderr). `make` may be called
+/// again: a swap's new process that falls behind in shadow starts afresh.
+pub fn run<N: Node, F: Fn(&Setup) -> Result<N>>(make: F) -> ExitCode {
     exit_code(stop_flag().and_then(|stop| run_with(&NodeEnv::from_env()?, stop, make)))
 }
 
@@ -64,7 +65,7 @@ fn guarded<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
 }
 
 /// The loop of one node process, with an explicit environment and stop flag.
-pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
+pub fn run_with<N: Node, F: Fn(&Setup) -> Result<N>>(
     env: &NodeEnv,
     stop: Arc<AtomicBool>,
     make: F,
@@ -72,7 +73,7 @@ pub fn run_with<N: Node, F: FnOnce(&Setup) -> Result<N>>(
     run_inner(env, stop, make)
 }
 
-fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
+fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
     env: &NodeEnv,
     stop: Arc<AtomicBool>,
     make: F,
@@ -151,18 +152,21 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
         generation: env.generation,
         instance: &env.instance,
     };
-    let made = guarded("start-up", || make(&setup))
-        .with_context(|| format!("node `{}` could not start", env.name));
-    // A process started for a restart or a swap takes the parameters as they stand now.
-    let made = made.and_then(|mut n| {
-        if std::env::var_os(env::NODE_INFO).is_some() {
-            for t in &info.tunables {
-                guarded("set_param", || n.set_param(&t.name, t.value))?;
+    // The node as the process starts it (and as a process in shadow starts it again).
+    let build = || {
+        let made = guarded("start-up", || make(&setup))
+            .with_context(|| format!("node `{}` could not start", env.name));
+        // A process started for a restart or a swap takes the parameters as they stand now.
+        made.and_then(|mut n| {
+            if std::env::var_os(env::NODE_INFO).is_some() {
+                for t in &info.tunables {
+                    guarded("set_param", || n.set_param(&t.name, t.value))?;
+                }
             }
-        }
-        Ok(n)
-    });
-    let mut node = match made {
+            Ok(n)
+        })
+    };
+    let mut node = match build() {
         Ok(n) => n,
         Err(e) => {
             env.leave_failure(&format!("{e:#}"));
@@ -183,7 +187,15 @@ fn run_inner<N: Node, F: FnOnce(&Setup) -> Result<N>>(
             waker: &waker,
             reporter: &reporter,
         };
-        cycles(env, &stop, &mut node, &mut io, ports, &mut last_cycle)
+        cycles(
+            env,
+            &stop,
+            &mut node,
+            &build,
+            &mut io,
+            ports,
+            &mut last_cycle,
+        )
     });
     let safe = outputs.safe(&mut node, &mut io, info);
     let result = result.and(safe);
@@ -208,12 +220,14 @@ struct Ports<'a> {
     reporter: &'a Reporter,
 }
 
-/// The cycles of a node until a stop tick, a stop signal or a failure; `last_cycle`: the
-/// cycle in progress, for the failure report.
+/// The cycles of a node until a stop tick, a stop signal or a failure; `build` makes the
+/// node anew (a process in shadow starting again); `last_cycle`: the cycle in progress,
+/// for the failure report.
 fn cycles<N: Node>(
     env: &NodeEnv,
     stop: &AtomicBool,
     node: &mut N,
+    build: &dyn Fn() -> Result<N>,
     io: &mut Io,
     ports: Ports,
     last_cycle: &mut Option<u64>,
@@ -240,6 +254,16 @@ fn cycles<N: Node>(
         .ok()
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
+    // A swap's new process in shadow has a history the replay of the swap log can run
+    // again: every cycle from its start, in order, each with that cycle's own input
+    // frames. A process in shadow takes no other cycle's frame, and after a gap (a cycle
+    // it skipped, late or without its frames) it starts again as a new process would, from
+    // the cycle it computes next; the supervisor logs the start of the unbroken run of
+    // cycles it reported before the switch, where the replay starts it.
+    let shadow_process = std::env::var_os(env::SHADOW).is_some();
+    // The first cycle of the shadow's current history, and the last cycle computed.
+    let mut shadow_since: Option<u64> = None;
+    let mut last_done: Option<u64> = None;
     let mut pending: Option<Tick> = None;
     let nodes = graph.nodes.len();
     let mut struck = 0u64;
@@ -289,6 +313,20 @@ fn cycles<N: Node>(
             continue;
         }
         let tick = pending.take().expect("ready implies a tick");
+        let shadow = shadow_process
+            && tick.command == Tick::RUN
+            && tick.generations.active(info.index, tick.cycle) != env.generation;
+        if shadow && shadow_since.is_some() && last_done.is_some_and(|d| tick.cycle != d + 1) {
+            // A gap in the shadow's history: start again, as a new process would.
+            *node = build()?;
+            *io = Io::for_node(info, graph.period());
+            outputs.safe(node, io, info)?;
+            for s in ins.iter_mut() {
+                s.fallen = 0;
+                s.last = [0.0; crate::frame::MAX_SIGNALS];
+            }
+            shadow_since = None;
+        }
         if let Some(cause) = &tripped
             && tick.command != Tick::CONNECT
         {
@@ -346,6 +384,9 @@ fn cycles<N: Node>(
         // Await the inputs of this cycle; drivers only until the deadline.
         let until = (is_driver && tick.deadline_ns != 0).then_some(tick.deadline_ns);
         let mut newer = false;
+        // In shadow: an input frame of this cycle that can no longer come (its producer
+        // has published a later one).
+        let mut gone = false;
         let ready = wait.wait(waker, until, || {
             let mut all = true;
             for s in ins.iter_mut() {
@@ -356,11 +397,18 @@ fn cycles<N: Node>(
                     if let Some(need) = tick.cycle.checked_sub(s.delay)
                         && let g = tick.generations.active(s.producer, need)
                         && g != 0
-                        && s.recent.lacks(need, g)
                     {
-                        all = false;
+                        if shadow && s.recent.exact(need, g).is_none() {
+                            all = false;
+                            gone |= !s.recent.lacks(need, g);
+                        } else if s.recent.lacks(need, g) {
+                            all = false;
+                        }
                     }
                 }
+            }
+            if gone {
+                return true;
             }
             if !all {
                 // A stop ends the wait for every node. A newer cycle means this one is
@@ -377,6 +425,10 @@ fn cycles<N: Node>(
         });
         if stop.load(Ordering::Relaxed) {
             return Ok(());
+        }
+        if gone {
+            // A frame of this cycle that cannot come: a process in shadow skips the cycle.
+            continue;
         }
         // A lockstep driver whose producer died in this cycle: the newer tick is its
         // deadline, it applies the fallback in this cycle and goes on with the next.
@@ -400,6 +452,7 @@ fn cycles<N: Node>(
                 s.producer,
                 need,
                 &s.map,
+                shadow,
                 &mut port.values,
             ) {
                 // The bounded fallback: hold the last fresh values, ramp them to zero,
@@ -460,5 +513,9 @@ fn cycles<N: Node>(
         let flags = if mask != 0 { Frame::FALLBACK } else { 0 } | limit_flag;
         outputs.publish(io, info, false, tick.cycle, stamp, flags)?;
         reporter.send_timed(tick.cycle, stamp, mask, phase as u32, woke, busy)?;
+        last_done = Some(tick.cycle);
+        if shadow {
+            shadow_since.get_or_insert(tick.cycle);
+        }
     }
 }
