@@ -226,11 +226,7 @@ fn against_a_lockstep_run_a_png_is_written_and_bad_names_are_refused() {
         "the cycles so far are written: {}",
         stderr(&lo)
     );
-    assert_eq!(
-        files_of(&inst),
-        before,
-        "the scope left iceoryx2 files behind"
-    );
+    wait_files_back(&inst, &before, "the scope");
 
     let o = stop(&inst, child);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -376,11 +372,7 @@ fn the_live_view_draws_cycles_in_a_terminal_and_quits_on_ctrl_c_leaving_nothing(
         std::thread::sleep(Duration::from_millis(20));
     };
     assert!(status.success(), "{status:?}");
-    assert_eq!(
-        files_of(&inst),
-        before,
-        "the scope left iceoryx2 files behind"
-    );
+    wait_files_back(&inst, &before, "the scope");
     // The run went on without the scope.
     let o = run(&["status", "--instance", &inst, "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -188,6 +188,26 @@ pub fn files_of(inst: &str) -> Vec<String> {
     v
 }
 
+/// Waits (up to 30 s) until the iceoryx2 files of `inst` are `before` again: an observer
+/// that left (`what`) took its files with it, and the run's publishers have dropped their
+/// connections to its subscribers, which they do when they next look (a loaded machine
+/// may hold them back for a while). Fails naming the files that differ.
+pub fn wait_files_back(inst: &str, before: &[String], what: &str) {
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        let now = files_of(inst);
+        if now == before {
+            return;
+        }
+        if std::time::Instant::now() > until {
+            let added: Vec<_> = now.iter().filter(|f| !before.contains(f)).collect();
+            let gone: Vec<_> = before.iter().filter(|f| !now.contains(f)).collect();
+            panic!("{what} left iceoryx2 files behind: added {added:?}, removed {gone:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// Waits until `subscriptions` publishers of `inst` have connected to a new subscriber
 /// (iceoryx2 makes one `.connection` file per publisher–subscriber pair): the data flows.
 pub fn wait_attached(inst: &str, before: &[String], subscriptions: usize) {
