@@ -6,6 +6,7 @@
 //! the miss belongs to the producers of the commands it lacked. Lockstep has no deadline.
 //! Misses in the first `grace_cycles` are flagged but do not count against the policy.
 
+use crate::error::RunError;
 use crate::frame::MAX_NODES;
 use crate::graph::{Graph, Mode, OverrunPolicy};
 
@@ -136,7 +137,7 @@ impl Overruns {
 
     /// Counts the misses of cycle `k`; returns the failure the policy calls for, naming the
     /// node (`names` by index).
-    pub fn count(&mut self, k: u64, miss_mask: u64, names: &[String]) -> Option<String> {
+    pub fn count(&mut self, k: u64, miss_mask: u64, names: &[String]) -> Option<RunError> {
         if self.in_grace(k) {
             return None;
         }
@@ -147,16 +148,16 @@ impl Overruns {
             match self.policy {
                 OverrunPolicy::Warn => {}
                 OverrunPolicy::StopAfter(limit) if self.counted[i] >= limit => {
-                    failure = Some(format!(
+                    failure = Some(RunError::NodeFailed(format!(
                         "node `{name}` missed {} deadlines (overrun policy StopAfter({limit})); stopped at cycle {k}",
                         self.counted[i]
-                    ));
+                    )));
                 }
                 OverrunPolicy::StopAfter(_) => {}
                 OverrunPolicy::SafeStop => {
-                    failure = Some(format!(
+                    failure = Some(RunError::NodeFailed(format!(
                         "node `{name}` missed the deadline of cycle {k} (overrun policy SafeStop); outputs set to the safe state and stopped"
-                    ));
+                    )));
                 }
             }
         }
@@ -233,6 +234,8 @@ mod tests {
         assert_eq!(o.count(4, 0b10, &names()), None);
         assert_eq!(o.counted[1], 0);
         let f = o.count(5, 0b10, &names()).unwrap();
+        assert_eq!(f.exit_code(), 1);
+        let f = f.to_string();
         assert!(
             f.contains("`emulator`") && f.contains("SafeStop") && f.contains("cycle 5"),
             "{f}"
@@ -249,7 +252,7 @@ mod tests {
         assert_eq!(o.count(1, 0b10, &names()), None);
         assert_eq!(o.count(2, 0b01, &names()), None);
         assert_eq!(o.count(3, 0b10, &names()), None);
-        let f = o.count(4, 0b10, &names()).unwrap();
+        let f = o.count(4, 0b10, &names()).unwrap().to_string();
         assert!(f.contains("node `emulator` missed 3 deadlines"), "{f}");
         let mut w = Overruns {
             policy: OverrunPolicy::Warn,

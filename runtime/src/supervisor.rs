@@ -468,7 +468,10 @@ fn run_inner(
     bus.cleanup_dead();
     drop(control);
     match failure {
-        Some(f) => Err(node_failed(f, Some(summary))),
+        Some(error) => Err(RunFailure {
+            error,
+            summary: Some(Box::new(summary)),
+        }),
         None => Ok(summary),
     }
 }

@@ -5,6 +5,7 @@ use super::Cycles;
 use crate::accounting::Open;
 use crate::bus;
 use crate::clock::now_ns;
+use crate::error::RunError;
 use crate::frame::Done;
 use crate::lifecycle::{Lifecycle, Report};
 
@@ -18,7 +19,7 @@ pub(super) enum Collected {
     /// the next one once the node is back.
     Crashed,
     /// A node failed for good, or a stop was requested.
-    Aborted(Option<String>),
+    Aborted(Option<RunError>),
 }
 
 impl Cycles<'_> {
@@ -39,7 +40,7 @@ impl Cycles<'_> {
         }
         let n = self.graph.nodes.len();
         let mut failed: Option<(usize, u64)> = None;
-        let mut exited: Option<String> = None;
+        let mut exited: Option<RunError> = None;
         let mut crashed = false;
         let mut last_poll = self.last_exit_poll;
         let instance = self.summary.instance.clone();
@@ -147,7 +148,7 @@ impl Cycles<'_> {
     }
 
     /// Lockstep: waits until every recorder has written row `k`.
-    pub(super) fn await_recorders(&mut self, k: u64) -> Option<String> {
+    pub(super) fn await_recorders(&mut self, k: u64) -> Option<RunError> {
         if !self.schedule.has_recorders() {
             return None;
         }
@@ -161,10 +162,10 @@ impl Cycles<'_> {
         match self.collect(&mut open, None, limit, true) {
             Collected::Complete | Collected::Crashed => None,
             Collected::Aborted(why) => why,
-            Collected::Timeout => Some(format!(
+            Collected::Timeout => Some(RunError::NodeFailed(format!(
                 "the recorder did not write cycle {k} within {} s",
                 self.graph.spec.startup_timeout
-            )),
+            ))),
         }
     }
 }

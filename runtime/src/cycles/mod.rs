@@ -17,6 +17,7 @@ use crate::accounting::{Open, Overruns, Rules};
 use crate::bus::{self, Pub, Sub, Waker};
 use crate::clock::now_ns;
 use crate::control::Server;
+use crate::error::RunError;
 use crate::frame::{CycleReport, Done, ParamSet, Tick};
 use crate::graph::Graph;
 use crate::lifecycle::Lifecycle;
@@ -64,7 +65,7 @@ impl Stops<'_> {
 
 /// A cycle that ends the loop: `Some` failure, or `None` for a regular end (a stop, or a
 /// stall that skipped the run's last cycles).
-type End = ControlFlow<Option<String>>;
+type End = ControlFlow<Option<RunError>>;
 
 /// The state of the cycle loop.
 pub(crate) struct Cycles<'a> {
@@ -143,7 +144,7 @@ impl<'a> Cycles<'a> {
 
     /// Runs the cycles until the graph's length, a stop request or a failure. Returns the
     /// failure, if any, and the number of ticks sent.
-    pub fn run(&mut self, status: bool) -> (Option<String>, u64) {
+    pub fn run(&mut self, status: bool) -> (Option<RunError>, u64) {
         let bar = if status {
             Progress::new(self.schedule.cycles, "cycles")
         } else {
@@ -211,7 +212,7 @@ impl<'a> Cycles<'a> {
         *k = start.k;
         self.pacing.wait_start(start.t_k);
         if let Err(e) = self.tick(start.k, start.t_k) {
-            return End::Break(Some(format!("{e:#}")));
+            return End::Break(Some(RunError::io(e)));
         }
         self.last_cycle = start.k;
         *k += 1;
@@ -227,7 +228,7 @@ impl<'a> Cycles<'a> {
         let mut failure = pending.and_then(|p| self.close(p));
         match collected {
             Collected::Timeout if self.pacing.when_late() == Late::Hang => {
-                failure = Some(self.hang_message(&open));
+                failure = Some(RunError::NodeFailed(self.hang_message(&open)));
             }
             Collected::Timeout | Collected::Crashed => self.pending = Some(open),
             _ => {
@@ -257,7 +258,7 @@ impl<'a> Cycles<'a> {
     }
 
     /// Completes the summary at the end of the run (`failure`: what ended it, if any).
-    fn finish_summary(&mut self, failure: &Option<String>) {
+    fn finish_summary(&mut self, failure: &Option<RunError>) {
         let wall = now_ns().saturating_sub(self.t_start) as f64 * 1e-9;
         let s = &mut self.summary;
         s.wall_s = wall;
@@ -276,7 +277,7 @@ impl<'a> Cycles<'a> {
         s.histograms = Some(h);
         let signal = self.stops.signal.load(Ordering::Relaxed) as i32;
         s.ended = match (failure, signal) {
-            (Some(f), _) => f.clone(),
+            (Some(f), _) => f.to_string(),
             (None, libc::SIGINT) => "SIGINT".into(),
             (None, libc::SIGTERM) => "SIGTERM".into(),
             (None, _) if self.stops.requested() => "stopped".into(),
@@ -321,7 +322,7 @@ impl<'a> Cycles<'a> {
 
     /// Closes a cycle: misses, fallback, latency, the report for the recorder, the overrun
     /// policy. Returns the failure the policy calls for.
-    fn close(&mut self, o: Open) -> Option<String> {
+    fn close(&mut self, o: Open) -> Option<RunError> {
         let (k, t_k, deadline) = (o.k, o.t_k, self.schedule.deadline_ns);
         let verdict = self.rules.judge(&o);
         for l in self.rules.latencies(&o) {
@@ -343,7 +344,7 @@ impl<'a> Cycles<'a> {
             generations: self.life.gens.resolved(k),
         };
         if let Err(e) = bus::send(self.ports.reports, report) {
-            return Some(format!("{e:#}"));
+            return Some(RunError::io(e));
         }
         // Lockstep waits for the recorders row by row; in realtime they poll and write in
         // batches, off the critical path, instead of competing for a core every cycle.

@@ -5,6 +5,7 @@ use super::Cycles;
 use crate::bus;
 use crate::clock::now_ns;
 use crate::control::{Reply, Request, Status};
+use crate::error::RunError;
 use crate::frame::ParamSet;
 
 impl Cycles<'_> {
@@ -28,16 +29,16 @@ impl Cycles<'_> {
 
     /// Replays the parameter changes of the swap log due by cycle `k`; returns the failure
     /// of one that could not be made.
-    pub(super) fn replay_sets_due(&mut self, k: u64) -> Option<String> {
+    pub(super) fn replay_sets_due(&mut self, k: u64) -> Option<RunError> {
         let mut failure = None;
         while self.replay_sets.front().is_some_and(|e| e.cycle <= k) {
             let e = self.replay_sets.pop_front().expect("checked");
             let r = self.set(&e.node, e.index, e.value, e.cycle);
             if let Some(why) = r.error {
-                failure = Some(format!(
+                failure = Some(RunError::NodeFailed(format!(
                     "replaying {}.{} = {}: {why}",
                     e.node, e.param, e.value
-                ));
+                )));
             }
         }
         failure

@@ -6,6 +6,7 @@ use super::restarts::Verdict;
 use super::{Down, Lifecycle};
 use crate::bus::{self, Sub, Waker};
 use crate::clock::now_ns;
+use crate::error::RunError;
 use crate::frame::Done;
 use crate::graph::RestartThen;
 use crate::wait::WaitStrategy;
@@ -15,7 +16,7 @@ impl Lifecycle {
     /// Starts the new generations of crashed nodes whose backoff has passed. Where every
     /// cycle waits for every node, the cycle waits for the backoff (the node's consumers
     /// would wait for its frames), and the new process begins at cycle `k`.
-    pub(super) fn start_due_restarts(&mut self, k: u64) -> Option<String> {
+    pub(super) fn start_due_restarts(&mut self, k: u64) -> Option<RunError> {
         let in_step = self.pacing.waits_for_every_node();
         if in_step {
             let due = self
@@ -50,7 +51,7 @@ impl Lifecycle {
                             d.spawned = Some(Instant::now());
                         }
                     }
-                    Err(e) => return Some(format!("{e:#}")),
+                    Err(e) => return Some(RunError::io(e)),
                 }
             }
         }
@@ -65,7 +66,7 @@ impl Lifecycle {
         k: u64,
         dones: &Sub<Done>,
         waker: &Waker,
-    ) -> Option<String> {
+    ) -> Option<RunError> {
         if self.pacing.waits_for_every_node() {
             return self.await_ready(dones, waker, k);
         }
@@ -118,7 +119,7 @@ impl Lifecycle {
         dones: &Sub<Done>,
         waker: &Waker,
         k: u64,
-    ) -> Option<String> {
+    ) -> Option<RunError> {
         let waiting = |l: &Lifecycle| {
             l.slots.iter().any(|s| {
                 s.swap.as_ref().is_some_and(|w| !w.ready)
@@ -165,7 +166,7 @@ impl Lifecycle {
 
     /// The active process of node `i` failed in `cycle` (`cause`): restarts it per its
     /// policy; returns the failure that ends the run when it may not.
-    pub fn crashed(&mut self, i: usize, cycle: u64, cause: String) -> Option<String> {
+    pub fn crashed(&mut self, i: usize, cycle: u64, cause: String) -> Option<RunError> {
         let generation = self.gens.current[i];
         if let Some(c) = self.proc(i, generation) {
             c.settled = true;
@@ -186,7 +187,7 @@ impl Lifecycle {
     /// The generation started to restart node `i` failed at start-up (`why`: what it did):
     /// it is stopped and the failure counts against the node's budget; returns the failure
     /// that ends the run when the budget is spent and the graph says `SafeStop`.
-    pub(super) fn restart_failed(&mut self, i: usize, why: String) -> Option<String> {
+    pub(super) fn restart_failed(&mut self, i: usize, why: String) -> Option<RunError> {
         // No restarted generation: nothing failed.
         let generation = self.slots[i].down.as_ref().and_then(|d| d.generation)?;
         if let Some(c) = self.proc(i, generation) {
@@ -209,7 +210,7 @@ impl Lifecycle {
     /// Node `i` failed (`what` it did, `cause`): schedules its next generation after the
     /// backoff, or (`Never`, budget spent) returns the failure that ends the run, or (budget
     /// spent, `Continue`) leaves it down.
-    pub(super) fn failed(&mut self, i: usize, what: String, cause: String) -> Option<String> {
+    pub(super) fn failed(&mut self, i: usize, what: String, cause: String) -> Option<RunError> {
         let then = self.then;
         self.failures += 1;
         let slot = &mut self.slots[i];
@@ -217,7 +218,9 @@ impl Lifecycle {
         slot.cause = Some(cause.clone());
         let now = Instant::now();
         match slot.budget.on_failure(now) {
-            Verdict::Never => Some(format!("node `{name}` {what}: {cause}")),
+            Verdict::Never => Some(RunError::NodeFailed(format!(
+                "node `{name}` {what}: {cause}"
+            ))),
             Verdict::PastBudget { max, within } => {
                 slot.stopped = true;
                 slot.down = None;
@@ -225,9 +228,9 @@ impl Lifecycle {
                     "node `{name}` {what} ({cause}) and is past its restart budget ({max} restarts within {within} s)"
                 );
                 match then {
-                    RestartThen::SafeStop => Some(format!(
+                    RestartThen::SafeStop => Some(RunError::NodeFailed(format!(
                         "{msg}: it stays down and the run stops in the safe state"
-                    )),
+                    ))),
                     RestartThen::Continue => {
                         eprintln!(
                             "warning: {msg}: it stays down, its consumers fall back and the run goes on"
@@ -261,7 +264,7 @@ impl Lifecycle {
 
     /// Reaps processes that exited: a crash of an active process (restart or failure), a
     /// swap's new process (the swap fails). Returns the failure that ends the run.
-    pub fn poll_exits(&mut self, k: u64) -> Option<String> {
+    pub fn poll_exits(&mut self, k: u64) -> Option<RunError> {
         let mut events = Vec::new();
         for c in &mut self.procs {
             if c.settled {

@@ -297,7 +297,12 @@ impl Lifecycle {
     /// Before tick `k`: starts due restarts and replayed swaps, activates what is ready,
     /// switches swaps that warmed up and stops the generations they replaced. In lockstep
     /// it waits for processes it started. Returns a failure that ends the run.
-    pub fn before_tick(&mut self, k: u64, dones: &Sub<Done>, waker: &Waker) -> Option<String> {
+    pub fn before_tick(
+        &mut self,
+        k: u64,
+        dones: &Sub<Done>,
+        waker: &Waker,
+    ) -> Option<crate::error::RunError> {
         if let Some(f) = self.start_replayed_swaps(k) {
             return Some(f);
         }

@@ -4,6 +4,7 @@
 
 use super::{Lifecycle, RETIRE_AFTER, SWAP_TIMEOUT, Swap, Warmup};
 use crate::control::{Reply, SwapDone, SwapRequest};
+use crate::error::RunError;
 use crate::swaplog::{self, LogEntry, SwapEntry};
 use anyhow::Result;
 use std::sync::mpsc::Sender;
@@ -129,17 +130,20 @@ impl Lifecycle {
     }
 
     /// Starts the replayed swaps whose warm-up starts by cycle `k`.
-    pub(super) fn start_replayed_swaps(&mut self, k: u64) -> Option<String> {
+    pub(super) fn start_replayed_swaps(&mut self, k: u64) -> Option<RunError> {
         while self.replay.front().is_some_and(|e| e.warmup_start <= k) {
             let e = self.replay.pop_front().expect("checked");
             let Some(i) = self.slots.iter().position(|s| s.info.name == e.node) else {
-                return Some(format!(
+                return Some(RunError::NodeFailed(format!(
                     "the swap log names no node `{}` of this graph",
                     e.node
-                ));
+                )));
             };
             if let Err(err) = self.begin_swap(i, e.request(), None, k, Some(&e)) {
-                return Some(format!("replaying the swap of `{}`: {err:#}", e.node));
+                return Some(RunError::NodeFailed(format!(
+                    "replaying the swap of `{}`: {err:#}",
+                    e.node
+                )));
             }
         }
         None

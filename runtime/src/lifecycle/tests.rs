@@ -2,6 +2,7 @@
 //! budget, what `hil status` says of each state, and the swaps it refuses.
 
 use super::*;
+use crate::error::RunError;
 use crate::kind::Registry;
 
 /// A driver and a compute node with its restart policy `policy` and `then`.
@@ -68,6 +69,8 @@ fn crashes_within_the_budget_restart_and_past_it_the_run_stops_safe() {
     let f = l
         .crashed(i, 30, "exited with code 3".into())
         .expect("the run ends");
+    assert_eq!(f.exit_code(), 1, "a node's failure");
+    let f = f.to_string();
     assert!(f.contains("node `model`"), "{f}");
     assert!(f.contains("exited with code 3"), "{f}");
     assert!(
@@ -100,7 +103,10 @@ fn never_ends_the_run_at_the_first_failure() {
     let f = l
         .crashed(i, 4, "panicked in cycle".into())
         .expect("the run ends");
-    assert_eq!(f, "node `model` failed in cycle 4: panicked in cycle");
+    assert_eq!(
+        f,
+        RunError::NodeFailed("node `model` failed in cycle 4: panicked in cycle".into())
+    );
     // A driver is never restarted, whatever the graph says.
     let mut l = lifecycle("OnFailure(max: 5, within: 10.0, backoff: 0.0)", "SafeStop");
     let rig = l.index("rig").unwrap();
