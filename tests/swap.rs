@@ -233,6 +233,36 @@ fn realtime_1khz_swaps_switch_at_their_cycle() {
     let (switches, _, t, s) = ten_swaps_at_1khz("swap-rt", "20");
     assert_switched_at(&t, &switches);
     rows_by_cycle(&t, &s);
+    assert_swap_costs(&s, &switches);
+}
+
+/// The summary's cost of each swap: one per switch, at its K, its phases in order with
+/// times that add up, the phases up to the replaced generation's stop always there, and no
+/// more bad cycles in them than the run had.
+fn assert_swap_costs(s: &Value, switches: &[(u64, f64)]) {
+    const PHASES: [&str; 8] = [
+        "spawn", "exec", "attach", "build", "warm-up", "overlap", "stop", "after",
+    ];
+    let costs = s["swaps"]
+        .as_array()
+        .expect("the summary has the swaps' costs");
+    assert_eq!(costs.len(), switches.len(), "{s}");
+    let (mut missed, mut fallback) = (0, 0);
+    for (c, (k, g)) in costs.iter().zip(switches) {
+        assert_eq!(c["cycle"].as_u64(), Some(*k), "{c}");
+        assert_eq!(c["generation"].as_f64(), Some(*g), "{c}");
+        let phases = c["phases"].as_array().unwrap();
+        let names: Vec<&str> = phases.iter().map(|p| p["name"].as_str().unwrap()).collect();
+        assert_eq!(names[..6], PHASES[..6], "{c}");
+        assert!(PHASES.starts_with(&names), "{c}");
+        for p in phases {
+            assert!(p["seconds"].as_f64().unwrap() >= 0.0, "{c}");
+            missed += p["missed"].as_u64().unwrap();
+            fallback += p["fallback"].as_u64().unwrap();
+        }
+    }
+    assert!(missed <= s["missed_cycles"].as_u64().unwrap(), "{s}");
+    assert!(fallback <= s["fallback_cycles"].as_u64().unwrap(), "{s}");
 }
 
 /// Measurement: ten swaps at 1 kHz, command to reply (p50, max) and how many switch windows
@@ -259,6 +289,98 @@ fn measure_swaps_at_1khz() {
         s["missed_cycles"],
         t.rows.len()
     );
+}
+
+/// Measurement: what swaps cost the rig at 1 kHz, in rotation. Three pairs of 30 s
+/// quickstart runs, one without swaps and one with 15 (every 2 s, between the fan and the
+/// Parker rotor, warm-up 100), alternating; per pair the missed and fallback cycles and
+/// what each swap added, then per phase (the summary's `swaps`) the median time and the
+/// missed and fallback cycles per swap. docs/benchmarks.md cites it:
+/// `cargo test --release --test swap measure_swap_cost_at_1khz -- --ignored --nocapture`.
+#[test]
+#[ignore = "measurement: prints figures of the machine"]
+fn measure_swap_cost_at_1khz() {
+    let _rt = realtime_lock();
+    let one = |tag: &str, swaps: usize| -> Value {
+        let dir = scratch(tag);
+        let inst = instance(tag);
+        let json = dir.join("summary.json");
+        let mut args = quickstart("realtime", "duration", "30", &inst, &dir.join("run.csv"));
+        args.extend(["--summary-json".to_string(), json.display().to_string()]);
+        let child = spawn(&args);
+        wait_running(&inst);
+        let t0 = Instant::now();
+        for n in 0..swaps {
+            let spec = if n % 2 == 0 { "parker_rotor" } else { "fan" };
+            swap_on_the_wall_clock(&inst, "emulator", &format!("loads/{spec}.ron"), "100");
+            // The next swap 2 s after the first's start: pacing, not synchronisation.
+            let next = Duration::from_secs(2 * (n as u64 + 1));
+            std::thread::sleep(next.saturating_sub(t0.elapsed()));
+        }
+        let o = child.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_clean(&inst);
+        summary(&json)
+    };
+    let count = |s: &Value, k: &str| s[k].as_f64().unwrap();
+    let mut added = Vec::new();
+    let mut with_swaps = Vec::new();
+    for pair in 0..3 {
+        let without = one(&format!("swap-cost-0-{pair}"), 0);
+        let with = one(&format!("swap-cost-15-{pair}"), 15);
+        let n = with["swaps"].as_array().map_or(0, |a| a.len()) as f64;
+        let per = |k: &str| (count(&with, k) - count(&without, k)) / n.max(1.0);
+        println!(
+            "pair {}: without swaps {} missed, {} fallback; with {n} swaps {} missed, {} fallback: {:+.2} missed and {:+.2} fallback cycles per swap",
+            pair + 1,
+            without["missed_cycles"],
+            without["fallback_cycles"],
+            with["missed_cycles"],
+            with["fallback_cycles"],
+            per("missed_cycles"),
+            per("fallback_cycles"),
+        );
+        added.push((per("missed_cycles"), per("fallback_cycles")));
+        with_swaps.push(with);
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    println!(
+        "median over the pairs: {:+.2} missed, {:+.2} fallback cycles per swap",
+        median(added.iter().map(|a| a.0).collect()),
+        median(added.iter().map(|a| a.1).collect()),
+    );
+    let costs: Vec<&Value> = with_swaps
+        .iter()
+        .flat_map(|s| s["swaps"].as_array().unwrap())
+        .collect();
+    println!(
+        "phase     median ms   missed/swap   fallback/swap   ({} swaps)",
+        costs.len()
+    );
+    for name in [
+        "spawn", "exec", "attach", "build", "warm-up", "overlap", "stop", "after",
+    ] {
+        let ps: Vec<&Value> = costs
+            .iter()
+            .flat_map(|c| c["phases"].as_array().unwrap())
+            .filter(|p| p["name"] == name)
+            .collect();
+        let n = costs.len().max(1) as f64;
+        let sum = |k: &str| ps.iter().map(|p| p[k].as_f64().unwrap()).sum::<f64>();
+        let ms = median(
+            ps.iter()
+                .map(|p| p["seconds"].as_f64().unwrap() * 1e3)
+                .collect(),
+        );
+        println!(
+            "{name:<9} {ms:>9.2}   {:>11.2}   {:>13.2}",
+            sum("missed") / n,
+            sum("fallback") / n
+        );
+    }
 }
 
 /// A graph that holds its deadlines at 100 Hz with margin: the fan emulated by model

@@ -208,9 +208,11 @@ pub struct Done {
     /// Phase of the fallback the node applied in this cycle (drivers): 0 none, 1 hold,
     /// 2 ramp, 3 zero ([`crate::graph::FallbackPhase`]); the highest of its inputs'.
     pub fallback_phase: u32,
-    /// CLOCK_MONOTONIC time at which the node woke for this cycle's tick, ns (0: unknown).
+    /// CLOCK_MONOTONIC time at which the node woke for this cycle's tick, ns (0: unknown);
+    /// with [`Done::READY`], when the process began to read its environment.
     pub woke_ns: u64,
-    /// Time the node spent in its own code this cycle (sample and cycle), ns.
+    /// Time the node spent in its own code this cycle (sample and cycle), ns; with
+    /// [`Done::READY`], how long building its node took.
     pub busy_ns: u64,
 }
 

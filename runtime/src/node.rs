@@ -49,11 +49,14 @@ pub struct NodeEnv {
     pub supervisor: Option<u32>,
     /// Trace path override.
     pub trace: Option<PathBuf>,
+    /// When the process began to read its environment (ns, [`crate::clock::now_ns`]).
+    pub entered_ns: u64,
 }
 
 impl NodeEnv {
     /// Reads the environment and the resolved graph.
     pub fn from_env() -> Result<NodeEnv> {
+        let entered_ns = crate::clock::now_ns();
         let var = |k: &str| {
             std::env::var(k).map_err(|_| anyhow!("{k} is not set: this program is a node of a hil graph; start it with `hil run GRAPH`"))
         };
@@ -88,6 +91,7 @@ impl NodeEnv {
                 .ok()
                 .and_then(|p| p.parse().ok()),
             trace: std::env::var_os(env::TRACE).map(PathBuf::from),
+            entered_ns,
         })
     }
 

@@ -167,6 +167,52 @@ pub struct Summary {
     pub node_failures: u32,
     /// The limits that tripped, in order ([`crate::limits`]).
     pub trips: Vec<crate::limits::Trip>,
+    /// What each hot swap that switched cost the run, phase by phase.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub swaps: Vec<SwapCost>,
+}
+
+/// What one hot swap cost the run: its phases from the request to a few cycles after the
+/// replaced generation exited, each with the cycles in it (by their scheduled start) that
+/// missed a deadline, fell back or were skipped.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SwapCost {
+    /// The node swapped.
+    pub node: String,
+    /// Its new generation.
+    pub generation: u32,
+    /// The cycle K from which the new generation is active.
+    pub cycle: u64,
+    /// The phases, in order ([`SwapCost::PHASES`]; a phase whose end was not seen is left
+    /// out and its time goes to the next).
+    pub phases: Vec<SwapPhase>,
+}
+
+impl SwapCost {
+    /// The phases of a swap, in order: `spawn` (the supervisor forks and execs the new
+    /// process), `exec` (until the process reads its environment: loading, start of main,
+    /// the resolved graph), `attach` (its bus ports), `build` (its node: the load model and
+    /// what it reads), `warm-up` (in shadow, until the switch cycle K begins), `overlap`
+    /// (the replaced generation runs on unconsumed), `stop` (from the replaced
+    /// generation's stop request to its exit), `after` (20 cycles after that exit).
+    pub const PHASES: [&'static str; 8] = [
+        "spawn", "exec", "attach", "build", "warm-up", "overlap", "stop", "after",
+    ];
+}
+
+/// One phase of a swap.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SwapPhase {
+    /// Its name, one of [`SwapCost::PHASES`].
+    pub name: &'static str,
+    /// How long it took, s.
+    pub seconds: f64,
+    /// Cycles in it that missed a deadline.
+    pub missed: u32,
+    /// Cycles in it in which a driver applied the fallback.
+    pub fallback: u32,
+    /// Cycles in it that were skipped (a stall of the supervisor).
+    pub skipped: u32,
 }
 
 impl Summary {
@@ -230,6 +276,27 @@ impl std::fmt::Display for Summary {
             write!(
                 f,
                 "\n  note: misses of a few ms about once a second are this kind of machine, not the graph: `hil bench` runs a plain timer beside the same deadline for comparison"
+            )?;
+        }
+        if !self.swaps.is_empty() {
+            let phases: Vec<String> = SwapCost::PHASES
+                .iter()
+                .map(|name| {
+                    let of = |p: &&SwapPhase| p.name == *name;
+                    let all = || self.swaps.iter().flat_map(|s| s.phases.iter().filter(of));
+                    let missed: u32 = all().map(|p| p.missed).sum();
+                    let fallback: u32 = all().map(|p| p.fallback).sum();
+                    let mut t: Vec<f64> = all().map(|p| p.seconds).collect();
+                    t.sort_by(f64::total_cmp);
+                    let median = t.get(t.len() / 2).copied().unwrap_or(0.0);
+                    format!("{name} {} {missed}/{fallback}", duration(median * 1e6))
+                })
+                .collect();
+            write!(
+                f,
+                "\n  {} swaps, per phase the median time and the missed/fallback cycles of all: {}",
+                self.swaps.len(),
+                phases.join(", ")
             )?;
         }
         for t in &self.trips {

@@ -435,6 +435,7 @@ fn run_inner(
         t.strip_prefix(&cwd).unwrap_or(&t).display().to_string()
     });
     summary.node_failures = cycles.life.failures;
+    summary.swaps = cycles.life.swap_costs();
     let generations = cycles.life.gens;
     *procs_out = std::mem::take(&mut cycles.life.procs);
     let period = graph.period_ns();

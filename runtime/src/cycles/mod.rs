@@ -333,7 +333,8 @@ impl<'a> Cycles<'a> {
                 self.life.latency(i, o.done_at[i].saturating_sub(t_k));
             }
         }
-        self.life.closed(k, t_k);
+        self.life
+            .closed(k, t_k, verdict.miss_mask != 0, verdict.fallback, o.skipped);
         let miss_mask = verdict.miss_mask;
         let report = CycleReport {
             cycle: k,

@@ -266,9 +266,13 @@ impl Lifecycle {
     /// swap's new process (the swap fails). Returns the failure that ends the run.
     pub fn poll_exits(&mut self, k: u64) -> Option<RunError> {
         let mut events = Vec::new();
+        let mut reaped = Vec::new();
         for c in &mut self.procs {
             if c.settled {
-                let _ = c.poll();
+                let known = c.status.is_some();
+                if c.poll().is_some() && !known {
+                    reaped.push((c.name.clone(), c.generation));
+                }
                 continue;
             }
             if let Some(st) = c.poll() {
@@ -279,6 +283,10 @@ impl Lifecycle {
                     crate::process::describe_exit(c, st),
                 ));
             }
+        }
+        let now = now_ns();
+        for (name, generation) in reaped {
+            self.replaced_exited(&name, generation, now);
         }
         for (name, generation, cause) in events {
             let Some(i) = self.slots.iter().position(|s| s.info.name == name) else {

@@ -28,6 +28,7 @@
 //! `node.NAME.GEN.ron` in the instance's folder; the file is removed when that generation
 //! ends, so the folder holds at most one per live generation.
 
+mod cost;
 mod crashes;
 mod restarts;
 mod spawner;
@@ -86,6 +87,8 @@ struct Swap {
     forced_switch: Option<u64>,
     /// The switch cycle, once announced.
     switched: Option<u64>,
+    /// What it costs the run, phase by phase.
+    cost: cost::Tally,
 }
 
 /// One node's processes.
@@ -136,6 +139,12 @@ pub(crate) struct Lifecycle {
     outbox: Vec<(Sender<Reply>, Reply)>,
     /// Failures of node processes so far (crashes and failed restarts).
     pub failures: u32,
+    /// The cycle period, ns.
+    period_ns: u64,
+    /// The costs of swaps that switched, whose replaced generation has not ended yet.
+    retiring: Vec<cost::Tally>,
+    /// The costs of swaps that are complete.
+    costs: Vec<crate::summary::SwapCost>,
 }
 
 impl Lifecycle {
@@ -179,6 +188,9 @@ impl Lifecycle {
             replay: replay.into(),
             outbox: Vec::new(),
             failures: 0,
+            period_ns: graph.period_ns(),
+            retiring: Vec::new(),
+            costs: Vec::new(),
         }
     }
 
@@ -282,6 +294,12 @@ impl Lifecycle {
         {
             if d.flags & Done::READY != 0 {
                 s.ready = true;
+                s.cost.mark(cost::Mark::Entered, d.woke_ns);
+                if d.woke_ns != 0 {
+                    s.cost
+                        .mark(cost::Mark::Attached, d.stamp_ns.saturating_sub(d.busy_ns));
+                }
+                s.cost.mark(cost::Mark::Ready, d.stamp_ns);
             } else if d.flags == 0 && s.switched.is_none() {
                 s.warmup.reported(d.cycle, d.stamp_ns);
             }
@@ -316,6 +334,13 @@ impl Lifecycle {
         self.advance_swaps(k);
         self.retire_replaced(k);
         None
+    }
+
+    /// What the swaps that switched cost the run, those whose replaced generation is still
+    /// ending included (with the phases seen so far).
+    pub fn swap_costs(&self) -> Vec<crate::summary::SwapCost> {
+        let ending = self.retiring.iter().map(cost::Tally::cost);
+        self.costs.iter().cloned().chain(ending).collect()
     }
 
     /// Takes the replies of swaps that ended, to send once the status shows them.

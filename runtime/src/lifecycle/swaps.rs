@@ -2,7 +2,9 @@
 //! switched to at the cycle the tick announces, and the generation it replaced is stopped
 //! [`RETIRE_AFTER`] cycles later; a swap that fails leaves the running generation as it was.
 
+use super::cost::{Mark, Tally};
 use super::{Lifecycle, RETIRE_AFTER, SWAP_TIMEOUT, Swap, Warmup};
+use crate::clock::now_ns;
 use crate::control::{Reply, SwapDone, SwapRequest};
 use crate::error::RunError;
 use crate::swaplog::{self, LogEntry, SwapEntry};
@@ -21,14 +23,38 @@ impl Lifecycle {
         awaited.then_some(s.generation)
     }
 
-    /// After cycle `c` (started at `t_c`, ns) closed: judges the warm-up of swaps.
-    pub fn closed(&mut self, c: u64, t_c: u64) {
+    /// After cycle `c` (started at `t_c`, ns) closed, which `missed`, fell back
+    /// (`fallback`) or came after `skipped` cycles: judges the warm-up of swaps and counts
+    /// the cycle against the swaps in progress.
+    pub fn closed(&mut self, c: u64, t_c: u64, missed: bool, fallback: bool, skipped: u32) {
         let pacing = &self.pacing;
         for slot in &mut self.slots {
             let Some(s) = &mut slot.swap else { continue };
             let judging = s.switched.is_none() && s.forced_switch.is_none();
             s.warmup
                 .closed(c, judging, |stamp| pacing.in_time(stamp, t_c));
+            s.cost.closed(c, t_c, missed, fallback, skipped);
+        }
+        let mut i = 0;
+        while i < self.retiring.len() {
+            if self.retiring[i].closed(c, t_c, missed, fallback, skipped) {
+                let done = self.retiring.remove(i);
+                self.costs.push(done.cost());
+            } else {
+                i += 1;
+            }
+        }
+    }
+
+    /// The replaced generation `generation` of node `name` was reaped at `t_ns`.
+    pub(super) fn replaced_exited(&mut self, name: &str, generation: u32, t_ns: u64) {
+        let period = self.period_ns;
+        if let Some(t) = self
+            .retiring
+            .iter_mut()
+            .find(|t| t.replaces(name, generation))
+        {
+            t.exited(t_ns, period);
         }
     }
 
@@ -90,6 +116,7 @@ impl Lifecycle {
         info.params = req.params.clone();
         info.tunables = req.tunables.clone();
         let first = (self.pacing.waits_for_every_node() || forced.is_some()).then_some(k);
+        let cost = Tally::new(&slot.info.name, generation, now_ns());
         slot.swap = Some(Swap {
             request: req,
             info: info.clone(),
@@ -100,9 +127,13 @@ impl Lifecycle {
             warmup: Warmup::starting_at(first),
             forced_switch: forced.map(|e| e.cycle),
             switched: None,
+            cost,
         });
         let c = self.spawner.spawn(&info, generation, first, true, true)?;
         self.procs.push(c);
+        if let Some(s) = &mut self.slots[i].swap {
+            s.cost.mark(Mark::Spawned, now_ns());
+        }
         Ok(())
     }
 
@@ -171,6 +202,8 @@ impl Lifecycle {
                 slot.retire = Some((old, k + blend as u64 + 1 + RETIRE_AFTER));
                 if let Some(s) = &mut slot.swap {
                     s.switched = Some(k);
+                    s.cost.cycle = Some(k);
+                    s.cost.old = Some(old);
                 }
                 continue;
             }
@@ -208,16 +241,25 @@ impl Lifecycle {
             if k < at {
                 continue;
             }
+            let stopped_at = now_ns();
+            let mut gone = true;
             if let Some(c) = self.proc(i, old) {
                 c.settled = true;
                 c.deprioritize();
                 c.signal(libc::SIGTERM);
+                gone = c.status.is_some();
             }
             self.forget_entry(i, old);
             let slot = &mut self.slots[i];
             slot.retire = None;
             slot.activated = Instant::now();
             let Some(s) = slot.swap.take() else { continue };
+            let mut cost = s.cost.clone();
+            cost.mark(Mark::Retired, stopped_at);
+            if gone {
+                cost.exited(stopped_at, self.period_ns);
+            }
+            self.retiring.push(cost);
             slot.info = s.info.clone();
             let done = SwapDone {
                 node: slot.info.name.clone(),

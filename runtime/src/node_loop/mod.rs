@@ -166,6 +166,7 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
             Ok(n)
         })
     };
+    let build_start = now_ns();
     let mut node = match build() {
         Ok(n) => n,
         Err(e) => {
@@ -174,11 +175,12 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
             return Err(e);
         }
     };
+    let build_ns = now_ns().saturating_sub(build_start);
     let mut io = Io::for_node(info, graph.period());
     // The cycle in progress (the last one begun), for the FAILED report.
     let mut last_cycle: Option<u64> = None;
     let result = outputs.safe(&mut node, &mut io, info).and_then(|()| {
-        report(u64::MAX, now_ns(), 0, Done::READY)?;
+        reporter.ready(now_ns(), env.entered_ns, build_ns)?;
         let ports = Ports {
             ins: &mut ins,
             outputs: &outputs,

@@ -43,6 +43,15 @@ impl Reporter {
         self.send_done(d, mask)
     }
 
+    /// The READY report, stamped `stamp` (ns): `entered` (ns) when the process began to
+    /// read its environment, `build` (ns) how long building its node took.
+    pub(crate) fn ready(&self, stamp: u64, entered: u64, build: u64) -> Result<()> {
+        let mut d = Done::new(self.node, self.generation, u64::MAX, stamp, Done::READY);
+        d.woke_ns = entered;
+        d.busy_ns = build;
+        self.send_done(d, 0)
+    }
+
     /// A cycle's report (no flags) with the fallback phase the node applied (0 none), when
     /// it woke (ns) and how long it was busy (ns).
     pub(crate) fn send_timed(
