@@ -76,15 +76,7 @@ impl Run {
         let dir = scratch(tag);
         let graph = write_graph(&dir, "g.ron", &GRAPH.replace("@EXTRA@", extra));
         let inst = instance(tag);
-        let child = spawn(&[
-            "run".into(),
-            graph.display().to_string(),
-            "--instance".into(),
-            inst.clone(),
-            "--summary-json".into(),
-            dir.join("summary.json").display().to_string(),
-        ]);
-        let mut child = child;
+        let mut child = spawn_run(&graph, &inst, &dir.join("summary.json"));
         let up = wait_for("the run starting", Duration::from_secs(60), || {
             if child.try_wait().unwrap().is_some() {
                 return Some(false);

@@ -468,14 +468,7 @@ fn compare_with_replay(dir: &Path, graph: &Path, json: &Path) -> (u64, Vec<(u64,
 /// Starts `graph` on the wall clock under a new instance that writes its summary to `json`.
 fn spawn_realtime(graph: &Path, json: &Path) -> (String, std::process::Child) {
     let inst = instance("swap-100");
-    let child = spawn(&[
-        "run".into(),
-        graph.display().to_string(),
-        "--instance".into(),
-        inst.clone(),
-        "--summary-json".into(),
-        json.display().to_string(),
-    ]);
+    let child = spawn_run(graph, &inst, json);
     wait_running(&inst);
     (inst, child)
 }

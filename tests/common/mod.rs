@@ -238,6 +238,18 @@ pub fn spawn(args: &[String]) -> std::process::Child {
     child
 }
 
+/// Starts `hil run GRAPH --instance INST --summary-json JSON` in the background ([`spawn`]).
+pub fn spawn_run(graph: &Path, inst: &str, json: &Path) -> std::process::Child {
+    spawn(&[
+        "run".into(),
+        graph.display().to_string(),
+        "--instance".into(),
+        inst.to_string(),
+        "--summary-json".into(),
+        json.display().to_string(),
+    ])
+}
+
 thread_local! {
     /// Processes this test thread started in the background.
     static STARTED: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
