@@ -254,7 +254,7 @@ impl Lifecycle {
             slot.retire = None;
             slot.activated = Instant::now();
             let Some(s) = slot.swap.take() else { continue };
-            let mut cost = s.cost.clone();
+            let mut cost = s.cost;
             cost.mark(Mark::Retired, stopped_at);
             if gone {
                 cost.exited(stopped_at, self.period_ns);
