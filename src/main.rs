@@ -169,6 +169,14 @@ fn run_node(name: &str) -> ExitCode {
             "node name {name} does not match HIL_NODE {}",
             env.name
         );
+        // The supervisor starts `hil node` without a pre-exec hook (posix_spawn): the
+        // parent-death signal is asked for here, for every built-in kind.
+        if let Some(pid) = env.supervisor {
+            anyhow::ensure!(
+                hil_runtime::process::die_with_parent(Some(pid)),
+                "the supervisor exited before node `{name}` started"
+            );
+        }
         let registry = kinds();
         let kind_name = &env.info().kind;
         let kind = registry

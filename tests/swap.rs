@@ -236,6 +236,71 @@ fn realtime_1khz_swaps_switch_at_their_cycle() {
     assert_swap_costs(&s, &switches);
 }
 
+/// The environment variable `var` of process `pid` (None when it has none or is gone).
+fn env_of(pid: u32, var: &str) -> Option<String> {
+    let env = std::fs::read(format!("/proc/{pid}/environ")).ok()?;
+    let prefix = format!("{var}=");
+    env.split(|&b| b == 0)
+        .find_map(|v| v.strip_prefix(prefix.as_bytes()))
+        .map(|v| String::from_utf8_lossy(v).into_owned())
+}
+
+/// A realtime swap starts no process and ends none: the standby process started with the
+/// run becomes the new generation, and the generation it replaced stands by for the next
+/// swap, so that the run's processes stay the same through any number of swaps (and the
+/// replaced one comes back as a later generation).
+#[test]
+fn realtime_swaps_start_no_process_and_end_none() {
+    let _rt = realtime_lock();
+    let dir = scratch("swap-standby");
+    let inst = instance("swap-standby");
+    let child = spawn(&quickstart(
+        "realtime",
+        "duration",
+        "600",
+        &inst,
+        &dir.join("run.csv"),
+    ));
+    wait_running(&inst);
+    let mut before = processes_of(&inst);
+    before.sort();
+    // Four nodes and the standby processes of the two that compute.
+    assert_eq!(before.len(), 6, "{before:?}");
+    let standby: Vec<u32> = before
+        .iter()
+        .copied()
+        .filter(|&p| {
+            env_of(p, "HIL_STANDBY").is_some()
+                && env_of(p, "HIL_NODE").as_deref() == Some("emulator")
+        })
+        .collect();
+    assert_eq!(standby.len(), 1, "{before:?}");
+    let first = node(&status(&inst), "emulator")["pid"].as_u64().unwrap() as u32;
+    let mut pids = Vec::new();
+    for n in 0..4 {
+        let spec = if n % 2 == 0 { "parker_rotor" } else { "fan" };
+        let (g, _, _) =
+            swap_on_the_wall_clock(&inst, "emulator", &format!("loads/{spec}.ron"), "20");
+        let s = wait_for(
+            "the swapped generation in the status",
+            Duration::from_secs(30),
+            || {
+                let s = status(&inst);
+                (node(&s, "emulator")["generation"].as_u64() == Some(g)).then_some(s)
+            },
+        );
+        pids.push(node(&s, "emulator")["pid"].as_u64().unwrap() as u32);
+        let mut now = processes_of(&inst);
+        now.sort();
+        assert_eq!(now, before, "after swap {}", n + 1);
+    }
+    // The standby, the first process, and so on in turn.
+    assert_eq!(pids, [standby[0], first, standby[0], first]);
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+}
+
 /// The summary's cost of each swap: one per switch, at its K, its phases in order with
 /// times that add up, the phases up to the replaced generation's stop always there, and no
 /// more bad cycles in them than the run had.

@@ -238,6 +238,30 @@ impl Done {
     pub const FAILED: u32 = 2;
     /// The node has connected its publishers (answer to [`Tick::CONNECT`]).
     pub const CONNECTED: u32 = 4;
+    /// With [`Done::READY`] or [`Done::CONNECTED`]: from a standby process (generation 0),
+    /// which has opened its ports and waits for an [`Order`].
+    pub const STANDBY: u32 = 8;
+}
+
+/// An order to a node's processes (`hil/I/order/NODE`), supervisor → node: the process of
+/// generation `to` (0: the standby) becomes generation `generation` (0: the standby).
+/// A standby process has every port of its node open and connected, so that a swap that
+/// takes it starts no process and opens no port while the loop runs; a replaced
+/// generation ordered back to standby keeps its ports, so that its end closes none.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("hil::Order")]
+pub struct Order {
+    /// First cycle the new generation takes part in (`u64::MAX`: the next it is ticked).
+    pub first_cycle: u64,
+    /// The generation of the process the order is for (0: the standby).
+    pub to: u32,
+    /// The generation it becomes (0: back to standby).
+    pub generation: u32,
+    /// 1: the new generation runs in shadow until the switch ([`crate::process::env::SHADOW`]).
+    pub shadow: u32,
+    /// Padding, always zero.
+    pub reserved: u32,
 }
 
 /// A change of a node's tunable parameter (`hil set`), supervisor → the node: parameter

@@ -51,6 +51,29 @@ pub struct NodeEnv {
     pub trace: Option<PathBuf>,
     /// When the process began to read its environment (ns, [`crate::clock::now_ns`]).
     pub entered_ns: u64,
+    /// The first cycle this generation takes part in (a swap or a restart may say; 0:
+    /// the next it is ticked).
+    pub first_cycle: u64,
+    /// A swap's new generation: in shadow until the switch ([`env::SHADOW`]).
+    pub shadow: bool,
+    /// The supervisor handed this generation its own entry (a restart, a swap): it takes
+    /// the parameters as they stand now.
+    pub own_entry: bool,
+    /// Started as a standby ([`env::STANDBY`]): it waits for an order before it runs.
+    pub standby: bool,
+}
+
+/// Replaces the entry of its node in `graph` by the entry file `p` (a swap's, a restart's).
+fn apply_entry(graph: &mut Graph, p: &std::path::Path) -> Result<()> {
+    let text = std::fs::read_to_string(p)
+        .map_err(|e| anyhow!("cannot read the node entry {}: {e}", p.display()))?;
+    let info: NodeInfo = hil_config::ron_options()
+        .from_str(&text)
+        .map_err(|e| anyhow!("the node entry {} is unreadable: {e}", p.display()))?;
+    if let Some(slot) = graph.nodes.iter_mut().find(|n| n.name == info.name) {
+        *slot = info;
+    }
+    Ok(())
 }
 
 impl NodeEnv {
@@ -64,16 +87,9 @@ impl NodeEnv {
         let mut graph = Graph::load_resolved(&PathBuf::from(var(env::GRAPH)?))?;
         let name = var(env::NODE)?;
         // A swap hands the new process its own entry.
-        if let Some(p) = std::env::var_os(env::NODE_INFO) {
-            let p = PathBuf::from(p);
-            let text = std::fs::read_to_string(&p)
-                .map_err(|e| anyhow!("cannot read the node entry {}: {e}", p.display()))?;
-            let info: NodeInfo = hil_config::ron_options()
-                .from_str(&text)
-                .map_err(|e| anyhow!("the node entry {} is unreadable: {e}", p.display()))?;
-            if let Some(slot) = graph.nodes.iter_mut().find(|n| n.name == info.name) {
-                *slot = info;
-            }
+        let own_entry = std::env::var_os(env::NODE_INFO);
+        if let Some(p) = &own_entry {
+            apply_entry(&mut graph, std::path::Path::new(p))?;
         }
         let generation = std::env::var(env::GENERATION)
             .ok()
@@ -92,6 +108,41 @@ impl NodeEnv {
                 .and_then(|p| p.parse().ok()),
             trace: std::env::var_os(env::TRACE).map(PathBuf::from),
             entered_ns,
+            first_cycle: std::env::var(env::FIRST_CYCLE)
+                .ok()
+                .and_then(|c| c.parse().ok())
+                .unwrap_or(0),
+            shadow: std::env::var_os(env::SHADOW).is_some(),
+            own_entry: own_entry.is_some(),
+            standby: std::env::var_os(env::STANDBY).is_some(),
+        })
+    }
+
+    /// What a standby process becomes on `order`: generation `order.generation` of its
+    /// node, with the entry the supervisor wrote for it ([`crate::instance::node_file`]).
+    pub fn ordered(&self, order: &crate::frame::Order) -> Result<NodeEnv> {
+        let entered_ns = crate::clock::now_ns();
+        let mut graph = self.graph.clone();
+        apply_entry(
+            &mut graph,
+            &crate::instance::node_file(&self.instance, &self.name, order.generation),
+        )?;
+        Ok(NodeEnv {
+            instance: self.instance.clone(),
+            graph,
+            name: self.name.clone(),
+            generation: order.generation,
+            supervisor: self.supervisor,
+            trace: self.trace.clone(),
+            entered_ns,
+            first_cycle: if order.first_cycle == u64::MAX {
+                0
+            } else {
+                order.first_cycle
+            },
+            shadow: order.shadow != 0,
+            own_entry: true,
+            standby: false,
         })
     }
 

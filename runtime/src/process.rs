@@ -26,6 +26,9 @@ pub mod env {
     /// Set for a swap's new process: until the switch it runs in shadow, computing every
     /// cycle from its first with that cycle's own input frames (or it ends).
     pub const SHADOW: &str = "HIL_SHADOW";
+    /// Set for a standby process: it opens its node's ports and waits for an
+    /// [`Order`](crate::frame::Order) instead of running generation `HIL_GENERATION`.
+    pub const STANDBY: &str = "HIL_STANDBY";
 }
 
 /// Makes the calling process receive SIGTERM when its parent dies; returns false when the
@@ -65,20 +68,26 @@ pub struct ChildProc {
 }
 
 impl ChildProc {
-    /// Starts `cmd` as the process of node `name`, generation `generation`, of `instance`.
+    /// Starts `cmd` as the process of node `name`, generation `generation`, of `instance`;
+    /// `death_signal`: set its parent-death signal between fork and exec (a program that
+    /// does not call [`die_with_parent`] itself). Without it the standard library starts
+    /// the process with posix_spawn (vfork), which does not copy the caller's page tables.
     pub fn spawn(
         instance: &str,
         name: &str,
         generation: u32,
         mut cmd: Command,
+        death_signal: bool,
     ) -> std::io::Result<ChildProc> {
         use std::os::unix::process::CommandExt;
-        // SAFETY: the pre-exec hook only calls async-signal-safe prctl.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
+        if death_signal {
+            // SAFETY: the pre-exec hook only calls async-signal-safe prctl.
+            unsafe {
+                cmd.pre_exec(|| {
+                    libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                    Ok(())
+                });
+            }
         }
         Ok(ChildProc {
             name: name.to_string(),

@@ -180,11 +180,16 @@ impl StartUp<'_> {
     fn await_all(
         &self,
         children: &mut [ChildProc],
+        standbys: &[bool],
         flag: u32,
         what: &str,
     ) -> Result<(), RunFailure> {
         let n = self.graph.nodes.len();
         let mut seen = vec![false; n];
+        // The standby processes' reports, by node (none awaited where none runs).
+        let mut seen_standby: Vec<bool> = (0..n)
+            .map(|i| !standbys.get(i).copied().unwrap_or(false))
+            .collect();
         let mut failed: Option<String> = None;
         let stopped = || self.stop.load(Ordering::Relaxed) != 0;
         let until = now_ns() + (self.graph.spec.startup_timeout * 1e9) as u64;
@@ -195,10 +200,14 @@ impl StartUp<'_> {
                     failed = Some(self.graph.nodes[i].name.clone());
                 }
                 if i < n && d.flags & flag != 0 {
-                    seen[i] = true;
+                    if d.flags & Done::STANDBY != 0 {
+                        seen_standby[i] = true;
+                    } else {
+                        seen[i] = true;
+                    }
                 }
             });
-            seen.iter().all(|&r| r)
+            seen.iter().chain(&seen_standby).all(|&r| r)
                 || failed.is_some()
                 || stopped()
                 || children.iter_mut().any(|c| c.poll().is_some())
@@ -244,6 +253,14 @@ impl StartUp<'_> {
                 .zip(&seen)
                 .filter(|(_, r)| !**r)
                 .map(|(n, _)| format!("`{}`", n.name))
+                .chain(
+                    self.graph
+                        .nodes
+                        .iter()
+                        .zip(&seen_standby)
+                        .filter(|(_, r)| !**r)
+                        .map(|(n, _)| format!("`{}` (its standby process)", n.name)),
+                )
                 .collect();
             return Err(node_failed(
                 format!(
@@ -367,7 +384,7 @@ fn run_inner(
         life.freeze(kinds, &graph.dir);
     }
     let t_spawn = now_ns();
-    let started = life.start_all();
+    let started = life.open_orders(&bus).and_then(|()| life.start_all());
     // Whatever happens next, the processes are stopped by `run`.
     let result = started.map_err(e).and_then(|()| {
         // Start-up: every node attaches and reports ready; then every publisher is
@@ -380,9 +397,11 @@ fn run_inner(
             waker: &waker,
             stop,
         };
-        phase.await_all(&mut life.procs, Done::READY, "come up")?;
+        let standbys = life.standbys();
+        phase.await_all(&mut life.procs, &standbys, Done::READY, "come up")?;
         bus::connect(&ticks);
         bus::connect(&reports);
+        life.connect_orders();
         let connect = Tick {
             cycle: u64::MAX,
             t_ns: 0,
@@ -394,7 +413,13 @@ fn run_inner(
         };
         bus::send(&ticks, connect).map_err(e)?;
         wakes.iter().for_each(bus::wake);
-        phase.await_all(&mut life.procs, Done::CONNECTED, "connect its ports")?;
+        life.wake_standbys();
+        phase.await_all(
+            &mut life.procs,
+            &standbys,
+            Done::CONNECTED,
+            "connect its ports",
+        )?;
         Ok(())
     });
     if let Err(f) = result {
@@ -452,6 +477,7 @@ fn run_inner(
     };
     let _ = bus::send(&ticks, stop_tick);
     wakes.iter().for_each(bus::wake);
+    cycles.life.wake_standbys();
     stop_all(procs_out, Duration::from_secs(3));
     // The drivers' limit trips: into the summary and the swap log.
     summary.trips = crate::limits::read(&dir.dir);

@@ -32,6 +32,7 @@ mod cost;
 mod crashes;
 mod restarts;
 mod spawner;
+mod standby;
 mod status;
 mod swaps;
 #[cfg(test)]
@@ -145,6 +146,8 @@ pub(crate) struct Lifecycle {
     retiring: Vec<cost::Tally>,
     /// The costs of swaps that are complete.
     costs: Vec<crate::summary::SwapCost>,
+    /// By node: the supervisor's end of its orders (nodes that compute, once opened).
+    orders: Vec<Option<standby::OrderPorts>>,
 }
 
 impl Lifecycle {
@@ -191,6 +194,7 @@ impl Lifecycle {
             period_ns: graph.period_ns(),
             retiring: Vec::new(),
             costs: Vec::new(),
+            orders: Vec::new(),
         }
     }
 
@@ -215,12 +219,13 @@ impl Lifecycle {
         }
     }
 
-    /// Starts generation 1 of every node.
+    /// Starts generation 1 of every node, and the standby processes ([`standby`]).
     pub fn start_all(&mut self) -> Result<()> {
         for s in &self.slots {
             let c = self.spawner.spawn(&s.info, 1, None, false, false)?;
             self.procs.push(c);
         }
+        self.start_standbys()?;
         for s in &mut self.slots {
             s.activated = Instant::now();
         }

@@ -129,8 +129,10 @@ impl Lifecycle {
             switched: None,
             cost,
         });
-        let c = self.spawner.spawn(&info, generation, first, true, true)?;
-        self.procs.push(c);
+        if !self.order_standby(i, &info, generation, first)? {
+            let c = self.spawner.spawn(&info, generation, first, true, true)?;
+            self.procs.push(c);
+        }
         if let Some(s) = &mut self.slots[i].swap {
             s.cost.mark(Mark::Spawned, now_ns());
         }
@@ -242,12 +244,15 @@ impl Lifecycle {
                 continue;
             }
             let stopped_at = now_ns();
-            let mut gone = true;
-            if let Some(c) = self.proc(i, old) {
+            // Back to standby (it keeps its ports: no exit, nothing to wait for), or stopped.
+            let mut gone = self.order_back(i, old);
+            if !gone && let Some(c) = self.proc(i, old) {
                 c.settled = true;
                 c.deprioritize();
                 c.signal(libc::SIGTERM);
                 gone = c.status.is_some();
+            } else if !gone {
+                gone = true;
             }
             self.forget_entry(i, old);
             let slot = &mut self.slots[i];

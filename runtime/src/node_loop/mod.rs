@@ -8,10 +8,12 @@ mod faults;
 mod inputs;
 mod outputs;
 mod reporter;
+mod standby;
 
 pub(crate) use faults::inject;
 pub(crate) use inputs::Recent;
 pub(crate) use reporter::Reporter;
+pub(crate) use standby::{service as order_service, waker_name as standby_waker};
 
 use crate::bus::{self, Bus, Pub, Sub};
 use crate::clock::now_ns;
@@ -20,10 +22,10 @@ use crate::graph::FallbackPhase;
 use crate::limits::{LimitMonitor, Stage};
 pub use crate::node::NodeEnv;
 use crate::node::{Io, Node, Setup, exit_code};
-use crate::process::env;
 use anyhow::{Context, Result, anyhow};
 use inputs::{InState, read_input};
 use outputs::{Outputs, on_trips, safe_stop_cycle};
+use standby::{Orders, stand_by};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -87,6 +89,7 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
         ));
     }
     let graph = &env.graph;
+    // The ports are the node's, whichever generation the process runs: a swap keeps them.
     let info = env.info();
     if let Some(rt) = &graph.spec.realtime {
         // The supervisor applies the same setup first and warns once where it is not
@@ -126,7 +129,7 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
     // Recorders are not woken by data: the supervisor's cycle report (lockstep) or their
     // own polling (realtime) drives them, off the critical path.
     let schedule = crate::schedule::Schedule::of(graph)?;
-    let outputs = Outputs {
+    let mut outputs = Outputs {
         pubs,
         wake: schedule.wakes[info.index]
             .iter()
@@ -143,9 +146,101 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
         env.generation,
         crate::pacing::of(graph).as_ref(),
     )?;
+    // A node that computes may stand by between generations (a swap takes it, a replaced
+    // generation returns to it).
+    let orders = (info.role == crate::types::Role::Compute)
+        .then(|| Orders::open(&bus, &env.name))
+        .transpose()?;
+    let await_order = |outputs: &Outputs| -> Result<Option<NodeEnv>> {
+        let Some(orders) = &orders else {
+            return Err(anyhow!(
+                "node `{}` cannot stand by: only nodes that compute can",
+                env.name
+            ));
+        };
+        let Some(order) = stand_by(env, &stop, orders, &ticks, outputs, &reporter)? else {
+            return Ok(None);
+        };
+        match env.ordered(&order) {
+            Ok(e) => Ok(Some(e)),
+            Err(e) => {
+                let e = anyhow!("node `{}`: {e:#}", env.name);
+                reporter.become_generation(order.generation);
+                let p = crate::instance::failure_file(&env.instance, &env.name, order.generation);
+                let _ = std::fs::write(p, format!("{e:#}"));
+                let _ = reporter.send(u64::MAX, now_ns(), 0, Done::FAILED);
+                Err(e)
+            }
+        }
+    };
+    let mut ordered: Option<NodeEnv> = None;
+    if env.standby {
+        reporter.send(u64::MAX, now_ns(), 0, Done::READY | Done::STANDBY)?;
+        match await_order(&outputs)? {
+            Some(e) => ordered = Some(e),
+            None => return Ok(()),
+        }
+    }
+    loop {
+        let genv = ordered.as_ref().unwrap_or(env);
+        outputs.generation = genv.generation;
+        reporter.become_generation(genv.generation);
+        if ordered.is_some() {
+            // As a process started now would: nothing of what came before the order.
+            let _ = bus::drain(&ticks, |_| {});
+            let _ = bus::drain(&params, |_| {});
+            for s in &mut ins {
+                if let Some(sub) = &s.sub {
+                    let _ = bus::drain_ref(sub, |_: &Frame| {});
+                }
+                s.recent = Recent::default();
+                s.fallen = 0;
+                s.last = [0.0; crate::frame::MAX_SIGNALS];
+            }
+        }
+        let ports = Ports {
+            ins: &mut ins,
+            outputs: &outputs,
+            ticks: &ticks,
+            params: &params,
+            waker: &waker,
+            reporter: &reporter,
+            orders: orders.as_ref(),
+        };
+        match generation(genv, &stop, &make, ports)? {
+            Ended::Stopped => return Ok(()),
+            Ended::Retired => {}
+        }
+        match await_order(&outputs)? {
+            Some(e) => ordered = Some(e),
+            None => return Ok(()),
+        }
+    }
+}
+
+/// How a generation's cycles ended.
+enum Ended {
+    /// A stop tick or signal: the process ends.
+    Stopped,
+    /// An order sent it back to standby (a swap replaced it).
+    Retired,
+}
+
+/// One generation of the node in this process: builds the node, reports READY, runs its
+/// cycles and puts its outputs into the safe state. A failure leaves its cause, sends the
+/// FAILED report and is returned.
+fn generation<N: Node, F: Fn(&Setup) -> Result<N>>(
+    env: &NodeEnv,
+    stop: &AtomicBool,
+    make: &F,
+    ports: Ports,
+) -> Result<Ended> {
+    let info = env.info();
+    let graph = &env.graph;
+    let reporter = ports.reporter;
+    let outputs = ports.outputs;
     let report =
         |cycle: u64, stamp: u64, mask: u64, flags: u32| reporter.send(cycle, stamp, mask, flags);
-
     let setup = Setup {
         graph,
         node: info,
@@ -156,9 +251,10 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
     let build = || {
         let made = guarded("start-up", || make(&setup))
             .with_context(|| format!("node `{}` could not start", env.name));
-        // A process started for a restart or a swap takes the parameters as they stand now.
+        // A generation started for a restart or a swap takes the parameters as they stand
+        // now.
         made.and_then(|mut n| {
-            if std::env::var_os(env::NODE_INFO).is_some() {
+            if env.own_entry {
                 for t in &info.tunables {
                     guarded("set_param", || n.set_param(&t.name, t.value))?;
                 }
@@ -181,17 +277,9 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
     let mut last_cycle: Option<u64> = None;
     let result = outputs.safe(&mut node, &mut io, info).and_then(|()| {
         reporter.ready(now_ns(), env.entered_ns, build_ns)?;
-        let ports = Ports {
-            ins: &mut ins,
-            outputs: &outputs,
-            ticks: &ticks,
-            params: &params,
-            waker: &waker,
-            reporter: &reporter,
-        };
         cycles(
             env,
-            &stop,
+            stop,
             &mut node,
             &build,
             &mut io,
@@ -200,15 +288,17 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
         )
     });
     let safe = outputs.safe(&mut node, &mut io, info);
-    let result = result.and(safe);
-    if let Err(e) = result {
-        let e = anyhow!("node `{}`: {e:#}", env.name);
-        // The cause first: the supervisor reads it when the report arrives.
-        env.leave_failure(&format!("{e:#}"));
-        let _ = report(last_cycle.unwrap_or(0), now_ns(), 0, Done::FAILED);
-        return Err(e);
+    let result = result.and_then(|ended| safe.map(|()| ended));
+    match result {
+        Ok(ended) => Ok(ended),
+        Err(e) => {
+            let e = anyhow!("node `{}`: {e:#}", env.name);
+            // The cause first: the supervisor reads it when the report arrives.
+            env.leave_failure(&format!("{e:#}"));
+            let _ = report(last_cycle.unwrap_or(0), now_ns(), 0, Done::FAILED);
+            Err(e)
+        }
     }
-    Ok(())
 }
 
 /// What the loop of a node reads and writes: its inputs, its outputs, the ticks, its
@@ -220,6 +310,8 @@ struct Ports<'a> {
     params: &'a Sub<ParamSet>,
     waker: &'a bus::Waker,
     reporter: &'a Reporter,
+    /// The node's orders (nodes that compute): one may send this generation to standby.
+    orders: Option<&'a Orders>,
 }
 
 /// The cycles of a node until a stop tick, a stop signal or a failure; `build` makes the
@@ -233,7 +325,7 @@ fn cycles<N: Node>(
     io: &mut Io,
     ports: Ports,
     last_cycle: &mut Option<u64>,
-) -> Result<()> {
+) -> Result<Ended> {
     let Ports {
         ins,
         outputs,
@@ -241,6 +333,7 @@ fn cycles<N: Node>(
         params,
         waker,
         reporter,
+        orders,
     } = ports;
     let graph = &env.graph;
     let info = env.info();
@@ -252,17 +345,14 @@ fn cycles<N: Node>(
     let in_step = crate::pacing::of(graph).waits_for_every_node();
     // A process started for a swap or a restart may be told where to begin (lockstep and
     // replays: the cycle the swap log names).
-    let first_cycle: u64 = std::env::var(env::FIRST_CYCLE)
-        .ok()
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
+    let first_cycle = env.first_cycle;
     // A swap's new process in shadow has a history the replay of the swap log can run
     // again: every cycle from its start, in order, each with that cycle's own input
     // frames. A process in shadow takes no other cycle's frame, and after a gap (a cycle
     // it skipped, late or without its frames) it starts again as a new process would, from
     // the cycle it computes next; the supervisor logs the start of the unbroken run of
     // cycles it reported before the switch, where the replay starts it.
-    let shadow_process = std::env::var_os(env::SHADOW).is_some();
+    let shadow_process = env.shadow;
     // The first cycle of the shadow's current history, and the last cycle computed.
     let mut shadow_since: Option<u64> = None;
     let mut last_done: Option<u64> = None;
@@ -281,6 +371,7 @@ fn cycles<N: Node>(
     // A `SafeStop` trip: the cause, returned as a failure at the next tick (once the trip
     // cycle's row is closed and written).
     let mut tripped: Option<String> = None;
+    let mut retired = false;
     loop {
         // Wait for the next tick (keep only the newest: a late node catches up).
         let got = wait.wait(waker, Some(now_ns() + watchdog_ns), || {
@@ -290,10 +381,14 @@ fn cycles<N: Node>(
                     pending = Some(t.used(nodes))
                 }
             });
-            pending.is_some() || stop.load(Ordering::Relaxed)
+            retired = orders.is_some_and(|o| o.retires(env.generation));
+            pending.is_some() || stop.load(Ordering::Relaxed) || retired
         });
         if stop.load(Ordering::Relaxed) {
-            return Ok(());
+            return Ok(Ended::Stopped);
+        }
+        if retired {
+            return Ok(Ended::Retired);
         }
         if !got {
             if let Some(pid) = env.supervisor
@@ -335,7 +430,7 @@ fn cycles<N: Node>(
             return Err(anyhow!("{cause}"));
         }
         if tick.command == Tick::STOP {
-            return Ok(());
+            return Ok(Ended::Stopped);
         }
         if tick.command == Tick::CONNECT {
             outputs.pubs.iter().for_each(bus::connect);
@@ -426,7 +521,7 @@ fn cycles<N: Node>(
             all || newer || stop.load(Ordering::Relaxed)
         });
         if stop.load(Ordering::Relaxed) {
-            return Ok(());
+            return Ok(Ended::Stopped);
         }
         if gone {
             // A frame of this cycle that cannot come: a process in shadow skips the cycle.

@@ -15,7 +15,8 @@ pub(crate) struct Reporter {
     done: Pub<Done>,
     wake: Notifier<ipc::Service>,
     node: usize,
-    generation: u32,
+    /// The generation the reports are of (0 while the process stands by).
+    generation: std::cell::Cell<u32>,
     wake_on_cycle: bool,
 }
 
@@ -31,7 +32,7 @@ impl Reporter {
             done: bus.publisher::<Done>("done")?,
             wake: bus.notifier("supervisor")?,
             node,
-            generation,
+            generation: std::cell::Cell::new(generation),
             wake_on_cycle: pacing.reports_wake_supervisor(),
         })
     }
@@ -39,14 +40,20 @@ impl Reporter {
     /// Sends a report on `cycle` stamped `stamp` (ns) with the inputs that fell back
     /// (`mask`) and `flags`, and wakes the supervisor.
     pub(crate) fn send(&self, cycle: u64, stamp: u64, mask: u64, flags: u32) -> Result<()> {
-        let d = Done::new(self.node, self.generation, cycle, stamp, flags);
+        let d = Done::new(self.node, self.generation.get(), cycle, stamp, flags);
         self.send_done(d, mask)
     }
 
     /// The READY report, stamped `stamp` (ns): `entered` (ns) when the process began to
     /// read its environment, `build` (ns) how long building its node took.
     pub(crate) fn ready(&self, stamp: u64, entered: u64, build: u64) -> Result<()> {
-        let mut d = Done::new(self.node, self.generation, u64::MAX, stamp, Done::READY);
+        let mut d = Done::new(
+            self.node,
+            self.generation.get(),
+            u64::MAX,
+            stamp,
+            Done::READY,
+        );
         d.woke_ns = entered;
         d.busy_ns = build;
         self.send_done(d, 0)
@@ -63,7 +70,7 @@ impl Reporter {
         woke: u64,
         busy: u64,
     ) -> Result<()> {
-        let mut d = Done::new(self.node, self.generation, cycle, stamp, 0);
+        let mut d = Done::new(self.node, self.generation.get(), cycle, stamp, 0);
         d.fallback_phase = phase;
         d.woke_ns = woke;
         d.busy_ns = busy;
@@ -78,6 +85,11 @@ impl Reporter {
             bus::wake(&self.wake);
         }
         Ok(())
+    }
+
+    /// From now on the reports are of `generation` (a standby process given an order).
+    pub(crate) fn become_generation(&self, generation: u32) {
+        self.generation.set(generation);
     }
 
     /// Connects the report publisher to the supervisor now.
