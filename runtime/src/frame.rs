@@ -358,6 +358,16 @@ mod tests {
             ],
             [0, 4, 8, 16, 24, 32, 36, 40, 48]
         );
+        assert_eq!(size_of::<Order>(), 24);
+        assert_eq!(
+            [
+                offset_of!(Order, first_cycle),
+                offset_of!(Order, to),
+                offset_of!(Order, generation),
+                offset_of!(Order, shadow)
+            ],
+            [0, 8, 12, 16]
+        );
         assert_eq!(size_of::<CycleReport>(), 160);
         assert_eq!(
             [

@@ -10,7 +10,7 @@
 //! registry's constructors, which know the runtime's own kinds and the loop, are in
 //! [`crate::registry`].
 
-use crate::graph::NodeInfo;
+use crate::graph::{Graph, NodeInfo};
 use crate::node::{Node, NodeEnv, Setup};
 use hil_config::{Fragment, Locator, ParamError};
 use serde::Serialize;
@@ -118,7 +118,7 @@ pub fn not_swappable(kind: &str) -> String {
 /// value is in its range, and the kind accepts it; else why not, with the valid ones.
 pub fn check_set(
     registry: &Registry,
-    graph: &crate::graph::Graph,
+    graph: &Graph,
     info: &NodeInfo,
     name: &str,
     value: f64,
@@ -154,11 +154,25 @@ pub fn check_set(
         .get(&info.kind)
         .ok_or_else(|| format!("node `{node}` has the unknown kind `{}`", info.kind))?;
     let what = PathBuf::from(format!("<hil set {node}.{name}>"));
-    let locator = Locator::new(&what, &info.config);
-    let fragment = Fragment::new(&what, &info.config, &info.config, 0);
+    in_graph_context(graph, info, &what, |ctx| kind.check_set(ctx, name, value))
+        .map_err(|e| format!("{node}.{name} = {value} is refused: {e}"))?;
+    Ok(i)
+}
+
+/// Runs `f` in the check context of node `info` of the checked `graph` (its folder,
+/// period and device root), the entry positioned in a pseudo-file named `what`: a `hil
+/// set` checked by the kind, the kit's ports ([`crate::testing`]).
+pub(crate) fn in_graph_context<T>(
+    graph: &Graph,
+    info: &NodeInfo,
+    what: &Path,
+    f: impl FnOnce(&mut CheckContext) -> T,
+) -> T {
+    let locator = Locator::new(what, &info.config);
+    let fragment = Fragment::new(what, &info.config, &info.config, 0);
     let mut warnings = Vec::new();
     let mut ctx = CheckContext::new(
-        node,
+        &info.name,
         fragment,
         &graph.dir,
         graph.period(),
@@ -166,9 +180,7 @@ pub fn check_set(
         &mut warnings,
     );
     ctx.device_root = graph.device_root.as_deref();
-    kind.check_set(&mut ctx, name, value)
-        .map_err(|e| format!("{node}.{name} = {value} is refused: {e}"))?;
-    Ok(i)
+    f(&mut ctx)
 }
 
 /// Checks the entry `text` of node `name` on its own (a swap's new entry): relative paths

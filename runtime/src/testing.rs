@@ -45,12 +45,11 @@
 use crate::exec::ExecConfig;
 use crate::frame::MAX_SIGNALS;
 use crate::graph::{Graph, NodeInfo, Overrides};
-use crate::kind::{CheckContext, Registry};
+use crate::kind::Registry;
 use crate::limits::{LimitAction, LimitMonitor, Stage, Trip};
 use crate::node::{Io, Node, Setup};
 use crate::signals::Ports;
 use anyhow::{Context, Result, anyhow, bail};
-use hil_config::{Fragment, Locator};
 use std::path::{Path, PathBuf};
 
 /// The name of the node under test in the graph the kit makes around a kind's config.
@@ -286,19 +285,9 @@ impl<'r> Kit<'r> {
         // The ports as the kind declares them (the resolved graph keeps no input units):
         // the kind's check once more, in the graph's context.
         let kind = registry.get(&info.kind).expect("a checked kind");
-        let locator = Locator::new(&graph.file, &info.config);
-        let fragment = Fragment::new(&graph.file, &info.config, &info.config, 0);
-        let mut warnings = Vec::new();
-        let mut ctx = CheckContext::new(
-            name,
-            fragment,
-            &graph.dir,
-            graph.period(),
-            &locator,
-            &mut warnings,
-        );
-        ctx.device_root = graph.device_root.as_deref();
-        let declared = kind.check(&mut ctx).map_err(|e| anyhow!("{e}"))?;
+        let declared =
+            crate::kind::in_graph_context(&graph, info, &graph.file, |ctx| kind.check(ctx))
+                .map_err(|e| anyhow!("{e}"))?;
         let limits = if info.is_driver() {
             LimitMonitor::for_node(&graph, info)?
         } else {

@@ -5,7 +5,7 @@
 //! them — until it has met its deadlines for `warmup` cycles in a row. The supervisor then
 //! announces in the tick that g+1 is active from cycle K ([`Generations::switch`]); every
 //! consumer takes g+1's frames from exactly K (ramping over `blend` cycles if asked), and the
-//! old process is stopped. In realtime the warm-up starts with the first cycle the new
+//! old process leaves: back to standby ([`standby`]), or stopped. In realtime the warm-up starts with the first cycle the new
 //! process completes; a miss restarts the window, and when it misses too often ([`warmup::WARMUP_TRIES`]) or after
 //! [`SWAP_TIMEOUT`] the swap fails and g runs on. In lockstep the loop waits for the new
 //! process before the next cycle, so the warm-up starts there and K = start + warmup: a
@@ -56,10 +56,10 @@ use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 use warmup::Warmup;
 /// Cycles the replaced generation runs on (unconsumed) after the switch, or after the end
-/// of a blend, before it is stopped. The exit of a process costs this 2-vCPU VM 1–4 missed
-/// cycles at 1 kHz (measured: misses at exactly the stopping cycle + 0..3, wherever it is
-/// put); stopping it away from the switch keeps the switch window K−5..K+5 clean, and the
-/// cost shows where it is paid.
+/// of a blend, before it leaves (to standby, or stopped). The exit of a process costs this
+/// 2-vCPU VM 1–4 missed cycles at 1 kHz (measured: misses at exactly the stopping cycle +
+/// 0..3, wherever it is put); leaving away from the switch keeps the switch window
+/// K−5..K+5 clean, and the cost shows where it is paid.
 pub const RETIRE_AFTER: u64 = 20;
 /// Longest a swap may take from its request to the switch.
 pub const SWAP_TIMEOUT: Duration = Duration::from_secs(20);
