@@ -136,6 +136,16 @@ pub fn status(a: &StatusArgs) -> ExitCode {
         s.fallback_cycles,
         s.graph
     );
+    let l = &s.latency;
+    if l.samples > 0 {
+        println!(
+            "  tick-to-actuate latency so far: p50 ≤ {:.0} µs, p99 ≤ {:.0} µs, max {:.1} µs ({} cycles)",
+            l.quantile_us(0.5),
+            l.quantile_us(0.99),
+            l.max_us,
+            l.samples
+        );
+    }
     println!(
         "{:<14} {:<10} {:>7} {:>4} {:<9} {:>8} {:>7} {:>10} {:>8}",
         "NODE", "KIND", "PID", "GEN", "STATE", "RESTARTS", "MISSES", "WORST µs", "UP s"

@@ -890,6 +890,36 @@ fn status_stop_and_two_instances_side_by_side() {
         stdout(&o)
     );
 
+    // The status carries the run's tick-to-actuate latencies so far, every closed cycle
+    // of a driver in one of its bins (this graph's one driver reports every cycle).
+    let s = wait_for("cycles closed", Duration::from_secs(30), || {
+        let s = status(&a);
+        (s["latency"]["samples"].as_u64() > Some(10)).then_some(s)
+    });
+    let l = &s["latency"];
+    let counts: Vec<u64> = l["counts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap())
+        .collect();
+    assert_eq!(
+        counts.len(),
+        l["edges_us"].as_array().unwrap().len() + 1,
+        "{l}"
+    );
+    assert_eq!(
+        counts.iter().sum::<u64>(),
+        l["samples"].as_u64().unwrap(),
+        "{l}"
+    );
+    assert!(l["max_us"].as_f64().unwrap() > 0.0, "{l}");
+    let text = stdout(&run(&["status", "--instance", &a]));
+    assert!(
+        text.contains("tick-to-actuate latency so far: p50 ≤"),
+        "{text}"
+    );
+
     // A swap on one never touches the other.
     swap_on_the_wall_clock(&a, "emulator", "loads/parker_rotor.ron", "20");
     assert_eq!(node(&status(&a), "emulator")["generation"], 2);

@@ -634,6 +634,14 @@ fn headless_chromium_drives_the_page() {
             text_of(&c, "#setrange").await.contains("valid"),
             "the range shown"
         );
+        // The latency histogram: the run's cycles so far, from the status.
+        let h = until("the latency histogram", 30, || async {
+            let t = text_of(&c, "#histinfo").await;
+            t.contains(" cycles: p50 ≤ ").then_some(t)
+        })
+        .await;
+        let shown: u64 = h.split(' ').next().unwrap().parse().unwrap();
+        assert!(shown > 0, "{h}");
         // Let the histogram and plots fill, then the screenshot: into the test's scratch
         // folder, or where `HIL_UI_SCREENSHOT` says (`docs/img/ui.png` for the docs).
         tokio::time::sleep(Duration::from_secs(3)).await;

@@ -184,6 +184,9 @@ pub struct Status {
     /// The limits that tripped so far ([`crate::limits`]).
     #[serde(default)]
     pub trips: Vec<crate::limits::Trip>,
+    /// The tick-to-actuate latencies so far, in log bins.
+    #[serde(default)]
+    pub latency: crate::summary::LiveLatency,
 }
 
 /// One node in [`Status`].

@@ -1,7 +1,7 @@
 //! The result of a run: cycles, misses per node, latency figures. Printed at the end of
 //! `hil run` and written as JSON with `--summary-json`.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// An empty histogram of nanoseconds, 1 ns to 60 s, 3 significant digits.
@@ -47,6 +47,74 @@ impl Latency {
             stddev_us: h.stdev() / 1e3,
             samples: h.len(),
         }
+    }
+}
+
+/// The tick-to-actuate latencies of a run so far, in fixed log bins: what the live status
+/// carries (`hil status --json`: `latency`; the dashboard draws it). Recording is one
+/// logarithm and one increment per sample, a snapshot copies [`LiveLatency::BINS`] counts.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LiveLatency {
+    /// Samples recorded.
+    pub samples: u64,
+    /// The largest, µs.
+    pub max_us: f64,
+    /// Upper edge of each bin but the last, µs: 1 µs · 1.25ⁱ.
+    pub edges_us: Vec<f64>,
+    /// Samples per bin: `counts[i]` in (`edges_us[i-1]`, `edges_us[i]`], the last one
+    /// everything above the last edge.
+    pub counts: Vec<u64>,
+}
+
+impl LiveLatency {
+    /// Bins: 1 µs to 1.25⁴⁶ µs ≈ 28 ms, and one above.
+    pub const BINS: usize = 48;
+    /// Ratio of one bin's edge to the one before.
+    pub const RATIO: f64 = 1.25;
+
+    /// No samples yet.
+    pub fn new() -> LiveLatency {
+        LiveLatency {
+            samples: 0,
+            max_us: 0.0,
+            edges_us: (0..Self::BINS - 1)
+                .map(|i| Self::RATIO.powi(i as i32))
+                .collect(),
+            counts: vec![0; Self::BINS],
+        }
+    }
+
+    /// Records a latency of `ns`.
+    pub fn record(&mut self, ns: u64) {
+        if self.counts.len() != Self::BINS {
+            *self = LiveLatency::new();
+        }
+        let us = ns as f64 * 1e-3;
+        let i = if us <= 1.0 {
+            0
+        } else {
+            ((us.ln() / Self::RATIO.ln()).ceil() as usize).min(Self::BINS - 1)
+        };
+        self.counts[i] += 1;
+        self.samples += 1;
+        self.max_us = self.max_us.max(us);
+    }
+
+    /// The upper edge of the bin that holds quantile `q` (0–1), µs (the maximum for the
+    /// last bin; 0 without samples).
+    pub fn quantile_us(&self, q: f64) -> f64 {
+        let need = (q * self.samples as f64).ceil().max(1.0) as u64;
+        let mut seen = 0;
+        for (i, &c) in self.counts.iter().enumerate() {
+            seen += c;
+            if seen >= need && self.samples > 0 {
+                return self
+                    .edges_us
+                    .get(i)
+                    .map_or(self.max_us, |&e| e.min(self.max_us));
+            }
+        }
+        0.0
     }
 }
 
@@ -328,6 +396,28 @@ fn duration(us: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn live_latency_bins_hold_each_sample_below_its_edge() {
+        let mut l = LiveLatency::new();
+        for ns in [500, 1_000, 1_001, 125_000, 150_000, 5_000_000, 900_000_000] {
+            l.record(ns);
+        }
+        assert_eq!(l.samples, 7);
+        assert_eq!(l.counts.iter().sum::<u64>(), 7);
+        // 0.5 µs and 1 µs in the first bin (edge 1 µs), 1.001 µs in the second (1.25 µs).
+        assert_eq!((l.counts[0], l.counts[1]), (2, 1));
+        // Every sample lies in (edge before, edge]: 125 µs is 1.25^21.64, in bin 22.
+        assert_eq!(l.counts[22], 1);
+        assert!(125.0 <= l.edges_us[22] && 125.0 > l.edges_us[21]);
+        // 900 ms is past the last finite edge: the last bin.
+        assert_eq!(l.counts[LiveLatency::BINS - 1], 1);
+        assert_eq!(l.max_us, 900_000.0);
+        // The median is the 4th of 7: 125 µs, reported as its bin's edge.
+        assert_eq!(l.quantile_us(0.5), l.edges_us[22]);
+        assert_eq!(l.quantile_us(1.0), 900_000.0);
+        assert_eq!(LiveLatency::new().quantile_us(0.5), 0.0);
+    }
 
     #[test]
     fn histograms_add_up_by_node() {

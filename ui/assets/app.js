@@ -26,7 +26,6 @@
   let ws = null;
   let plots = [];
   const events = []; // {t, text}
-  const hist = { bins: new Array(40).fill(0), over: 0, width: 50 };
 
   // ---- ring buffers: the cycle times and each chosen signal's values ----
   let cap = 0, head = 0, len = 0, times = null, rings = [];
@@ -291,10 +290,6 @@
         if (e.miss_mask) addEvent(e.cycle * f.dt, "cycle " + e.cycle + ": missed (" + who.join(", ") + ")", "#ee6666", true);
         if (e.fallback) addEvent(e.cycle * f.dt, "cycle " + e.cycle + ": fallback", "#fac858", true);
       }
-      for (const x of f.interval_us || []) {
-        const b = Math.floor(x / hist.width);
-        if (b < hist.bins.length) hist.bins[b]++; else hist.over++;
-      }
       dirty = true;
     };
     ws.onclose = () => { ws = null; setTimeout(() => { if (!ws && !isEnded) openStream(); }, 1000); };
@@ -424,24 +419,40 @@
     $("stopbtn").addEventListener("click", async () => reply("stopreply", await post("/api/stop")));
   }
 
-  // ---- the histogram ----
+  // ---- the histogram: the run's tick-to-actuate latencies so far (the status's log bins) ----
   function drawHist() {
     const box = $("hist");
+    const l = status && status.latency;
     box.textContent = "";
+    if (!l || !l.samples) {
+      box.appendChild(el("div", { class: "hint" }, "no cycle closed yet"));
+      return;
+    }
+    // From the first bin with a count to the last, so that the bars are wide enough to read.
+    const used = l.counts.map((c, i) => (c ? i : -1)).filter((i) => i >= 0);
+    const lo = used[0], hi = used[used.length - 1];
+    const counts = l.counts.slice(lo, hi + 1);
+    const edge = (i) => (i < l.edges_us.length ? l.edges_us[i] : Infinity);
     const svg = svgEl("svg", { viewBox: "0 0 300 120", preserveAspectRatio: "none" });
-    const max = Math.max(1, ...hist.bins, hist.over);
-    const n = hist.bins.length + 1;
-    const bw = 300 / n;
-    hist.bins.concat([hist.over]).forEach((c, i) => {
+    const max = Math.max(1, ...counts);
+    const bw = 300 / counts.length;
+    counts.forEach((c, i) => {
       const h = c ? Math.max(1, (Math.log(1 + c) / Math.log(1 + max)) * 100) : 0;
-      svg.appendChild(svgEl("rect", { x: i * bw, y: 104 - h, width: bw - 1, height: h }));
+      const r = svgEl("rect", { x: i * bw, y: 104 - h, width: Math.max(1, bw - 1), height: h });
+      r.appendChild(svgEl("title", {}, c + " cycles ≤ " + (isFinite(edge(lo + i)) ? edge(lo + i).toFixed(1) + " µs" : "more")));
+      svg.appendChild(r);
     });
-    svg.appendChild(svgEl("text", { x: 0, y: 117, "font-size": 9 }, "0"));
-    svg.appendChild(svgEl("text", { x: 130, y: 117, "font-size": 9 }, (hist.width * hist.bins.length / 2) + " µs"));
-    svg.appendChild(svgEl("text", { x: 250, y: 117, "font-size": 9 }, "> " + hist.width * hist.bins.length));
+    const label = (i) => (isFinite(edge(i)) ? edge(i).toFixed(edge(i) < 10 ? 1 : 0) : "> " + edge(i - 1).toFixed(0));
+    svg.appendChild(svgEl("text", { x: 0, y: 117, "font-size": 9 }, label(lo) + " µs"));
+    svg.appendChild(svgEl("text", { x: 240, y: 117, "font-size": 9 }, label(hi) + " µs"));
     box.appendChild(svg);
-    const total = hist.bins.reduce((a, b) => a + b, 0) + hist.over;
-    box.appendChild(el("div", { class: "hint" }, total + " intervals between the first shown port's publishes (log count)"));
+    const q = (p) => {
+      let need = Math.max(1, Math.ceil(p * l.samples)), seen = 0;
+      for (let i = 0; i < l.counts.length; i++) { seen += l.counts[i]; if (seen >= need) return Math.min(edge(i), l.max_us); }
+      return l.max_us;
+    };
+    box.appendChild(el("div", { class: "hint", id: "histinfo" },
+      l.samples + " cycles: p50 ≤ " + q(0.5).toFixed(0) + " µs, p99 ≤ " + q(0.99).toFixed(0) + " µs, max " + l.max_us.toFixed(1) + " µs (log count)"));
   }
 
   // ---- start ----
@@ -455,7 +466,6 @@
       return;
     }
     graph = r.body;
-    hist.width = Math.max(1, Math.round(2e6 / graph.rate_hz / hist.bins.length));
     const fromUrl = new URLSearchParams(location.search).get("signals");
     if (fromUrl) chosen = fromUrl.split(",").filter((x) => x);
     else chosen = Object.keys(graph.columns).slice(0, 4);

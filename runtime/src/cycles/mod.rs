@@ -81,6 +81,8 @@ pub(crate) struct Cycles<'a> {
     overruns: Overruns,
     names: Vec<String>,
     hist: hdrhistogram::Histogram<u64>,
+    /// The same latencies in the live status's bins.
+    live: crate::summary::LiveLatency,
     /// Per node: wake-up after the cycle start and compute time, ns.
     node_hists: Vec<(hdrhistogram::Histogram<u64>, hdrhistogram::Histogram<u64>)>,
     warned: u32,
@@ -124,6 +126,7 @@ impl<'a> Cycles<'a> {
             overruns: Overruns::new(graph),
             names: graph.nodes.iter().map(|n| n.name.clone()).collect(),
             hist: histogram(),
+            live: crate::summary::LiveLatency::new(),
             node_hists: graph
                 .nodes
                 .iter()
@@ -327,6 +330,7 @@ impl<'a> Cycles<'a> {
         let verdict = self.rules.judge(&o);
         for l in self.rules.latencies(&o) {
             self.hist.saturating_record(l);
+            self.live.record(l);
         }
         for i in 0..self.graph.nodes.len() {
             if o.done_at[i] != 0 {

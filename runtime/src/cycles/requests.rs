@@ -129,6 +129,7 @@ impl Cycles<'_> {
             nodes: self.life.status(&self.summary.misses),
             // Filled by the control thread from the drivers' trips when it answers.
             trips: Vec::new(),
+            latency: self.live.clone(),
         };
         if let Ok(mut g) = c.status.lock() {
             *g = s;
