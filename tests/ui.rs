@@ -702,7 +702,11 @@ fn measure_misses_with_a_page_open_at_1khz() {
                     .enable_all()
                     .build()
                     .unwrap();
-                let url = ui.url(&format!("&signals={signals}"));
+                // `HIL_UI_FPS=N` measures a page capped at N redraws a second.
+                let cap = std::env::var("HIL_UI_FPS")
+                    .map(|f| format!("&fps={f}"))
+                    .unwrap_or_default();
+                let url = ui.url(&format!("&signals={signals}{cap}"));
                 rt.block_on(async {
                     let c = b.session().await;
                     c.set_window_size(1500, 1000).await.unwrap();

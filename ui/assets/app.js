@@ -242,10 +242,17 @@
   }
   let dirty = false;
   let frameTimes = [];
+  // `?fps=N`: at most N redraws a second (a browser that shares its cores with the rig);
+  // without it, every animation frame.
+  const maxFps = Number(new URLSearchParams(location.search).get("fps")) || 0;
+  let lastDraw = -Infinity;
   function redraw(now) {
     requestAnimationFrame(redraw);
     // Every animation frame while cycles come (the measure of what the page keeps up with).
     if (!dirty && (isEnded || !len)) return;
+    // Half a frame of slack, so that a cap of 30 on a 60 Hz display draws every other frame.
+    if (maxFps && now - lastDraw < 1000 / maxFps - 8) return;
+    lastDraw = now;
     dirty = false;
     for (let i = 0; i < plots.length; i++) {
       const d = decimated(plots[i], rings[i]);
