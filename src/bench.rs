@@ -119,7 +119,7 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
     }
     let realtime =
         (a.priority.is_some() || !a.cpus.is_empty() || a.lock_memory).then(|| RealtimeSetup {
-            priority: a.priority.unwrap_or(1),
+            priority: a.priority,
             cpus: a.cpus.clone(),
             lock_memory: a.lock_memory,
         });
@@ -188,8 +188,8 @@ pub fn raw(a: &RawArgs) -> ExitCode {
     let Some(w) = WaitStrategy::by_name(&a.wait) else {
         return bad(format!("--wait {:?} is not a strategy", a.wait));
     };
-    let rt = a.priority.map(|p| RealtimeSetup {
-        priority: p,
+    let rt = (a.priority.is_some() || !a.cpus.is_empty() || a.lock_memory).then(|| RealtimeSetup {
+        priority: a.priority,
         cpus: a.cpus.clone(),
         lock_memory: a.lock_memory,
     });

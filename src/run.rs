@@ -33,6 +33,9 @@ pub struct RunArgs {
     /// Run every process under SCHED_FIFO with this priority (1–99), where permitted.
     #[arg(long, allow_hyphen_values = true)]
     priority: Option<i32>,
+    /// Lock every process's memory (mlockall) and pre-fault its stack, where permitted.
+    #[arg(long)]
+    lock_memory: bool,
     /// Write the trace here instead of the recorder's path (relative to this folder); a
     /// path ending in `.mf4` gives an ASAM MDF 4 file, any other CSV.
     #[arg(long)]
@@ -122,6 +125,7 @@ pub fn run(a: RunArgs) -> ExitCode {
         cycles: a.cycles,
         duration: a.duration,
         priority: a.priority,
+        lock_memory: a.lock_memory,
         device_root: a.device_root.clone(),
         wait: a
             .wait

@@ -239,3 +239,68 @@ fn watchdog_puts_the_driver_in_the_safe_state() {
     );
     assert_clean(&inst);
 }
+
+/// Kibibytes of memory process `pid` has locked (`VmLck`), 0 when it has none or is gone.
+fn locked_kib(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("VmLck:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+/// `--lock-memory` without `--priority`: every node process locks its memory (here, as root,
+/// where mlockall is permitted) and the run keeps the normal scheduler; a graph may ask for
+/// the same with `realtime: (lock_memory: true)` and no priority.
+#[test]
+fn lock_memory_locks_every_node_process_without_a_priority() {
+    let dir = scratch("lock-mem");
+    let inst = instance("lock-mem");
+    let mut args = quickstart("realtime", "duration", "600", &inst, &dir.join("run.csv"));
+    args.push("--lock-memory".into());
+    let child = spawn(&args);
+    wait_running(&inst);
+    let procs = processes_of(&inst);
+    assert!(!procs.is_empty());
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    for &p in &procs {
+        let is_recorder = std::fs::read(format!("/proc/{p}/environ"))
+            .is_ok_and(|e| e.split(|&b| b == 0).any(|v| v == b"HIL_NODE=recorder"));
+        if is_recorder {
+            // Off the cycle path, with a scheduling of its own (SCHED_BATCH).
+            continue;
+        }
+        if root {
+            // At least the pre-faulted stack.
+            assert!(
+                locked_kib(p) >= (hil_runtime::rt::PREFAULT_STACK / 1024) as u64,
+                "process {p} locked {} kB",
+                locked_kib(p)
+            );
+        }
+        // SAFETY: sched_getscheduler on a process of this test's run.
+        let policy = unsafe { libc::sched_getscheduler(p as i32) };
+        assert_eq!(policy, libc::SCHED_OTHER, "process {p}");
+    }
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("real-time: the normal scheduler") || err.contains("not permitted"),
+        "{err}"
+    );
+    assert_clean(&inst);
+
+    let graph = dir.join("locked.ron");
+    let text = std::fs::read_to_string("graphs/quickstart.ron")
+        .unwrap()
+        .replacen("Graph(", "Graph(\n    realtime: (lock_memory: true),", 1)
+        .replace("../", &format!("{}/", env!("CARGO_MANIFEST_DIR")));
+    std::fs::write(&graph, text).unwrap();
+    let o = run(&["check", graph.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}

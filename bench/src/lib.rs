@@ -447,7 +447,9 @@ fn spawn_raw(
         raw::Role::Hop(k) => c.arg(format!("hop{k}")),
     };
     if let Some(rt) = rt {
-        c.arg("--priority").arg(rt.priority.to_string());
+        if let Some(p) = rt.priority {
+            c.arg("--priority").arg(p.to_string());
+        }
         if !rt.cpus.is_empty() {
             let cpus: Vec<String> = rt.cpus.iter().map(|c| c.to_string()).collect();
             c.arg("--cpus").arg(cpus.join(","));

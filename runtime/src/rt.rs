@@ -24,28 +24,50 @@ pub fn apply(setup: &RealtimeSetup) -> Vec<String> {
                 ));
             }
         }
-        let param = libc::sched_param {
-            sched_priority: setup.priority,
-        };
-        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) != 0 {
-            warnings.push(format!(
-                "SCHED_FIFO priority {}: {}",
-                setup.priority,
-                std::io::Error::last_os_error()
-            ));
+        if let Some(priority) = setup.priority {
+            let param = libc::sched_param {
+                sched_priority: priority,
+            };
+            if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) != 0 {
+                warnings.push(format!(
+                    "SCHED_FIFO priority {priority}: {}",
+                    std::io::Error::last_os_error()
+                ));
+            }
         }
+    }
+    if setup.lock_memory {
+        prefault_stack();
     }
     warnings
 }
 
+/// Stack the cycle path may use, faulted in (and, under `mlockall`, locked) at start-up.
+pub const PREFAULT_STACK: usize = 256 * 1024;
+
+/// Touches [`PREFAULT_STACK`] bytes of the calling thread's stack, so that no page fault
+/// waits for the first deep call of a cycle.
+#[inline(never)]
+fn prefault_stack() {
+    let mut block = [0u8; PREFAULT_STACK];
+    for i in (0..PREFAULT_STACK).step_by(4096) {
+        // SAFETY: a volatile write inside the array, so that the touch is not optimised out.
+        unsafe { std::ptr::write_volatile(block.as_mut_ptr().add(i), 1) };
+    }
+    std::hint::black_box(&block);
+}
+
 /// What `setup` asks for, in words: "SCHED_FIFO priority 50, CPUs [1], memory locked".
 pub fn describe(setup: &RealtimeSetup) -> String {
-    let mut s = format!("SCHED_FIFO priority {}", setup.priority);
+    let mut s = match setup.priority {
+        Some(p) => format!("SCHED_FIFO priority {p}"),
+        None => "the normal scheduler".to_string(),
+    };
     if !setup.cpus.is_empty() {
         s += &format!(", CPUs {:?}", setup.cpus);
     }
     if setup.lock_memory {
-        s += ", memory locked";
+        s += ", memory locked (stack pre-faulted)";
     }
     s + " (applied to every process of the run)"
 }

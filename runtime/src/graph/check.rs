@@ -146,15 +146,12 @@ fn settings(loc: &Locator, spec: &GraphSpec) -> Result<(), ParamError> {
             format!("`Hybrid(spin)` must be between 0 and the period {period} s, got {spin}"),
         ));
     }
-    if let Some(rt) = &spec.realtime
-        && !(1..=99).contains(&rt.priority)
+    if let Some(p) = spec.realtime.as_ref().and_then(|rt| rt.priority)
+        && !(1..=99).contains(&p)
     {
         return Err(loc.at_key(
             "priority",
-            format!(
-                "`priority` must be a SCHED_FIFO priority 1 to 99, got {}",
-                rt.priority
-            ),
+            format!("`priority` must be a SCHED_FIFO priority 1 to 99, got {p}"),
         ));
     }
 

@@ -331,6 +331,8 @@ pub struct Overrides {
     pub duration: Option<f64>,
     /// `--priority`: SCHED_FIFO priority of every process.
     pub priority: Option<i32>,
+    /// `--lock-memory`: every process locks its memory (mlockall) and pre-faults its stack.
+    pub lock_memory: bool,
     /// The whole real-time setup (`hil bench`): replaces the graph's.
     pub realtime: Option<RealtimeSetup>,
     /// The wait strategy of every process.
@@ -370,12 +372,14 @@ impl Overrides {
             spec.realtime = Some(rt.clone());
         }
         if let Some(p) = self.priority {
-            let rt = spec.realtime.get_or_insert(RealtimeSetup {
-                priority: p,
-                cpus: Vec::new(),
-                lock_memory: false,
-            });
-            rt.priority = p;
+            spec.realtime
+                .get_or_insert_with(RealtimeSetup::default)
+                .priority = Some(p);
+        }
+        if self.lock_memory {
+            spec.realtime
+                .get_or_insert_with(RealtimeSetup::default)
+                .lock_memory = true;
         }
     }
 
@@ -390,6 +394,9 @@ impl Overrides {
                 Deadline::Seconds(s) => format!("--deadline {s}s"),
                 Deadline::Fraction(f) => format!("--deadline {}%", f * 100.0),
             });
+        }
+        if self.lock_memory {
+            v.push("--lock-memory".into());
         }
         if let Some(p) = self.priority {
             v.push(format!("--priority {p}"));

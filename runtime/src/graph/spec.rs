@@ -337,11 +337,12 @@ impl<'de> Deserialize<'de> for Fallback {
 }
 
 /// Real-time setup of every process of the graph; a clear warning where not permitted.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RealtimeSetup {
-    /// SCHED_FIFO priority 1..=99.
-    pub priority: i32,
+    /// SCHED_FIFO priority 1..=99 (none: the normal scheduler, e.g. memory locked only).
+    #[serde(default)]
+    pub priority: Option<i32>,
     /// CPUs to pin to (empty: no pinning).
     #[serde(default)]
     pub cpus: Vec<usize>,
