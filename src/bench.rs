@@ -122,6 +122,7 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
             priority: a.priority,
             cpus: a.cpus.clone(),
             lock_memory: a.lock_memory,
+            ..RealtimeSetup::default()
         });
     if a.cycles == Some(0) {
         return bad("--cycles 0 measures nothing: give at least 1 cycle per measurement".into());
@@ -192,6 +193,7 @@ pub fn raw(a: &RawArgs) -> ExitCode {
         priority: a.priority,
         cpus: a.cpus.clone(),
         lock_memory: a.lock_memory,
+        ..RealtimeSetup::default()
     });
     match hil_bench::raw::process(&a.instance, role, a.hops, w, rt.as_ref()) {
         Ok(()) => ExitCode::SUCCESS,

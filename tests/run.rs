@@ -304,3 +304,68 @@ fn lock_memory_locks_every_node_process_without_a_priority() {
     let o = run(&["check", graph.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// `realtime: (node_cpus: {...})` pins one node's processes to its CPUs and leaves the
+/// others as they were; a node the graph lacks, or a CPU the machine lacks, is exit 2.
+#[test]
+fn node_cpus_pin_one_node_and_are_checked() {
+    let dir = scratch("node-cpus");
+    let root = format!("{}/", env!("CARGO_MANIFEST_DIR"));
+    let quickstart = std::fs::read_to_string("graphs/quickstart.ron")
+        .unwrap()
+        .replace("../", &root);
+    let with = |realtime: &str, name: &str| {
+        let g = dir.join(name);
+        let text = quickstart.replacen("Graph(", &format!("Graph(\n    realtime: {realtime},"), 1);
+        std::fs::write(&g, text).unwrap();
+        g
+    };
+    let graph = with("(node_cpus: {\"rig\": [0]})", "pinned.ron");
+    let inst = instance("node-cpus");
+    let child = spawn(&[
+        "run".into(),
+        graph.display().to_string(),
+        "--duration".into(),
+        "600".into(),
+        "--instance".into(),
+        inst.clone(),
+        "--trace".into(),
+        dir.join("run.csv").display().to_string(),
+    ]);
+    wait_running(&inst);
+    let allowed = |p: u32| {
+        std::fs::read_to_string(format!("/proc/{p}/status"))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+                    .map(|v| v.trim().to_string())
+            })
+            .unwrap_or_default()
+    };
+    let all = allowed(std::process::id());
+    for p in processes_of(&inst) {
+        let rig = std::fs::read(format!("/proc/{p}/environ"))
+            .is_ok_and(|e| e.split(|&b| b == 0).any(|v| v == b"HIL_NODE=rig"));
+        assert_eq!(
+            allowed(p),
+            if rig { "0".to_string() } else { all.clone() },
+            "process {p}"
+        );
+    }
+    let o = stop(&inst, child);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&inst);
+
+    for (realtime, says) in [
+        ("(node_cpus: {\"nope\": [0]})", "names no node `nope`"),
+        ("(node_cpus: {\"rig\": [4096]})", "CPU 4096 does not exist"),
+        ("(cpus: [4096])", "CPU 4096 does not exist"),
+    ] {
+        let g = with(realtime, "bad.ron");
+        let o = run(&["check", g.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{realtime}: {}", stderr(&o));
+        assert!(stderr(&o).contains(says), "{realtime}: {}", stderr(&o));
+        assert!(stderr(&o).contains("bad.ron:"), "{}", stderr(&o));
+    }
+}

@@ -5,21 +5,29 @@ use crate::graph::RealtimeSetup;
 
 /// Applies `setup` to the calling process; returns the warnings (empty when all applied).
 pub fn apply(setup: &RealtimeSetup) -> Vec<String> {
+    apply_for(setup, None)
+}
+
+/// Applies `setup` to the calling process of node `node` (its own CPUs where `node_cpus`
+/// names it); returns the warnings.
+pub fn apply_for(setup: &RealtimeSetup, node: Option<&str>) -> Vec<String> {
+    let cpus = node
+        .and_then(|n| setup.node_cpus.get(n))
+        .unwrap_or(&setup.cpus);
     let mut warnings = Vec::new();
     // SAFETY: plain syscalls on the calling process with valid arguments.
     unsafe {
         if setup.lock_memory && libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) != 0 {
             warnings.push(format!("mlockall: {}", std::io::Error::last_os_error()));
         }
-        if !setup.cpus.is_empty() {
+        if !cpus.is_empty() {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
-            for &c in &setup.cpus {
+            for &c in cpus {
                 libc::CPU_SET(c, &mut set);
             }
             if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
                 warnings.push(format!(
-                    "CPU affinity {:?}: {}",
-                    setup.cpus,
+                    "CPU affinity {cpus:?}: {}",
                     std::io::Error::last_os_error()
                 ));
             }
@@ -65,6 +73,9 @@ pub fn describe(setup: &RealtimeSetup) -> String {
     };
     if !setup.cpus.is_empty() {
         s += &format!(", CPUs {:?}", setup.cpus);
+    }
+    for (n, c) in &setup.node_cpus {
+        s += &format!(", `{n}` on CPUs {c:?}");
     }
     if setup.lock_memory {
         s += ", memory locked (stack pre-faulted)";

@@ -146,6 +146,35 @@ fn settings(loc: &Locator, spec: &GraphSpec) -> Result<(), ParamError> {
             format!("`Hybrid(spin)` must be between 0 and the period {period} s, got {spin}"),
         ));
     }
+    if let Some(rt) = &spec.realtime {
+        // SAFETY: sysconf has no preconditions.
+        let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) }.max(1) as usize;
+        for (node, cpus) in
+            std::iter::once((None, &rt.cpus)).chain(rt.node_cpus.iter().map(|(n, c)| (Some(n), c)))
+        {
+            if let Some(n) = node
+                && !spec.nodes.contains_key(n)
+            {
+                let names: Vec<&str> = spec.nodes.keys().map(String::as_str).collect();
+                return Err(loc.at_key(
+                    "node_cpus",
+                    format!(
+                        "`node_cpus` names no node `{n}` of this graph; its nodes are {}",
+                        names.join(", ")
+                    ),
+                ));
+            }
+            if let Some(c) = cpus.iter().find(|&&c| c >= online) {
+                return Err(loc.at_key(
+                    if node.is_some() { "node_cpus" } else { "cpus" },
+                    format!(
+                        "CPU {c} does not exist: this machine has CPUs 0 to {}",
+                        online - 1
+                    ),
+                ));
+            }
+        }
+    }
     if let Some(p) = spec.realtime.as_ref().and_then(|rt| rt.priority)
         && !(1..=99).contains(&p)
     {

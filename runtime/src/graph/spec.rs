@@ -343,9 +343,13 @@ pub struct RealtimeSetup {
     /// SCHED_FIFO priority 1..=99 (none: the normal scheduler, e.g. memory locked only).
     #[serde(default)]
     pub priority: Option<i32>,
-    /// CPUs to pin to (empty: no pinning).
+    /// CPUs to pin every process to (empty: no pinning).
     #[serde(default)]
     pub cpus: Vec<usize>,
+    /// CPUs of single nodes' processes, by node name, in place of `cpus` for them
+    /// (`node_cpus: {"rig": [1]}`).
+    #[serde(default)]
+    pub node_cpus: std::collections::BTreeMap<String, Vec<usize>>,
     /// Lock all memory (mlockall).
     #[serde(default)]
     pub lock_memory: bool,

@@ -94,7 +94,7 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
     if let Some(rt) = &graph.spec.realtime {
         // The supervisor applies the same setup first and warns once where it is not
         // permitted; the nodes follow silently.
-        let _ = crate::rt::apply(rt);
+        let _ = crate::rt::apply_for(rt, Some(&env.name));
     }
     let bus = Bus::attach(&env.instance, &env.name)?.recording(graph);
     let mut ins: Vec<InState> = Vec::new();
