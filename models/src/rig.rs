@@ -126,9 +126,11 @@ use std::path::{Path, PathBuf};
 mod amp_regime;
 mod exponential;
 mod rk4;
+mod shaft;
 
 use exponential::Exponential;
 pub use exponential::IntegratorStats;
+pub use shaft::{Shaft, Side};
 
 /// Current-sensor noise.
 #[derive(Deserialize, Serialize, Clone, Debug, Default, PartialEq)]
@@ -225,6 +227,9 @@ pub struct RigParams {
     /// Integration settings (default automatic).
     #[serde(default)]
     pub integrator: IntegratorParams,
+    /// Whether the shaft is on (default `Coupled`; `Removed` and `Disc` for calibration).
+    #[serde(default, skip_serializing_if = "Shaft::is_coupled")]
+    pub shaft: Shaft,
 }
 
 #[derive(Deserialize)]
@@ -248,6 +253,8 @@ struct RigFile<'a> {
     noise: NoiseParams,
     #[serde(default)]
     integrator: IntegratorParams,
+    #[serde(default)]
+    shaft: Shaft,
 }
 
 /// Where a part of a rig file came from.
@@ -351,6 +358,7 @@ impl RigParams {
             encoder,
             noise: f.noise,
             integrator: f.integrator,
+            shaft: f.shaft,
         };
         p.validate()
             .map_err(|e| ParamError::from_field(path, src, &e))?;
@@ -427,6 +435,7 @@ impl Validate for RigParams {
                 "must be at least 1 (or omitted for automatic), got 0",
             ));
         }
+        self.shaft.validate(self)?;
         let far = self.far_inertia();
         if self.coupling.stiffness().is_some() && far <= 0.0 {
             return Err(FieldError::new(
@@ -593,6 +602,10 @@ impl Plant {
 
 /// The simulated rig.
 pub struct Rig {
+    /// The parameters as given (the plant's are the actuator side's when the shaft is off).
+    params: RigParams,
+    /// The far side, integrated on its own when the shaft is off (`Removed`, `Disc`).
+    free: Option<Box<Rig>>,
     plant: Plant,
     encoder: Encoder,
     h_static: f64,
@@ -618,6 +631,14 @@ impl Rig {
         params
             .validate()
             .map_err(|e| ParamError::new(Path::new("<rig parameters>"), 1, 1, e.to_string()))?;
+        if !params.shaft.is_coupled() {
+            // Two rigs, each coupled to nothing but its own disc and load.
+            let (a, b) = shaft::free_sides(params);
+            let mut rig = Rig::new(&a, base_dir)?;
+            rig.free = b.map(|b| Rig::new(&b, base_dir).map(Box::new)).transpose()?;
+            rig.params = params.clone();
+            return Ok(rig);
+        }
         let load = params
             .load
             .as_ref()
@@ -637,6 +658,8 @@ impl Rig {
             IntegratorMethod::Rk4 => None,
         };
         Ok(Rig {
+            params: params.clone(),
+            free: None,
             h_static: rk4::static_step(&plant),
             plant,
             encoder: Encoder::new(&params.encoder),
@@ -650,13 +673,14 @@ impl Rig {
 
     /// The integration method in use.
     pub fn method(&self) -> IntegratorMethod {
-        self.plant.params.integrator.method
+        self.params.integrator.method
     }
 
     /// Number of substeps RK4 uses for `step(.., dt)` from the current state (what
     /// `method: Rk4` does; the exponential method chooses its own, see [`Rig::stats`]).
     pub fn substeps(&self, dt: f64) -> u32 {
-        rk4::substeps(&self.plant, self.h_static, &self.x, dt)
+        let n = rk4::substeps(&self.plant, self.h_static, &self.x, dt);
+        self.free.as_ref().map_or(n, |f| n.max(f.substeps(dt)))
     }
 
     /// Computes now the propagators the exponential method would otherwise compute over its
@@ -667,9 +691,13 @@ impl Rig {
         if let Some(e) = &mut self.exponential {
             e.prepare(&self.plant, dt);
         }
+        if let Some(f) = &mut self.free {
+            f.prepare(dt);
+        }
     }
 
-    /// Work counters of the exponential method since the rig was built (zero with RK4).
+    /// Work counters of the exponential method since the rig was built (zero with RK4; the
+    /// actuator side's only when the shaft is off).
     pub fn stats(&self) -> IntegratorStats {
         self.exponential
             .as_ref()
@@ -678,6 +706,15 @@ impl Rig {
 
     /// Advances by `dt` (s) with `input` held (ZOH); deterministic.
     pub fn step(&mut self, input: &RigInput, dt: f64) {
+        if let Some(f) = &mut self.free {
+            f.step(
+                &RigInput {
+                    u1: input.u2,
+                    u2: 0.0,
+                },
+                dt,
+            );
+        }
         self.plant.input = *input;
         if dt <= 0.0 {
             return;
@@ -716,6 +753,9 @@ impl Rig {
 
     /// Samples the sensors at the current time (noise drawn from the seeded generator).
     pub fn sense(&mut self) -> RigSensors {
+        if !self.params.shaft.is_coupled() {
+            return self.sense_free();
+        }
         let x = self.x;
         let (_, ts) = self.plant.deriv(self.t, &x);
         let p = &self.plant.params;
@@ -750,6 +790,35 @@ impl Rig {
         }
     }
 
+    /// The sensors with the shaft off: the actuator side's, and the far side's from its own
+    /// rig (no shaft torque).
+    fn sense_free(&mut self) -> RigSensors {
+        let mut s = self.sense_side();
+        s.shaft_torque = 0.0;
+        if let Some(f) = &mut self.free {
+            let b = f.sense_side();
+            s.count2 = b.count1;
+            s.theta2 = b.theta1;
+            s.omega2 = b.omega1;
+            s.i2 = b.i1;
+            s.torque2 = b.torque1;
+            s.edge_time2 = b.edge_time1;
+        } else {
+            (s.count2, s.theta2, s.omega2, s.edge_time2) = (0, 0.0, 0.0, 0.0);
+        }
+        s
+    }
+
+    /// The sensors of this rig's own plant (one side when the shaft is off).
+    fn sense_side(&mut self) -> RigSensors {
+        let free = self.free.take();
+        let shaft = std::mem::take(&mut self.params.shaft);
+        let s = self.sense();
+        self.params.shaft = shaft;
+        self.free = free;
+        s
+    }
+
     /// Model time, s.
     pub fn time(&self) -> f64 {
         self.t
@@ -757,7 +826,7 @@ impl Rig {
 
     /// The parameters.
     pub fn params(&self) -> &RigParams {
-        &self.plant.params
+        &self.params
     }
 
     /// The encoder model (both motors).
@@ -768,18 +837,48 @@ impl Rig {
     /// The current state.
     pub fn state(&self) -> RigState {
         let x = self.x;
-        RigState {
-            theta1: x[0],
-            omega1: x[1],
-            theta2: x[2],
-            omega2: x[3],
-            i1: x[4],
-            i2: x[5],
+        match &self.free {
+            None if self.params.shaft.is_coupled() => RigState {
+                theta1: x[0],
+                omega1: x[1],
+                theta2: x[2],
+                omega2: x[3],
+                i1: x[4],
+                i2: x[5],
+            },
+            far => {
+                let b = far.as_ref().map_or([0.0; 6], |f| f.x);
+                RigState {
+                    theta1: x[0],
+                    omega1: x[1],
+                    theta2: b[0],
+                    omega2: b[1],
+                    i1: x[4],
+                    i2: b[4],
+                }
+            }
         }
     }
 
     /// Sets the state (with a rigid coupling θ2/ω2 are forced equal to θ1/ω1).
     pub fn set_state(&mut self, s: RigState) {
+        if !self.params.shaft.is_coupled() {
+            self.x = [s.theta1, s.omega1, s.theta1, s.omega1, s.i1, 0.0];
+            if let Some(e) = &mut self.exponential {
+                e.reset();
+            }
+            if let Some(f) = &mut self.free {
+                f.set_state(RigState {
+                    theta1: s.theta2,
+                    omega1: s.omega2,
+                    theta2: s.theta2,
+                    omega2: s.omega2,
+                    i1: s.i2,
+                    i2: 0.0,
+                });
+            }
+            return;
+        }
         self.x = [s.theta1, s.omega1, s.theta2, s.omega2, s.i1, s.i2];
         if self.plant.ks.is_none() {
             self.x[2] = s.theta1;
@@ -795,13 +894,22 @@ impl Rig {
         self.plant.j1
     }
 
-    /// Inertia of the far side (load motor + load), kg·m².
+    /// Inertia of the far side (load motor + load), kg·m²; with the shaft off, what turns
+    /// with the load motor.
     pub fn far_inertia(&self) -> f64 {
-        self.plant.j_far
+        match &self.free {
+            Some(f) => f.plant.j1 + f.plant.j_far,
+            None => self.plant.j_far,
+        }
     }
 
     /// Mechanical energy ½J1ω1² + ½J_far ω2² + ½K_s(θ1−θ2)², J.
     pub fn energy(&self) -> f64 {
+        let far = self.free.as_ref().map_or(0.0, |f| f.energy());
+        far + self.energy_side()
+    }
+
+    fn energy_side(&self) -> f64 {
         let x = self.x;
         let (j1, j_far) = (self.plant.j1, self.plant.j_far);
         match self.plant.ks {

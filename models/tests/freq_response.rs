@@ -31,6 +31,7 @@ fn plant(m: MotorParams, coupling: CouplingParams, load_j: f64, load_b: f64) -> 
         encoder: EncoderParams::default(),
         noise: NoiseParams::default(),
         integrator: IntegratorParams::default(),
+        shaft: Default::default(),
     }
 }
 

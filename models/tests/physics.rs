@@ -33,6 +33,7 @@ fn rig_params(coupling: CouplingParams, load: LoadSpec) -> RigParams {
         encoder: EncoderParams::default(),
         noise: NoiseParams::default(),
         integrator: IntegratorParams::default(),
+        shaft: Default::default(),
     }
 }
 
