@@ -2,6 +2,7 @@
 
 mod bench;
 mod calibrate;
+mod calibrate_rig;
 mod campaign;
 mod identify;
 mod live;
@@ -73,6 +74,9 @@ enum Cmd {
     Campaign(campaign::CampaignArgs),
     /// Calibrate a PA228 rig: zero-current DAC offsets, encoder directions, polarity.
     Calibrate(calibrate::CalibrateArgs),
+    /// Calibrate the rig's motors: each alone (shaft off) and with a reference disc; write
+    /// the rig file with the identified Kt, J, B, Coulomb (docs/calibration.md).
+    CalibrateRig(hil_tools::calibrate_rig::CalibrateRigArgs),
     /// Run one built-in node (started by `hil run`, not by hand).
     #[command(hide = true)]
     Node {
@@ -155,6 +159,7 @@ fn main() -> ExitCode {
         Cmd::Plot(a) => tool(hil_tools::plot::run(&a)),
         Cmd::Identify(a) => identify::run(a),
         Cmd::Calibrate(a) => calibrate::run(&a),
+        Cmd::CalibrateRig(a) => calibrate_rig::run(a),
         Cmd::Campaign(a) => campaign::run(a),
         Cmd::Node { name, .. } => run_node(&name),
     }

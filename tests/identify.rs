@@ -876,6 +876,7 @@ fn identify_graph_with_stepped_sine_and_chirp() {
         let speed = ron_of(&SpeedLoopConfig {
             rig: "@ROOT@/params/rig_identify_load.ron".into(),
             spec: plan.speed_loop(),
+            motor: hil_models::rig::Side::Actuator,
         });
         let drive = ron_of(&StimulusConfig {
             signal: plan.stimulus(),

@@ -2,7 +2,12 @@
 //!
 //! ```ron
 //! "rig": SimRig(params: "../params/rig_emulated_load.ron"),
+//! "rig": SimRig(params: "../params/rig_emulated_load.ron", shaft: Removed),
 //! ```
+//!
+//! `shaft` (optional) replaces the rig file's `shaft` (`Coupled`, `Removed`, `Disc(on, j)`;
+//! `hil_models::rig::Shaft`): what an operator does to the real rig between the steps of a
+//! calibration (`hil calibrate-rig` sets it for each step).
 //!
 //! Sample: publishes `sensors` (encoder counts, measured currents, true states) at t_k.
 //! Actuate: reads `u1` (V at the actuator amplifier input) and `i2` (A, load-motor current
@@ -16,7 +21,8 @@
 use crate::rig_ports::{self, Applied, Current, Sensors, Voltage, names};
 use anyhow::Result;
 use hil_config::ParamError;
-use hil_models::rig::{Rig, RigInput, RigParams};
+use hil_config::Validate;
+use hil_models::rig::{Rig, RigInput, RigParams, Shaft};
 use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
 use hil_runtime::limits::LimitAction;
 use hil_runtime::node::{Input, Io, Node, Output, Setup};
@@ -28,6 +34,22 @@ use serde::{Deserialize, Serialize};
 pub struct SimRigConfig {
     /// Rig parameter file, relative to the graph file.
     pub params: String,
+    /// Replaces the rig file's `shaft` (the shaft taken off, a disc put on) when given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shaft: Option<Shaft>,
+}
+
+impl SimRigConfig {
+    /// The rig file at `path` with this node's `shaft`.
+    pub fn load(&self, path: &std::path::Path) -> Result<RigParams, ParamError> {
+        let mut p = RigParams::load(path)?;
+        if let Some(s) = self.shaft {
+            p.shaft = s;
+            p.validate()
+                .map_err(|e| ParamError::new(path, 1, 1, format!("with `shaft: {s:?}`: {e}")))?;
+        }
+        Ok(p)
+    }
 }
 
 /// The `SimRig` kind.
@@ -43,7 +65,7 @@ impl BuiltIn for SimRigKind {
     }
 
     fn check(c: &SimRigConfig, ctx: &mut CheckContext) -> Result<(), ParamError> {
-        let p = RigParams::load(&ctx.file(&c.params, "rig parameter file")?)?;
+        let p = c.load(&ctx.file(&c.params, "rig parameter file")?)?;
         // Default limits (a graph may tighten them, see `hil_runtime::limits`): each motor's
         // speed at 90 % of its no-load speed supply/Ke, each amplifier's current limit on
         // the measured current. `Warn` on the simulated rig, which nothing can break: a
@@ -88,7 +110,8 @@ impl BuiltIn for SimRigKind {
     }
 
     fn build(c: SimRigConfig, setup: &Setup) -> Result<SimRig> {
-        SimRig::new(&setup.path(&c.params), setup)
+        let path = setup.path(&c.params);
+        SimRig::with_params(&c.load(&path)?, &path, setup)
     }
 }
 
@@ -110,7 +133,13 @@ pub struct SimRig {
 impl SimRig {
     /// Builds the rig from the rig file at `path`, its ports from `setup`.
     pub fn new(path: &std::path::Path, setup: &Setup) -> Result<SimRig> {
-        let p = RigParams::load(path)?;
+        SimRig::with_params(&RigParams::load(path)?, path, setup)
+    }
+
+    /// Builds the rig from the parameters `p` of the rig file at `path`, its ports from
+    /// `setup`.
+    pub fn with_params(p: &RigParams, path: &std::path::Path, setup: &Setup) -> Result<SimRig> {
+        let p = p.clone();
         let dir = path
             .parent()
             .unwrap_or(std::path::Path::new("."))

@@ -635,7 +635,9 @@ impl Rig {
             // Two rigs, each coupled to nothing but its own disc and load.
             let (a, b) = shaft::free_sides(params);
             let mut rig = Rig::new(&a, base_dir)?;
-            rig.free = b.map(|b| Rig::new(&b, base_dir).map(Box::new)).transpose()?;
+            rig.free = b
+                .map(|b| Rig::new(&b, base_dir).map(Box::new))
+                .transpose()?;
             rig.params = params.clone();
             return Ok(rig);
         }

@@ -19,7 +19,10 @@ fn closed_form(m: &MotorParams, extra: f64, i: f64, omega0: f64, t: f64) -> (f64
     let inf = (m.kt * i - sign * m.coulomb) / m.b;
     let tau = j / m.b;
     let e = (-t / tau).exp();
-    (inf + (omega0 - inf) * e, inf * t + (omega0 - inf) * tau * (1.0 - e))
+    (
+        inf + (omega0 - inf) * e,
+        inf * t + (omega0 - inf) * tau * (1.0 - e),
+    )
 }
 
 /// Runs `rig` for 3 s at 1 kHz from ω1 = 10, ω2 = −20 rad/s with the currents held at
@@ -117,7 +120,9 @@ fn shaft_field_of_a_rig_file() {
     assert_eq!(p.shaft, Shaft::Coupled);
     let text = ron::to_string(&p).unwrap();
     assert!(!text.contains("shaft:"), "{text}");
-    let with = |field: &str, src: &str| src.replacen("RigParams(", &format!("RigParams(\n    {field},"), 1);
+    let with = |field: &str, src: &str| {
+        src.replacen("RigParams(", &format!("RigParams(\n    {field},"), 1)
+    };
     let p = RigParams::parse(&with("shaft: Removed", &base), &file).unwrap();
     assert_eq!(p.shaft, Shaft::Removed);
     let p = RigParams::parse(&with("shaft: Disc(on: Actuator, j: 4.5e-6)", &base), &file).unwrap();

@@ -20,11 +20,17 @@
 //! left to friction and the excitation) and every speed within 80 % of what the supply
 //! allows (`supply_v/Ke`). `hil identify --graph` checks the excitation on `ff` against the
 //! other half.
+//!
+//! `motor: LoadMotor` (default `Actuator`) runs the loop on the load motor instead: it reads
+//! the far-side count `count2` and its `cmd` goes to the rig's `i2` (the current `i`, A),
+//! the plant is the load motor's (its amplifier, its Kt; the inertia that turns with it:
+//! the far side, and the actuator too with the shaft on). A calibration runs one loop on
+//! each motor with the shaft off (graphs/calibrate_rig.ron).
 
 use anyhow::Result;
 use hil_config::{FieldError, ParamError, Validate};
 use hil_models::amplifier::AmplifierMode;
-use hil_models::rig::RigParams;
+use hil_models::rig::{RigParams, Side};
 use hil_models::speed_loop::{SpeedLoop, SpeedLoopInput, SpeedLoopPlant, SpeedLoopSpec};
 use hil_runtime::kind::{BuiltIn, CheckContext, Declared, Role};
 use hil_runtime::node::{Input, Io, Node, Output, Setup};
@@ -36,6 +42,8 @@ hil_runtime::signals! {
     pub struct Sensors {
         /// Actuator encoder count.
         count1: "",
+        /// Far-side (load motor) encoder count.
+        count2: "",
     }
 }
 
@@ -74,6 +82,17 @@ pub struct SpeedLoopConfig {
     pub rig: String,
     /// The loop: crossover, speed estimator, ramp acceleration and set points.
     pub spec: SpeedLoopSpec,
+    /// The motor the loop drives (default the actuator).
+    #[serde(default = "actuator", skip_serializing_if = "is_actuator")]
+    pub motor: Side,
+}
+
+fn actuator() -> Side {
+    Side::Actuator
+}
+
+fn is_actuator(s: &Side) -> bool {
+    *s == Side::Actuator
 }
 
 /// Fraction of `supply_v/Ke` (rad/s) that the set points may reach, as the plan's check.
@@ -87,6 +106,35 @@ pub fn plant_of(rig: &RigParams, dt: f64) -> (SpeedLoopPlant, f64, f64) {
         a.gain,
         SPEED_MARGIN * a.supply_v / rig.actuator.ke,
     )
+}
+
+/// [`plant_of`] for the loop on `motor`: with the shaft off only what turns with that
+/// motor (its disc, and the far-side load for the load motor); `None` for the load motor
+/// of a rig without one.
+pub fn plant_of_motor(
+    rig: &RigParams,
+    motor: Side,
+    dt: f64,
+) -> Option<(SpeedLoopPlant, f64, f64, AmplifierMode)> {
+    let coupled = rig.shaft.is_coupled();
+    let (mut plant, gain, max) = plant_of(rig, dt);
+    match motor {
+        Side::Actuator => {
+            if !coupled {
+                plant.j = rig.actuator.j + rig.shaft.disc_on(Side::Actuator);
+            }
+            Some((plant, gain, max, rig.actuator_amp.mode))
+        }
+        Side::LoadMotor => {
+            let (m, a) = (rig.load_motor.as_ref()?, rig.load_motor_amp.as_ref()?);
+            if !coupled {
+                plant.j = rig.far_inertia() + rig.shaft.disc_on(Side::LoadMotor);
+            }
+            plant.kt = m.kt;
+            plant.i_limit = a.i_limit.min(m.i_max);
+            Some((plant, a.gain, SPEED_MARGIN * a.supply_v / m.ke, a.mode))
+        }
+    }
 }
 
 /// The `SpeedLoop` kind.
@@ -110,7 +158,16 @@ impl BuiltIn for SpeedLoopKind {
     fn check(c: &SpeedLoopConfig, ctx: &mut CheckContext) -> Result<(), ParamError> {
         let name = ctx.name;
         let rp = RigParams::load(&ctx.file(&c.rig, "rig parameter file")?)?;
-        if rp.actuator_amp.mode != AmplifierMode::Transconductance {
+        let Some((plant, _, max_speed, mode)) = plant_of_motor(&rp, c.motor, ctx.period) else {
+            return Err(ctx.at_literal(
+                &c.rig,
+                format!(
+                    "speed loop `{name}` runs on the load motor, but rig file {:?} has no `load_motor` with a `load_motor_amp`; give a rig file with one or leave out `motor: LoadMotor`",
+                    c.rig
+                ),
+            ));
+        };
+        if mode != AmplifierMode::Transconductance {
             return Err(ctx.at_literal(
                 &c.rig,
                 format!(
@@ -129,7 +186,6 @@ impl BuiltIn for SpeedLoopKind {
             }
         };
         c.spec.validate().map_err(at)?;
-        let (plant, _, max_speed) = plant_of(&rp, ctx.period);
         let half = 0.5 * plant.i_limit;
         let ramp = plant.j * c.spec.accel / plant.kt;
         if ramp > half {
@@ -167,8 +223,10 @@ impl BuiltIn for SpeedLoopKind {
     fn build(c: SpeedLoopConfig, setup: &Setup) -> Result<SpeedLoopNode> {
         let rig_path = setup.path(&c.rig);
         let rig = RigParams::load(&rig_path)?;
-        let (plant, gain, _) = plant_of(&rig, setup.period());
+        let (plant, gain, _, _) = plant_of_motor(&rig, c.motor, setup.period())
+            .ok_or_else(|| anyhow::anyhow!("rig file {:?} has no load motor", c.rig))?;
         Ok(SpeedLoopNode {
+            motor: c.motor,
             sl: SpeedLoop::new(&c.spec, plant),
             q: plant.q,
             gain,
@@ -181,6 +239,7 @@ impl BuiltIn for SpeedLoopKind {
 
 /// Publishes `cmd` from the encoder count and the excitation.
 pub struct SpeedLoopNode {
+    motor: Side,
     sl: SpeedLoop,
     /// Encoder quantum, rad per count.
     q: f64,
@@ -193,7 +252,11 @@ pub struct SpeedLoopNode {
 
 impl Node for SpeedLoopNode {
     fn cycle(&mut self, io: &mut Io) -> Result<()> {
-        let count = io.read(self.sensors).count1;
+        let s = io.read(self.sensors);
+        let count = match self.motor {
+            Side::Actuator => s.count1,
+            Side::LoadMotor => s.count2,
+        };
         let ff = io.read(self.ff).u;
         let o = self.sl.step(&SpeedLoopInput {
             t: io.t(),

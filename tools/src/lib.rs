@@ -10,6 +10,8 @@
 //! - [`plot`]: `hil plot` and the drawing helpers shared by the other tools.
 //! - [`latency`]: latency histograms of `hil bench`.
 //! - [`identify`]: `hil identify`, J, B, friction and shaft stiffness of an unknown load.
+//! - [`calibrate_rig`]: `hil calibrate-rig`, each motor's Kt, J, B and friction with the shaft off
+//!   and a reference disc, written into the rig file.
 //! - [`error`]: [`ToolError`], with exit codes 2 (input) and 1 (runtime).
 //!
 //! Wiring into the `hil` binary (each subcommand is an args struct and a `run`):
@@ -36,6 +38,7 @@
 
 #![warn(missing_docs)]
 
+pub mod calibrate_rig;
 pub mod compare;
 pub mod error;
 pub mod fidelity;

@@ -242,6 +242,35 @@ impl Pair {
         )
     }
 
+    /// Runs the emulated side with `law` and the emulator's copy of the rig `known` (e.g.
+    /// read from a calibrated rig file); returns the whole recording.
+    pub fn run_known(
+        &self,
+        law: &LawSpec,
+        known: &EmulatorRig,
+    ) -> Result<super::harness::Recording, ParamError> {
+        let mut emu = Emulator::new(law, self.load.build(&self.base_dir)?, known.clone());
+        let mut sig = self.td.build(&self.base_dir)?;
+        run_lockstep(
+            &self.emulated,
+            &self.base_dir,
+            &mut sig,
+            Some(&mut emu),
+            self.cycles,
+            self.dt,
+        )
+    }
+
+    /// The speed error of `law` with the emulator's copy of the rig `known`.
+    pub fn evaluate_known(
+        &self,
+        law: &LawSpec,
+        known: &EmulatorRig,
+    ) -> Result<SpeedError, ParamError> {
+        let r = self.run_known(law, known)?;
+        Ok(speed_error(&self.real_speed, &r.vdmf))
+    }
+
     /// The speed error of `law` with the emulator's copy off by `p`.
     pub fn evaluate(&self, law: &LawSpec, p: &Perturbation) -> Result<Outcome, ParamError> {
         let r = self.run(law, p)?;
