@@ -272,7 +272,16 @@ pub fn run(a: CalibrateRigArgs) -> ExitCode {
             a.instance
         ));
     }
-    let mut overrides = Overrides::default();
+    let mut overrides = Overrides {
+        mode: a.mode.as_deref().map(|m| {
+            if m == "lockstep" {
+                Mode::Lockstep
+            } else {
+                Mode::Realtime
+            }
+        }),
+        ..Overrides::default()
+    };
     if a.check.is_some() {
         if !(a.check_duration.is_finite() && a.check_duration > 0.0) {
             return bad(format!(

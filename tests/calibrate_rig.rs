@@ -104,7 +104,13 @@ fn setup(dir: &Path, t: &Truth) -> PathBuf {
 fn calibrate(dir: &Path, t: &Truth, tag: &str) -> PathBuf {
     let graph = setup(dir, t);
     let out = dir.join("out/calibrated.ron");
-    let o = hil()
+    // `HIL_BIN` runs another build of `hil` (a copy, for a long measurement while the
+    // tree is rebuilt).
+    let mut cmd = match std::env::var_os("HIL_BIN") {
+        Some(b) => std::process::Command::new(b),
+        None => hil(),
+    };
+    let o = cmd
         .arg("calibrate-rig")
         .arg(&graph)
         .arg("--rig")
@@ -327,4 +333,136 @@ fn measure_the_box() {
     for f in &failing {
         eprintln!("{f}");
     }
+}
+
+/// Runs `hil calibrate-rig` with `args`; returns (exit code, stdout, stderr).
+fn calibrate_rig(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
+    let o = hil().arg("calibrate-rig").args(args).output().unwrap();
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into(),
+        String::from_utf8_lossy(&o.stderr).into(),
+    )
+}
+
+/// `--check`: the rig the file was calibrated on (another noise seed) matches it, both in
+/// process and over shared memory with the same table; the same rig with the load motor's
+/// Coulomb friction 8 % up (≈ 15 σ) does not, exit 1 naming `load_motor.coulomb`.
+#[test]
+fn the_drift_check_names_the_figure_that_moved() {
+    let dir = scratch("drift");
+    let t = [0.05, -0.1, 0.1, 0.02, -0.05, 0.1, -0.1, -0.02];
+    let cal = calibrate(&dir, &t, "drift");
+    let graph = dir.join("graphs/calibrate_rig.ron");
+    let write_truth = |p: &RigParams| {
+        let text =
+            ron::ser::to_string_pretty(p, ron::ser::PrettyConfig::default().struct_names(true))
+                .unwrap();
+        std::fs::write(dir.join("params/rig_calibrate_sim.ron"), text).unwrap();
+    };
+    let mut same = truth_rig(&t);
+    same.noise.seed = 32;
+    write_truth(&same);
+    let check = |in_process: bool, tag: &str| {
+        let inst = instance(tag);
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            graph.as_os_str(),
+            "--check".as_ref(),
+            cal.as_os_str(),
+            "--instance".as_ref(),
+            inst.as_ref(),
+        ];
+        if in_process {
+            args.push("--in-process".as_ref());
+        }
+        calibrate_rig(&args)
+    };
+    let (code, out, err) = check(true, "dri");
+    assert_eq!(code, 0, "{out}\n{err}");
+    assert!(out.contains("the rig matches"), "{out}");
+    let (code_p, out_p, err_p) = check(false, "drp");
+    assert_eq!(code_p, 0, "{out_p}\n{err_p}");
+    let table = |s: &str| {
+        s.lines()
+            .filter(|l| l.starts_with("actuator.") || l.starts_with("load_motor."))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(table(&out), table(&out_p));
+    assert_eq!(table(&out).lines().count(), 6, "{out}");
+    let mut moved = same.clone();
+    moved.load_motor.as_mut().unwrap().coulomb *= 1.08;
+    write_truth(&moved);
+    let (code, out, err) = check(true, "drm");
+    assert_eq!(code, 1, "{out}\n{err}");
+    assert!(
+        err.contains("load_motor.coulomb") && !err.contains("actuator."),
+        "{out}\n{err}"
+    );
+}
+
+/// Bad input is exit 2 before anything runs, one sentence naming the file and the field: a
+/// graph that is not a calibration experiment, a rig file without the load motor, a disc
+/// without its inertia, a `--check` file that was never calibrated.
+#[test]
+fn bad_input_names_the_file_and_the_field() {
+    let r = root();
+    let dir = scratch("calbad");
+    let graph = r.join("graphs/calibrate_rig.ron");
+    let rig = r.join("params/rig_emulated_load_noisy.ron");
+    let out = dir.join("cal.ron");
+    let disc = dir.join("disc.ron");
+    std::fs::write(&disc, "ReferenceDisc(\n    diameter: 0.04, // m\n)\n").unwrap();
+    let not_exp = r.join("graphs/identify_load.ron");
+    let real_rig = r.join("params/rig_real_load_noisy.ron");
+    let cases: Vec<(Vec<&std::ffi::OsStr>, &str, &str)> = vec![
+        (
+            vec![
+                not_exp.as_os_str(),
+                "--rig".as_ref(),
+                rig.as_os_str(),
+                "--out".as_ref(),
+                out.as_os_str(),
+            ],
+            "identify_load.ron:",
+            "not a calibration experiment: `rig.i2`",
+        ),
+        (
+            vec![
+                graph.as_os_str(),
+                "--rig".as_ref(),
+                real_rig.as_os_str(),
+                "--out".as_ref(),
+                out.as_os_str(),
+            ],
+            "rig_real_load_noisy.ron:",
+            "`load_motor`",
+        ),
+        (
+            vec![
+                graph.as_os_str(),
+                "--rig".as_ref(),
+                rig.as_os_str(),
+                "--out".as_ref(),
+                out.as_os_str(),
+                "--disc".as_ref(),
+                disc.as_os_str(),
+            ],
+            "disc.ron:",
+            "`mass` is missing",
+        ),
+        (
+            vec![graph.as_os_str(), "--check".as_ref(), rig.as_os_str()],
+            "rig_emulated_load_noisy.ron:",
+            "`actuator` is not calibrated",
+        ),
+    ];
+    for (args, file, field) in cases {
+        let (code, stdout, err) = calibrate_rig(&args);
+        assert_eq!(code, 2, "{args:?}: {stdout}\n{err}");
+        assert!(err.contains(file) && err.contains(field), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(!stdout.contains("step"), "something ran: {stdout}");
+    }
+    assert!(!out.exists());
 }

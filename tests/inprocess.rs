@@ -32,6 +32,7 @@ fn in_process_traces_are_byte_identical_to_the_processes() {
         if text.contains("Exec(")
             || text.contains("Pa228Rig(")
             || text.contains("../out/parker_identified")
+            || text.contains("../out/rig_calibrated")
         {
             continue;
         }

@@ -43,6 +43,10 @@ pub struct CalibrateRigArgs {
     /// Folder for the steps' traces (default: next to --out, or to --check's file).
     #[arg(long, value_name = "DIR")]
     pub trace_dir: Option<PathBuf>,
+    /// Override the graph's mode: `realtime` runs the steps at the graph's rate on the wall
+    /// clock (as on hardware), `lockstep` as fast as they go.
+    #[arg(long, value_parser = ["realtime", "lockstep"])]
+    pub mode: Option<String>,
     /// Run every node in the `hil` process (lockstep graphs only; the same traces).
     #[arg(long)]
     pub in_process: bool,
