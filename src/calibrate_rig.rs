@@ -218,7 +218,10 @@ fn fit_step(
     kt: [f64; 2],
     counts_per_rev: f64,
 ) -> Result<[MotorFit; 2], ToolError> {
-    let tr = hil_tools::calibrate_rig::fit::read(trace)?;
+    // The traces are this command's own runs: what is wrong with them is a failure of the
+    // run (e.g. rows lost by a realtime run on a busy machine), exit 1.
+    let run = |e: ToolError| ToolError::Runtime(e.to_string());
+    let tr = hil_tools::calibrate_rig::fit::read(trace).map_err(run)?;
     let f = |k: usize| {
         fit_motor(
             &tr,
@@ -227,6 +230,7 @@ fn fit_step(
             counts_per_rev,
             kt[k],
         )
+        .map_err(run)
     };
     Ok([f(0)?, f(1)?])
 }

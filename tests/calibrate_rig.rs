@@ -271,13 +271,13 @@ fn report(cases: &[Case]) {
     let worst = |f: &dyn Fn(&Case) -> [SpeedError; 2]| {
         cases
             .iter()
-            .flat_map(|c| f(c))
+            .flat_map(f)
             .fold((0.0f64, 0.0f64), |(r, m), e| {
                 (r.max(e.rms_pct), m.max(e.max_pct))
             })
     };
-    let (ur, um) = worst(&|c| c.uncalibrated.clone());
-    let (cr, cm) = worst(&|c| c.calibrated.clone());
+    let (ur, um) = worst(&|c| c.uncalibrated);
+    let (cr, cm) = worst(&|c| c.calibrated);
     eprintln!(
         "worst of {} cases: rig file {ur:.3} % RMS / {um:.3} % max; calibrated {cr:.3} % RMS / {cm:.3} % max",
         cases.len()

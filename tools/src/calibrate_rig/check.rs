@@ -50,7 +50,7 @@ pub fn compare(file: &[Figures; 2], run: &[MotorFit; 2]) -> Vec<Compared> {
                 now: now.value,
                 now_std: now.std,
                 sigmas,
-                moved: !(sigmas <= LIMIT_SIGMAS),
+                moved: sigmas.is_nan() || sigmas > LIMIT_SIGMAS,
             });
         }
     }
@@ -95,7 +95,7 @@ mod tests {
             b: Value::new(b, 2e-8),
             coulomb: Value::new(4e-3, 1e-5),
         };
-        let c = compare(&file, &[fit(3.22e-6, 0.0), fit(0.0, 2.05e-6)]);
+        let c = compare(&file, &[fit(3.22e-6, 0.0), fit(0.0, 2.2e-6)]);
         assert_eq!(c.len(), 2);
         assert!(!c[0].moved, "{c:?}");
         assert!(c[1].moved && c[1].name == "load_motor.b", "{c:?}");

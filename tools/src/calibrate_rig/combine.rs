@@ -134,9 +134,10 @@ fn motor(
     let b = mean(&[alone[0].b, alone[1].b]);
     let c = mean(&[alone[0].coulomb, alone[1].coulomb]);
     let dj = with_disc.j.value - j.value;
-    if dj <= 0.0 || !dj.is_finite() {
+    let dj_std = (with_disc.j.std.powi(2) + j.std.powi(2)).sqrt();
+    if !(dj.is_finite() && dj > 3.0 * dj_std && dj > 0.0) {
         return Err(ToolError::Runtime(format!(
-            "the {which} turned no heavier with the disc on (J/Kt {:.4e} alone, {:.4e} with the disc); was the disc fixed on the {which}?",
+            "the {which} turned no heavier with the disc on (J/Kt {:.4e} alone, {:.4e} with the disc, not 3 σ apart); was the disc fixed on the {which}?",
             j.value / kt0,
             with_disc.j.value / kt0
         )));
