@@ -248,13 +248,18 @@ fn random_points(n: usize) -> Vec<Truth> {
         .collect()
 }
 
-/// The cases of `truths` on two threads, in order.
+/// The cases of `truths` on two threads, in order; each printed as it is done.
 fn run_cases(truths: &[Truth], tag: &str) -> Vec<Case> {
     let half = truths.len().div_ceil(2);
     let (a, b) = truths.split_at(half);
+    let one = |t: &Truth| {
+        let c = case(t, tag);
+        eprintln!("done: {}", line(&c));
+        c
+    };
     std::thread::scope(|s| {
-        let h = s.spawn(|| b.iter().map(|t| case(t, tag)).collect::<Vec<_>>());
-        let mut out: Vec<Case> = a.iter().map(|t| case(t, tag)).collect();
+        let h = s.spawn(|| b.iter().map(one).collect::<Vec<_>>());
+        let mut out: Vec<Case> = a.iter().map(one).collect();
         out.extend(h.join().unwrap());
         out
     })
