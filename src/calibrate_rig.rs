@@ -232,7 +232,15 @@ fn fit_step(
         )
         .map_err(run)
     };
-    Ok([f(0)?, f(1)?])
+    let fits = [f(0)?, f(1)?];
+    if fits[0].filled > 0 {
+        println!(
+            "calibrate-rig: {}: {} samples missing (cycles skipped or rows lost) filled in by interpolation",
+            trace.display(),
+            fits[0].filled
+        );
+    }
+    Ok(fits)
 }
 
 fn trace_path(dir: &Path, stem: &str, step: &str) -> PathBuf {

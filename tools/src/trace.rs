@@ -391,6 +391,92 @@ impl Trace {
     }
 }
 
+impl Trace {
+    /// This trace on a uniform time grid, with gaps of at most `max_gap` samples filled by
+    /// linear interpolation of every column between the rows on either side: cycles a
+    /// realtime run skipped (no row) or whose row the recorder lost, and runs of non-finite
+    /// values in a column (a port sample overwritten). Returns the trace and the number of
+    /// samples filled; a longer gap is an input error naming its line.
+    pub fn gaps_filled(&self, max_gap: usize) -> Result<(Trace, usize), ToolError> {
+        let dt = self.dt()?;
+        let t = self.time()?;
+        let mut rows: Vec<(usize, Option<f64>)> = Vec::with_capacity(t.len());
+        let mut filled = 0;
+        for k in 0..t.len() {
+            if k > 0 {
+                let missing = ((t[k] - t[k - 1]) / dt).round() as usize - 1;
+                if missing > max_gap {
+                    return Err(ToolError::Input(format!(
+                        "{}:{}:{}: {missing} samples are missing before t = {} s; at most {max_gap} in a row are filled in (a realtime run that stalled longer cannot be fitted)",
+                        self.path.display(),
+                        self.line_of_row(k),
+                        self.column_number(TIME),
+                        t[k]
+                    )));
+                }
+                for j in 1..=missing {
+                    rows.push((k, Some(j as f64 / (missing + 1) as f64)));
+                }
+                filled += missing;
+            }
+            rows.push((k, None));
+        }
+        let mut columns = Vec::with_capacity(self.columns.len());
+        for (c, col) in self.columns.iter().enumerate() {
+            let mut out: Vec<f64> = rows
+                .iter()
+                .map(|&(k, f)| match f {
+                    None => col[k],
+                    Some(f) => col[k - 1] + f * (col[k] - col[k - 1]),
+                })
+                .collect();
+            // Runs of non-finite values between finite ones.
+            let mut i = 0;
+            while i < out.len() {
+                if out[i].is_finite() {
+                    i += 1;
+                    continue;
+                }
+                let start = i;
+                while i < out.len() && !out[i].is_finite() {
+                    i += 1;
+                }
+                let run = i - start;
+                if start == 0 || i == out.len() || run > max_gap {
+                    let row = rows[start.min(rows.len() - 1)].0;
+                    return Err(ToolError::Input(format!(
+                        "{}:{}:{}: `{}` has {run} non-finite samples in a row here; at most {max_gap} between finite ones are filled in",
+                        self.path.display(),
+                        self.line_of_row(row),
+                        c + 1,
+                        self.names[c]
+                    )));
+                }
+                let (a, b) = (out[start - 1], out[i]);
+                for (j, v) in out[start..i].iter_mut().enumerate() {
+                    *v = a + (j + 1) as f64 / (run + 1) as f64 * (b - a);
+                }
+                // Counted where the trace had a row (the rows put in are counted above).
+                filled += (start..i).filter(|&j| rows[j].1.is_none()).count();
+            }
+            columns.push(out);
+        }
+        Ok((
+            Trace {
+                path: self.path.clone(),
+                names: self.names.clone(),
+                columns,
+                index: self.index.clone(),
+                header_line: self.header_line,
+                row_lines: rows.iter().map(|&(k, _)| self.row_lines[k]).collect(),
+                meta: self.meta.clone(),
+                skipped_lost: self.skipped_lost,
+            },
+            filled,
+        ))
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -726,5 +812,31 @@ pub(crate) mod tests {
             m.contains("not an MDF 4 file") && m.contains("CSV trace"),
             "{m}"
         );
+    }
+
+    #[test]
+    fn short_gaps_are_filled_on_the_grid_and_long_ones_refused() {
+        // Rows at t = 0, 1, 2, 5, 6, 7 ms (3 and 4 ms skipped), `y` NaN at 2 ms.
+        let t = vec![0.0, 1e-3, 2e-3, 5e-3, 6e-3, 7e-3];
+        let y = vec![0.0, 1.0, f64::NAN, 5.0, 6.0, 7.0];
+        let tr = Trace::from_columns("gaps.csv", vec![("t".into(), t.clone()), ("y".into(), y)])
+            .unwrap();
+        let (f, n) = tr.gaps_filled(3).unwrap();
+        assert_eq!(f.len(), 8);
+        let (ft, fy) = (f.col("t").unwrap(), f.col("y").unwrap());
+        for k in 0..8 {
+            assert!(
+                (ft[k] - k as f64 * 1e-3).abs() < 1e-12,
+                "t[{k}] = {}",
+                ft[k]
+            );
+        }
+        // The skipped rows and the NaN are filled in: y on the grid is k (linear data).
+        for (k, &v) in fy.iter().enumerate() {
+            assert!((v - k as f64).abs() < 1e-9, "y[{k}] = {v}");
+        }
+        assert_eq!(n, 2 + 1, "two rows put in, one NaN of a row replaced");
+        let e = tr.gaps_filled(1).unwrap_err().to_string();
+        assert!(e.contains("gaps.csv:5:1: 2 samples are missing"), "{e}");
     }
 }

@@ -189,6 +189,7 @@ mod tests {
             j: v(j),
             b: v(b),
             coulomb: v(c),
+            filled: 0,
         }
     }
 

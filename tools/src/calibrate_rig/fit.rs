@@ -25,7 +25,15 @@ pub struct MotorFit {
     pub b: Value,
     /// Coulomb friction, N·m.
     pub coulomb: Value,
+    /// Samples of the trace filled in by interpolation before the fit ([`MAX_GAP`]): 0 in
+    /// lockstep, the cycles a realtime run skipped or lost otherwise.
+    pub filled: usize,
 }
+
+/// Longest run of missing samples (skipped cycles, lost rows, non-finite values) that the
+/// fit fills in by linear interpolation: 20 cycles, 20 ms at 1 kHz. A realtime run on a
+/// machine that stalls for a few ms now and then can be fitted; a longer gap is refused.
+pub const MAX_GAP: usize = 20;
 
 impl MotorFit {
     /// The figures for a torque constant `kt` instead (each scales with Kt).
@@ -37,6 +45,7 @@ impl MotorFit {
             j: v(self.j),
             b: v(self.b),
             coulomb: v(self.coulomb),
+            filled: self.filled,
         }
     }
 }
@@ -52,6 +61,8 @@ pub fn fit_motor(
     counts_per_rev: f64,
     kt: f64,
 ) -> Result<MotorFit, ToolError> {
+    let (trace, filled) = trace.gaps_filled(MAX_GAP)?;
+    let trace = &trace;
     let rec = Record::from_trace(
         trace,
         &Columns {
@@ -93,6 +104,7 @@ pub fn fit_motor(
         j: id.j.val(),
         b: id.b.val(),
         coulomb: id.coulomb.val(),
+        filled,
     })
 }
 
