@@ -3,6 +3,7 @@
 //! arguments are read here; the measurement, its table, JSON and plot are the crate
 //! `hil-bench`'s.
 
+use crate::bad;
 use hil_bench::raw::Role;
 use hil_bench::{BenchOptions, bench as measure};
 use hil_runtime::graph::RealtimeSetup;
@@ -70,11 +71,6 @@ pub struct RawArgs {
     lock_memory: bool,
 }
 
-fn bad(msg: String) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(2)
-}
-
 /// Runs `hil bench`.
 pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
     let mut strategies = Vec::new();
@@ -125,10 +121,10 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
             ..RealtimeSetup::default()
         });
     if a.cycles == Some(0) {
-        return bad("--cycles 0 measures nothing: give at least 1 cycle per measurement".into());
+        return bad("--cycles 0 measures nothing: give at least 1 cycle per measurement");
     }
     if rates.is_empty() || strategies.is_empty() {
-        return bad("nothing to measure: give at least one --rate and one --wait".into());
+        return bad("nothing to measure: give at least one --rate and one --wait");
     }
     let cycles = a.cycles.unwrap_or(if a.quick { 500 } else { 5000 });
     let opts = BenchOptions {

@@ -3,6 +3,7 @@
 //! them into the configuration file in place, leaving the DACs at the measured zero-current
 //! codes.
 
+use crate::bad;
 use hil_drivers::pa228::{self, CalibrationPlan, Pa228Config, Pa228Io, WallClock};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -24,11 +25,6 @@ pub struct CalibrateArgs {
     /// Print what was measured without writing the file.
     #[arg(long)]
     dry_run: bool,
-}
-
-fn bad(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(2)
 }
 
 /// Runs `hil calibrate`: exit 2 for a bad file, argument or missing device (nothing

@@ -3,6 +3,7 @@
 //! to set the rig up) and hands the traces to `hil_tools::calibrate_rig`, which fits them
 //! and writes CALIBRATED.ron. `--check` runs the first step briefly and compares.
 
+use crate::{bad, failed};
 use crate::{kinds, load};
 use hil_config::{Locator, ParamError};
 use hil_drivers::sim_rig::{SimRigConfig, SimRigKind};
@@ -30,16 +31,6 @@ pub struct Experiment {
     pub simulated: bool,
     /// Trace columns (measured current, encoder count) of the actuator and the load motor.
     pub columns: [(String, String); 2],
-}
-
-fn bad(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(2)
-}
-
-fn failed(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(1)
 }
 
 fn tool_code(e: ToolError) -> ExitCode {

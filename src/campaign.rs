@@ -2,6 +2,7 @@
 //! ranking and writes the report; `hil campaign merge` joins the shards' summaries. Thin:
 //! the work is in the `hil-campaign` crate.
 
+use crate::{bad, failed};
 use hil_campaign::{Campaign, Shard, Summary, lockstep, realtime, shard};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -55,16 +56,6 @@ enum Sub {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-}
-
-fn bad(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(2)
-}
-
-fn failed(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(1)
 }
 
 /// Runs `hil campaign`.

@@ -6,6 +6,7 @@
 //! is here is the glue: which columns and which rig file the graph implies, a check of the
 //! excitation against the current limit, the run, and the call to the fit.
 
+use crate::bad;
 use crate::{kinds, load, tool};
 use hil_config::{Locator, ParamError};
 use hil_models::rig::RigParams;
@@ -216,11 +217,6 @@ fn check_excitation(
         ));
     }
     Ok(())
-}
-
-fn bad(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(2)
 }
 
 /// Runs `hil identify`.

@@ -198,6 +198,18 @@ fn run_node(name: &str) -> ExitCode {
     }
 }
 
+/// Bad input (a file, an argument): `error: MSG` and exit code 2; nothing was started.
+pub(crate) fn bad(msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(2)
+}
+
+/// A failure at runtime: `error: MSG` and exit code 1.
+pub(crate) fn failed(msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(1)
+}
+
 /// Exit code of an offline tool: 2 for bad input, 1 for a failure.
 fn tool(result: Result<(), hil_tools::ToolError>) -> ExitCode {
     match result {

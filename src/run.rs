@@ -1,5 +1,6 @@
 //! `hil run`: checks a graph with the command line's overrides, runs it, prints the summary.
 
+use crate::bad;
 use crate::load;
 use hil_runtime::graph::{Deadline, Mode, Overrides};
 use hil_runtime::supervisor::{RunOptions, run as supervise};
@@ -68,11 +69,6 @@ fn cycles(s: &str) -> Result<u64, String> {
             "must be a whole number of cycles, at least 1, got {s}"
         )),
     }
-}
-
-fn bad(msg: String) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(2)
 }
 
 /// Runs `hil run`.
@@ -158,7 +154,7 @@ pub fn run(a: RunArgs) -> ExitCode {
     }
     if a.in_process {
         if a.swaps.is_some() {
-            return bad("--in-process replays no swap log: run the graph's processes".into());
+            return bad("--in-process replays no swap log: run the graph's processes");
         }
         let stop = match hil_runtime::supervisor::signal_flag() {
             Ok(s) => s,
@@ -187,7 +183,7 @@ pub fn run(a: RunArgs) -> ExitCode {
     opts.kinds = Some(std::sync::Arc::new(crate::kinds()));
     if let Some(log) = &a.swaps {
         if graph.spec.mode != Mode::Lockstep {
-            return bad("--swaps replays a swap log in lockstep; add `--mode lockstep`".into());
+            return bad("--swaps replays a swap log in lockstep; add `--mode lockstep`");
         }
         match hil_runtime::swaplog::read_for(log, &graph, &crate::kinds()) {
             Ok(entries) => opts.replay = entries,
