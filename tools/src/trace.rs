@@ -824,12 +824,8 @@ pub(crate) mod tests {
         let (f, n) = tr.gaps_filled(3).unwrap();
         assert_eq!(f.len(), 8);
         let (ft, fy) = (f.col("t").unwrap(), f.col("y").unwrap());
-        for k in 0..8 {
-            assert!(
-                (ft[k] - k as f64 * 1e-3).abs() < 1e-12,
-                "t[{k}] = {}",
-                ft[k]
-            );
+        for (k, &t) in ft.iter().enumerate() {
+            assert!((t - k as f64 * 1e-3).abs() < 1e-12, "t[{k}] = {t}");
         }
         // The skipped rows and the NaN are filled in: y on the grid is k (linear data).
         for (k, &v) in fy.iter().enumerate() {
