@@ -229,17 +229,7 @@ impl Pair {
         law: &LawSpec,
         p: &Perturbation,
     ) -> Result<super::harness::Recording, ParamError> {
-        let known = p.apply(&self.nominal_knowledge());
-        let mut emu = Emulator::new(law, self.load.build(&self.base_dir)?, known);
-        let mut sig = self.td.build(&self.base_dir)?;
-        run_lockstep(
-            &self.emulated,
-            &self.base_dir,
-            &mut sig,
-            Some(&mut emu),
-            self.cycles,
-            self.dt,
-        )
+        self.run_known(law, &p.apply(&self.nominal_knowledge()))
     }
 
     /// Runs the emulated side with `law` and the emulator's copy of the rig `known` (e.g.
