@@ -26,6 +26,10 @@ pub struct BenchArgs {
     /// Wait strategies, comma-separated: block, spin, hybrid.
     #[arg(long, value_delimiter = ',', default_values_t = ["block".to_string(), "spin".to_string(), "hybrid".to_string()])]
     wait: Vec<String>,
+    /// hil's pacings, comma-separated: realtime (the supervisor's tick), driver-clocked
+    /// (the driver's own timer).
+    #[arg(long, value_delimiter = ',', default_values_t = ["realtime".to_string(), "driver-clocked".to_string()])]
+    pacing: Vec<String>,
     /// Pass-through nodes between the benchmark graph's driver and model.
     #[arg(long, default_value_t = 0)]
     nodes: usize,
@@ -88,6 +92,18 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
             }
         }
     }
+    let mut pacings = Vec::new();
+    for p in &a.pacing {
+        pacings.push(match p.as_str() {
+            "realtime" => hil_runtime::graph::Mode::Realtime,
+            "driver-clocked" => hil_runtime::graph::Mode::DriverClocked,
+            _ => {
+                return bad(format!(
+                    "--pacing {p:?} is not a pacing; give realtime or driver-clocked"
+                ));
+            }
+        });
+    }
     let rates = if a.quick {
         vec![1000.0]
     } else {
@@ -123,8 +139,8 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
     if a.cycles == Some(0) {
         return bad("--cycles 0 measures nothing: give at least 1 cycle per measurement");
     }
-    if rates.is_empty() || strategies.is_empty() {
-        return bad("nothing to measure: give at least one --rate and one --wait");
+    if rates.is_empty() || strategies.is_empty() || pacings.is_empty() {
+        return bad("nothing to measure: give at least one --rate, --wait and --pacing");
     }
     let cycles = a.cycles.unwrap_or(if a.quick { 500 } else { 5000 });
     let opts = BenchOptions {
@@ -132,6 +148,7 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
         nodes: a.nodes,
         rates,
         strategies,
+        pacings,
         cycles,
         lockstep_cycles: if a.quick { 2000 } else { 20_000 },
         realtime,

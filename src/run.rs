@@ -12,8 +12,9 @@ use std::process::ExitCode;
 pub struct RunArgs {
     /// Graph file (RON).
     graph: PathBuf,
-    /// Override the graph's mode.
-    #[arg(long, value_parser = ["realtime", "lockstep"])]
+    /// Override the graph's pacing: realtime (the supervisor's tick), driver-clocked (each
+    /// driver's own timer; the supervisor announces and watches), or lockstep.
+    #[arg(long, value_parser = ["realtime", "driver-clocked", "lockstep"])]
     mode: Option<String>,
     /// Override the graph's wait strategy: block, spin, or hybrid (50 µs of polling that
     /// yields the core, then block; the fastest lockstep on a 2-core machine).
@@ -109,12 +110,10 @@ pub fn run(a: RunArgs) -> ExitCode {
         ));
     }
     let o = Overrides {
-        mode: a.mode.as_deref().map(|m| {
-            if m == "lockstep" {
-                Mode::Lockstep
-            } else {
-                Mode::Realtime
-            }
+        mode: a.mode.as_deref().map(|m| match m {
+            "lockstep" => Mode::Lockstep,
+            "driver-clocked" => Mode::DriverClocked,
+            _ => Mode::Realtime,
         }),
         rate_hz: a.rate_hz,
         deadline: a.deadline,

@@ -57,7 +57,12 @@ struct Run {
 impl Run {
     /// Starts the graph with `extra` and waits until every node is active and 50 cycles ran.
     fn start(tag: &str, extra: &str) -> Run {
-        let mut run = Run::launch(tag, extra);
+        Run::start_paced(tag, extra, "Realtime")
+    }
+
+    /// The same with the graph's `mode` (its pacing) `pacing`.
+    fn start_paced(tag: &str, extra: &str, pacing: &str) -> Run {
+        let mut run = Run::launch(tag, extra, pacing);
         run.wait("every node active", |r| {
             try_status(&r.inst).filter(|s| {
                 s["nodes"]
@@ -71,10 +76,14 @@ impl Run {
         run
     }
 
-    /// Starts the graph with `extra` and attaches the observer once it runs.
-    fn launch(tag: &str, extra: &str) -> Run {
+    /// Starts the graph with `extra` and the pacing `pacing`, and attaches the observer
+    /// once it runs.
+    fn launch(tag: &str, extra: &str, pacing: &str) -> Run {
         let dir = scratch(tag);
-        let graph = write_graph(&dir, "g.ron", &GRAPH.replace("@EXTRA@", extra));
+        let text = GRAPH
+            .replace("@EXTRA@", extra)
+            .replace("mode: Realtime", &format!("mode: {pacing}"));
+        let graph = write_graph(&dir, "g.ron", &text);
         let inst = instance(tag);
         let mut child = spawn_run(&graph, &inst, &dir.join("summary.json"));
         let up = wait_for("the run starting", Duration::from_secs(60), || {
@@ -343,7 +352,11 @@ fn crashed(r: &mut Run, name: &str, safe: bool) {
 /// run ends as planned; any other node ends the run with exit 1 naming it, the rig in its
 /// safe state where it is alive to reach it.
 fn kill_9(name: &str) {
-    let mut r = Run::start(&format!("kill9-{name}"), "");
+    kill_9_paced(name, "Realtime")
+}
+
+fn kill_9_paced(name: &str, pacing: &str) {
+    let mut r = Run::start_paced(&format!("kill9-{name}"), "", pacing);
     // Past the recorder's first flushes (every 0.5 s).
     r.cycles(100);
     r.signal(name, libc::SIGKILL);
@@ -384,8 +397,12 @@ per_node!(sigstop_2s);
 /// (generation 2) and the run ends as planned; any other node ends the run with exit 1
 /// naming it, the rig in its safe state where it is alive to reach it.
 fn injected(name: &str, fault: &str) {
+    injected_paced(name, fault, "Realtime")
+}
+
+fn injected_paced(name: &str, fault: &str, pacing: &str) {
     let extra = format!("faults: [(node: \"{name}\", cycle: 150, fault: {fault})],");
-    let mut r = Run::start(&format!("{}-{name}", fault.to_lowercase()), &extra);
+    let mut r = Run::start_paced(&format!("{}-{name}", fault.to_lowercase()), &extra, pacing);
     crashed(&mut r, name, name != "rig" || fault == "Panic");
 }
 
@@ -406,7 +423,12 @@ per_node!(exit);
 /// ends as planned.
 #[test]
 fn sigstop_2s_of_the_supervisor() {
-    let mut r = Run::start("stop2-sup", "");
+    sigstop_2s_of_the_supervisor_paced("Realtime", "tick");
+}
+
+/// `pacing`: the graph's; the rig's warning names the `heard` it went without.
+fn sigstop_2s_of_the_supervisor_paced(pacing: &str, heard: &str) {
+    let mut r = Run::start_paced("stop2-sup", "", pacing);
     r.freeze(None);
     assert!(r.reached_the_safe_state(), "the rig went safe");
     r.cycles(100);
@@ -414,7 +436,7 @@ fn sigstop_2s_of_the_supervisor() {
     ended(
         &o,
         0,
-        "node `rig`: no tick for 0.2 s, outputs in the safe state",
+        &format!("node `rig`: no {heard} for 0.2 s, outputs in the safe state"),
     );
     r.trace();
     let skipped = r.summary()["skipped_cycles"].as_u64().unwrap_or(0);
@@ -429,7 +451,11 @@ fn sigstop_2s_of_the_supervisor() {
 /// through its safe state, and the next run of the instance starts cleanly.
 #[test]
 fn sigkill_of_the_supervisor() {
-    let mut r = Run::start("kill9-sup", "");
+    sigkill_of_the_supervisor_paced("Realtime");
+}
+
+fn sigkill_of_the_supervisor_paced(pacing: &str) {
+    let mut r = Run::start_paced("kill9-sup", "", pacing);
     r.signal_supervisor(libc::SIGKILL);
     let inst = r.inst.clone();
     r.wait("the nodes ending", |_| {
@@ -443,6 +469,40 @@ fn sigkill_of_the_supervisor() {
     let o = run_owned(&quickstart("lockstep", "cycles", "50", &inst, &trace));
     assert!(o.status.success(), "{}", stderr(&o));
     r.clean();
+}
+
+// --- driver-clocked -------------------------------------------------------------------
+
+/// The rig's own clock starts the cycles (`DriverClocked`): its crash ends the run in the
+/// safe state, a crashed emulator comes back, and a stopped or killed supervisor leaves the
+/// rig in its safe state, as with the supervisor's tick.
+mod driver_clocked {
+    const PACING: &str = "DriverClocked";
+
+    #[test]
+    fn kill_9_rig() {
+        super::kill_9_paced("rig", PACING)
+    }
+    #[test]
+    fn kill_9_emulator() {
+        super::kill_9_paced("emulator", PACING)
+    }
+    #[test]
+    fn panic_rig() {
+        super::injected_paced("rig", "Panic", PACING)
+    }
+    #[test]
+    fn exit_emulator() {
+        super::injected_paced("emulator", "Exit", PACING)
+    }
+    #[test]
+    fn sigstop_2s_of_the_supervisor() {
+        super::sigstop_2s_of_the_supervisor_paced(PACING, "announcement")
+    }
+    #[test]
+    fn sigkill_of_the_supervisor() {
+        super::sigkill_of_the_supervisor_paced(PACING)
+    }
 }
 
 // --- refused requests ------------------------------------------------------------------
@@ -537,7 +597,11 @@ fn restart_storm_of_the_emulator() {
     let faults: Vec<String> = (1..=4)
         .map(|g| format!("(node: \"emulator\", cycle: 60, fault: Exit, generation: {g})"))
         .collect();
-    let mut r = Run::launch("storm", &format!("faults: [{}],", faults.join(", ")));
+    let mut r = Run::launch(
+        "storm",
+        &format!("faults: [{}],", faults.join(", ")),
+        "Realtime",
+    );
     let o = r.ends();
     ended(&o, 1, "node `emulator`");
     assert!(r.reached_the_safe_state(), "the rig went safe");
@@ -556,6 +620,7 @@ fn limit_trip_of_the_rig() {
     let mut r = Run::launch(
         "limit",
         r#"limits: [(signal: "rig.sensors.omega1", max: 20.0, action: SafeStop)],"#,
+        "Realtime",
     );
     let o = r.ends();
     ended(&o, 1, "rig.sensors.omega1");

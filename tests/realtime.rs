@@ -305,7 +305,17 @@ fn bench_quick_reports_hil_the_raw_chain_and_the_timer() {
         .iter()
         .map(|r| r["kind"].as_str().unwrap())
         .collect();
-    assert_eq!(kinds, ["hil", "raw_iceoryx2", "timer"], "{b}");
+    assert_eq!(kinds, ["hil", "hil", "raw_iceoryx2", "timer"], "{b}");
+    let pacings: Vec<&str> = results
+        .iter()
+        .map(|r| r["pacing"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        pacings,
+        ["realtime", "driver-clocked", "realtime", "timer"],
+        "{b}"
+    );
+    assert!(out.contains("driver-clocked"), "the pacing column: {out}");
     for r in results {
         assert_eq!(r["strategy"], "block", "{r}");
         assert_eq!(r["rate_hz"], 1000.0, "{r}");
@@ -318,14 +328,16 @@ fn bench_quick_reports_hil_the_raw_chain_and_the_timer() {
         );
         assert!(p("p999_us") <= p("max_us"), "{r}");
     }
-    // The overhead is hil's latency over the raw chain's, at p50 and p99.
-    let (hil, raw) = (&results[0], &results[1]);
-    let ratio = hil["p50_us"].as_f64().unwrap() / raw["p50_us"].as_f64().unwrap();
-    assert!(
-        (hil["overhead_p50"].as_f64().unwrap() - ratio).abs() < 1e-9 * ratio,
-        "{b}"
-    );
-    assert!(hil["overhead_p99"].as_f64().unwrap() > 0.0, "{b}");
+    // The overhead is hil's latency over the raw chain's, at p50 and p99, for each pacing.
+    let raw = &results[2];
+    for hil in &results[..2] {
+        let ratio = hil["p50_us"].as_f64().unwrap() / raw["p50_us"].as_f64().unwrap();
+        assert!(
+            (hil["overhead_p50"].as_f64().unwrap() - ratio).abs() < 1e-9 * ratio,
+            "{b}"
+        );
+        assert!(hil["overhead_p99"].as_f64().unwrap() > 0.0, "{b}");
+    }
     let lockstep = b["lockstep"].as_array().expect("lockstep throughput");
     assert!(
         lockstep
@@ -333,7 +345,11 @@ fn bench_quick_reports_hil_the_raw_chain_and_the_timer() {
             .all(|l| l["cycles_per_s"].as_f64().unwrap() > 100.0),
         "{b}"
     );
-    assert!(b["highest_rate"].is_object(), "{b}");
+    let highest = b["highest_rate"].as_object().expect("highest rates");
+    assert!(
+        highest.contains_key("block/realtime") && highest.contains_key("block/driver-clocked"),
+        "{b}"
+    );
     assert_clean(&inst);
     // The raw chain's and the bench's instances are gone too.
     assert!(

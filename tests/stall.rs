@@ -4,21 +4,40 @@
 //! after the gap says how many were skipped (`flags.skipped`), the summary counts them
 //! (`skipped_cycles`), and the rig's watchdog has put its outputs into the safe state
 //! meanwhile.
+//!
+//! Driver-clocked, the rig's own clock runs on through the stall until its watchdog: an
+//! observer on the bus sees its cycles go on without a supervisor, then its safe state.
+//! With the supervisor's tick it sees none.
 
 mod common;
 use common::*;
+use hil_runtime::frame::Frame;
+use hil_runtime::probe::Probe;
 use std::time::{Duration, Instant};
 
-#[test]
-fn a_stopped_supervisor_skips_the_cycles_it_missed() {
+/// What a stall of the supervisor gave: the run's output and summary, the trace, and the
+/// frames of `rig.applied` an observer saw between 50 ms into the stall and its end.
+struct Stalled {
+    out: std::process::Output,
+    summary: serde_json::Value,
+    trace: Trace,
+    /// Cycles of the rig's frames during the stall, in order (safe-state frames left out).
+    cycles_in_stall: Vec<u64>,
+    /// Whether a safe-state frame came during the stall after the last of them.
+    safe_in_stall: bool,
+}
+
+/// Runs 600 cycles at 100 Hz paced by `pacing` (`Realtime` or `DriverClocked`), stops the
+/// supervisor with SIGSTOP for a second after cycle 100, continues it.
+fn stall_supervisor(pacing: &str) -> Stalled {
     let _rt = realtime_lock();
     let dir = scratch("stall");
     let graph = write_graph(
         &dir,
         "g.ron",
-        r#"Graph(
+        &r#"Graph(
     rate_hz: 100.0,
-    mode: Realtime,
+    pacing: PACING,
     cycles: 600,
     restart: (nodes: {"emulator": OnFailure(max: 5, within: 10.0)}),
     nodes: {
@@ -37,7 +56,8 @@ fn a_stopped_supervisor_skips_the_cycles_it_missed() {
         (from: "emulator.cmd", to: "rig.i2"),
     ],
     record: (ports: ["rig.applied"]),
-)"#,
+)"#
+        .replace("PACING", pacing),
     );
     let inst = instance("stall");
     let json = dir.join("s.json");
@@ -53,6 +73,10 @@ fn a_stopped_supervisor_skips_the_cycles_it_missed() {
         .map(String::from),
     );
     wait_running(&inst);
+    let probe = Probe::attach(&inst, Duration::from_secs(20)).expect("the run is up");
+    let applied = probe
+        .port("rig", "applied", Duration::from_secs(20))
+        .expect("the rig publishes `applied`");
     // Stop the supervisor well inside the run, for a second.
     let until = Instant::now() + Duration::from_secs(30);
     loop {
@@ -67,26 +91,50 @@ fn a_stopped_supervisor_skips_the_cycles_it_missed() {
     let pid = child.id() as i32;
     // SAFETY: signals to the run this test started.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_secs(1));
+    // What the supervisor started before it stopped is done within 50 ms (5 periods).
+    std::thread::sleep(Duration::from_millis(50));
+    hil_runtime::bus::drain(&applied, |_| {}).unwrap();
+    let (mut cycles_in_stall, mut safe_in_stall) = (Vec::new(), false);
+    let end = Instant::now() + Duration::from_millis(950);
+    while Instant::now() < end {
+        hil_runtime::bus::drain(&applied, |f: Frame| {
+            if f.flags & Frame::SAFE != 0 {
+                safe_in_stall = true;
+            } else {
+                cycles_in_stall.push(f.cycle);
+                safe_in_stall = false;
+            }
+        })
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
     unsafe { libc::kill(pid, libc::SIGCONT) };
-    let o = child.wait_with_output().unwrap();
-    let err = stderr(&o);
-    assert!(o.status.success(), "{err}");
+    drop(applied);
+    drop(probe);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
     assert_clean(&inst);
-    // The rig's watchdog (0.2 s) saw no tick during the stall.
-    assert!(
-        err.contains("warning: node `rig`: no tick for 0.2 s, outputs in the safe state"),
-        "{err}"
-    );
-    let s = summary(&json);
-    let skipped = s["skipped_cycles"].as_u64().expect("skipped_cycles");
-    assert_eq!(s["cycles"], 600, "{s}");
-    let t = Trace::read(&dir.join("trace.csv"));
+    Stalled {
+        summary: summary(&json),
+        trace: Trace::read(&dir.join("trace.csv")),
+        out,
+        cycles_in_stall,
+        safe_in_stall,
+    }
+}
+
+/// The accounting of a stall: every gap in the trace's cycle column is flagged on the row
+/// after it with its length, t stays k·T, rows and skipped cycles add up to the cycles
+/// run, and the stall is at least 50 cycles in one gap, not a burst of late cycles.
+fn assert_skipped_and_flagged(s: &Stalled) {
+    let skipped = s.summary["skipped_cycles"]
+        .as_u64()
+        .expect("skipped_cycles");
+    assert_eq!(s.summary["cycles"], 600, "{}", s.summary);
+    let t = &s.trace;
     let cycle = t.values("cycle");
     let time = t.values("t");
     let flag = t.values("flags.skipped");
-    // Every gap in the cycle column is flagged on the row after it, with its length; the
-    // rows and the skipped cycles add up to the cycles run; t stays k·T.
     let mut prev: Option<f64> = None;
     for (r, &k) in cycle.iter().enumerate() {
         let gap = prev.map_or(k, |p| k - p - 1.0);
@@ -102,12 +150,54 @@ fn a_stopped_supervisor_skips_the_cycles_it_missed() {
     let tail = 599 - *cycle.last().unwrap() as u64;
     assert_eq!(flag.iter().sum::<f64>() as u64 + tail, skipped);
     assert_eq!(t.rows.len() as u64 + skipped, 600);
-    // The stall itself: a second without ticks is at least 50 cycles at 100 Hz in one gap,
-    // not a burst of late cycles.
     let longest = flag.iter().cloned().fold(0.0, f64::max);
     assert!(
         longest >= 50.0,
         "longest gap {longest} cycles; {skipped} skipped"
     );
     eprintln!("stall: {skipped} cycles skipped, longest gap {longest}");
+}
+
+#[test]
+fn a_stopped_supervisor_skips_the_cycles_it_missed() {
+    let s = stall_supervisor("Realtime");
+    let err = stderr(&s.out);
+    assert_eq!(s.summary["mode"], "realtime", "{}", s.summary);
+    // The rig's watchdog (0.2 s) saw no tick during the stall, and no cycle ran.
+    assert!(
+        err.contains("warning: node `rig`: no tick for 0.2 s, outputs in the safe state"),
+        "{err}"
+    );
+    assert!(
+        s.cycles_in_stall.is_empty(),
+        "cycles without a tick: {:?}",
+        s.cycles_in_stall
+    );
+    assert!(s.safe_in_stall, "the rig's safe state during the stall");
+    assert_skipped_and_flagged(&s);
+}
+
+#[test]
+fn a_driver_clocked_rig_runs_on_without_its_supervisor_until_the_watchdog() {
+    let s = stall_supervisor("DriverClocked");
+    let err = stderr(&s.out);
+    assert_eq!(s.summary["mode"], "driver-clocked", "{}", s.summary);
+    // The rig's own clock ran cycles one after the other with no supervisor (the emulator
+    // took its ticks from the rig), until the watchdog (0.2 s: 20 cycles at 100 Hz, fewer
+    // where the machine stalled) put it into the safe state.
+    let c = &s.cycles_in_stall;
+    assert!(c.len() >= 5, "cycles the rig ran in the stall: {c:?}");
+    assert!(c.len() <= 25, "past the watchdog: {c:?}");
+    assert!(c.windows(2).all(|w| w[1] > w[0]), "in order: {c:?}");
+    assert!(s.safe_in_stall, "the rig's safe state after them: {c:?}");
+    assert!(
+        err.contains("warning: node `rig`: no announcement for 0.2 s, outputs in the safe state"),
+        "{err}"
+    );
+    // The supervisor, once continued, accounts for the stall as with its own tick.
+    assert_skipped_and_flagged(&s);
+    eprintln!(
+        "driver-clocked stall: the rig ran {} cycles on its own",
+        c.len()
+    );
 }

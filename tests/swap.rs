@@ -197,12 +197,16 @@ fn swap_on_the_wall_clock(
 /// Ten swaps on the quickstart at 1 kHz on the wall clock, each with a warm-up of `warmup`
 /// cycles: the switches (K, generation), the seconds from command to reply, the trace and
 /// the summary.
-fn ten_swaps_at_1khz(tag: &str, warmup: &str) -> (Vec<(u64, f64)>, Vec<f64>, Trace, Value) {
+fn ten_swaps_at_1khz(
+    tag: &str,
+    warmup: &str,
+    pacing: &str,
+) -> (Vec<(u64, f64)>, Vec<f64>, Trace, Value) {
     let dir = scratch(tag);
     let inst = instance(tag);
     let trace = dir.join("run.csv");
     let json = dir.join("summary.json");
-    let mut args = quickstart("realtime", "duration", "600", &inst, &trace);
+    let mut args = quickstart(pacing, "duration", "600", &inst, &trace);
     args.extend(["--summary-json".to_string(), json.display().to_string()]);
     let child = spawn(&args);
     wait_running(&inst);
@@ -230,7 +234,19 @@ fn ten_swaps_at_1khz(tag: &str, warmup: &str) -> (Vec<(u64, f64)>, Vec<f64>, Tra
 #[test]
 fn realtime_1khz_swaps_switch_at_their_cycle() {
     let _rt = realtime_lock();
-    let (switches, _, t, s) = ten_swaps_at_1khz("swap-rt", "20");
+    let (switches, _, t, s) = ten_swaps_at_1khz("swap-rt", "20", "realtime");
+    assert_switched_at(&t, &switches);
+    rows_by_cycle(&t, &s);
+    assert_swap_costs(&s, &switches);
+}
+
+/// The same driver-clocked: the rig's own clock ticks the cycles with the generations the
+/// supervisor announced, so each swap still switches at its cycle.
+#[test]
+fn driver_clocked_1khz_swaps_switch_at_their_cycle() {
+    let _rt = realtime_lock();
+    let (switches, _, t, s) = ten_swaps_at_1khz("swap-dc", "20", "driver-clocked");
+    assert_eq!(s["mode"], "driver-clocked");
     assert_switched_at(&t, &switches);
     rows_by_cycle(&t, &s);
     assert_swap_costs(&s, &switches);
@@ -337,7 +353,7 @@ fn assert_swap_costs(s: &Value, switches: &[(u64, f64)]) {
 #[ignore = "measurement: prints figures of the machine"]
 fn measure_swaps_at_1khz() {
     let _rt = realtime_lock();
-    let (switches, mut seconds, t, s) = ten_swaps_at_1khz("swap-rt-m", "100");
+    let (switches, mut seconds, t, s) = ten_swaps_at_1khz("swap-rt-m", "100", "realtime");
     let row = rows_by_cycle(&t, &s);
     let (miss, fb) = (t.values("flags.miss"), t.values("flags.fallback"));
     let clean = switches
@@ -545,10 +561,21 @@ fn spawn_realtime(graph: &Path, json: &Path) -> (String, std::process::Child) {
 /// switch is tried again (up to 3 times), so that the comparison covers the switches.
 #[test]
 fn realtime_100hz_swaps_give_the_lockstep_replay_signals() {
+    swaps_at_100hz_give_the_lockstep_replay_signals("Realtime");
+}
+
+/// The same driver-clocked.
+#[test]
+fn driver_clocked_100hz_swaps_give_the_lockstep_replay_signals() {
+    swaps_at_100hz_give_the_lockstep_replay_signals("DriverClocked");
+}
+
+fn swaps_at_100hz_give_the_lockstep_replay_signals(pacing: &str) {
     let _rt = realtime_lock();
     for attempt in 0..3 {
         let dir = scratch("swap-100");
-        let graph = write_graph(&dir, "slow.ron", SLOW);
+        let text = SLOW.replace("mode: Realtime", &format!("mode: {pacing}"));
+        let graph = write_graph(&dir, "slow.ron", &text);
         let json = dir.join("summary.json");
         let (inst, child) = spawn_realtime(&graph, &json);
         for n in 0..5 {

@@ -3,8 +3,10 @@
 //! shared memory. The `hil` binary only reads the arguments and calls [`bench`].
 //!
 //! For every wait strategy and rate, in rotation so that the machine's state is shared:
-//! - **hil**: the graph (without its recorder) in realtime — tick-to-actuate latency from
-//!   the scheduled cycle start, misses, and per node the wake-up and compute times;
+//! - **hil**: the graph (without its recorder) in realtime, once per pacing asked (the
+//!   supervisor's tick, `realtime`; each driver's own timer, `driver-clocked`) —
+//!   tick-to-actuate latency from the scheduled cycle start, misses, and per node the
+//!   wake-up and compute times;
 //! - **raw_iceoryx2**: a chain of the same hops on plain iceoryx2 ([`raw`]);
 //! - **timer**: the timer alone ([`timer`]): a miss there is the machine's, not ours.
 //!
@@ -37,6 +39,8 @@ pub struct BenchOptions {
     pub rates: Vec<f64>,
     /// Wait strategies.
     pub strategies: Vec<WaitStrategy>,
+    /// The pacings hil runs in (`Realtime`, `DriverClocked`), each in every round.
+    pub pacings: Vec<Mode>,
     /// Cycles per realtime measurement.
     pub cycles: u64,
     /// Cycles per lockstep measurement.
@@ -56,6 +60,10 @@ pub struct BenchResult {
     pub kind: String,
     /// `block`, `spin` or `hybrid`.
     pub strategy: String,
+    /// What starts each cycle: `realtime` (hil's supervisor; the raw chain's ticker, which
+    /// does the same), `driver-clocked` (hil's driver's own timer), `timer` (the timer
+    /// alone).
+    pub pacing: String,
     /// Rate, Hz.
     pub rate_hz: f64,
     /// Cycles measured.
@@ -115,8 +123,9 @@ pub struct BenchReport {
     pub results: Vec<BenchResult>,
     /// Lockstep throughput, one per (kind, strategy).
     pub lockstep: Vec<LockstepResult>,
-    /// Per strategy, the highest rate at which hil missed no more than twice as often as
-    /// the timer alone (`null`: none of the rates).
+    /// Per strategy and hil's pacing (`hybrid/driver-clocked`), the highest rate at which
+    /// hil missed no more than twice as often as the timer alone (`null`: none of the
+    /// rates).
     pub highest_rate: BTreeMap<String, Option<f64>>,
     /// Measurements left out, each with the reason.
     pub skipped: Vec<String>,
@@ -159,6 +168,7 @@ fn round_cycles(cycles: u64, rounds: u64, round: u64) -> u64 {
 
 fn result(
     kind: &str,
+    pacing: &str,
     strategy: &WaitStrategy,
     rate: f64,
     cycles: u64,
@@ -169,6 +179,7 @@ fn result(
     BenchResult {
         kind: kind.into(),
         strategy: strategy.name().into(),
+        pacing: pacing.into(),
         rate_hz: rate,
         cycles,
         misses,
@@ -247,7 +258,8 @@ pub fn bench(
         }
     };
     let rounds = rounds(opts.cycles);
-    let total = opts.strategies.len() * (opts.rates.len() * 3 * rounds as usize + 2);
+    let kinds = opts.pacings.len() + 2;
+    let total = opts.strategies.len() * (opts.rates.len() * kinds * rounds as usize + 2);
     let cpus = opts
         .realtime
         .as_ref()
@@ -281,16 +293,22 @@ pub fn bench(
         ro.quiet = true;
         run(&g, &ro).map_err(|f| anyhow!("{f}"))
     };
+    let pacing_name = |m: &Mode| match m {
+        Mode::DriverClocked => "driver-clocked",
+        Mode::Lockstep => "lockstep",
+        Mode::Realtime => "realtime",
+    };
     for w in &opts.strategies {
         let sname = w.name();
-        let mut best: Option<f64> = None;
+        let mut best: Vec<Option<f64>> = vec![None; opts.pacings.len()];
         for &rate in &opts.rates {
             let period_ns = (1e9 / rate).round() as u64;
             let deadline_ns = (deadline_fraction * period_ns as f64).round() as u64;
             // hil, the raw chain and the timer take turns in rounds, so that the machine's
             // slower and quieter spells (on a VM they last seconds) fall on all three alike.
-            let mut hil_h: Option<hil_runtime::summary::Histograms> = None;
-            let (mut hil_cycles, mut hil_misses) = (0, 0);
+            // Per pacing: the histograms, cycles and misses.
+            let mut hil_runs: Vec<(Option<hil_runtime::summary::Histograms>, u64, u64)> =
+                vec![(None, 0, 0); opts.pacings.len()];
             let (mut raw_h, mut raw_misses) = (histogram(), 0);
             let (mut timer_h, mut timer_misses) = (histogram(), 0);
             for round in 0..rounds {
@@ -300,26 +318,29 @@ pub fn bench(
                 } else {
                     String::new()
                 };
-                step += 1;
-                progress(&format!("hil, {sname}, {rate} Hz{of}"), step, total);
-                let s = run_hil(
-                    Overrides {
-                        mode: Some(Mode::Realtime),
-                        rate_hz: Some(rate),
-                        cycles: Some(cycles),
-                        wait: Some(*w),
-                        ..Overrides::default()
-                    },
-                    &inst(),
-                )?;
-                hil_cycles += s.cycles;
-                hil_misses += s.missed_cycles;
-                let h = s
-                    .histograms
-                    .ok_or_else(|| anyhow!("the run kept no histograms"))?;
-                match &mut hil_h {
-                    Some(all) => all.add(&h),
-                    None => hil_h = Some(h),
+                for (pacing, acc) in opts.pacings.iter().zip(&mut hil_runs) {
+                    step += 1;
+                    let pname = pacing_name(pacing);
+                    progress(&format!("hil {pname}, {sname}, {rate} Hz{of}"), step, total);
+                    let s = run_hil(
+                        Overrides {
+                            mode: Some(*pacing),
+                            rate_hz: Some(rate),
+                            cycles: Some(cycles),
+                            wait: Some(*w),
+                            ..Overrides::default()
+                        },
+                        &inst(),
+                    )?;
+                    acc.1 += s.cycles;
+                    acc.2 += s.missed_cycles;
+                    let h = s
+                        .histograms
+                        .ok_or_else(|| anyhow!("the run kept no histograms"))?;
+                    match &mut acc.0 {
+                        Some(all) => all.add(&h),
+                        None => acc.0 = Some(h),
+                    }
                 }
                 // The raw chain, same hops.
                 step += 1;
@@ -350,21 +371,52 @@ pub fn bench(
                 let _ = timer_h.add(&t.latency);
                 timer_misses += t.misses;
             }
-            let hil_h = hil_h.ok_or_else(|| anyhow!("no rounds"))?;
-            let mut hil = result("hil", w, rate, hil_cycles, hil_misses, &hil_h.latency);
-            hil.nodes = Some(hil_h.node_times());
-            let raw = result("raw_iceoryx2", w, rate, opts.cycles, raw_misses, &raw_h);
-            let timer = result("timer", w, rate, opts.cycles, timer_misses, &timer_h);
-            if raw.p50_us > 0.0 {
-                hil.overhead_p50 = Some(hil.p50_us / raw.p50_us);
-                hil.overhead_p99 = Some(hil.p99_us / raw.p99_us);
+            let raw = result(
+                "raw_iceoryx2",
+                "realtime",
+                w,
+                rate,
+                opts.cycles,
+                raw_misses,
+                &raw_h,
+            );
+            let timer = result(
+                "timer",
+                "timer",
+                w,
+                rate,
+                opts.cycles,
+                timer_misses,
+                &timer_h,
+            );
+            for ((pacing, (h, cycles, misses)), best) in
+                opts.pacings.iter().zip(hil_runs).zip(&mut best)
+            {
+                let h = h.ok_or_else(|| anyhow!("no rounds"))?;
+                let mut hil = result(
+                    "hil",
+                    pacing_name(pacing),
+                    w,
+                    rate,
+                    cycles,
+                    misses,
+                    &h.latency,
+                );
+                hil.nodes = Some(h.node_times());
+                if raw.p50_us > 0.0 {
+                    hil.overhead_p50 = Some(hil.p50_us / raw.p50_us);
+                    hil.overhead_p99 = Some(hil.p99_us / raw.p99_us);
+                }
+                if hil.misses <= 2 * timer.misses {
+                    *best = Some(best.map_or(rate, |b: f64| b.max(rate)));
+                }
+                results.push(hil);
             }
-            if hil.misses <= 2 * timer.misses {
-                best = Some(best.map_or(rate, |b: f64| b.max(rate)));
-            }
-            results.extend([hil, raw, timer]);
+            results.extend([raw, timer]);
         }
-        highest.insert(sname.to_string(), best);
+        for (pacing, best) in opts.pacings.iter().zip(best) {
+            highest.insert(format!("{sname}/{}", pacing_name(pacing)), best);
+        }
         // Lockstep throughput. Spinning processes hand the cycle on only when the scheduler
         // preempts one (every few ms) once there are more of them than CPUs.
         if *w == WaitStrategy::Spin && processes > cpus {
@@ -499,7 +551,10 @@ pub fn plot(report: &BenchReport, path: &Path) -> Result<()> {
         if panels.last().is_none_or(|(t, _)| *t != title) {
             panels.push((title.clone(), Vec::new()));
         }
-        let label = format!("{} ({} misses)", r.kind, r.misses);
+        let label = match r.kind.as_str() {
+            "hil" => format!("hil {} ({} misses)", r.pacing, r.misses),
+            _ => format!("{} ({} misses)", r.kind, r.misses),
+        };
         panels.last_mut().expect("pushed").1.push(Histogram {
             label,
             bins: r.histogram.clone(),
@@ -528,9 +583,10 @@ impl std::fmt::Display for BenchReport {
                 )?;
                 writeln!(
                     f,
-                    "  {:>8} {:<13} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7}  overhead p50/p99",
+                    "  {:>8} {:<13} {:<14} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7}  overhead p50/p99",
                     "rate",
                     "kind",
+                    "pacing",
                     "p50 µs",
                     "p90 µs",
                     "p99 µs",
@@ -540,7 +596,12 @@ impl std::fmt::Display for BenchReport {
                     "misses"
                 )?;
             }
-            let rate = if r.kind == "hil" {
+            let first_of_rate = self
+                .results
+                .iter()
+                .find(|q| q.strategy == r.strategy && q.rate_hz == r.rate_hz)
+                .is_some_and(|q| std::ptr::eq(q, r));
+            let rate = if first_of_rate {
                 format!("{} Hz", r.rate_hz)
             } else {
                 String::new()
@@ -551,9 +612,10 @@ impl std::fmt::Display for BenchReport {
             };
             writeln!(
                 f,
-                "  {:>8} {:<13} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>7.1} {:>7}{over}",
+                "  {:>8} {:<13} {:<14} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>7.1} {:>7}{over}",
                 rate,
                 r.kind,
+                r.pacing,
                 r.p50_us,
                 r.p90_us,
                 r.p99_us,

@@ -185,7 +185,24 @@ impl Tick {
     /// Start-up: connect every publisher to its subscribers now (iceoryx2 connects lazily
     /// on the first send, which would make cycle 0 slow), then report [`Done::CONNECTED`].
     pub const CONNECT: u32 = 2;
+
+    /// Tick `cycle` of a driver-clocked run, as the driver that starts it at `t_k` (ns)
+    /// publishes it: the newest announcement's generations and period (`announced`, of
+    /// this cycle or an earlier one), this cycle's model time and deadline.
+    pub fn clocked(announced: &Tick, cycle: u64, t_k: u64, deadline_after_ns: u64) -> Tick {
+        Tick {
+            cycle,
+            t_ns: cycle * announced.period_ns,
+            deadline_ns: t_k + deadline_after_ns,
+            command: Tick::RUN,
+            ..*announced
+        }
+    }
 }
+
+/// The service on which the supervisor of a driver-clocked run announces each cycle's
+/// tick to the drivers, a quarter period ahead (the drivers tick the cycle on `tick`).
+pub const ANNOUNCE: &str = "announce";
 
 /// A node's report to the supervisor.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

@@ -3,7 +3,9 @@
 //! one before it is complete, has no deadlines, and waits for every node (a hang is the
 //! only way to be late). The supervisor's cycle loop, the lifecycle of its processes and
 //! the node loop ask the [`Pacing`] of the run wherever the two differ; a clock of another
-//! kind (a driver's interrupt, say) is one more implementation.
+//! kind is one more implementation: [`DriverClocked`] keeps the wall-clock grid, but each
+//! driver starts the cycles with its own timer and the supervisor only announces and
+//! watches them.
 //!
 //! Pacing is stateless: where the run started is the caller's (`t_start`), so that the
 //! supervisor and the node processes can hold the same pacing.
@@ -13,17 +15,24 @@ use crate::graph::{Graph, Mode};
 use crate::wait::WaitStrategy;
 
 /// The pacing of `graph`: [`Lockstep`] (a node that keeps a cycle waiting for the graph's
-/// start-up timeout hangs), or [`Realtime`] with the timer spin of its wait strategy.
+/// start-up timeout hangs), [`Realtime`] with the timer spin of its wait strategy, or
+/// [`DriverClocked`] on that grid where the graph asks for it and has a driver.
 pub fn of(graph: &Graph) -> Box<dyn Pacing> {
+    let grid = || {
+        Realtime::new(
+            graph.period_ns(),
+            graph.deadline_ns(),
+            graph.spec.wait.timer_spin_ns(),
+        )
+    };
     match graph.spec.mode {
         Mode::Lockstep => Box::new(Lockstep {
             hang_ns: (graph.spec.startup_timeout * 1e9) as u64,
         }),
-        Mode::Realtime => Box::new(Realtime::new(
-            graph.period_ns(),
-            graph.deadline_ns(),
-            graph.spec.wait.timer_spin_ns(),
-        )),
+        Mode::DriverClocked if graph.nodes.iter().any(|n| n.is_driver()) => {
+            Box::new(DriverClocked { grid: grid() })
+        }
+        Mode::Realtime | Mode::DriverClocked => Box::new(grid()),
     }
 }
 
@@ -99,6 +108,13 @@ pub trait Pacing: Send + Sync {
     /// node crashed is given up, the recorders' rows are awaited one by one, and a driver
     /// takes a newer tick as its deadline.
     fn waits_for_every_node(&self) -> bool;
+
+    /// The grid on which each driver starts the cycles with its own timer, having taken
+    /// the supervisor's tick as an announcement (`None`: the supervisor's tick starts
+    /// them).
+    fn driver_timer(&self) -> Option<Realtime> {
+        None
+    }
 }
 
 /// Cycles on the wall clock: cycle k starts at t₀ + k·T.
@@ -179,6 +195,73 @@ impl Pacing for Realtime {
 
     fn waits_for_every_node(&self) -> bool {
         false
+    }
+}
+
+/// Cycles on the wall-clock grid of [`Realtime`], each started by the drivers' own timers.
+/// The supervisor announces cycle k a quarter period before t_k (the tick carries the
+/// generations, so that swaps still switch at the announced cycle) and collects, judges
+/// and records as in realtime; it is off the tick-to-actuate path, which loses one
+/// wake-up. A driver that has not heard from the supervisor for the graph's watchdog goes
+/// to the safe state and waits for the next announcement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriverClocked {
+    /// The grid, deadline and timer spin of the drivers' cycles.
+    pub grid: Realtime,
+}
+
+impl DriverClocked {
+    /// How long before a cycle start the supervisor announces it, ns: a quarter period,
+    /// when the collection of the cycle before ends.
+    pub fn lead_ns(&self) -> u64 {
+        self.grid.period_ns / 4
+    }
+}
+
+impl Pacing for DriverClocked {
+    fn name(&self) -> &'static str {
+        "driver-clocked"
+    }
+
+    fn next(&self, t_start: u64, k: u64, total: Option<u64>, now: u64) -> Start {
+        self.grid.next(t_start, k, total, now)
+    }
+
+    /// The announcement leaves a quarter period ahead; no spin, nothing waits for it then.
+    fn wait_start(&self, t_k: u64) {
+        wait_until_ns(t_k.saturating_sub(self.lead_ns()), 0);
+    }
+
+    fn tick_deadline(&self, t_k: u64) -> u64 {
+        self.grid.tick_deadline(t_k)
+    }
+
+    fn collect_until(&self, t_k: u64, now: u64) -> u64 {
+        self.grid.collect_until(t_k, now)
+    }
+
+    fn when_late(&self) -> Late {
+        self.grid.when_late()
+    }
+
+    fn in_time(&self, stamp: u64, t_k: u64) -> bool {
+        self.grid.in_time(stamp, t_k)
+    }
+
+    fn set_from(&self, k: u64) -> u64 {
+        self.grid.set_from(k)
+    }
+
+    fn reports_wake_supervisor(&self) -> bool {
+        false
+    }
+
+    fn waits_for_every_node(&self) -> bool {
+        false
+    }
+
+    fn driver_timer(&self) -> Option<Realtime> {
+        Some(self.grid)
     }
 }
 
@@ -290,5 +373,73 @@ mod tests {
         assert!(p.waits_for_every_node() && p.reports_wake_supervisor());
         assert_eq!(p.report_wait(WaitStrategy::Spin), WaitStrategy::Spin);
         assert_eq!(rt().report_wait(WaitStrategy::Spin), WaitStrategy::Block);
+        assert!(p.driver_timer().is_none() && rt().driver_timer().is_none());
+    }
+
+    #[test]
+    fn driver_clocked_keeps_the_grid_and_announces_a_quarter_period_ahead() {
+        let p = DriverClocked { grid: rt() };
+        let t0 = 5 * MS;
+        assert_eq!(p.name(), "driver-clocked");
+        assert_eq!(p.lead_ns(), MS / 4);
+        // The same grid, skips, deadlines and collection as realtime.
+        for now in [t0, t0 + 4 * MS, t0 + 7 * MS + 400_000] {
+            assert_eq!(
+                p.next(t0, 3, Some(10), now),
+                rt().next(t0, 3, Some(10), now)
+            );
+        }
+        assert_eq!(p.tick_deadline(t0), t0 + 950_000);
+        // The collection of cycle k ends when cycle k+1 is announced.
+        assert_eq!(p.collect_until(t0, t0), t0 + MS - p.lead_ns());
+        assert!(p.in_time(t0 + 950_000, t0) && !p.in_time(t0 + 950_001, t0));
+        assert_eq!(p.when_late(), Late::CarryOver);
+        assert!(!p.waits_for_every_node() && !p.reports_wake_supervisor());
+        assert_eq!(p.driver_timer(), Some(rt()));
+        // The announcement leaves at t_k − T/4.
+        let t = crate::clock::now_ns() + 3 * MS;
+        p.wait_start(t);
+        let now = crate::clock::now_ns();
+        assert!(
+            now >= t - p.lead_ns(),
+            "left {} ns early",
+            t - p.lead_ns() - now
+        );
+    }
+
+    /// A graph of `mode` (`pacing:` is the same field) at 500 Hz, with `src` a driver or
+    /// not.
+    fn graph(mode: &str, driver: bool) -> Graph {
+        let text = format!(
+            r#"Graph(
+            rate_hz: 500.0,
+            pacing: {mode},
+            duration: 0.1,
+            nodes: {{
+                "src": Exec(program: "true", driver: {driver}, outputs: {{"out": ["x"]}}, inputs: {{"in": ["y"]}}),
+                "mid": Exec(program: "true", inputs: {{"in": ["x"]}}, outputs: {{"out": ["y"]}}),
+            }},
+            connections: [(from: "src.out", to: "mid.in"), (from: "mid.out", to: "src.in", delay: 1)],
+        )"#
+        );
+        let file = std::env::temp_dir().join("pacing-test.ron");
+        Graph::from_source(
+            &file,
+            &text,
+            &Default::default(),
+            &crate::kind::Registry::new(),
+        )
+        .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn a_graph_is_driver_clocked_only_with_a_driver() {
+        assert_eq!(of(&graph("DriverClocked", true)).name(), "driver-clocked");
+        let p = of(&graph("DriverClocked", true)).driver_timer().unwrap();
+        assert_eq!((p.period_ns, p.deadline_ns), (2 * MS, 2 * MS));
+        // Without a driver the supervisor's tick starts the cycles.
+        assert_eq!(of(&graph("DriverClocked", false)).name(), "realtime");
+        assert_eq!(of(&graph("Realtime", true)).name(), "realtime");
+        assert_eq!(of(&graph("Lockstep", true)).name(), "lockstep");
     }
 }

@@ -297,6 +297,13 @@ fn run_inner(
         .map_err(e)?
         .recording(graph);
     let ticks = bus.publisher::<Tick>("tick").map_err(e)?;
+    // Driver-clocked: the cycles' ticks go to the drivers as announcements; the drivers
+    // publish each cycle's tick themselves.
+    let announce = crate::pacing::of(graph)
+        .driver_timer()
+        .map(|_| bus.publisher::<Tick>(crate::frame::ANNOUNCE))
+        .transpose()
+        .map_err(e)?;
     let dones = bus.subscriber::<Done>("done").map_err(e)?;
     let reports = bus.publisher::<CycleReport>("cycle").map_err(e)?;
     let waker = bus.waker("supervisor").map_err(e)?;
@@ -400,6 +407,9 @@ fn run_inner(
         let standbys = life.standbys();
         phase.await_all(&mut life.procs, &standbys, Done::READY, "come up")?;
         bus::connect(&ticks);
+        if let Some(a) = &announce {
+            bus::connect(a);
+        }
         bus::connect(&reports);
         life.connect_orders();
         let connect = Tick {
@@ -430,6 +440,7 @@ fn run_inner(
     // Cycles.
     let ports = crate::cycles::Ports {
         ticks: &ticks,
+        announce: announce.as_ref(),
         dones: &dones,
         reports: &reports,
         waker: &waker,

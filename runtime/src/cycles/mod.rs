@@ -36,6 +36,8 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 pub(crate) struct Ports<'a> {
     /// Ticks to every node.
     pub ticks: &'a Pub<Tick>,
+    /// Driver-clocked: the cycles' announcements to the drivers, instead of ticks.
+    pub announce: Option<&'a Pub<Tick>>,
     /// Done reports from every node.
     pub dones: &'a Sub<Done>,
     /// Cycle reports to the recorders.
@@ -101,6 +103,9 @@ pub(crate) struct Cycles<'a> {
     pub replay_sets: std::collections::VecDeque<crate::swaplog::SetEntry>,
     /// Publishers of parameter changes, by node index (made when first needed).
     params: Vec<Option<Pub<ParamSet>>>,
+    /// Driver-clocked, per node: a driver that reported the last cycle closed, and so
+    /// keeps its own clock (its announcement wakes it no more).
+    clocked: Vec<bool>,
 }
 
 impl<'a> Cycles<'a> {
@@ -142,6 +147,7 @@ impl<'a> Cycles<'a> {
             last_exit_poll: 0,
             replay_sets: Default::default(),
             params: graph.nodes.iter().map(|_| None).collect(),
+            clocked: vec![false; graph.nodes.len()],
         }
     }
 
@@ -288,7 +294,9 @@ impl<'a> Cycles<'a> {
         };
     }
 
-    /// Publishes tick `k` (cycle start `t_k`) and wakes the nodes that wait for it.
+    /// Publishes tick `k` (cycle start `t_k`) and wakes the nodes that wait for it;
+    /// driver-clocked, announces it to the drivers (and wakes those waiting for one), who
+    /// tick the cycle themselves.
     fn tick(&self, k: u64, t_k: u64) -> Result<()> {
         let mut generations = self.life.gens;
         if self.pacing.waits_for_every_node() {
@@ -310,15 +318,16 @@ impl<'a> Cycles<'a> {
             reserved: 0,
             generations,
         };
-        bus::send(self.ports.ticks, tick)?;
-        for (w, _) in self
-            .ports
-            .wakes
-            .iter()
-            .zip(&self.schedule.woken_by_tick)
-            .filter(|(_, on)| **on)
-        {
-            bus::wake(w);
+        bus::send(self.ports.announce.unwrap_or(self.ports.ticks), tick)?;
+        let announced = self.ports.announce.is_some();
+        for (i, w) in self.ports.wakes.iter().enumerate() {
+            let woken = match announced {
+                false => self.schedule.woken_by_tick[i],
+                true => self.graph.nodes[i].is_driver() && !self.clocked[i],
+            };
+            if woken {
+                bus::wake(w);
+            }
         }
         Ok(())
     }
@@ -336,6 +345,7 @@ impl<'a> Cycles<'a> {
             if o.done_at[i] != 0 {
                 self.life.latency(i, o.done_at[i].saturating_sub(t_k));
             }
+            self.clocked[i] = o.done_at[i] != 0;
         }
         self.life
             .closed(k, t_k, verdict.miss_mask != 0, verdict.fallback, o.skipped);

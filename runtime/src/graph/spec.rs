@@ -18,8 +18,10 @@ pub struct GraphSpec {
     /// exclusive with `deadline`.
     #[serde(default)]
     pub deadline_fraction: Option<f64>,
-    /// Realtime (wall clock) or lockstep (as fast as possible).
-    #[serde(default)]
+    /// How cycles are paced: `Realtime` (the supervisor's timer), `DriverClocked` (each
+    /// driver's own timer), or `Lockstep` (as fast as possible). `pacing:` is the same
+    /// field.
+    #[serde(default, alias = "pacing")]
     pub mode: Mode,
     /// How processes wait for ticks and inputs.
     #[serde(default)]
@@ -113,6 +115,11 @@ pub enum Mode {
     Realtime,
     /// The next cycle starts as soon as the last is done; no wall clock, no deadlines.
     Lockstep,
+    /// Cycle k starts at t₀ + k·T on each driver's own absolute timer: the driver samples
+    /// and publishes the cycle's tick itself, and the supervisor, which announces the
+    /// cycles a quarter period ahead, only watches (reports, misses, the overrun policy,
+    /// swaps). A graph without a driver keeps the supervisor's tick (`Realtime`).
+    DriverClocked,
 }
 
 /// Overrun policy and start-up grace.

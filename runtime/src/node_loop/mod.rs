@@ -4,6 +4,7 @@
 //! outputs into the safe state, leaves the cause for the supervisor, sends the FAILED report
 //! and ends the process with exit code 1.
 
+mod clock;
 mod faults;
 mod inputs;
 mod outputs;
@@ -23,6 +24,7 @@ use crate::limits::{LimitMonitor, Stage};
 pub use crate::node::NodeEnv;
 use crate::node::{Io, Node, Setup, exit_code};
 use anyhow::{Context, Result, anyhow};
+use clock::DriverClock;
 use inputs::{InState, read_input};
 use outputs::{Outputs, on_trips, safe_stop_cycle};
 use standby::{Orders, stand_by};
@@ -138,6 +140,7 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
         generation: env.generation,
     };
     let ticks = bus.subscriber::<Tick>("tick")?;
+    let mut clock = DriverClock::open(&bus, graph, info, &schedule)?;
     let params = bus.subscriber::<ParamSet>(&format!("param/{}", env.name))?;
     let waker = bus.waker(&env.name)?;
     let reporter = Reporter::new(
@@ -206,6 +209,7 @@ fn run_inner<N: Node, F: Fn(&Setup) -> Result<N>>(
             waker: &waker,
             reporter: &reporter,
             orders: orders.as_ref(),
+            clock: clock.as_mut(),
         };
         match generation(genv, &stop, &make, ports)? {
             Ended::Stopped => return Ok(()),
@@ -312,6 +316,8 @@ struct Ports<'a> {
     reporter: &'a Reporter,
     /// The node's orders (nodes that compute): one may send this generation to standby.
     orders: Option<&'a Orders>,
+    /// A driver's own clock (driver-clocked runs).
+    clock: Option<&'a mut DriverClock>,
 }
 
 /// The cycles of a node until a stop tick, a stop signal or a failure; `build` makes the
@@ -334,6 +340,7 @@ fn cycles<N: Node>(
         waker,
         reporter,
         orders,
+        mut clock,
     } = ports;
     let graph = &env.graph;
     let info = env.info();
@@ -373,17 +380,45 @@ fn cycles<N: Node>(
     let mut tripped: Option<String> = None;
     let mut retired = false;
     loop {
-        // Wait for the next tick (keep only the newest: a late node catches up).
-        let got = wait.wait(waker, Some(now_ns() + watchdog_ns), || {
+        // A driver-clocked driver's own timer starts the cycle while the supervisor is heard
+        // from (the ticks bring only CONNECT and STOP then); otherwise wait for the next tick
+        // or announcement (keep only the newest: a late node catches up).
+        let timed = clock.as_ref().is_some_and(|c| c.running(watchdog_ns));
+        if !timed && !safe && clock.as_ref().is_some_and(|c| c.started()) {
+            // The supervisor fell silent for the watchdog: the safe state at once.
+            outputs.safe(node, io, info)?;
+            safe = true;
+            eprintln!(
+                "warning: node `{}`: no announcement for {} s, outputs in the safe state",
+                env.name, graph.spec.watchdog
+            );
+        }
+        let got = timed
+            || wait.wait(waker, Some(now_ns() + watchdog_ns), || {
+                let _ = bus::drain_ref(ticks, |t| {
+                    let fresh = clock.is_none()
+                        && last_cycle.is_none_or(|c| t.cycle > c)
+                        && t.cycle >= first_cycle;
+                    if fresh || t.command != Tick::RUN {
+                        pending = Some(t.used(nodes))
+                    }
+                });
+                if let Some(c) = clock.as_deref_mut() {
+                    c.hear();
+                }
+                retired = orders.is_some_and(|o| o.retires(env.generation));
+                pending.is_some()
+                    || clock.as_ref().is_some_and(|c| c.running(watchdog_ns))
+                    || stop.load(Ordering::Relaxed)
+                    || retired
+            });
+        if timed {
             let _ = bus::drain_ref(ticks, |t| {
-                let fresh = last_cycle.is_none_or(|c| t.cycle > c) && t.cycle >= first_cycle;
-                if fresh || t.command != Tick::RUN {
+                if t.command != Tick::RUN {
                     pending = Some(t.used(nodes))
                 }
             });
-            retired = orders.is_some_and(|o| o.retires(env.generation));
-            pending.is_some() || stop.load(Ordering::Relaxed) || retired
-        });
+        }
         if stop.load(Ordering::Relaxed) {
             return Ok(Ended::Stopped);
         }
@@ -409,7 +444,11 @@ fn cycles<N: Node>(
             }
             continue;
         }
-        let tick = pending.take().expect("ready implies a tick");
+        let tick = match (pending.take(), clock.as_deref_mut()) {
+            (Some(t), _) => t,
+            (None, Some(c)) => c.start(*last_cycle, first_cycle)?,
+            (None, None) => unreachable!("ready implies a tick"),
+        };
         let shadow = shadow_process
             && tick.command == Tick::RUN
             && tick.generations.active(info.index, tick.cycle) != env.generation;
@@ -434,6 +473,9 @@ fn cycles<N: Node>(
         }
         if tick.command == Tick::CONNECT {
             outputs.pubs.iter().for_each(bus::connect);
+            if let Some(c) = &clock {
+                c.connect();
+            }
             reporter.connect();
             reporter.send(u64::MAX, now_ns(), 0, Done::CONNECTED)?;
             continue;
@@ -511,8 +553,9 @@ fn cycles<N: Node>(
                 // A stop ends the wait for every node. A newer cycle means this one is
                 // lost: a node catches up; a driver keeps to its deadline, and in lockstep
                 // (no deadline) the newer tick is its deadline.
+                // (A driver-clocked driver's ticks are its own.)
                 let _ = bus::drain_ref(ticks, |t| {
-                    if t.cycle > tick.cycle || t.command == Tick::STOP {
+                    if (t.cycle > tick.cycle && clock.is_none()) || t.command == Tick::STOP {
                         pending = Some(t.used(nodes))
                     }
                 });
