@@ -345,6 +345,17 @@ fn bench_quick_reports_hil_the_raw_chain_and_the_timer() {
             .all(|l| l["cycles_per_s"].as_f64().unwrap() > 100.0),
         "{b}"
     );
+    // hil's lockstep rate as a ratio to the raw chain's, measured in turns with it.
+    let (hil, raw) = (&lockstep[0], &lockstep[1]);
+    assert_eq!(
+        (&hil["kind"], &raw["kind"]),
+        (&"hil".into(), &"raw_iceoryx2".into())
+    );
+    let ratio = hil["cycles_per_s"].as_f64().unwrap() / raw["cycles_per_s"].as_f64().unwrap();
+    assert!(
+        (hil["of_raw"].as_f64().unwrap() - ratio).abs() < 1e-9 * ratio,
+        "{b}"
+    );
     let highest = b["highest_rate"].as_object().expect("highest rates");
     assert!(
         highest.contains_key("block/realtime") && highest.contains_key("block/driver-clocked"),

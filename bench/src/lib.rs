@@ -10,9 +10,9 @@
 //! - **raw_iceoryx2**: a chain of the same hops on plain iceoryx2 ([`raw`]);
 //! - **timer**: the timer alone ([`timer`]): a miss there is the machine's, not ours.
 //!
-//! Then lockstep throughput of hil and of the raw chain per strategy. Without a graph the
-//! benchmark graph is a driver → model → driver loop ([`bench_graph`]) with `nodes` extra
-//! pass-through nodes. Real-time setup (SCHED_FIFO, CPU affinity, locked memory) is applied
+//! Then lockstep throughput of hil and of the raw chain per strategy, in turns, and their
+//! ratio. Without a graph the benchmark graph is a driver → model → driver loop
+//! ([`bench_graph`]) with `nodes` extra pass-through nodes. Real-time setup (SCHED_FIFO, CPU affinity, locked memory) is applied
 //! where permitted to every process, and reported either way.
 
 pub mod raw;
@@ -106,6 +106,9 @@ pub struct LockstepResult {
     pub cycles: u64,
     /// Cycles per second.
     pub cycles_per_s: f64,
+    /// hil only: its cycles per second over the raw chain's, measured in turns with it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub of_raw: Option<f64>,
 }
 
 /// The whole report, as `--json` writes it.
@@ -427,42 +430,60 @@ pub fn bench(
             step += 2;
             continue;
         }
+        // hil and the raw chain take turns in three rounds, as in realtime; each figure is
+        // its rounds' cycles over their wall time.
+        const LOCKSTEP_ROUNDS: u64 = 3;
+        let (mut hil_s, mut raw_s) = (0.0, 0.0);
+        let (mut hil_n, mut raw_n) = (0u64, 0u64);
         step += 1;
-        progress(&format!("hil lockstep, {sname}"), step, total);
-        let s = run_hil(
-            Overrides {
-                mode: Some(Mode::Lockstep),
-                cycles: Some(opts.lockstep_cycles),
-                wait: Some(*w),
-                ..Overrides::default()
-            },
-            &inst(),
-        )?;
+        progress(
+            &format!("hil and raw iceoryx2 lockstep, {sname}"),
+            step,
+            total,
+        );
+        for round in 0..LOCKSTEP_ROUNDS {
+            let cycles = round_cycles(opts.lockstep_cycles, LOCKSTEP_ROUNDS, round);
+            let s = run_hil(
+                Overrides {
+                    mode: Some(Mode::Lockstep),
+                    cycles: Some(cycles),
+                    wait: Some(*w),
+                    ..Overrides::default()
+                },
+                &inst(),
+            )?;
+            hil_n += s.cycles;
+            hil_s += s.cycles as f64 / s.rate_hz.max(1e-9);
+            let raw_inst = inst();
+            let r = raw::run(&raw_inst, hops, *w, 0.0, cycles, 0, |role| {
+                spawn_raw(
+                    raw_program,
+                    &raw_inst,
+                    role,
+                    hops,
+                    w,
+                    opts.realtime.as_ref(),
+                )
+            });
+            hil_runtime::bus::purge(&raw_inst);
+            raw_n += cycles;
+            raw_s += cycles as f64 / r?.rate.max(1e-9);
+        }
+        step += 1;
+        let (hil_rate, raw_rate) = (hil_n as f64 / hil_s, raw_n as f64 / raw_s);
         lockstep.push(LockstepResult {
             kind: "hil".into(),
             strategy: sname.into(),
-            cycles: s.cycles,
-            cycles_per_s: s.rate_hz,
+            cycles: hil_n,
+            cycles_per_s: hil_rate,
+            of_raw: Some(hil_rate / raw_rate),
         });
-        step += 1;
-        progress(&format!("raw iceoryx2 lockstep, {sname}"), step, total);
-        let raw_inst = inst();
-        let r = raw::run(&raw_inst, hops, *w, 0.0, opts.lockstep_cycles, 0, |role| {
-            spawn_raw(
-                raw_program,
-                &raw_inst,
-                role,
-                hops,
-                w,
-                opts.realtime.as_ref(),
-            )
-        });
-        hil_runtime::bus::purge(&raw_inst);
         lockstep.push(LockstepResult {
             kind: "raw_iceoryx2".into(),
             strategy: sname.into(),
-            cycles: opts.lockstep_cycles,
-            cycles_per_s: r?.rate,
+            cycles: raw_n,
+            cycles_per_s: raw_rate,
+            of_raw: None,
         });
     }
     Ok(BenchReport {
@@ -625,11 +646,17 @@ impl std::fmt::Display for BenchReport {
                 r.misses
             )?;
         }
-        writeln!(f, "\nlockstep throughput")?;
+        writeln!(
+            f,
+            "\nlockstep throughput (hil and the raw chain in turns, 3 rounds)"
+        )?;
         for l in &self.lockstep {
+            let of = l
+                .of_raw
+                .map_or(String::new(), |r| format!(", {r:.2} of the raw chain's"));
             writeln!(
                 f,
-                "  {:<6} {:<13} {:>10.0} cycles/s ({} cycles)",
+                "  {:<6} {:<13} {:>10.0} cycles/s ({} cycles{of})",
                 l.strategy, l.kind, l.cycles_per_s, l.cycles
             )?;
         }
