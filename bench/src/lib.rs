@@ -68,8 +68,13 @@ pub struct BenchResult {
     pub rate_hz: f64,
     /// Cycles measured.
     pub cycles: u64,
-    /// Cycles that missed the deadline (timer: wake-ups later than the deadline).
+    /// Cycles not actuated by their deadline (timer: wake-ups later than the deadline). For
+    /// hil, its missed cycles and the cycles it skipped after a stall: the raw chain and
+    /// the timer run those late, one after the other, and count each.
     pub misses: u64,
+    /// hil only: of `misses`, the cycles skipped after a stall (never started).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub skipped: Option<u64>,
     /// Median latency, µs (hil and raw: tick to actuate; timer: wake-up).
     pub p50_us: f64,
     /// 90th percentile, µs.
@@ -192,6 +197,7 @@ fn result(
         p999_us: l.p999_us,
         max_us: l.max_us,
         jitter_us: l.stddev_us,
+        skipped: None,
         overhead_p50: None,
         overhead_p99: None,
         nodes: None,
@@ -309,9 +315,9 @@ pub fn bench(
             let deadline_ns = (deadline_fraction * period_ns as f64).round() as u64;
             // hil, the raw chain and the timer take turns in rounds, so that the machine's
             // slower and quieter spells (on a VM they last seconds) fall on all three alike.
-            // Per pacing: the histograms, cycles and misses.
-            let mut hil_runs: Vec<(Option<hil_runtime::summary::Histograms>, u64, u64)> =
-                vec![(None, 0, 0); opts.pacings.len()];
+            // Per pacing: the histograms, cycles, missed and skipped cycles.
+            let mut hil_runs: Vec<(Option<hil_runtime::summary::Histograms>, u64, u64, u64)> =
+                vec![(None, 0, 0, 0); opts.pacings.len()];
             let (mut raw_h, mut raw_misses) = (histogram(), 0);
             let (mut timer_h, mut timer_misses) = (histogram(), 0);
             for round in 0..rounds {
@@ -337,6 +343,7 @@ pub fn bench(
                     )?;
                     acc.1 += s.cycles;
                     acc.2 += s.missed_cycles;
+                    acc.3 += s.skipped_cycles;
                     let h = s
                         .histograms
                         .ok_or_else(|| anyhow!("the run kept no histograms"))?;
@@ -392,7 +399,7 @@ pub fn bench(
                 timer_misses,
                 &timer_h,
             );
-            for ((pacing, (h, cycles, misses)), best) in
+            for ((pacing, (h, cycles, missed, skipped)), best) in
                 opts.pacings.iter().zip(hil_runs).zip(&mut best)
             {
                 let h = h.ok_or_else(|| anyhow!("no rounds"))?;
@@ -402,9 +409,10 @@ pub fn bench(
                     w,
                     rate,
                     cycles,
-                    misses,
+                    missed + skipped,
                     &h.latency,
                 );
+                hil.skipped = Some(skipped);
                 hil.nodes = Some(h.node_times());
                 if raw.p50_us > 0.0 {
                     hil.overhead_p50 = Some(hil.p50_us / raw.p50_us);
@@ -627,10 +635,13 @@ impl std::fmt::Display for BenchReport {
             } else {
                 String::new()
             };
-            let over = match (r.overhead_p50, r.overhead_p99) {
+            let mut over = match (r.overhead_p50, r.overhead_p99) {
                 (Some(a), Some(b)) => format!("  {a:.2} / {b:.2}"),
                 _ => String::new(),
             };
+            if let Some(n) = r.skipped.filter(|&n| n > 0) {
+                over += &format!("  ({n} of the misses skipped after a stall)");
+            }
             writeln!(
                 f,
                 "  {:>8} {:<13} {:<14} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>7.1} {:>7}{over}",

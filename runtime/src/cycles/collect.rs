@@ -9,6 +9,9 @@ use crate::error::RunError;
 use crate::frame::Done;
 use crate::lifecycle::{Lifecycle, Report};
 
+/// The most reports kept for cycles not yet opened (a few cycles of every node).
+const MAX_EARLY: usize = 4 * crate::frame::MAX_NODES;
+
 /// How a collection ended.
 pub(super) enum Collected {
     /// Every awaited report is in.
@@ -53,24 +56,40 @@ impl Cycles<'_> {
         // Where the nodes do not wake the supervisor, its wait for reports is a sleep until
         // `limit`: spinning there would take a core from the nodes.
         let wait = self.pacing.report_wait(self.graph.spec.wait);
+        // Driver-clocked, a driver starts a cycle on its own clock: its reports (and its
+        // consumers') may come before the supervisor, running late, has opened the cycle.
+        // They wait in `early`, already told to the lifecycle, for the cycle's collection.
+        let early = &mut self.early;
         let complete = wait.wait(waker, Some(limit), || {
-            let _ = bus::drain(dones, |d| {
+            let mut incoming: Vec<(Done, Option<Report>)> = std::mem::take(early);
+            let _ = bus::drain(dones, |d| incoming.push((d, None)));
+            for (d, told) in incoming {
                 let i = d.node as usize;
                 if i >= n {
-                    return;
+                    continue;
                 }
-                if life.report(&d) == Report::Other {
+                let report = match told {
+                    Some(r) => r,
+                    None => life.report(&d),
+                };
+                if d.flags == 0 && d.cycle > open.k {
+                    if early.len() < MAX_EARLY {
+                        early.push((d, Some(report)));
+                    }
+                    continue;
+                }
+                if report == Report::Other {
                     if d.flags == 0
                         && d.cycle == open.k
                         && life.awaited_shadow(i, d.cycle) == Some(d.generation)
                     {
                         open.shadow[i] = true;
                     }
-                    return;
+                    continue;
                 }
                 if d.flags & Done::FAILED != 0 {
                     failed = Some((i, d.cycle));
-                    return;
+                    continue;
                 }
                 let target = if d.cycle == open.k {
                     Some(&mut *open)
@@ -87,7 +106,7 @@ impl Cycles<'_> {
                         busy.saturating_record(d.busy_ns.max(1));
                     }
                 }
-            });
+            }
             if let Some((i, cycle)) = failed.take() {
                 let cause = crate::process::failure_cause(
                     &instance,

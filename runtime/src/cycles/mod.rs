@@ -106,6 +106,9 @@ pub(crate) struct Cycles<'a> {
     /// Driver-clocked, per node: a driver that reported the last cycle closed, and so
     /// keeps its own clock (its announcement wakes it no more).
     clocked: Vec<bool>,
+    /// Reports of cycles not yet opened (driver-clocked), with what the lifecycle made of
+    /// them.
+    early: Vec<(Done, Option<crate::lifecycle::Report>)>,
 }
 
 impl<'a> Cycles<'a> {
@@ -148,6 +151,7 @@ impl<'a> Cycles<'a> {
             replay_sets: Default::default(),
             params: graph.nodes.iter().map(|_| None).collect(),
             clocked: vec![false; graph.nodes.len()],
+            early: Vec::new(),
         }
     }
 
