@@ -42,7 +42,8 @@ pub struct RunOptions {
     pub replay: Vec<LogEntry>,
     /// Serve the control plane (`hil status`, `hil stop`, `hil swap`).
     pub control: bool,
-    /// Print no warning per missed deadline (the summary still counts them).
+    /// Print no warning per missed deadline and no note of the real-time setup (the
+    /// summary still counts the misses).
     pub quiet: bool,
     /// The node kinds the control plane checks `hil set` and `hil swap` requests with
     /// (default: the runtime's generic kinds only).
@@ -289,7 +290,7 @@ fn run_inner(
         for w in &warnings {
             eprintln!("warning: real-time setup not permitted here ({w}); running without it");
         }
-        if warnings.is_empty() {
+        if warnings.is_empty() && !opts.quiet {
             eprintln!("note: real-time: {}", crate::rt::describe(rt));
         }
     }
