@@ -6,7 +6,7 @@
 use crate::bad;
 use hil_bench::raw::Role;
 use hil_bench::{BenchOptions, bench as measure};
-use hil_runtime::graph::RealtimeSetup;
+use hil_runtime::graph::{Mode, RealtimeSetup};
 use hil_runtime::kind::Registry;
 use hil_runtime::wait::WaitStrategy;
 use std::path::PathBuf;
@@ -94,15 +94,14 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
     }
     let mut pacings = Vec::new();
     for p in &a.pacing {
-        pacings.push(match p.as_str() {
-            "realtime" => hil_runtime::graph::Mode::Realtime,
-            "driver-clocked" => hil_runtime::graph::Mode::DriverClocked,
-            _ => {
+        match Mode::by_name(p).filter(|m| *m != Mode::Lockstep) {
+            Some(m) => pacings.push(m),
+            None => {
                 return bad(format!(
                     "--pacing {p:?} is not a pacing; give realtime or driver-clocked"
                 ));
             }
-        });
+        }
     }
     let rates = if a.quick {
         vec![1000.0]

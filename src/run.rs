@@ -110,11 +110,8 @@ pub fn run(a: RunArgs) -> ExitCode {
         ));
     }
     let o = Overrides {
-        mode: a.mode.as_deref().map(|m| match m {
-            "lockstep" => Mode::Lockstep,
-            "driver-clocked" => Mode::DriverClocked,
-            _ => Mode::Realtime,
-        }),
+        // (clap has checked the name.)
+        mode: a.mode.as_deref().and_then(Mode::by_name),
         rate_hz: a.rate_hz,
         deadline: a.deadline,
         cycles: a.cycles,

@@ -233,3 +233,47 @@ fn empty_runs_are_refused() {
     assert_clean(&inst);
     assert!(!Path::new(&format!("/dev/shm/iox2_{inst}_")).exists());
 }
+
+/// A pacing `hil bench` cannot measure, and a graph's pacing that does not exist, are
+/// refused with exit 2 naming what would be valid, before anything runs.
+#[test]
+fn unknown_pacings_are_refused() {
+    let inst = instance("in-pacing");
+    for (args, valid) in [
+        (
+            &["bench", "--quick", "--pacing", "lockstep"][..],
+            "give realtime or driver-clocked",
+        ),
+        (
+            &["run", "graphs/quickstart.ron", "--mode", "clocked"],
+            "driver-clocked",
+        ),
+    ] {
+        let mut a = args.to_vec();
+        a.extend(["--instance", &inst]);
+        let o = run(&a);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(valid), "{args:?}: {err}");
+        assert!(!stdout(&o).contains("Hz"), "{args:?}: nothing measured");
+    }
+    let dir = scratch("in-pacing");
+    let graph = write_graph(
+        &dir,
+        "g.ron",
+        r#"Graph(
+    rate_hz: 1000.0,
+    pacing: DriverClock,
+    nodes: {"drive": Stimulus(signal: Constant(value: 1.0))},
+)"#,
+    );
+    let o = run(&["check", graph.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("g.ron:3:13: unknown variant `DriverClock`")
+            && err.contains("`DriverClocked`"),
+        "{err}"
+    );
+    assert_clean(&inst);
+}

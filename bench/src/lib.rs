@@ -302,10 +302,14 @@ pub fn bench(
         ro.quiet = true;
         run(&g, &ro).map_err(|f| anyhow!("{f}"))
     };
-    let pacing_name = |m: &Mode| match m {
-        Mode::DriverClocked => "driver-clocked",
-        Mode::Lockstep => "lockstep",
-        Mode::Realtime => "realtime",
+    // The raw chain of the same hops under `instance` (rate 0: lockstep), its files
+    // removed after it.
+    let run_raw = |instance: &str, w: &WaitStrategy, rate: f64, cycles: u64, deadline_ns: u64| {
+        let r = raw::run(instance, hops, *w, rate, cycles, deadline_ns, |role| {
+            spawn_raw(raw_program, instance, role, hops, w, opts.realtime.as_ref())
+        });
+        hil_runtime::bus::purge(instance);
+        r
     };
     for w in &opts.strategies {
         let sname = w.name();
@@ -329,7 +333,7 @@ pub fn bench(
                 };
                 for (pacing, acc) in opts.pacings.iter().zip(&mut hil_runs) {
                     step += 1;
-                    let pname = pacing_name(pacing);
+                    let pname = pacing.name();
                     progress(&format!("hil {pname}, {sname}, {rate} Hz{of}"), step, total);
                     let s = run_hil(
                         Overrides {
@@ -359,19 +363,7 @@ pub fn bench(
                     step,
                     total,
                 );
-                let raw_inst = inst();
-                let r = raw::run(&raw_inst, hops, *w, rate, cycles, deadline_ns, |role| {
-                    spawn_raw(
-                        raw_program,
-                        &raw_inst,
-                        role,
-                        hops,
-                        w,
-                        opts.realtime.as_ref(),
-                    )
-                });
-                hil_runtime::bus::purge(&raw_inst);
-                let r = r?;
+                let r = run_raw(&inst(), w, rate, cycles, deadline_ns)?;
                 let _ = raw_h.add(&r.latency);
                 raw_misses += r.misses;
                 // The timer alone.
@@ -405,7 +397,7 @@ pub fn bench(
                 let h = h.ok_or_else(|| anyhow!("no rounds"))?;
                 let mut hil = result(
                     "hil",
-                    pacing_name(pacing),
+                    pacing.name(),
                     w,
                     rate,
                     cycles,
@@ -426,7 +418,7 @@ pub fn bench(
             results.extend([raw, timer]);
         }
         for (pacing, best) in opts.pacings.iter().zip(best) {
-            highest.insert(format!("{sname}/{}", pacing_name(pacing)), best);
+            highest.insert(format!("{sname}/{}", pacing.name()), best);
         }
         // Lockstep throughput. Spinning processes hand the cycle on only when the scheduler
         // preempts one (every few ms) once there are more of them than CPUs.
@@ -462,20 +454,9 @@ pub fn bench(
             )?;
             hil_n += s.cycles;
             hil_s += s.cycles as f64 / s.rate_hz.max(1e-9);
-            let raw_inst = inst();
-            let r = raw::run(&raw_inst, hops, *w, 0.0, cycles, 0, |role| {
-                spawn_raw(
-                    raw_program,
-                    &raw_inst,
-                    role,
-                    hops,
-                    w,
-                    opts.realtime.as_ref(),
-                )
-            });
-            hil_runtime::bus::purge(&raw_inst);
+            let r = run_raw(&inst(), w, 0.0, cycles, 0)?;
             raw_n += cycles;
-            raw_s += cycles as f64 / r?.rate.max(1e-9);
+            raw_s += cycles as f64 / r.rate.max(1e-9);
         }
         step += 1;
         let (hil_rate, raw_rate) = (hil_n as f64 / hil_s, raw_n as f64 / raw_s);

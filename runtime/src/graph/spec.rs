@@ -122,6 +122,25 @@ pub enum Mode {
     DriverClocked,
 }
 
+impl Mode {
+    /// The mode called `name` on the command line: `realtime`, `driver-clocked` or
+    /// `lockstep`; `None` for any other name.
+    pub fn by_name(name: &str) -> Option<Mode> {
+        [Mode::Realtime, Mode::DriverClocked, Mode::Lockstep]
+            .into_iter()
+            .find(|m| m.name() == name)
+    }
+
+    /// Its name on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Mode::Realtime => "realtime",
+            Mode::DriverClocked => "driver-clocked",
+            Mode::Lockstep => "lockstep",
+        }
+    }
+}
+
 /// Overrun policy and start-up grace.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
