@@ -275,5 +275,24 @@ fn unknown_pacings_are_refused() {
             && err.contains("`DriverClocked`"),
         "{err}"
     );
+    // A driver that is a program of the user's cannot keep the cycle's clock.
+    let graph = write_graph(
+        &dir,
+        "p.ron",
+        r#"Graph(
+    rate_hz: 1000.0,
+    pacing: DriverClocked,
+    nodes: {"io": Exec(program: "true", driver: true, outputs: {"out": ["x"]})},
+)"#,
+    );
+    let o = run(&["check", graph.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("p.ron:3:5: `DriverClocked` needs drivers of built-in kinds")
+            && err.contains("driver `io`")
+            && err.contains("use `Realtime`"),
+        "{err}"
+    );
     assert_clean(&inst);
 }

@@ -407,13 +407,13 @@ mod tests {
         );
     }
 
-    /// A graph of `mode` (`pacing:` is the same field) at 500 Hz, with `src` a driver or
-    /// not.
-    fn graph(mode: &str, driver: bool) -> Graph {
+    /// A graph of `mode` at 500 Hz, with `src` a driver or not. (Its drivers are programs,
+    /// which a driver-clocked graph file may not have: the mode is set after the check.)
+    fn graph(mode: Mode, driver: bool) -> Graph {
         let text = format!(
             r#"Graph(
             rate_hz: 500.0,
-            pacing: {mode},
+            pacing: Realtime,
             duration: 0.1,
             nodes: {{
                 "src": Exec(program: "true", driver: {driver}, outputs: {{"out": ["x"]}}, inputs: {{"in": ["y"]}}),
@@ -423,23 +423,30 @@ mod tests {
         )"#
         );
         let file = std::env::temp_dir().join("pacing-test.ron");
-        Graph::from_source(
+        let mut g = Graph::from_source(
             &file,
             &text,
             &Default::default(),
             &crate::kind::Registry::new(),
         )
-        .unwrap_or_else(|e| panic!("{e}"))
+        .unwrap_or_else(|e| panic!("{e}"));
+        g.spec.mode = mode;
+        g
     }
 
     #[test]
     fn a_graph_is_driver_clocked_only_with_a_driver() {
-        assert_eq!(of(&graph("DriverClocked", true)).name(), "driver-clocked");
-        let p = of(&graph("DriverClocked", true)).driver_timer().unwrap();
+        assert_eq!(
+            of(&graph(Mode::DriverClocked, true)).name(),
+            "driver-clocked"
+        );
+        let p = of(&graph(Mode::DriverClocked, true))
+            .driver_timer()
+            .unwrap();
         assert_eq!((p.period_ns, p.deadline_ns), (2 * MS, 2 * MS));
         // Without a driver the supervisor's tick starts the cycles.
-        assert_eq!(of(&graph("DriverClocked", false)).name(), "realtime");
-        assert_eq!(of(&graph("Realtime", true)).name(), "realtime");
-        assert_eq!(of(&graph("Lockstep", true)).name(), "lockstep");
+        assert_eq!(of(&graph(Mode::DriverClocked, false)).name(), "realtime");
+        assert_eq!(of(&graph(Mode::Realtime, true)).name(), "realtime");
+        assert_eq!(of(&graph(Mode::Lockstep, true)).name(), "lockstep");
     }
 }

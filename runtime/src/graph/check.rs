@@ -44,6 +44,7 @@ pub(super) fn resolve(
         &mut defaults,
     )?;
     faults(&loc, &spec)?;
+    pacing(&loc, &spec, &nodes)?;
     let limits = self::limits(&loc, &spec, &nodes, defaults)?;
     restarts(&loc, &spec, &nodes)?;
     super::connect::connect(&loc, &spec, &mut nodes)?;
@@ -57,6 +58,34 @@ pub(super) fn resolve(
         warnings,
         limits,
     })
+}
+
+/// A driver-clocked graph's drivers run hil's node loop, which keeps the driver's clock: a
+/// program of the user's as a driver would wait for a tick that only the drivers publish.
+fn pacing(loc: &Locator, spec: &GraphSpec, nodes: &[NodeInfo]) -> Result<(), ParamError> {
+    if spec.mode != super::spec::Mode::DriverClocked {
+        return Ok(());
+    }
+    match nodes
+        .iter()
+        .find(|n| n.is_driver() && n.launch != crate::types::Launch::BuiltIn)
+    {
+        Some(n) => {
+            let key = if loc.key("pacing").is_some() {
+                "pacing"
+            } else {
+                "mode"
+            };
+            Err(loc.at_key(
+                key,
+                format!(
+                    "`DriverClocked` needs drivers of built-in kinds, which keep the cycle's clock, but driver `{}` is a program of its own (`{}`), which waits for the supervisor's tick; use `Realtime`",
+                    n.name, n.kind
+                ),
+            ))
+        }
+        None => Ok(()),
+    }
 }
 
 /// Rate, deadline, length, timeouts, wait strategy, real-time setup.

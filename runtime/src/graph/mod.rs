@@ -202,7 +202,7 @@ impl Graph {
             "rate_hz": self.spec.rate_hz,
             "period_ns": self.period_ns(),
             "deadline_ns": self.deadline_ns(),
-            "mode": format!("{:?}", self.spec.mode).to_lowercase(),
+            "mode": self.spec.mode.name(),
             "nodes": self.nodes,
         });
         std::fs::write(
