@@ -14,7 +14,8 @@ use hil_runtime::kind::{BuiltIn, config_of};
 use hil_runtime::supervisor::{RunOptions, run as supervise};
 use hil_tools::ToolError;
 use hil_tools::calibrate_rig::combine::{Calibration, Step, StepFits, combine, steps};
-use hil_tools::calibrate_rig::fit::{MotorFit, fit_motor};
+use hil_tools::calibrate_rig::fit::{MotorFit, MotorRecord, fit_samples, motor_record};
+use hil_tools::calibrate_rig::plot::Drawn;
 use hil_tools::calibrate_rig::{CalibrateRigArgs, check, disc::ReferenceDisc, write};
 use hil_tools::identify::estimate::Value;
 use std::io::BufRead;
@@ -202,36 +203,75 @@ fn run_step(
     Ok(trace.to_path_buf())
 }
 
+/// A step's trace fitted: each motor's samples and fit, `[actuator, load motor]`.
+struct Fitted {
+    samples: [MotorRecord; 2],
+    fits: [MotorFit; 2],
+}
+
 /// Fits both motors of a step's trace with the torque constants `kt` (N·m/A).
 fn fit_step(
     trace: &Path,
     exp: &Experiment,
     kt: [f64; 2],
     counts_per_rev: f64,
-) -> Result<[MotorFit; 2], ToolError> {
+) -> Result<Fitted, ToolError> {
     // The traces are this command's own runs: what is wrong with them is a failure of the
     // run (e.g. rows lost by a realtime run on a busy machine), exit 1.
     let run = |e: ToolError| ToolError::Runtime(e.to_string());
     let tr = hil_tools::calibrate_rig::fit::read(trace).map_err(run)?;
-    let f = |k: usize| {
-        fit_motor(
-            &tr,
-            &exp.columns[k].0,
-            &exp.columns[k].1,
-            counts_per_rev,
-            kt[k],
-        )
-        .map_err(run)
-    };
-    let fits = [f(0)?, f(1)?];
-    if fits[0].filled > 0 {
-        println!(
-            "calibrate-rig: {}: {} samples missing (cycles skipped or rows lost) filled in by interpolation",
-            trace.display(),
-            fits[0].filled
-        );
+    let (c, n) = (&exp.columns[0], &exp.columns[1]);
+    let samples = [
+        motor_record(&tr, &c.0, &c.1, counts_per_rev).map_err(run)?,
+        motor_record(&tr, &n.0, &n.1, counts_per_rev).map_err(run)?,
+    ];
+    let fits = [
+        fit_samples(&samples[0], &c.0, &c.1, kt[0]).map_err(run)?,
+        fit_samples(&samples[1], &n.0, &n.1, kt[1]).map_err(run)?,
+    ];
+    let most = |f: fn(&MotorFit) -> usize| fits.iter().map(f).max().unwrap_or(0);
+    let (filled, left_out, fallback) = (
+        most(|f| f.filled),
+        most(|f| f.left_out),
+        most(|f| f.fallback),
+    );
+    let mut said = Vec::new();
+    if filled > 0 {
+        said.push(format!(
+            "{filled} samples missing (cycles skipped or rows lost) filled in and left out of the fit with the filters' start-up around them ({left_out} samples in all)"
+        ));
     }
-    Ok(fits)
+    if fallback > 0 {
+        said.push(format!(
+            "{fallback} cycles with a fallback fitted as they are (the current column is the current that flowed)"
+        ));
+    }
+    if !said.is_empty() {
+        println!("calibrate-rig: {}: {}", trace.display(), said.join("; "));
+    }
+    Ok(Fitted { samples, fits })
+}
+
+/// Draws `--plot` of the steps `names` fitted as `fitted`.
+fn draw(path: &Path, names: &[&str], fitted: &[Fitted], graph: &Graph) -> Result<(), ToolError> {
+    let mut drawn = Vec::new();
+    for (name, f) in names.iter().zip(fitted) {
+        for (k, motor) in ["actuator", "load motor"].into_iter().enumerate() {
+            drawn.push(Drawn {
+                step: name,
+                motor,
+                samples: &f.samples[k],
+                fit: &f.fits[k],
+            });
+        }
+    }
+    let title = format!(
+        "hil calibrate-rig {}: measured speed and the fitted model's",
+        hil_config::path::clean(&graph.file).display()
+    );
+    hil_tools::calibrate_rig::plot::plot(path, &title, &drawn)?;
+    println!("calibrate-rig: wrote {}", path.display());
+    Ok(())
 }
 
 fn trace_path(dir: &Path, stem: &str, step: &str) -> PathBuf {
@@ -307,6 +347,11 @@ pub fn run(a: CalibrateRigArgs) -> ExitCode {
     {
         return bad(format!("--step {step} is not valid; give 1, 2 or 3"));
     }
+    if let Some(p) = &a.plot
+        && let Err(e) = hil_tools::plot::format_of(p)
+    {
+        return bad(format!("--plot {e}"));
+    }
     match a.check.clone() {
         Some(file) => check_run(&a, &graph, &exp, &file),
         None => calibrate(&a, &graph, &exp),
@@ -367,17 +412,17 @@ fn calibrate(a: &CalibrateRigArgs, graph: &Graph, exp: &Experiment) -> ExitCode 
     let lm = rig.load_motor.as_ref().expect("checked");
     let kt = [rig.actuator.kt, lm.kt];
     let cpr = 4.0 * rig.encoder.cpr as f64;
-    let mut fits = Vec::new();
+    let mut fitted = Vec::new();
     for t in &traces {
         match fit_step(t, exp, kt, cpr) {
-            Ok(f) => fits.push(f),
+            Ok(f) => fitted.push(f),
             Err(e) => return tool_code(e),
         }
     }
     let step_fits = StepFits {
-        free: fits[0],
-        disc_actuator: fits[1],
-        disc_load_motor: fits[2],
+        free: fitted[0].fits,
+        disc_actuator: fitted[1].fits,
+        disc_load_motor: fitted[2].fits,
     };
     let cal = match combine(step_fits, Value::new(disc_j, disc_std)) {
         Ok(c) => c,
@@ -415,6 +460,12 @@ fn calibrate(a: &CalibrateRigArgs, graph: &Graph, exp: &Experiment) -> ExitCode 
             return failed(format!("cannot write {}: {e}", p.display()));
         }
     }
+    if let Some(p) = &a.plot {
+        let names: Vec<&str> = all.iter().map(|s| s.name).collect();
+        if let Err(e) = draw(p, &names, &fitted, graph) {
+            return tool_code(e);
+        }
+    }
     ExitCode::SUCCESS
 }
 
@@ -447,7 +498,7 @@ fn check_run(a: &CalibrateRigArgs, graph: &Graph, exp: &Experiment, file: &Path)
         Err(code) => return code,
     };
     let lm = rig.load_motor.as_ref().expect("checked");
-    let fits = match fit_step(
+    let fitted = match fit_step(
         &trace,
         exp,
         [rig.actuator.kt, lm.kt],
@@ -456,7 +507,12 @@ fn check_run(a: &CalibrateRigArgs, graph: &Graph, exp: &Experiment, file: &Path)
         Ok(f) => f,
         Err(e) => return tool_code(e),
     };
-    let c = check::compare(&figures, &fits);
+    if let Some(p) = &a.plot
+        && let Err(e) = draw(p, &[step.name], std::slice::from_ref(&fitted), graph)
+    {
+        return tool_code(e);
+    }
+    let c = check::compare(&figures, &fitted.fits);
     print!("{}", check::text(&c));
     let moved: Vec<&str> = c
         .iter()

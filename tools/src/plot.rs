@@ -157,6 +157,32 @@ const LEGEND: u32 = 28;
 /// Share of a cell's chart height given to a residual panel.
 const RESIDUAL_SHARE: f64 = 0.36;
 
+/// The image formats a plot is written in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// PNG (`.png`).
+    Png,
+    /// SVG (`.svg`).
+    Svg,
+}
+
+/// The format of a plot file by its extension; an input error naming the file otherwise
+/// (a command that draws after a long run checks it first).
+pub fn format_of(path: &Path) -> Result<Format, ToolError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("png") => Ok(Format::Png),
+        Some("svg") => Ok(Format::Svg),
+        _ => Err(ToolError::Input(format!(
+            "{}: unknown plot format; end the output file name with .png or .svg.",
+            path.display()
+        ))),
+    }
+}
+
 /// Draws `panels` in a grid of `columns` columns (row-major) under `title` into `path`:
 /// PNG when it ends in `.png`, SVG when it ends in `.svg`.
 pub fn draw_panels(
@@ -166,27 +192,18 @@ pub fn draw_panels(
     columns: usize,
 ) -> Result<(), ToolError> {
     register_fonts();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
+    let format = format_of(path)?;
     let shared = shared_legend(panels);
     let layout = Layout::new(title, panels, columns, shared.as_deref());
     let size = layout.size();
-    let result = match ext.as_deref() {
-        Some("png") => {
+    let result = match format {
+        Format::Png => {
             let root = BitMapBackend::new(path, size).into_drawing_area();
             render(&root, &layout).and_then(|()| root.present().map_err(|e| e.to_string()))
         }
-        Some("svg") => {
+        Format::Svg => {
             let root = SVGBackend::new(path, size).into_drawing_area();
             render(&root, &layout).and_then(|()| root.present().map_err(|e| e.to_string()))
-        }
-        _ => {
-            return Err(ToolError::Input(format!(
-                "{}: unknown plot format; end the output file name with .png or .svg.",
-                path.display()
-            )));
         }
     };
     result

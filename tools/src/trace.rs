@@ -391,17 +391,64 @@ impl Trace {
     }
 }
 
+/// A trace on a uniform time grid with its gaps filled in ([`Trace::gaps_filled`]).
+#[derive(Debug, Clone)]
+pub struct Filled {
+    /// The trace on the grid.
+    pub trace: Trace,
+    /// Per row of `trace`: true where the row was put in (a cycle skipped, a row lost) or
+    /// a value of it was filled in (non-finite in the file).
+    pub rows: Vec<bool>,
+}
+
+impl Filled {
+    /// Rows filled in.
+    pub fn count(&self) -> usize {
+        self.rows.iter().filter(|&&f| f).count()
+    }
+}
+
 impl Trace {
+    /// This trace with only the columns `names` (and `cycle`, `t` when present), in file
+    /// order; an input error naming the valid columns if one is missing.
+    pub fn select(&self, names: &[&str]) -> Result<Trace, ToolError> {
+        for n in names {
+            self.require(n)?;
+        }
+        let keep: Vec<usize> = (0..self.names.len())
+            .filter(|&i| {
+                let n = self.names[i].as_str();
+                n == CYCLE || n == TIME || names.contains(&n)
+            })
+            .collect();
+        let names: Vec<String> = keep.iter().map(|&i| self.names[i].clone()).collect();
+        Ok(Trace {
+            path: self.path.clone(),
+            index: names
+                .iter()
+                .enumerate()
+                .map(|(i, n)| (n.clone(), i))
+                .collect(),
+            columns: keep.iter().map(|&i| self.columns[i].clone()).collect(),
+            names,
+            header_line: self.header_line,
+            row_lines: self.row_lines.clone(),
+            meta: self.meta.clone(),
+            skipped_lost: self.skipped_lost,
+        })
+    }
+
     /// This trace on a uniform time grid, with gaps of at most `max_gap` samples filled by
     /// linear interpolation of every column between the rows on either side: cycles a
     /// realtime run skipped (no row) or whose row the recorder lost, and runs of non-finite
-    /// values in a column (a port sample overwritten). Returns the trace and the number of
-    /// samples filled; a longer gap is an input error naming its line.
-    pub fn gaps_filled(&self, max_gap: usize) -> Result<(Trace, usize), ToolError> {
+    /// values in a column (a port sample overwritten; at the start or the end of the trace
+    /// the nearest finite value). Returns the trace and which rows were filled; a longer
+    /// gap is an input error naming its line. (Interpolated values are not measurements: a
+    /// fit leaves the rows filled out, see `calibrate_rig::fit`.)
+    pub fn gaps_filled(&self, max_gap: usize) -> Result<Filled, ToolError> {
         let dt = self.dt()?;
         let t = self.time()?;
         let mut rows: Vec<(usize, Option<f64>)> = Vec::with_capacity(t.len());
-        let mut filled = 0;
         for k in 0..t.len() {
             if k > 0 {
                 let missing = ((t[k] - t[k - 1]) / dt).round() as usize - 1;
@@ -417,10 +464,10 @@ impl Trace {
                 for j in 1..=missing {
                     rows.push((k, Some(j as f64 / (missing + 1) as f64)));
                 }
-                filled += missing;
             }
             rows.push((k, None));
         }
+        let mut filled: Vec<bool> = rows.iter().map(|r| r.1.is_some()).collect();
         let mut columns = Vec::with_capacity(self.columns.len());
         for (c, col) in self.columns.iter().enumerate() {
             let mut out: Vec<f64> = rows
@@ -430,7 +477,7 @@ impl Trace {
                     Some(f) => col[k - 1] + f * (col[k] - col[k - 1]),
                 })
                 .collect();
-            // Runs of non-finite values between finite ones.
+            // Runs of non-finite values: between finite ones, or at either end.
             let mut i = 0;
             while i < out.len() {
                 if out[i].is_finite() {
@@ -442,27 +489,32 @@ impl Trace {
                     i += 1;
                 }
                 let run = i - start;
-                if start == 0 || i == out.len() || run > max_gap {
+                if run > max_gap || run == out.len() {
                     let row = rows[start.min(rows.len() - 1)].0;
                     return Err(ToolError::Input(format!(
-                        "{}:{}:{}: `{}` has {run} non-finite samples in a row here; at most {max_gap} between finite ones are filled in",
+                        "{}:{}:{}: `{}` has {run} non-finite samples in a row here; at most {max_gap} are filled in",
                         self.path.display(),
                         self.line_of_row(row),
                         c + 1,
                         self.names[c]
                     )));
                 }
-                let (a, b) = (out[start - 1], out[i]);
+                let (a, b) = match (start, i == out.len()) {
+                    (0, _) => (out[i], out[i]),
+                    (_, true) => (out[start - 1], out[start - 1]),
+                    _ => (out[start - 1], out[i]),
+                };
                 for (j, v) in out[start..i].iter_mut().enumerate() {
                     *v = a + (j + 1) as f64 / (run + 1) as f64 * (b - a);
                 }
-                // Counted where the trace had a row (the rows put in are counted above).
-                filled += (start..i).filter(|&j| rows[j].1.is_none()).count();
+                for f in &mut filled[start..i] {
+                    *f = true;
+                }
             }
             columns.push(out);
         }
-        Ok((
-            Trace {
+        Ok(Filled {
+            trace: Trace {
                 path: self.path.clone(),
                 names: self.names.clone(),
                 columns,
@@ -472,8 +524,8 @@ impl Trace {
                 meta: self.meta.clone(),
                 skipped_lost: self.skipped_lost,
             },
-            filled,
-        ))
+            rows: filled,
+        })
     }
 }
 
@@ -821,7 +873,8 @@ pub(crate) mod tests {
         let y = vec![0.0, 1.0, f64::NAN, 5.0, 6.0, 7.0];
         let tr = Trace::from_columns("gaps.csv", vec![("t".into(), t.clone()), ("y".into(), y)])
             .unwrap();
-        let (f, n) = tr.gaps_filled(3).unwrap();
+        let filled = tr.gaps_filled(3).unwrap();
+        let f = &filled.trace;
         assert_eq!(f.len(), 8);
         let (ft, fy) = (f.col("t").unwrap(), f.col("y").unwrap());
         for (k, &t) in ft.iter().enumerate() {
@@ -831,8 +884,35 @@ pub(crate) mod tests {
         for (k, &v) in fy.iter().enumerate() {
             assert!((v - k as f64).abs() < 1e-9, "y[{k}] = {v}");
         }
-        assert_eq!(n, 2 + 1, "two rows put in, one NaN of a row replaced");
+        // Two rows put in (3, 4 ms), one NaN of a row replaced (2 ms).
+        let want = [false, false, true, true, true, false, false, false];
+        assert_eq!(filled.rows, want);
+        assert_eq!(filled.count(), 3);
         let e = tr.gaps_filled(1).unwrap_err().to_string();
         assert!(e.contains("gaps.csv:5:1: 2 samples are missing"), "{e}");
+        // NaN at either end takes the nearest finite value; a column of NaN is refused.
+        let y = vec![f64::NAN, 1.0, 2.0, 3.0, f64::NAN, f64::NAN];
+        let t = (0..6).map(|k| k as f64 * 1e-3).collect::<Vec<_>>();
+        let ends = Trace::from_columns("ends.csv", vec![("t".into(), t.clone()), ("y".into(), y)])
+            .unwrap();
+        let f = ends.gaps_filled(3).unwrap();
+        assert_eq!(f.trace.col("y").unwrap(), &[1.0, 1.0, 2.0, 3.0, 3.0, 3.0]);
+        assert_eq!(f.rows, [true, false, false, false, true, true]);
+        let none = Trace::from_columns(
+            "none.csv",
+            vec![("t".into(), t), ("y".into(), vec![f64::NAN; 6])],
+        )
+        .unwrap();
+        let e = none.gaps_filled(10).unwrap_err().to_string();
+        assert!(e.contains("`y` has 6 non-finite samples"), "{e}");
+        // A selection keeps `t` and the columns named.
+        let s = tr.select(&["y"]).unwrap();
+        assert_eq!(s.names(), ["t", "y"]);
+        assert!(
+            tr.select(&["nope"])
+                .unwrap_err()
+                .to_string()
+                .contains("nope")
+        );
     }
 }

@@ -95,6 +95,8 @@ mod tests {
             b: Value::new(b, 2e-8),
             coulomb: Value::new(4e-3, 1e-5),
             filled: 0,
+            fallback: 0,
+            left_out: 0,
         };
         let c = compare(&file, &[fit(3.22e-6, 0.0), fit(0.0, 2.2e-6)]);
         assert_eq!(c.len(), 2);

@@ -190,6 +190,8 @@ mod tests {
             b: v(b),
             coulomb: v(c),
             filled: 0,
+            fallback: 0,
+            left_out: 0,
         }
     }
 

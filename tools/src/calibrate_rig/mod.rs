@@ -6,7 +6,8 @@
 //! current and speed give every figure only over Kt; the steps of [`combine`] separate the
 //! motors and fix the scale. This crate does the part that reads traces: the [fit](fit) of
 //! each motor in each step (the pieces of `hil identify`), the [combination](combine), the
-//! [reference disc](disc) file, [CALIBRATED.ron](write) and the [drift check](check). It
+//! [reference disc](disc) file, [CALIBRATED.ron](write), the [drift check](check) and the
+//! [plot](plot) of the fits. It
 //! never reads the simulated rig's parameter files: only the traces of the runs, the rig
 //! file the emulator is given (`--rig`, for its Kt₀ and everything not calibrated) and the
 //! disc. Running the steps (a graph, the runtime, the operator's prompts) is the `hil`
@@ -16,6 +17,7 @@ pub mod check;
 pub mod combine;
 pub mod disc;
 pub mod fit;
+pub mod plot;
 pub mod write;
 
 use std::path::PathBuf;
@@ -64,6 +66,11 @@ pub struct CalibrateRigArgs {
     /// Write the calibration (every step's fits, the combined figures) as JSON.
     #[arg(long, value_name = "PATH")]
     pub json: Option<PathBuf>,
+    /// Draw the fits (.png or .svg by the extension): one panel per step and motor, the
+    /// measured speed against the fitted model's driven by the measured current, the
+    /// current under it.
+    #[arg(long, value_name = "PNG|SVG")]
+    pub plot: Option<PathBuf>,
     /// Length of the `--check` run, s (the first step's plateaus and part of its excitation).
     #[arg(long, default_value_t = 19.76, value_name = "SECONDS")]
     pub check_duration: f64,

@@ -28,7 +28,7 @@ use super::plateaus;
 use super::prior::RigPrior;
 use super::record::Record;
 use super::report::{Estimates, Figure, Identification, Source, Totals};
-use super::smoother::kinematics;
+use super::smoother::{edge_samples, kinematics};
 use super::stepped::stepped_sine;
 use super::timing::CurrentTiming;
 use super::two_mass;
@@ -78,7 +78,33 @@ pub struct FitOptions {
     pub frf: FrfMethod,
     /// The rig's known parts, to subtract.
     pub prior: Option<RigPrior>,
+    /// Samples that are no clean measurement of the motion, one flag per sample of the
+    /// record (e.g. filled in where a realtime run skipped cycles or lost rows): every fit
+    /// leaves them out, the time-domain fit with its filters' start-up on either side
+    /// ([`widened`]), the multisine's lines and the plateaus with their own margins. Empty
+    /// (or all false): none, and the record is fitted exactly as without the field.
+    pub gaps: Vec<bool>,
 }
+
+/// `gaps` widened by `guard` samples on either side; empty when it marks nothing, so that a
+/// record without gaps takes exactly the path it took before gaps were known.
+pub fn widened(gaps: &[bool], guard: usize) -> Vec<bool> {
+    if !gaps.iter().any(|&g| g) {
+        return Vec::new();
+    }
+    let n = gaps.len();
+    let mut out = vec![false; n];
+    for (k, _) in gaps.iter().enumerate().filter(|(_, g)| **g) {
+        for v in &mut out[k.saturating_sub(guard)..(k + guard + 1).min(n)] {
+            *v = true;
+        }
+    }
+    out
+}
+
+/// Samples by which a gap is widened for the frequency response and the plateaus, whose
+/// samples are raw (the speed a backward difference of the angle): the sample after it.
+const RAW_GUARD: usize = 2;
 
 fn input(msg: String) -> ToolError {
     ToolError::Input(msg)
@@ -124,13 +150,20 @@ fn measure(
     input: &[f64],
     speed: &[f64],
     usable: &[bool],
+    clean: &[bool],
     dt: f64,
     nseg: usize,
     method: FrfMethod,
 ) -> Option<(Vec<super::frf::FrfPoint>, String)> {
+    // Usable and clean: the methods that need whole windows of uniform samples.
+    let whole: Vec<bool> = if clean.is_empty() {
+        usable.to_vec()
+    } else {
+        usable.iter().zip(clean).map(|(&u, &c)| u && c).collect()
+    };
     let sine = match method {
         FrfMethod::H1 => Vec::new(),
-        _ => stepped_sine(input, speed, usable, dt),
+        _ => stepped_sine(input, speed, &whole, dt),
     };
     if !sine.is_empty() {
         let k = sine.len();
@@ -145,7 +178,7 @@ fn measure(
     let at_lines = multisine_lines(input, usable, dt).and_then(|l| {
         let spacing = l.windows(2).map(|w| w[1] - w[0]).fold(l[0], f64::min);
         let len = ((2.0 / spacing / dt).ceil() as usize).max(nseg);
-        h1_lines(input, speed, usable, dt, &l, len)
+        h1_lines(input, speed, usable, clean, dt, &l, len)
     });
     if let Some(h) = at_lines {
         let m = format!(
@@ -156,7 +189,7 @@ fn measure(
         );
         return Some((h.points, m));
     }
-    Some(match h1(input, speed, usable, dt, nseg) {
+    Some(match h1(input, speed, &whole, dt, nseg) {
         Some(h) => {
             let m = format!(
                 "H1 with coherence, {} Hann windows of {} samples, {} excited bins",
@@ -228,7 +261,8 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
     // 2. Frequency response.
     let stretch = excitation_stretch(&usable, dt);
     let nseg = choose_nseg(&stretch);
-    let (frf, frf_method) = measure(&rec.current, &speed, &stretch, dt, nseg, o.frf).ok_or_else(|| {
+    let clean: Vec<bool> = widened(&o.gaps, RAW_GUARD).iter().map(|g| !g).collect();
+    let (frf, frf_method) = measure(&rec.current, &speed, &stretch, &clean, dt, nseg, o.frf).ok_or_else(|| {
         input(format!(
             "{src}: --frf sine, but the current `{}` holds no stepped sine (three or more steps of one frequency each); use --frf h1.",
             o.current_name
@@ -252,7 +286,9 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
         compliance: false,
         resamples: 400,
     };
-    let mut ls = least_squares::fit(&rec.theta, &cur, o.kt, dt, &[], &lso).map_err(ls_err)?;
+    let ls_gaps = |band_hz: f64| widened(&o.gaps, edge_samples(band_hz, dt));
+    let mut ls = least_squares::fit(&rec.theta, &cur, o.kt, dt, &ls_gaps(lso.band_hz), &lso)
+        .map_err(ls_err)?;
 
     // No stretch without a reversal (e.g. a chirp about zero speed): the response is
     // measured over the whole record with the fitted Coulomb friction taken off the
@@ -263,7 +299,15 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
             .map(|k| rec.current[k] - tc * fast[k].signum())
             .collect();
         let all = vec![true; n];
-        match measure(&net, &speed, &all, dt, choose_nseg(&all), FrfMethod::H1) {
+        match measure(
+            &net,
+            &speed,
+            &all,
+            &clean,
+            dt,
+            choose_nseg(&all),
+            FrfMethod::H1,
+        ) {
             Some((pts, m)) if !pts.is_empty() => (
                 pts,
                 format!(
@@ -295,7 +339,7 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
             compliance: true,
             ..lso
         };
-        match least_squares::fit(&rec.theta, &cur, o.kt, dt, &[], &low) {
+        match least_squares::fit(&rec.theta, &cur, o.kt, dt, &ls_gaps(low.band_hz), &low) {
             Ok(f) => {
                 lso = low;
                 ls = f;
@@ -326,7 +370,13 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
     }
 
     // 5. Plateaus.
-    let found = plateaus::find(&rec.theta, &rec.current, dt, o.min_speed);
+    let found = plateaus::find(
+        &rec.theta,
+        &rec.current,
+        dt,
+        o.min_speed,
+        &widened(&o.gaps, RAW_GUARD),
+    );
     let pfit = plateaus::fit(&found, o.kt, Some(ls.j.value));
 
     // 6. High-frequency asymptote (rigid only).
@@ -344,7 +394,8 @@ pub fn analyse(rec: &Record, o: &FitOptions) -> Result<Identification, ToolError
         let u: Vec<f64> = v.iter().map(|x| x * gain).collect();
         match o.prior.as_ref().map(|p| p.motor) {
             Some(m) if m.l > 0.0 => {
-                if let Some((pts, _)) = measure(&u, &speed, &stretch, dt, nseg, FrfMethod::Auto)
+                if let Some((pts, _)) =
+                    measure(&u, &speed, &stretch, &clean, dt, nseg, FrfMethod::Auto)
                     && !pts.is_empty()
                 {
                     voltage_frf = pts;
@@ -669,5 +720,19 @@ pub fn model_response(
             dt,
             shift,
         ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::widened;
+
+    #[test]
+    fn gaps_are_widened_and_none_is_empty() {
+        let g = [false, true, false, false, false, false, true];
+        let w = widened(&g, 1);
+        assert_eq!(w, [true, true, true, false, false, true, true]);
+        assert!(widened(&[false; 5], 3).is_empty());
+        assert!(widened(&[], 3).is_empty());
     }
 }

@@ -252,12 +252,14 @@ fn spectral_peaks(x: &[f64], rel: f64) -> usize {
 /// H1 and coherence at the exact frequencies `lines` (Hz) of a multisine: every
 /// non-overlapping window of `len` usable samples is fitted jointly for all lines (with an
 /// offset and a drift, [`crate::impedance::line_amplitudes`]: no leakage between lines or
-/// into neighbouring bins), and the line amplitudes are averaged as in [`h1`]. `None` with
-/// fewer than 2 windows.
+/// into neighbouring bins), and the line amplitudes are averaged as in [`h1`]. Samples not
+/// `clean` (empty: all are) are left out of their window's fit, and a window with more
+/// than a tenth of them is not used. `None` with fewer than 2 windows.
 pub fn h1_lines(
     u: &[f64],
     y: &[f64],
     usable: &[bool],
+    clean: &[bool],
     dt: f64,
     lines: &[f64],
     len: usize,
@@ -270,11 +272,23 @@ pub fn h1_lines(
     let mut windows = 0;
     let mut s = 0;
     while s + len <= n {
-        if !usable[s..s + len].iter().all(|&b| b) {
+        let kept = clean
+            .get(s..s + len)
+            .map_or(len, |c| c.iter().filter(|&&c| c).count());
+        if !usable[s..s + len].iter().all(|&b| b) || 10 * kept < 9 * len {
             s += len / 4;
             continue;
         }
-        let a = crate::impedance::line_amplitudes(&t, &[&u[s..s + len], &y[s..s + len]], lines);
+        let a = if kept == len {
+            crate::impedance::line_amplitudes(&t, &[&u[s..s + len], &y[s..s + len]], lines)
+        } else {
+            // The joint sine fit over the clean samples only (it needs no uniform grid).
+            let pick = |x: &[f64]| -> Vec<f64> {
+                (0..len).filter(|&k| clean[s + k]).map(|k| x[k]).collect()
+            };
+            let (tk, uk, yk) = (pick(&t), pick(&u[s..s + len]), pick(&y[s..s + len]));
+            crate::impedance::line_amplitudes(&tk, &[&uk, &yk], lines)
+        };
         if a[0].iter().chain(&a[1]).all(|c| c.re.is_finite()) {
             for k in 0..m {
                 suu[k] += a[0][k].norm_sqr();
@@ -427,7 +441,7 @@ mod tests {
         let usable = vec![true; n];
         let found = multisine_lines(&u, &usable, dt).unwrap();
         assert_eq!(found.len(), lines.len(), "{found:?}");
-        let at = h1_lines(&u, &y, &usable, dt, &found, 2000).unwrap();
+        let at = h1_lines(&u, &y, &usable, &[], dt, &found, 2000).unwrap();
         assert_eq!(at.windows, 20);
         for (p, f) in at.points.iter().zip(lines) {
             assert!((p.freq_hz - f).abs() < 1e-3, "{p:?}");
@@ -440,6 +454,22 @@ mod tests {
                 p.std_rel
             );
         }
+        // Samples that are no measurement (every 61st and its neighbour: 3 %) left out of
+        // each window's fit: the same response; a window with more than a tenth gone is
+        // not used.
+        let clean: Vec<bool> = (0..n).map(|k| k % 61 > 1).collect();
+        let gapped = h1_lines(&u, &y, &usable, &clean, dt, &found, 2000).unwrap();
+        assert_eq!(gapped.windows, 20);
+        for (p, q) in gapped.points.iter().zip(&at.points) {
+            let rel = ((p.h() - q.h()) / q.h()).norm();
+            assert!(rel < 5.0 * q.std_rel + 1e-6, "{} Hz: {rel}", q.freq_hz);
+        }
+        let mut holed = clean.clone();
+        for c in &mut holed[..1000] {
+            *c = false;
+        }
+        let fewer = h1_lines(&u, &y, &usable, &holed, dt, &found, 2000).unwrap();
+        assert_eq!(fewer.windows, 19);
         let noise: Vec<f64> = (0..n).map(|_| g.sample()).collect();
         assert!(multisine_lines(&noise, &usable, dt).is_none());
     }

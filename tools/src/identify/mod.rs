@@ -191,6 +191,7 @@ pub fn identify_file(trace: &Path, args: &IdentifyArgs) -> Result<Identification
         min_coherence: args.min_coherence,
         frf: args.frf,
         prior,
+        gaps: Vec::new(),
     };
     analyse(&rec, &opts)
 }

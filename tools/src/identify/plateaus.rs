@@ -54,8 +54,16 @@ pub struct PlateauFit {
 }
 
 /// Finds the plateaus of a record: raw angle `theta` (rad) and current (A) every `dt` s;
-/// speeds below `min_speed` (rad/s) are not plateaus.
-pub fn find(theta: &[f64], current: &[f64], dt: f64, min_speed: f64) -> Vec<Plateau> {
+/// speeds below `min_speed` (rad/s) are not plateaus. The mean current leaves out the
+/// samples marked in `gaps` (empty: none; the angle must be bridged across them, as
+/// `calibrate_rig::fit::bridge_angle` does).
+pub fn find(
+    theta: &[f64],
+    current: &[f64],
+    dt: f64,
+    min_speed: f64,
+    gaps: &[bool],
+) -> Vec<Plateau> {
     let n = theta.len().min(current.len());
     let h = ((0.05 / dt).round() as usize).max(1);
     if n < 4 * h {
@@ -113,19 +121,26 @@ pub fn find(theta: &[f64], current: &[f64], dt: f64, min_speed: f64) -> Vec<Plat
         let dur = (b - a) as f64 * dt;
         let speed = (theta[b] - theta[a]) / dur;
         let blocks = 8;
+        let clean = |k: usize| !gaps.get(k).copied().unwrap_or(false);
         let means: Vec<f64> = (0..blocks)
-            .map(|q| {
+            .filter_map(|q| {
                 let (p0, p1) = (a + q * (b - a) / blocks, a + (q + 1) * (b - a) / blocks);
-                current[p0..p1].iter().sum::<f64>() / (p1 - p0) as f64
+                let (sum, m) = (p0..p1)
+                    .filter(|&k| clean(k))
+                    .fold((0.0, 0usize), |(s, m), k| (s + current[k], m + 1));
+                (m > 0).then(|| sum / m as f64)
             })
             .collect();
+        if means.len() < 2 {
+            continue;
+        }
         let (mean, sd) = mean_std(&means);
         out.push(Plateau {
             start_s: a as f64 * dt,
             end_s: b as f64 * dt,
             speed,
             current: mean,
-            current_se: sd / (blocks as f64).sqrt(),
+            current_se: sd / (means.len() as f64).sqrt(),
             accel: (w[b] - w[a]) / dur,
         });
     }
@@ -197,7 +212,7 @@ mod tests {
                 cur.push(i);
             }
         }
-        let found = find(&theta, &cur, dt, 2.0);
+        let found = find(&theta, &cur, dt, 2.0, &[]);
         assert_eq!(found.len(), 4, "{found:?}");
         for (p, s) in found.iter().zip(speeds) {
             assert!((p.speed - s).abs() < 0.05, "{p:?}");
