@@ -844,8 +844,8 @@ fn measure_realtime_beside_lockstep() {
             }
         }
     }
-    eprintln!("| motor | figure | true | lockstep: error % (σ %) | realtime: error % (σ %) |");
-    eprintln!("|---|---|---|---|---|");
+    eprintln!("| figure | true | lockstep: error % (σ %) | realtime: error % (σ %) |");
+    eprintln!("|---|---|---|---|");
     for i in 0..8 {
         let col = |k: usize| {
             let (v, s) = cal[k].1[i];
