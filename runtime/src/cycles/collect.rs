@@ -59,11 +59,12 @@ impl Cycles<'_> {
         // Driver-clocked, a driver starts a cycle on its own clock: its reports (and its
         // consumers') may come before the supervisor, running late, has opened the cycle.
         // They wait in `early`, already told to the lifecycle, for the cycle's collection.
-        let early = &mut self.early;
+        // (`inbox` keeps its capacity from poll to poll: no allocation on the cycle path.)
+        let (early, inbox) = (&mut self.early, &mut self.inbox);
         let complete = wait.wait(waker, Some(limit), || {
-            let mut incoming: Vec<(Done, Option<Report>)> = std::mem::take(early);
-            let _ = bus::drain(dones, |d| incoming.push((d, None)));
-            for (d, told) in incoming {
+            inbox.append(early);
+            let _ = bus::drain(dones, |d| inbox.push((d, None)));
+            for (d, told) in inbox.drain(..) {
                 let i = d.node as usize;
                 if i >= n {
                     continue;

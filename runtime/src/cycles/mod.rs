@@ -109,6 +109,8 @@ pub(crate) struct Cycles<'a> {
     /// Reports of cycles not yet opened (driver-clocked), with what the lifecycle made of
     /// them.
     early: Vec<(Done, Option<crate::lifecycle::Report>)>,
+    /// The reports a collection is going through (kept for its capacity).
+    inbox: Vec<(Done, Option<crate::lifecycle::Report>)>,
 }
 
 impl<'a> Cycles<'a> {
@@ -152,6 +154,7 @@ impl<'a> Cycles<'a> {
             params: graph.nodes.iter().map(|_| None).collect(),
             clocked: vec![false; graph.nodes.len()],
             early: Vec::new(),
+            inbox: Vec::new(),
         }
     }
 
