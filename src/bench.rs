@@ -42,6 +42,11 @@ pub struct BenchArgs {
     /// CPUs to pin every process to, comma-separated.
     #[arg(long, value_delimiter = ',')]
     cpus: Vec<usize>,
+    /// CPUs of single nodes, `NODE=CPU` comma-separated (`driver=0,model=1`), in place of
+    /// `--cpus` for them. The raw chain's driver and hops take those of their counterparts
+    /// in the graph: `driver`, `pass1`…, `model`.
+    #[arg(long, value_delimiter = ',')]
+    node_cpus: Vec<String>,
     /// Lock every process's memory (mlockall).
     #[arg(long)]
     lock_memory: bool,
@@ -123,18 +128,48 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
             "--priority must be a SCHED_FIFO priority 1 to 99, got {p}"
         ));
     }
-    if let Some(g) = &a.graph
-        && let Err(code) = crate::load(g, &Default::default())
-    {
-        return code;
+    // The graph's node names (the benchmark graph's without one), for `--node-cpus`.
+    let names: Vec<String> = match &a.graph {
+        Some(g) => match crate::load(g, &Default::default()) {
+            Ok(g) => g.nodes.iter().map(|n| n.name.clone()).collect(),
+            Err(code) => return code,
+        },
+        None => ["driver", "model"]
+            .iter()
+            .map(|n| n.to_string())
+            .chain((1..=a.nodes).map(|k| format!("pass{k}")))
+            .collect(),
+    };
+    let mut node_cpus = std::collections::BTreeMap::<String, Vec<usize>>::new();
+    for e in &a.node_cpus {
+        match e
+            .split_once('=')
+            .map(|(n, c)| (n.trim(), c.trim().parse::<usize>()))
+        {
+            Some((n, Ok(c))) if !n.is_empty() => {
+                node_cpus.entry(n.to_string()).or_default().push(c)
+            }
+            _ => {
+                return bad(format!(
+                    "--node-cpus wants NODE=CPU entries such as driver=0,model=1, got {e:?}"
+                ));
+            }
+        }
+    }
+    if let Some(n) = node_cpus.keys().find(|n| !names.contains(n)) {
+        return bad(format!(
+            "--node-cpus names no node `{n}`; the graph's nodes are {}",
+            names.join(", ")
+        ));
     }
     let realtime =
-        (a.priority.is_some() || !a.cpus.is_empty() || a.lock_memory).then(|| RealtimeSetup {
-            priority: a.priority,
-            cpus: a.cpus.clone(),
-            lock_memory: a.lock_memory,
-            ..RealtimeSetup::default()
-        });
+        (a.priority.is_some() || !a.cpus.is_empty() || !node_cpus.is_empty() || a.lock_memory)
+            .then(|| RealtimeSetup {
+                priority: a.priority,
+                cpus: a.cpus.clone(),
+                node_cpus,
+                lock_memory: a.lock_memory,
+            });
     if a.cycles == Some(0) {
         return bad("--cycles 0 measures nothing: give at least 1 cycle per measurement");
     }

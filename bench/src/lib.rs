@@ -512,8 +512,15 @@ fn spawn_raw(
         if let Some(p) = rt.priority {
             c.arg("--priority").arg(p.to_string());
         }
-        if !rt.cpus.is_empty() {
-            let cpus: Vec<String> = rt.cpus.iter().map(|c| c.to_string()).collect();
+        // The CPUs of the role's counterpart in the benchmark graph, else every process's.
+        let counterpart = match role {
+            raw::Role::Driver => "driver".to_string(),
+            raw::Role::Hop(k) if k == hops => "model".to_string(),
+            raw::Role::Hop(k) => format!("pass{k}"),
+        };
+        let cpus = rt.node_cpus.get(&counterpart).unwrap_or(&rt.cpus);
+        if !cpus.is_empty() {
+            let cpus: Vec<String> = cpus.iter().map(|c| c.to_string()).collect();
             c.arg("--cpus").arg(cpus.join(","));
         }
         if rt.lock_memory {

@@ -115,6 +115,14 @@ pub trait Pacing: Send + Sync {
     fn driver_timer(&self) -> Option<Realtime> {
         None
     }
+
+    /// When a node that has done the cycle whose tick announced the deadline `deadline_ns`
+    /// wakes for the next cycle, CLOCK_MONOTONIC ns: the next start less the timer's spin,
+    /// so that it waits for its input as the timer waits for the start (`None`: cycles
+    /// start when ready, nothing to wake for). See [`WaitStrategy::wait_from`].
+    fn next_wake(&self, _deadline_ns: u64) -> Option<u64> {
+        None
+    }
 }
 
 /// Cycles on the wall clock: cycle k starts at t₀ + k·T.
@@ -196,6 +204,11 @@ impl Pacing for Realtime {
     fn waits_for_every_node(&self) -> bool {
         false
     }
+
+    fn next_wake(&self, deadline_ns: u64) -> Option<u64> {
+        let t_k = deadline_ns.checked_sub(self.deadline_ns)?;
+        Some((t_k + self.period_ns).saturating_sub(self.spin_ns))
+    }
 }
 
 /// Cycles on the wall-clock grid of [`Realtime`], each started by the drivers' own timers.
@@ -262,6 +275,10 @@ impl Pacing for DriverClocked {
 
     fn driver_timer(&self) -> Option<Realtime> {
         Some(self.grid)
+    }
+
+    fn next_wake(&self, deadline_ns: u64) -> Option<u64> {
+        self.grid.next_wake(deadline_ns)
     }
 }
 
@@ -432,6 +449,22 @@ mod tests {
         .unwrap_or_else(|e| panic!("{e}"));
         g.spec.mode = mode;
         g
+    }
+
+    #[test]
+    fn nodes_wake_for_the_next_start_less_the_timer_spin() {
+        let t_k = 7 * MS;
+        // From the tick's deadline (t_k + 0.95 ms) to t_k + T, less the spin.
+        let spun = Realtime::new(MS, 950_000, 50_000);
+        assert_eq!(spun.next_wake(t_k + 950_000), Some(t_k + MS - 50_000));
+        assert_eq!(rt().next_wake(t_k + 950_000), Some(t_k + MS));
+        assert_eq!(
+            DriverClocked { grid: spun }.next_wake(t_k + 950_000),
+            Some(t_k + MS - 50_000)
+        );
+        // No deadline to start from, or cycles that start when ready: nothing to wake for.
+        assert_eq!(rt().next_wake(0), None);
+        assert_eq!(Lockstep { hang_ns: MS }.next_wake(t_k + 950_000), None);
     }
 
     #[test]

@@ -93,9 +93,27 @@ impl WaitStrategy {
         &self,
         waker: &impl Sleep,
         until_ns: Option<u64>,
+        ready: impl FnMut() -> bool,
+    ) -> bool {
+        self.wait_from(waker, None, until_ns, ready)
+    }
+
+    /// [`Self::wait`] for input expected from the CLOCK_MONOTONIC time `wake_ns` on (a
+    /// cycle's start, less the timer's spin): a sleep before then ends at `wake_ns`, and the
+    /// wait goes on from there as if it began then (under `Hybrid` it polls again). A
+    /// notification that finds its process's CPU idle since the last cycle is the slowest
+    /// hop of a cycle; one that finds it awake on its own timer is about half as slow
+    /// (docs/benchmarks.md, "Waking for the cycle"). A `wake_ns` already past changes
+    /// nothing.
+    pub fn wait_from(
+        &self,
+        waker: &impl Sleep,
+        wake_ns: Option<u64>,
+        until_ns: Option<u64>,
         mut ready: impl FnMut() -> bool,
     ) -> bool {
-        let start = crate::clock::now_ns();
+        let mut start = crate::clock::now_ns();
+        let mut wake_ns = wake_ns.filter(|&w| w > start);
         let spin_ns = self.poll_ns();
         loop {
             if ready() {
@@ -107,6 +125,12 @@ impl WaitStrategy {
             {
                 return false;
             }
+            if let Some(w) = wake_ns
+                && now >= w
+            {
+                start = now;
+                wake_ns = None;
+            }
             if now.saturating_sub(start) < spin_ns {
                 self.pause();
                 continue;
@@ -115,7 +139,116 @@ impl WaitStrategy {
             if let Some(u) = until_ns {
                 slice = slice.min(Duration::from_nanos(u - now));
             }
+            if let Some(w) = wake_ns {
+                slice = slice.min(Duration::from_nanos(w - now));
+            }
             let _ = waker.sleep(slice);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::now_ns;
+    use std::cell::RefCell;
+
+    /// What a wait did, in order.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    enum Event {
+        Ready,
+        Sleep(Duration),
+    }
+
+    /// A sleep that really sleeps its timeout (nothing notifies it) and logs it.
+    struct Nap<'a>(&'a RefCell<Vec<Event>>);
+
+    impl Sleep for Nap<'_> {
+        fn sleep(&self, timeout: Duration) -> bool {
+            self.0.borrow_mut().push(Event::Sleep(timeout));
+            std::thread::sleep(timeout);
+            false
+        }
+    }
+
+    /// Waits with `w` from `wake_ns` until `until_ns`; `ready` answers true at its
+    /// `true_at`-th call in a row after a sleep. Returns what happened.
+    fn run(w: WaitStrategy, wake_ns: u64, until_ns: u64, true_at: usize) -> (bool, Vec<Event>) {
+        let log = RefCell::new(Vec::new());
+        let got = w.wait_from(&Nap(&log), Some(wake_ns), Some(until_ns), || {
+            log.borrow_mut().push(Event::Ready);
+            let l = log.borrow();
+            let after = l.iter().rposition(|e| matches!(e, Event::Sleep(_)));
+            after.is_some_and(|s| l[s..].iter().filter(|e| **e == Event::Ready).count() >= true_at)
+        });
+        (got, log.into_inner())
+    }
+
+    fn first_sleep(events: &[Event]) -> Duration {
+        events
+            .iter()
+            .find_map(|e| match e {
+                Event::Sleep(d) => Some(*d),
+                _ => None,
+            })
+            .expect("the wait slept")
+    }
+
+    #[test]
+    fn a_block_sleeps_until_the_wake_up_not_a_whole_slice() {
+        // Without the wake-up 5 ms ahead its first sleep would be the 20 ms slice.
+        let now = now_ns();
+        let (got, events) = run(WaitStrategy::Block, now + 5_000_000, now + 1_000_000_000, 1);
+        assert!(got);
+        assert!(
+            first_sleep(&events) <= Duration::from_millis(5),
+            "{events:?}"
+        );
+    }
+
+    #[test]
+    fn a_wake_up_already_past_changes_nothing() {
+        let now = now_ns();
+        let (got, events) = run(WaitStrategy::Block, now - 1, now + 1_000_000_000, 1);
+        assert!(got);
+        assert_eq!(first_sleep(&events), BLOCK_SLICE);
+    }
+
+    #[test]
+    fn hybrid_polls_again_from_the_wake_up() {
+        // Poll 200 ms, sleep until the wake-up at 300 ms, then poll again: the two calls
+        // of `ready` after the sleep come with no sleep between them. Without the new
+        // poll it would sleep again at once (300 ms are past the 200 ms of polling).
+        let now = now_ns();
+        let w = WaitStrategy::Hybrid { spin: 0.2 };
+        let (got, events) = run(w, now + 300_000_000, now + 5_000_000_000, 2);
+        assert!(got);
+        let s = events
+            .iter()
+            .rposition(|e| matches!(e, Event::Sleep(_)))
+            .unwrap();
+        assert_eq!(&events[s + 1..], &[Event::Ready, Event::Ready]);
+        // It slept (in slices) only between the polls, not after the wake-up.
+        let slept: Duration = events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Sleep(d) => Some(*d),
+                _ => None,
+            })
+            .sum();
+        assert!(slept <= Duration::from_millis(100), "{events:?}");
+    }
+
+    #[test]
+    fn the_wait_ends_at_its_limit_whatever_the_wake_up() {
+        let now = now_ns();
+        let (got, _) = run(
+            WaitStrategy::Block,
+            now + 10_000_000,
+            now + 20_000_000,
+            usize::MAX,
+        );
+        assert!(!got);
+        assert!(now_ns() >= now + 20_000_000);
     }
 }

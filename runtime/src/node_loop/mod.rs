@@ -349,7 +349,11 @@ fn cycles<N: Node>(
     let watchdog_ns = (graph.spec.watchdog * 1e9) as u64;
     let fallback = graph.spec.fallback;
     // Lockstep: a newer tick is a driver's deadline (see below).
-    let in_step = crate::pacing::of(graph).waits_for_every_node();
+    let pacing = crate::pacing::of(graph);
+    let in_step = pacing.waits_for_every_node();
+    // When to be awake for the next cycle (from the last tick's deadline): a node that
+    // waits for a tick or a driver's data wakes as the timer does (`WaitStrategy::wait_from`).
+    let mut wake_for_next: Option<u64> = None;
     // A process started for a swap or a restart may be told where to begin (lockstep and
     // replays: the cycle the swap log names).
     let first_cycle = env.first_cycle;
@@ -393,8 +397,9 @@ fn cycles<N: Node>(
                 env.name, graph.spec.watchdog
             );
         }
+        let wake_ns = wake_for_next.filter(|_| clock.is_none());
         let got = timed
-            || wait.wait(waker, Some(now_ns() + watchdog_ns), || {
+            || wait.wait_from(waker, wake_ns, Some(now_ns() + watchdog_ns), || {
                 let _ = bus::drain_ref(ticks, |t| {
                     let fresh = clock.is_none()
                         && last_cycle.is_none_or(|c| t.cycle > c)
@@ -482,6 +487,9 @@ fn cycles<N: Node>(
         }
         last_tick_ns = now_ns();
         let woke = last_tick_ns;
+        wake_for_next = (tick.deadline_ns != 0)
+            .then(|| pacing.next_wake(tick.deadline_ns))
+            .flatten();
         safe = false;
         *last_cycle = Some(tick.cycle);
         io.cycle = tick.cycle;
