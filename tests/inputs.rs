@@ -248,6 +248,14 @@ fn unknown_pacings_are_refused() {
             &["run", "graphs/quickstart.ron", "--mode", "clocked"],
             "driver-clocked",
         ),
+        (
+            &["bench", "--quick", "--node-cpus", "drivr=0"],
+            "the graph's nodes are driver, model",
+        ),
+        (
+            &["bench", "--quick", "--node-cpus", "driver:0"],
+            "NODE=CPU entries such as driver=0,model=1",
+        ),
     ] {
         let mut a = args.to_vec();
         a.extend(["--instance", &inst]);

@@ -372,6 +372,94 @@ fn bench_quick_reports_hil_the_raw_chain_and_the_timer() {
     );
 }
 
+/// `hil bench --node-cpus driver=0,model=1` pins hil's driver and model and the raw chain's
+/// driver and hop to those CPUs, and says so: every such process seen while it ran was
+/// allowed only its CPU.
+#[test]
+fn bench_pins_single_nodes_and_their_raw_chain_counterparts() {
+    let _rt = realtime_lock();
+    let dir = scratch("bench-cpus");
+    let json = dir.join("bench.json");
+    let inst = instance("bench-cpus");
+    let args: Vec<String> = [
+        "bench",
+        "--rate",
+        "1000",
+        "--wait",
+        "block",
+        "--cycles",
+        "1500",
+        "--pacing",
+        "driver-clocked",
+        "--node-cpus",
+        "driver=0,model=1",
+        "--instance",
+        &inst,
+        "--json",
+        json.to_str().unwrap(),
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    let mut child = spawn(&args);
+    // Each process seen, by its role (`driver`, `model` or the raw chain's `hop1`), with
+    // the CPUs it may run on.
+    let mut seen: Vec<(String, String)> = Vec::new();
+    while child.try_wait().unwrap().is_none() {
+        for e in std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()) {
+            let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+            let cmd: Vec<String> = cmd
+                .split(|&b| b == 0)
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .collect();
+            if !cmd.iter().any(|a| a.starts_with(inst.as_str())) {
+                continue;
+            }
+            let roles = ["driver", "model", "hop1"];
+            let Some(role) = cmd.iter().find(|a| roles.contains(&a.as_str())).cloned() else {
+                continue;
+            };
+            let status = std::fs::read_to_string(e.path().join("status")).unwrap_or_default();
+            if let Some(cpus) = status
+                .lines()
+                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            {
+                seen.push((role, cpus.trim().to_string()));
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let b = summary(&json);
+    let setup = b["realtime"].as_str().unwrap();
+    assert!(
+        setup.contains("`driver` on CPUs [0]") && setup.contains("`model` on CPUs [1]"),
+        "{setup}"
+    );
+    for role in ["driver", "model", "hop1"] {
+        assert!(
+            seen.iter().any(|(r, _)| r == role),
+            "no {role} seen: {seen:?}"
+        );
+    }
+    for (role, cpus) in &seen {
+        let want = if role == "driver" { "0" } else { "1" };
+        // A process is pinned as it starts: seen before that, it may still have them all.
+        assert!(
+            cpus == want || cpus.contains('-') || cpus.contains(','),
+            "{role} on {cpus}"
+        );
+    }
+    assert!(
+        seen.iter().any(|(r, c)| r == "driver" && c == "0")
+            && seen.iter().any(|(r, c)| r == "model" && c == "1")
+            && seen.iter().any(|(r, c)| r == "hop1" && c == "1"),
+        "{seen:?}"
+    );
+    assert_clean(&inst);
+}
+
 /// `SafeStop` stops at the first miss with exit 1, naming the node and the cycle.
 #[test]
 fn safe_stop_stops_at_the_first_miss() {

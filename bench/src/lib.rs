@@ -251,7 +251,10 @@ pub fn bench(
         .count()
         .max(1);
     let deadline_fraction = base.deadline_ns() as f64 / base.period_ns() as f64;
-    let realtime = match &opts.realtime {
+    // The setup asked for, else the graph's own: hil's processes run under it, and so do
+    // the raw chain's counterparts.
+    let setup = opts.realtime.clone().or_else(|| base.spec.realtime.clone());
+    let realtime = match &setup {
         None => "none asked (SCHED_OTHER, no pinning, memory not locked)".to_string(),
         Some(rt) => {
             let w = hil_runtime::rt::apply(rt);
@@ -269,8 +272,7 @@ pub fn bench(
     let rounds = rounds(opts.cycles);
     let kinds = opts.pacings.len() + 2;
     let total = opts.strategies.len() * (opts.rates.len() * kinds * rounds as usize + 2);
-    let cpus = opts
-        .realtime
+    let cpus = setup
         .as_ref()
         .map(|r| r.cpus.len())
         .filter(|&n| n > 0)
@@ -306,7 +308,7 @@ pub fn bench(
     // removed after it.
     let run_raw = |instance: &str, w: &WaitStrategy, rate: f64, cycles: u64, deadline_ns: u64| {
         let r = raw::run(instance, hops, *w, rate, cycles, deadline_ns, |role| {
-            spawn_raw(raw_program, instance, role, hops, w, opts.realtime.as_ref())
+            spawn_raw(raw_program, instance, role, hops, w, setup.as_ref())
         });
         hil_runtime::bus::purge(instance);
         r

@@ -11,9 +11,7 @@ pub fn apply(setup: &RealtimeSetup) -> Vec<String> {
 /// Applies `setup` to the calling process of node `node` (its own CPUs where `node_cpus`
 /// names it); returns the warnings.
 pub fn apply_for(setup: &RealtimeSetup, node: Option<&str>) -> Vec<String> {
-    let cpus = node
-        .and_then(|n| setup.node_cpus.get(n))
-        .unwrap_or(&setup.cpus);
+    let cpus = setup.cpus_of(node);
     let mut warnings = Vec::new();
     // SAFETY: plain syscalls on the calling process with valid arguments.
     unsafe {

@@ -381,6 +381,20 @@ pub struct RealtimeSetup {
     pub lock_memory: bool,
 }
 
+impl RealtimeSetup {
+    /// The CPUs the process of node `node` is pinned to (`None`: the supervisor): its own
+    /// under `node_cpus`, else `cpus`; empty when not pinned.
+    pub fn cpus_of(&self, node: Option<&str>) -> &[usize] {
+        node.and_then(|n| self.node_cpus.get(n))
+            .unwrap_or(&self.cpus)
+    }
+
+    /// Whether every process of the run is pinned to one and the same CPU.
+    pub fn one_cpu(&self) -> bool {
+        self.cpus.len() == 1 && self.node_cpus.values().all(|c| *c == self.cpus)
+    }
+}
+
 /// One wire from an output port to an input port, `"node.port"` on each end.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -465,6 +479,27 @@ mod tests {
             .from_str::<W>(&format!("(fallback: {text})"))
             .map(|w| w.fallback)
             .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_run_is_on_one_cpu_only_when_every_process_is_on_the_same_one() {
+        let rt = |cpus: Vec<usize>, nodes: &[(&str, Vec<usize>)]| RealtimeSetup {
+            cpus,
+            node_cpus: nodes
+                .iter()
+                .map(|(n, c)| (n.to_string(), c.clone()))
+                .collect(),
+            ..RealtimeSetup::default()
+        };
+        assert!(rt(vec![1], &[]).one_cpu());
+        assert!(rt(vec![1], &[("rig", vec![1])]).one_cpu());
+        assert!(!rt(vec![1], &[("rig", vec![0])]).one_cpu());
+        assert!(!rt(vec![0, 1], &[]).one_cpu());
+        // Unpinned processes may run anywhere, whatever the nodes' own CPUs.
+        assert!(!rt(vec![], &[("rig", vec![1]), ("emu", vec![1])]).one_cpu());
+        let spread = rt(vec![], &[("rig", vec![0])]);
+        assert_eq!(spread.cpus_of(Some("rig")), &[0]);
+        assert!(spread.cpus_of(Some("emu")).is_empty() && spread.cpus_of(None).is_empty());
     }
 
     #[test]

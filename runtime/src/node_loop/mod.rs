@@ -352,7 +352,11 @@ fn cycles<N: Node>(
     let pacing = crate::pacing::of(graph);
     let in_step = pacing.waits_for_every_node();
     // When to be awake for the next cycle (from the last tick's deadline): a node that
-    // waits for a tick or a driver's data wakes as the timer does (`WaitStrategy::wait_from`).
+    // waits for a tick or a driver's data wakes as the timer does (`WaitStrategy::wait_from`),
+    // so that the notification does not find its CPU idle. Not when the whole run is on one
+    // CPU: the timer that starts the cycle wakes that CPU, and a wake-up of this process
+    // too would only take turns with it.
+    let wakes_for_cycle = !graph.spec.realtime.as_ref().is_some_and(|rt| rt.one_cpu());
     let mut wake_for_next: Option<u64> = None;
     // A process started for a swap or a restart may be told where to begin (lockstep and
     // replays: the cycle the swap log names).
@@ -487,7 +491,7 @@ fn cycles<N: Node>(
         }
         last_tick_ns = now_ns();
         let woke = last_tick_ns;
-        wake_for_next = (tick.deadline_ns != 0)
+        wake_for_next = (wakes_for_cycle && tick.deadline_ns != 0)
             .then(|| pacing.next_wake(tick.deadline_ns))
             .flatten();
         safe = false;
