@@ -196,14 +196,34 @@ mod tests {
 
     #[test]
     fn a_block_sleeps_until_the_wake_up_not_a_whole_slice() {
-        // Without the wake-up 5 ms ahead its first sleep would be the 20 ms slice.
+        // The wake-up is 510 ms ahead, the limit 10 s: the sleep that reaches the wake-up
+        // is the rest of a 20 ms slice, and the wait turns to `ready` then. Without the
+        // wake-up every sleep would be a whole slice. (However the test thread is held
+        // up, the last sleep ends at the wake-up.)
         let now = now_ns();
-        let (got, events) = run(WaitStrategy::Block, now + 5_000_000, now + 1_000_000_000, 1);
-        assert!(got);
-        assert!(
-            first_sleep(&events) <= Duration::from_millis(5),
-            "{events:?}"
+        let wake = now + 510_000_000;
+        let log = RefCell::new(Vec::new());
+        let got = WaitStrategy::Block.wait_from(
+            &Nap(&log),
+            Some(wake),
+            Some(now + 10_000_000_000),
+            || {
+                log.borrow_mut().push(Event::Ready);
+                now_ns() >= wake
+            },
         );
+        assert!(got);
+        let events = log.into_inner();
+        let last = events
+            .iter()
+            .rev()
+            .find_map(|e| match e {
+                Event::Sleep(d) => Some(*d),
+                _ => None,
+            })
+            .unwrap();
+        assert!(last < BLOCK_SLICE, "{events:?}");
+        assert_eq!(events.last(), Some(&Event::Ready));
     }
 
     #[test]
