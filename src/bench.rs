@@ -134,11 +134,7 @@ pub fn bench(a: &BenchArgs, registry: &Registry) -> ExitCode {
             Ok(g) => g.nodes.iter().map(|n| n.name.clone()).collect(),
             Err(code) => return code,
         },
-        None => ["driver", "model"]
-            .iter()
-            .map(|n| n.to_string())
-            .chain((1..=a.nodes).map(|k| format!("pass{k}")))
-            .collect(),
+        None => hil_bench::bench_graph_nodes(a.nodes),
     };
     let mut node_cpus = std::collections::BTreeMap::<String, Vec<usize>>::new();
     for e in &a.node_cpus {

@@ -157,6 +157,24 @@ pub fn bench_graph(nodes: usize) -> String {
     )
 }
 
+/// The node of the benchmark graph that raw chain process `role` (of `hops` hops) stands
+/// for: `driver`, `pass1`…, and `model` for the last hop.
+pub fn counterpart(role: raw::Role, hops: usize) -> String {
+    match role {
+        raw::Role::Driver => "driver".to_string(),
+        raw::Role::Hop(k) if k == hops => "model".to_string(),
+        raw::Role::Hop(k) => format!("pass{k}"),
+    }
+}
+
+/// The node names of the benchmark graph with `nodes` pass-through nodes.
+pub fn bench_graph_nodes(nodes: usize) -> Vec<String> {
+    std::iter::once(raw::Role::Driver)
+        .chain((1..=nodes + 1).map(raw::Role::Hop))
+        .map(|r| counterpart(r, nodes + 1))
+        .collect()
+}
+
 /// Rounds a measurement of `cycles` is split into: one per 2000 cycles, at most 20 (at
 /// 1 kHz a quiet or a noisy spell of this VM lasts seconds: shorter turns spread it over
 /// the three kinds more evenly).
@@ -515,12 +533,7 @@ fn spawn_raw(
             c.arg("--priority").arg(p.to_string());
         }
         // The CPUs of the role's counterpart in the benchmark graph, else every process's.
-        let counterpart = match role {
-            raw::Role::Driver => "driver".to_string(),
-            raw::Role::Hop(k) if k == hops => "model".to_string(),
-            raw::Role::Hop(k) => format!("pass{k}"),
-        };
-        let cpus = rt.node_cpus.get(&counterpart).unwrap_or(&rt.cpus);
+        let cpus = rt.cpus_of(Some(&counterpart(role, hops)));
         if !cpus.is_empty() {
             let cpus: Vec<String> = cpus.iter().map(|c| c.to_string()).collect();
             c.arg("--cpus").arg(cpus.join(","));
